@@ -1,0 +1,15 @@
+//! Camera pose from a known pattern of lights.
+//!
+//! * [`p3p`]: the minimal solver, after Ding, Yang, Larsson, Olsson and Åström, "Revisiting the
+//!   P3P Problem", CVPR 2023;
+//! * [`pattern`]: the 5-light floor pattern and the identification of its lights in an image;
+//! * [`pose`]: the three ways of the seed method and ours (P3P averaging, rotation with the
+//!   position known, Levenberg-Marquardt refinement with covariance).
+
+pub mod p3p;
+pub mod pattern;
+pub mod pose;
+
+pub use p3p::p3p;
+pub use pattern::{IdentifyParams, LightPattern, PatternError};
+pub use pose::{PoseError, PoseEstimate};

@@ -1,0 +1,13 @@
+//! Frames, rotations and small shared math.
+//!
+//! The conventions are written down once, in `docs/conventions.md`; this module is where they
+//! live in code. Points and directions carry their frame in their type ([`RoomPoint`],
+//! [`CamPoint`], ...) so that a camera-frame vector cannot be passed where a room-frame one is
+//! expected (the idea of strawlab's cam-geom).
+
+pub mod frames;
+pub mod ned;
+pub mod rotation;
+
+pub use frames::{CamDir, CamPoint, CameraPose, Pixel, RoomDir, RoomPoint};
+pub use ned::RoomToNed;

@@ -1,0 +1,73 @@
+//! Room frame (Z up) to the autopilot's local NED frame.
+//!
+//! The room is placed on the Earth by one angle: the heading of the room's +X axis, measured
+//! from north toward east (a compass heading). With heading `h`, room +X points
+//! `(cos h, sin h, 0)` in NED, room +Y points `(sin h, -cos h, 0)` (90 degrees to the left of +X
+//! seen from above) and room +Z (up) is NED `(0, 0, -1)`.
+
+use nalgebra::{Matrix3, Rotation3, Vector3};
+
+/// The rotation from room to NED coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoomToNed {
+    heading_deg: f64,
+    rot: Rotation3<f64>,
+}
+
+impl RoomToNed {
+    /// `heading_deg`: heading of the room's X axis, degrees clockwise from north.
+    pub fn new(heading_deg: f64) -> Self {
+        let (s, c) = heading_deg.to_radians().sin_cos();
+        // Columns are the room axes expressed in NED.
+        let m = Matrix3::from_columns(&[
+            Vector3::new(c, s, 0.0),
+            Vector3::new(s, -c, 0.0),
+            Vector3::new(0.0, 0.0, -1.0),
+        ]);
+        Self {
+            heading_deg,
+            rot: Rotation3::from_matrix_unchecked(m),
+        }
+    }
+
+    pub fn heading_deg(&self) -> f64 {
+        self.heading_deg
+    }
+
+    /// The rotation matrix (room vector -> NED vector).
+    pub fn rotation(&self) -> &Rotation3<f64> {
+        &self.rot
+    }
+
+    pub fn vector_to_ned(&self, v: &Vector3<f64>) -> Vector3<f64> {
+        self.rot * v
+    }
+
+    pub fn vector_from_ned(&self, v: &Vector3<f64>) -> Vector3<f64> {
+        self.rot.inverse_transform_vector(v)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn north_aligned_room_maps_x_to_north_y_to_west_z_to_up() {
+        let t = RoomToNed::new(0.0);
+        assert!((t.vector_to_ned(&Vector3::x()) - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-15);
+        assert!((t.vector_to_ned(&Vector3::y()) - Vector3::new(0.0, -1.0, 0.0)).norm() < 1e-15);
+        assert!((t.vector_to_ned(&Vector3::z()) - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-15);
+        assert!((t.rotation().matrix().determinant() - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn room_x_facing_east_maps_to_east() {
+        let t = RoomToNed::new(90.0);
+        assert!((t.vector_to_ned(&Vector3::x()) - Vector3::new(0.0, 1.0, 0.0)).norm() < 1e-15);
+        // +Y is 90 degrees left of east seen from above: north.
+        assert!((t.vector_to_ned(&Vector3::y()) - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-15);
+        let v = Vector3::new(0.3, -1.2, 2.0);
+        assert!((t.vector_from_ned(&t.vector_to_ned(&v)) - v).norm() < 1e-15);
+    }
+}

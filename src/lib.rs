@@ -1,0 +1,10 @@
+//! fisheye-mocap: drone positioning from fixed wall-mounted fisheye cameras.
+//!
+//! The data flows one way: frames -> detected lights -> rays in the room frame ->
+//! triangulated, filtered position -> MAVLink. Conventions (frames, units, pixel origin,
+//! rotation direction) are in `docs/conventions.md` and in [`geometry`].
+
+pub mod calib;
+pub mod camera;
+pub mod fusion;
+pub mod geometry;
