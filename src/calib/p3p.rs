@@ -156,7 +156,7 @@ fn split_line_pair(c: &Matrix3<f64>) -> Option<(Vector3<f64>, Vector3<f64>)> {
             .unwrap_or(std::cmp::Ordering::Equal)
     })?;
     let bii = b[(i, i)];
-    if !(bii < 0.0) {
+    if bii.is_nan() || bii >= 0.0 {
         // Complex lines (or a double line): no real split here.
         return None;
     }
@@ -228,7 +228,7 @@ fn intersect_line_conic(l: &Vector3<f64>, q: &Matrix3<f64>) -> Vec<Vector3<f64>>
 /// Fixes the scale of projective depths from `lambda^T M12 lambda = a12` and their sign.
 fn scale_depths(lam: &Vector3<f64>, m12: &Matrix3<f64>, a12: f64) -> Option<Vector3<f64>> {
     let q = lam.dot(&(m12 * lam));
-    if !(q > 0.0) {
+    if q.is_nan() || q <= 0.0 {
         return None;
     }
     let mut l = lam * (a12 / q).sqrt();

@@ -46,7 +46,9 @@ pub enum PoseError {
     Optimisation(String),
 }
 
-/// Triplets must agree within these to be averaged.
+/// Triplets must agree within these to be averaged. Single-triplet P3P is noisy (a few cm at
+/// 0.5 mrad bearing noise on a 0.8 m pattern 3 m away), so the defaults are loose: they are
+/// there to catch wrong correspondences, whose solutions are metres apart.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AgreementTolerance {
     pub position_m: f64,
@@ -56,8 +58,8 @@ pub struct AgreementTolerance {
 impl Default for AgreementTolerance {
     fn default() -> Self {
         Self {
-            position_m: 0.10,
-            angle_deg: 3.0,
+            position_m: 0.30,
+            angle_deg: 5.0,
         }
     }
 }

@@ -123,7 +123,7 @@ impl LensModel for DoubleSphere {
         if den <= 0.0 {
             return None;
         }
-        Some(self.intr.to_pixel(x / den, y / den))
+        Some(self.intr.pixel_from_normalised(x / den, y / den))
     }
 
     fn unproject(&self, px: &Pixel) -> Option<CamDir> {

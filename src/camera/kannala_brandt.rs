@@ -225,7 +225,7 @@ impl LensModel for KannalaBrandt {
             let dth_dz = -r / n2;
             (td / r, (tdd * dth_dr * r - td) / r2, tdd * dth_dz / r)
         };
-        let px = self.intr.to_pixel(s * x, s * y);
+        let px = self.intr.pixel_from_normalised(s * x, s * y);
         // d(s x)/dx = s + x ds/dr * x/r (ds/dr / r is finite on axis through the series).
         let g = if r > 0.0 { ds_dr / r } else { 0.0 };
         let j = Matrix2x3::new(

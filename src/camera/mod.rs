@@ -104,7 +104,7 @@ impl Intrinsics {
 
     /// Normalised coordinates -> pixel.
     #[inline]
-    pub(crate) fn to_pixel(&self, mx: f64, my: f64) -> Pixel {
+    pub(crate) fn pixel_from_normalised(&self, mx: f64, my: f64) -> Pixel {
         Pixel::new(self.fx * mx + self.cx, self.fy * my + self.cy)
     }
 }

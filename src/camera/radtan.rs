@@ -181,7 +181,7 @@ impl LensModel for RadTan {
         let (d, jd) = self.distort(a, b);
         let jn = Matrix2x3::new(1.0 / z, 0.0, -a / z, 0.0, 1.0 / z, -b / z);
         let jf = Matrix2::new(self.intr.fx, 0.0, 0.0, self.intr.fy);
-        Some((self.intr.to_pixel(d.x, d.y), jf * jd * jn))
+        Some((self.intr.pixel_from_normalised(d.x, d.y), jf * jd * jn))
     }
 
     fn max_angle(&self) -> f64 {
