@@ -6,5 +6,7 @@
 
 pub mod calib;
 pub mod camera;
+pub mod detect;
 pub mod fusion;
 pub mod geometry;
+pub mod source;

@@ -1,6 +1,15 @@
 //! The `fisheye-mocap` command line.
 
-use clap::Parser;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use clap::{Parser, Subcommand};
+use fisheye_mocap::detect::{
+    static_lights, Blob, BlobDetector, DetectorParams, Frame, Roi, StaticLight, Threshold,
+};
+use fisheye_mocap::source::load_frame;
+use serde::Serialize;
 
 #[derive(Parser)]
 #[command(
@@ -8,9 +17,223 @@ use clap::Parser;
     version,
     about = "Drone positioning from wall-mounted fisheye cameras"
 )]
-struct Cli {}
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
 
-fn main() -> anyhow::Result<()> {
-    let _cli = Cli::parse();
+#[derive(clap::Args, Clone)]
+struct DetectOpts {
+    /// Fixed threshold (grey level; pixels above it are lit). Default: automatic from the
+    /// frame's background and noise.
+    #[arg(long)]
+    threshold: Option<u8>,
+    /// Only search this rectangle: x,y,w,h in pixels.
+    #[arg(long, value_parser = parse_roi)]
+    roi: Option<Roi>,
+    /// Smallest blob area, pixels.
+    #[arg(long, default_value_t = DetectorParams::default().min_area)]
+    min_area: u32,
+    /// Largest blob area, pixels.
+    #[arg(long, default_value_t = DetectorParams::default().max_area)]
+    max_area: u32,
+    /// Refine centroids with a 2D Gaussian fit.
+    #[arg(long)]
+    gaussian_fit: bool,
+}
+
+impl DetectOpts {
+    fn params(&self) -> DetectorParams {
+        DetectorParams {
+            threshold: self.threshold.map(Threshold::Fixed).unwrap_or_default(),
+            min_area: self.min_area,
+            max_area: self.max_area,
+            gaussian_fit: self.gaussian_fit,
+            ..DetectorParams::default()
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Print every light the detector finds in each image.
+    Detect {
+        /// Image files (PNG, PGM, PPM).
+        #[arg(required = true)]
+        frames: Vec<PathBuf>,
+        #[command(flatten)]
+        opts: DetectOpts,
+        /// One JSON object per image instead of text lines.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Learn static lights (pattern, reflections) from frames with the drone's light off and
+    /// write them as TOML for the camera's config.
+    LearnStatic {
+        #[arg(required = true)]
+        frames: Vec<PathBuf>,
+        #[command(flatten)]
+        opts: DetectOpts,
+        /// Blobs within this distance (pixels) across frames are the same light.
+        #[arg(long, default_value_t = 2.0)]
+        tolerance: f64,
+        /// Output TOML file (`[[static_lights]]` tables); `-` for standard output.
+        #[arg(long, short)]
+        out: PathBuf,
+    },
+}
+
+fn parse_roi(s: &str) -> Result<Roi, String> {
+    let v: Vec<u32> = s
+        .split(',')
+        .map(|p| p.trim().parse::<u32>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("expected x,y,w,h as whole numbers: {e}"))?;
+    match v.as_slice() {
+        [x, y, w, h] if *w > 0 && *h > 0 => Ok(Roi {
+            x: *x,
+            y: *y,
+            w: *w,
+            h: *h,
+        }),
+        [_, _, _, _] => Err("width and height must be positive".into()),
+        _ => Err(format!("expected 4 numbers x,y,w,h, got {}", v.len())),
+    }
+}
+
+#[derive(Serialize)]
+struct ImageReport<'a> {
+    file: String,
+    width: u32,
+    height: u32,
+    threshold: u8,
+    blobs: &'a [Blob],
+}
+
+fn detect(frames: &[PathBuf], opts: &DetectOpts, json: bool) -> anyhow::Result<bool> {
+    let mut detector = BlobDetector::new(opts.params());
+    let mut frame = Frame::new();
+    let mut all_ok = true;
+    for path in frames {
+        if let Err(e) = load_frame(path, &mut frame) {
+            // Keep going with the other images; report and fail at the end.
+            eprintln!("error: {e}");
+            all_ok = false;
+            continue;
+        }
+        let blobs = detector.detect(&frame, opts.roi).to_vec();
+        let threshold = detector.last_threshold();
+        if json {
+            let r = ImageReport {
+                file: path.display().to_string(),
+                width: frame.width(),
+                height: frame.height(),
+                threshold,
+                blobs: &blobs,
+            };
+            println!("{}", serde_json::to_string(&r)?);
+        } else {
+            println!(
+                "{}: {}x{}, threshold {}, {} blobs",
+                path.display(),
+                frame.width(),
+                frame.height(),
+                threshold,
+                blobs.len()
+            );
+            for b in &blobs {
+                println!(
+                    "  centroid {:.3} {:.3}  area {}  peak {}  saturated {}  bbox {} {} {} {}{}{}",
+                    b.centroid.u,
+                    b.centroid.v,
+                    b.area,
+                    b.peak,
+                    b.saturated,
+                    b.bbox[0],
+                    b.bbox[1],
+                    b.bbox[2],
+                    b.bbox[3],
+                    if b.fitted { "  (gaussian fit)" } else { "" },
+                    if b.at_edge { "  (at edge)" } else { "" },
+                );
+            }
+        }
+    }
+    Ok(all_ok)
+}
+
+#[derive(Serialize)]
+struct StaticFile {
+    static_lights: Vec<StaticLight>,
+}
+
+fn learn_static(
+    frames: &[PathBuf],
+    opts: &DetectOpts,
+    tolerance: f64,
+    out: &PathBuf,
+) -> anyhow::Result<()> {
+    if !(tolerance.is_finite() && tolerance > 0.0) {
+        bail!("--tolerance must be a positive number of pixels, got {tolerance}");
+    }
+    let mut loaded = Vec::with_capacity(frames.len());
+    for path in frames {
+        let mut f = Frame::new();
+        load_frame(path, &mut f)?;
+        if let Some(first) = loaded.first() {
+            let first: &Frame = first;
+            if (first.width(), first.height()) != (f.width(), f.height()) {
+                bail!(
+                    "{}: size {}x{} differs from the first frame's {}x{}",
+                    path.display(),
+                    f.width(),
+                    f.height(),
+                    first.width(),
+                    first.height()
+                );
+            }
+        }
+        loaded.push(f);
+    }
+    let mut detector = BlobDetector::new(opts.params());
+    let lights = static_lights::learn(&loaded, &mut detector, opts.roi, tolerance);
+    let text = format!(
+        "# Static lights learned by `fisheye-mocap learn-static` from {} frames.\n{}",
+        loaded.len(),
+        toml::to_string(&StaticFile {
+            static_lights: lights.clone()
+        })?
+    );
+    if out.as_os_str() == "-" {
+        print!("{text}");
+    } else {
+        std::fs::write(out, text).with_context(|| format!("{}: cannot write", out.display()))?;
+        eprintln!(
+            "{} static lights written to {}",
+            lights.len(),
+            out.display()
+        );
+    }
     Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Detect { frames, opts, json } => detect(frames, opts, *json),
+        Command::LearnStatic {
+            frames,
+            opts,
+            tolerance,
+            out,
+        } => learn_static(frames, opts, *tolerance, out).map(|()| true),
+    };
+    match result {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
 }

@@ -73,3 +73,5 @@ pub fn perturb<R: Rng>(rng: &mut R, d: &Vector3<f64>, sigma: f64) -> Vector3<f64
 pub fn perturb_dir<R: Rng>(rng: &mut R, d: &CamDir, sigma: f64) -> CamDir {
     CamDir::new_normalize(perturb(rng, d.as_vector(), sigma)).unwrap()
 }
+
+pub mod spots;

@@ -1,0 +1,669 @@
+//! Bright-blob detection: threshold, run-length connected components, sub-pixel centroids.
+//!
+//! Each row is scanned for runs of pixels above the threshold, skipping dark stretches 32
+//! pixels at a time (a byte-wise maximum the compiler turns into SIMD); runs that touch runs of
+//! the previous row (8-connectivity) are joined with union-find (the classic run-based
+//! labelling of Rosenfeld and Pfaltz, in the two-pass form of He, Chao and Suzuki, "A run-based
+//! two-scan labeling algorithm", IEEE TIP 2008). Only runs are stored, never a label image, so a
+//! dark frame costs one read of its pixels.
+//!
+//! A blob's centroid is the intensity-weighted mean of its pixels with the threshold
+//! subtracted, `w = I - T`. Optionally it is refined by a least-squares fit of a 2D isotropic
+//! Gaussian plus background on the unsaturated pixels around it.
+
+use nalgebra::{Matrix5, Vector5};
+use serde::{Deserialize, Serialize};
+
+use super::frame::Frame;
+use crate::geometry::Pixel;
+
+/// Dark pixels are skipped this many at a time.
+const CHUNK: usize = 32;
+/// Pixel value that counts as saturated.
+pub const SATURATED: u8 = 255;
+/// Sampling step (rows and columns) of the automatic threshold's background estimate.
+const AUTO_SAMPLE_STEP: usize = 8;
+/// MAD to standard deviation for a Gaussian.
+const MAD_TO_SIGMA: f64 = 1.4826;
+
+/// How the threshold is chosen. Pixels strictly above it are foreground.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum Threshold {
+    /// A fixed grey level.
+    Fixed(u8),
+    /// The background's median plus `k` times its noise (robust sigma from the median absolute
+    /// deviation of a sparse sample), and at least `min_delta` above the median.
+    Auto { k: f64, min_delta: u8 },
+}
+
+impl Default for Threshold {
+    fn default() -> Self {
+        Threshold::Auto {
+            k: 8.0,
+            min_delta: 12,
+        }
+    }
+}
+
+/// A rectangle of the image: `x, y` top-left pixel, `w x h` pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Roi {
+    pub x: u32,
+    pub y: u32,
+    pub w: u32,
+    pub h: u32,
+}
+
+impl Roi {
+    /// The rectangle clipped to a `width x height` image; `None` if nothing is left.
+    pub fn clip(&self, width: u32, height: u32) -> Option<Roi> {
+        let x0 = self.x.min(width);
+        let y0 = self.y.min(height);
+        let x1 = self.x.saturating_add(self.w).min(width);
+        let y1 = self.y.saturating_add(self.h).min(height);
+        (x1 > x0 && y1 > y0).then_some(Roi {
+            x: x0,
+            y: y0,
+            w: x1 - x0,
+            h: y1 - y0,
+        })
+    }
+
+    /// A square of side `side` centred on `c`, clipped to the image.
+    pub fn centred(c: Pixel, side: u32, width: u32, height: u32) -> Option<Roi> {
+        let half = f64::from(side) / 2.0;
+        let x0 = (c.u - half).round().max(0.0);
+        let y0 = (c.v - half).round().max(0.0);
+        if !(x0.is_finite() && y0.is_finite()) || x0 >= f64::from(width) || y0 >= f64::from(height)
+        {
+            return None;
+        }
+        Roi {
+            x: x0 as u32,
+            y: y0 as u32,
+            w: side,
+            h: side,
+        }
+        .clip(width, height)
+    }
+
+    pub fn contains(&self, p: Pixel) -> bool {
+        p.u >= f64::from(self.x) - 0.5
+            && p.v >= f64::from(self.y) - 0.5
+            && p.u < f64::from(self.x + self.w) - 0.5
+            && p.v < f64::from(self.y + self.h) - 0.5
+    }
+}
+
+/// Parameters of the detector, with defaults for a dark room.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DetectorParams {
+    pub threshold: Threshold,
+    /// Smallest blob, pixels.
+    pub min_area: u32,
+    /// Largest blob, pixels.
+    pub max_area: u32,
+    /// Largest ratio of the blob's principal standard deviations.
+    pub max_elongation: f64,
+    /// Refine centroids with a 2D Gaussian fit.
+    pub gaussian_fit: bool,
+}
+
+impl Default for DetectorParams {
+    fn default() -> Self {
+        Self {
+            threshold: Threshold::default(),
+            min_area: 2,
+            max_area: 5000,
+            max_elongation: 4.0,
+            gaussian_fit: false,
+        }
+    }
+}
+
+/// One detected light.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Blob {
+    /// Sub-pixel position: the Gaussian fit's when it was asked for and succeeded, else the
+    /// weighted centroid.
+    pub centroid: Pixel,
+    /// Threshold-subtracted intensity-weighted centroid.
+    pub weighted_centroid: Pixel,
+    /// Whether `centroid` comes from a Gaussian fit.
+    pub fitted: bool,
+    /// Pixels above the threshold.
+    pub area: u32,
+    /// Inclusive bounding box `[x0, y0, x1, y1]`.
+    pub bbox: [u32; 4],
+    /// Brightest pixel value.
+    pub peak: u8,
+    /// Pixels at 255.
+    pub saturated: u32,
+    /// Sum of `I - T` over the blob.
+    pub flux: f64,
+    /// Ratio of the principal standard deviations (1 for a round blob).
+    pub elongation: f64,
+    /// The blob touches the edge of the searched region and may be cut.
+    pub at_edge: bool,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    y: u32,
+    x0: u32,
+    /// Exclusive.
+    x1: u32,
+    sw: u64,
+    swx: u64,
+    swxx: u64,
+    peak: u8,
+    sat: u32,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Acc {
+    area: u32,
+    x0: u32,
+    y0: u32,
+    x1: u32,
+    y1: u32,
+    sw: f64,
+    swx: f64,
+    swy: f64,
+    swxx: f64,
+    swyy: f64,
+    swxy: f64,
+    peak: u8,
+    sat: u32,
+}
+
+/// The detector, holding its working buffers so that steady-state detection allocates nothing.
+#[derive(Debug, Clone)]
+pub struct BlobDetector {
+    pub params: DetectorParams,
+    runs: Vec<Run>,
+    parent: Vec<u32>,
+    slot: Vec<u32>,
+    accs: Vec<Acc>,
+    blobs: Vec<Blob>,
+    last_threshold: u8,
+}
+
+#[inline]
+fn find(parent: &mut [u32], mut i: u32) -> u32 {
+    while parent[i as usize] != i {
+        let p = parent[i as usize];
+        parent[i as usize] = parent[p as usize];
+        i = p;
+    }
+    i
+}
+
+#[inline]
+fn union(parent: &mut [u32], a: u32, b: u32) {
+    let ra = find(parent, a);
+    let rb = find(parent, b);
+    if ra != rb {
+        // Keep the smaller index as root: roots stay in scan order.
+        let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
+        parent[hi as usize] = lo;
+    }
+}
+
+#[inline]
+fn chunk_max(c: &[u8]) -> u8 {
+    c.iter().fold(0u8, |m, &v| m.max(v))
+}
+
+impl BlobDetector {
+    pub fn new(params: DetectorParams) -> Self {
+        Self {
+            params,
+            runs: Vec::with_capacity(1024),
+            parent: Vec::with_capacity(1024),
+            slot: Vec::with_capacity(1024),
+            accs: Vec::with_capacity(64),
+            blobs: Vec::with_capacity(64),
+            last_threshold: 0,
+        }
+    }
+
+    /// The threshold used by the last call to [`Self::detect`].
+    pub fn last_threshold(&self) -> u8 {
+        self.last_threshold
+    }
+
+    /// The threshold this frame gets.
+    pub fn threshold_for(&self, frame: &Frame) -> u8 {
+        match self.params.threshold {
+            Threshold::Fixed(t) => t,
+            Threshold::Auto { k, min_delta } => auto_threshold(frame, k, min_delta),
+        }
+    }
+
+    /// Detects the blobs of `frame` inside `roi` (the whole frame if `None`), with the
+    /// configured threshold.
+    pub fn detect(&mut self, frame: &Frame, roi: Option<Roi>) -> &[Blob] {
+        let t = self.threshold_for(frame);
+        self.detect_with_threshold(frame, roi, t)
+    }
+
+    /// As [`Self::detect`], with an explicit threshold.
+    pub fn detect_with_threshold(&mut self, frame: &Frame, roi: Option<Roi>, t: u8) -> &[Blob] {
+        self.last_threshold = t;
+        self.blobs.clear();
+        let full = Roi {
+            x: 0,
+            y: 0,
+            w: frame.width(),
+            h: frame.height(),
+        };
+        let Some(roi) = roi.unwrap_or(full).clip(frame.width(), frame.height()) else {
+            return &self.blobs;
+        };
+        self.scan(frame, &roi, t);
+        self.label();
+        self.collect(frame, &roi, t);
+        &self.blobs
+    }
+
+    fn scan(&mut self, frame: &Frame, roi: &Roi, t: u8) {
+        self.runs.clear();
+        self.parent.clear();
+        let (rx0, rx1) = (roi.x as usize, (roi.x + roi.w) as usize);
+        let mut prev = 0..0;
+        for y in roi.y..roi.y + roi.h {
+            let row = &frame.row(y)[rx0..rx1];
+            let n = row.len();
+            let start_len = self.runs.len();
+            let mut x = 0usize;
+            while x < n {
+                while x + CHUNK <= n && chunk_max(&row[x..x + CHUNK]) <= t {
+                    x += CHUNK;
+                }
+                let end = (x + CHUNK).min(n);
+                while x < end && row[x] <= t {
+                    x += 1;
+                }
+                if x >= end {
+                    continue;
+                }
+                let x0 = x;
+                let (mut sw, mut swx, mut swxx, mut peak, mut sat) = (0u64, 0u64, 0u64, 0u8, 0u32);
+                while x < n && row[x] > t {
+                    let v = row[x];
+                    let w = u64::from(v - t);
+                    let gx = (rx0 + x) as u64;
+                    sw += w;
+                    swx += w * gx;
+                    swxx += w * gx * gx;
+                    peak = peak.max(v);
+                    sat += u32::from(v == SATURATED);
+                    x += 1;
+                }
+                let idx = self.runs.len() as u32;
+                self.runs.push(Run {
+                    y,
+                    x0: (rx0 + x0) as u32,
+                    x1: (rx0 + x) as u32,
+                    sw,
+                    swx,
+                    swxx,
+                    peak,
+                    sat,
+                });
+                self.parent.push(idx);
+            }
+            // Join with the previous row's runs (8-connectivity): two pointers over sorted runs.
+            let cur = start_len..self.runs.len();
+            if !prev.is_empty() && self.runs[prev.start].y + 1 == y {
+                let mut p = prev.start;
+                for c in cur.clone() {
+                    let (cx0, cx1) = (self.runs[c].x0, self.runs[c].x1);
+                    while p < prev.end && self.runs[p].x1 < cx0 {
+                        p += 1;
+                    }
+                    let mut q = p;
+                    while q < prev.end && self.runs[q].x0 <= cx1 {
+                        union(&mut self.parent, c as u32, q as u32);
+                        q += 1;
+                    }
+                }
+            }
+            prev = cur;
+        }
+    }
+
+    fn label(&mut self) {
+        self.slot.clear();
+        self.accs.clear();
+        for i in 0..self.runs.len() {
+            let r = find(&mut self.parent, i as u32) as usize;
+            let s = if r == i {
+                let s = self.accs.len() as u32;
+                self.accs.push(Acc {
+                    x0: u32::MAX,
+                    y0: u32::MAX,
+                    ..Acc::default()
+                });
+                s
+            } else {
+                self.slot[r]
+            };
+            self.slot.push(s);
+            let run = self.runs[i];
+            let a = &mut self.accs[s as usize];
+            let y = f64::from(run.y);
+            let sw = run.sw as f64;
+            a.area += run.x1 - run.x0;
+            a.x0 = a.x0.min(run.x0);
+            a.x1 = a.x1.max(run.x1 - 1);
+            a.y0 = a.y0.min(run.y);
+            a.y1 = a.y1.max(run.y);
+            a.sw += sw;
+            a.swx += run.swx as f64;
+            a.swy += sw * y;
+            a.swxx += run.swxx as f64;
+            a.swyy += sw * y * y;
+            a.swxy += run.swx as f64 * y;
+            a.peak = a.peak.max(run.peak);
+            a.sat += run.sat;
+        }
+    }
+
+    fn collect(&mut self, frame: &Frame, roi: &Roi, t: u8) {
+        let p = self.params;
+        for i in 0..self.accs.len() {
+            let a = self.accs[i];
+            if a.area < p.min_area || a.area > p.max_area || a.sw <= 0.0 {
+                continue;
+            }
+            let cx = a.swx / a.sw;
+            let cy = a.swy / a.sw;
+            let vxx = (a.swxx / a.sw - cx * cx).max(0.0);
+            let vyy = (a.swyy / a.sw - cy * cy).max(0.0);
+            let vxy = a.swxy / a.sw - cx * cy;
+            let tr = vxx + vyy;
+            let det = vxx * vyy - vxy * vxy;
+            let disc = (tr * tr / 4.0 - det).max(0.0).sqrt();
+            let (l1, l2) = (tr / 2.0 + disc, (tr / 2.0 - disc).max(0.0));
+            let elongation = if l2 > 0.0 {
+                (l1 / l2).sqrt()
+            } else if l1 > 0.0 {
+                f64::INFINITY
+            } else {
+                1.0
+            };
+            // Single-row or single-column blobs have no second axis; judge them by extent.
+            let elongation = if a.area <= 3 { 1.0 } else { elongation };
+            if elongation > p.max_elongation {
+                continue;
+            }
+            let at_edge = a.x0 == roi.x
+                || a.y0 == roi.y
+                || a.x1 + 1 == roi.x + roi.w
+                || a.y1 + 1 == roi.y + roi.h;
+            let weighted = Pixel::new(cx, cy);
+            let mut blob = Blob {
+                centroid: weighted,
+                weighted_centroid: weighted,
+                fitted: false,
+                area: a.area,
+                bbox: [a.x0, a.y0, a.x1, a.y1],
+                peak: a.peak,
+                saturated: a.sat,
+                flux: a.sw,
+                elongation,
+                at_edge,
+            };
+            if p.gaussian_fit {
+                if let Some(c) = gaussian_fit(frame, weighted, (tr / 2.0).sqrt(), t) {
+                    blob.centroid = c;
+                    blob.fitted = true;
+                }
+            }
+            self.blobs.push(blob);
+        }
+    }
+}
+
+/// The automatic threshold: median of a sparse sample plus `k` robust sigmas, at least
+/// `min_delta` above the median.
+pub fn auto_threshold(frame: &Frame, k: f64, min_delta: u8) -> u8 {
+    let mut hist = [0u32; 256];
+    let mut n = 0u32;
+    for y in (0..frame.height()).step_by(AUTO_SAMPLE_STEP) {
+        for &v in frame.row(y).iter().step_by(AUTO_SAMPLE_STEP) {
+            hist[v as usize] += 1;
+            n += 1;
+        }
+    }
+    let quantile = |h: &[u32; 256], q: u32| -> usize {
+        let mut acc = 0;
+        for (i, c) in h.iter().enumerate() {
+            acc += c;
+            if acc > q {
+                return i;
+            }
+        }
+        255
+    };
+    let med = quantile(&hist, n / 2);
+    let mut dev = [0u32; 256];
+    for (v, c) in hist.iter().enumerate() {
+        dev[v.abs_diff(med)] += c;
+    }
+    let mad = quantile(&dev, n / 2) as f64;
+    let sigma = (MAD_TO_SIGMA * mad).max(0.5);
+    let delta = (k * sigma).max(f64::from(min_delta));
+    (med as f64 + delta).round().clamp(0.0, 254.0) as u8
+}
+
+/// Least-squares fit of `A exp(-r^2 / (2 s^2)) + B` on the unsaturated pixels of a window around
+/// `start`; returns the fitted centre if the fit converged near the start.
+fn gaussian_fit(frame: &Frame, start: Pixel, spread: f64, threshold: u8) -> Option<Pixel> {
+    const MAX_ITER: usize = 15;
+    let half = (2.5 * spread.max(0.8)).ceil().clamp(2.0, 6.0) as i64;
+    let (cx, cy) = (start.u.round() as i64, start.v.round() as i64);
+    let (w, h) = (i64::from(frame.width()), i64::from(frame.height()));
+    if cx - half < 0 || cy - half < 0 || cx + half >= w || cy + half >= h {
+        return None;
+    }
+    let mut peak = 0u8;
+    let mut floor = 255u8;
+    for y in cy - half..=cy + half {
+        for &v in &frame.row(y as u32)[(cx - half) as usize..=(cx + half) as usize] {
+            peak = peak.max(v);
+            floor = floor.min(v);
+        }
+    }
+    // Parameters: A, x0, y0, s, B.
+    let mut q = Vector5::new(
+        f64::from(peak) - f64::from(floor),
+        start.u,
+        start.v,
+        spread.max(0.7),
+        f64::from(floor),
+    );
+    let mut lambda = 1e-3;
+    let cost = |q: &Vector5<f64>| -> f64 {
+        let mut c = 0.0;
+        for y in cy - half..=cy + half {
+            let row = frame.row(y as u32);
+            for x in cx - half..=cx + half {
+                let v = row[x as usize];
+                if v == SATURATED {
+                    continue;
+                }
+                let (dx, dy) = (x as f64 - q[1], y as f64 - q[2]);
+                let g = (-(dx * dx + dy * dy) / (2.0 * q[3] * q[3])).exp();
+                let r = q[0] * g + q[4] - f64::from(v);
+                c += r * r;
+            }
+        }
+        c
+    };
+    let mut c0 = cost(&q);
+    for _ in 0..MAX_ITER {
+        let mut jtj = Matrix5::zeros();
+        let mut jtr = Vector5::zeros();
+        let mut used = 0;
+        for y in cy - half..=cy + half {
+            let row = frame.row(y as u32);
+            for x in cx - half..=cx + half {
+                let v = row[x as usize];
+                if v == SATURATED {
+                    continue;
+                }
+                used += 1;
+                let (dx, dy) = (x as f64 - q[1], y as f64 - q[2]);
+                let s2 = q[3] * q[3];
+                let r2 = dx * dx + dy * dy;
+                let g = (-r2 / (2.0 * s2)).exp();
+                let r = q[0] * g + q[4] - f64::from(v);
+                let j = Vector5::new(
+                    g,
+                    q[0] * g * dx / s2,
+                    q[0] * g * dy / s2,
+                    q[0] * g * r2 / (s2 * q[3]),
+                    1.0,
+                );
+                jtj += j * j.transpose();
+                jtr += j * r;
+            }
+        }
+        if used < 8 {
+            return None;
+        }
+        let mut damped = jtj;
+        for i in 0..5 {
+            damped[(i, i)] *= 1.0 + lambda;
+        }
+        let step = damped.lu().solve(&(-jtr))?;
+        let next = q + step;
+        let c1 = if next[3] > 0.3 && next[0] > 0.0 {
+            cost(&next)
+        } else {
+            f64::INFINITY
+        };
+        if c1 < c0 {
+            let done = step.fixed_rows::<2>(1).norm() < 1e-6;
+            q = next;
+            c0 = c1;
+            lambda = (lambda * 0.3).max(1e-7);
+            if done {
+                break;
+            }
+        } else {
+            lambda *= 10.0;
+            if lambda > 1e6 {
+                break;
+            }
+        }
+    }
+    let _ = threshold;
+    let c = Pixel::new(q[1], q[2]);
+    (c.is_finite() && c.distance(&start) < 1.0 && q[3] < 3.0 * spread.max(0.8) + 1.0).then_some(c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame_with(points: &[(u32, u32, u8)], w: u32, h: u32) -> Frame {
+        let mut f = Frame::black(w, h).unwrap();
+        for y in 0..h {
+            f.row_mut(y).fill(0);
+        }
+        for &(x, y, v) in points {
+            f.row_mut(y)[x as usize] = v;
+        }
+        f
+    }
+
+    #[test]
+    fn eight_connected_diagonals_join_and_separate_blobs_stay_apart() {
+        // A diagonal line (one blob under 8-connectivity) and a separate pixel pair.
+        let f = frame_with(
+            &[
+                (10, 10, 100),
+                (11, 11, 100),
+                (12, 12, 100),
+                (40, 5, 50),
+                (41, 5, 150),
+            ],
+            64,
+            32,
+        );
+        let mut d = BlobDetector::new(DetectorParams {
+            threshold: Threshold::Fixed(20),
+            min_area: 1,
+            max_elongation: 100.0,
+            ..DetectorParams::default()
+        });
+        let blobs = d.detect(&f, None).to_vec();
+        assert_eq!(blobs.len(), 2, "{blobs:?}");
+        let diag = blobs.iter().find(|b| b.area == 3).unwrap();
+        assert!((diag.centroid.u - 11.0).abs() < 1e-12 && (diag.centroid.v - 11.0).abs() < 1e-12);
+        let pair = blobs.iter().find(|b| b.area == 2).unwrap();
+        // Weights 30 and 130.
+        assert!((pair.centroid.u - (40.0 * 30.0 + 41.0 * 130.0) / 160.0).abs() < 1e-12);
+        assert_eq!(pair.peak, 150);
+        assert_eq!(pair.bbox, [40, 5, 41, 5]);
+    }
+
+    #[test]
+    fn u_shape_merges_through_union_find() {
+        // Two columns joined only at the bottom: labelled apart at first, merged later.
+        let mut pts = Vec::new();
+        for y in 2..8 {
+            pts.push((3, y, 200));
+            pts.push((9, y, 200));
+        }
+        for x in 3..=9 {
+            pts.push((x, 8, 200));
+        }
+        let f = frame_with(&pts, 16, 16);
+        let mut d = BlobDetector::new(DetectorParams {
+            threshold: Threshold::Fixed(20),
+            max_elongation: 100.0,
+            ..DetectorParams::default()
+        });
+        let blobs = d.detect(&f, None);
+        assert_eq!(blobs.len(), 1);
+        assert_eq!(blobs[0].area, 19);
+        assert_eq!(blobs[0].saturated, 0);
+    }
+
+    #[test]
+    fn runs_across_chunk_boundaries_and_row_ends_are_whole() {
+        let pts: Vec<_> = (28..70)
+            .map(|x| (x, 3, 90))
+            .chain((0..3).map(|x| (x, 4, 90)))
+            .collect();
+        let f = frame_with(&pts, 70, 8);
+        let mut d = BlobDetector::new(DetectorParams {
+            threshold: Threshold::Fixed(10),
+            min_area: 1,
+            max_elongation: 1000.0,
+            ..DetectorParams::default()
+        });
+        let blobs = d.detect(&f, None);
+        assert_eq!(blobs.len(), 2);
+        assert!(blobs.iter().any(|b| b.area == 42 && b.at_edge));
+    }
+
+    #[test]
+    fn auto_threshold_sits_above_the_noise() {
+        let mut f = Frame::black(128, 128).unwrap();
+        for y in 0..128 {
+            for (x, v) in f.row_mut(y).iter_mut().enumerate() {
+                *v = 10 + ((x as u32 * 7 + y * 13) % 5) as u8;
+            }
+        }
+        let t = auto_threshold(&f, 8.0, 12);
+        assert!((24..=40).contains(&t), "{t}");
+    }
+}

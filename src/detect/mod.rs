@@ -1,0 +1,19 @@
+//! Finding the lights in a frame and following the drone's light from frame to frame.
+//!
+//! * [`frame`]: the grey-scale frame with a reusable buffer, colour conversion;
+//! * [`blobs`]: threshold, run-length connected components with union-find (8-connectivity),
+//!   intensity-weighted sub-pixel centroids, optional 2D Gaussian refinement;
+//! * [`tracker`]: the seed method's tracking window around a constant-pixel-velocity
+//!   prediction, with static lights handled by position;
+//! * [`static_lights`]: learning static lights (pattern, reflections) from frames with the
+//!   drone's light off.
+
+pub mod blobs;
+pub mod frame;
+pub mod static_lights;
+pub mod tracker;
+
+pub use blobs::{Blob, BlobDetector, DetectorParams, Roi, Threshold};
+pub use frame::{Frame, FrameError};
+pub use static_lights::StaticLight;
+pub use tracker::{TrackOutcome, Tracker, TrackerParams};

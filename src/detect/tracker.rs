@@ -1,0 +1,201 @@
+//! Following the drone's light from frame to frame.
+//!
+//! The seed method's tracker: search a square window of 1/3 of the image side (configurable)
+//! centred on the prediction from constant pixel velocity; update the pixel velocity after each
+//! detection; when the light is not in the window, search the whole frame. Added here: static
+//! lights are handled by position (see [`super::static_lights`]); several candidates in the
+//! window are resolved by distance to the prediction and the ambiguity is reported; a light
+//! missing for a few frames is coasted on the prediction before the track is declared lost.
+
+use serde::{Deserialize, Serialize};
+
+use super::blobs::{Blob, BlobDetector, DetectorParams, Roi};
+use super::frame::Frame;
+use super::static_lights::{Separation, StaticLight};
+use crate::geometry::Pixel;
+
+/// Tracker settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackerParams {
+    /// Side of the search window as a fraction of the image's shorter side.
+    pub window_fraction: f64,
+    /// Frames without a detection that are bridged by the prediction before the track is lost.
+    pub coast_frames: u32,
+}
+
+impl Default for TrackerParams {
+    fn default() -> Self {
+        Self {
+            window_fraction: 1.0 / 3.0,
+            coast_frames: 3,
+        }
+    }
+}
+
+/// The tracker's answer for one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TrackOutcome {
+    Tracked {
+        /// The drone light's position (after separating a merged static light).
+        position: Pixel,
+        /// The blob it came from.
+        blob: Blob,
+        /// Candidates found in the searched region (more than 1: ambiguous).
+        candidates: usize,
+        /// The whole frame had to be searched.
+        full_search: bool,
+        /// The light had merged with a static light, whose contribution was removed.
+        merged_with_static: bool,
+    },
+    /// Not seen in this frame; predicted position while the track is kept.
+    Coasting { predicted: Pixel, missed: u32 },
+    /// No track.
+    Lost,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct State {
+    pos: Pixel,
+    /// Pixels per microsecond.
+    vel: (f64, f64),
+    t_us: u64,
+    missed: u32,
+}
+
+/// The tracker of one camera.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    pub params: TrackerParams,
+    detector: BlobDetector,
+    statics: Vec<StaticLight>,
+    state: Option<State>,
+    candidates: Vec<(Pixel, Blob, bool)>,
+}
+
+impl Tracker {
+    pub fn new(params: TrackerParams, detector: DetectorParams, statics: Vec<StaticLight>) -> Self {
+        Self {
+            params,
+            detector: BlobDetector::new(detector),
+            statics,
+            state: None,
+            candidates: Vec::with_capacity(16),
+        }
+    }
+
+    pub fn static_lights(&self) -> &[StaticLight] {
+        &self.statics
+    }
+
+    /// Forgets the track.
+    pub fn reset(&mut self) {
+        self.state = None;
+    }
+
+    fn predict(&self, t_us: u64) -> Option<Pixel> {
+        self.state.map(|s| {
+            let dt = t_us.saturating_sub(s.t_us) as f64;
+            Pixel::new(s.pos.u + s.vel.0 * dt, s.pos.v + s.vel.1 * dt)
+        })
+    }
+
+    fn gather(&mut self, frame: &Frame, roi: Option<Roi>) {
+        self.candidates.clear();
+        let blobs = self.detector.detect(frame, roi);
+        'blobs: for b in blobs {
+            let mut pos = b.centroid;
+            let mut merged = false;
+            for s in &self.statics {
+                match s.separate(b) {
+                    Separation::Unrelated => {}
+                    Separation::IsStatic => continue 'blobs,
+                    Separation::Merged { centroid, .. } => {
+                        pos = centroid;
+                        merged = true;
+                    }
+                }
+            }
+            self.candidates.push((pos, *b, merged));
+        }
+    }
+
+    fn choose(&self, prediction: Option<Pixel>) -> Option<(Pixel, Blob, bool)> {
+        let key = |c: &(Pixel, Blob, bool)| match prediction {
+            Some(p) => c.0.distance(&p),
+            // No prediction: the brightest light.
+            None => -c.1.flux,
+        };
+        self.candidates
+            .iter()
+            .min_by(|a, b| {
+                key(a)
+                    .partial_cmp(&key(b))
+                    .unwrap_or(std::cmp::Ordering::Equal)
+            })
+            .copied()
+    }
+
+    /// Processes one frame.
+    pub fn update(&mut self, frame: &Frame) -> TrackOutcome {
+        let t = frame.timestamp_us;
+        let prediction = self.predict(t);
+        let side = (self.params.window_fraction * f64::from(frame.width().min(frame.height())))
+            .round()
+            .max(8.0) as u32;
+        let mut full_search = false;
+        if let Some(roi) =
+            prediction.and_then(|p| Roi::centred(p, side, frame.width(), frame.height()))
+        {
+            self.gather(frame, Some(roi));
+        } else {
+            self.candidates.clear();
+        }
+        if self.candidates.is_empty() {
+            full_search = true;
+            self.gather(frame, None);
+        }
+        match self.choose(prediction) {
+            Some((pos, blob, merged)) => {
+                let vel = match self.state {
+                    Some(s) if t > s.t_us && !full_search => {
+                        let dt = (t - s.t_us) as f64;
+                        ((pos.u - s.pos.u) / dt, (pos.v - s.pos.v) / dt)
+                    }
+                    _ => (0.0, 0.0),
+                };
+                self.state = Some(State {
+                    pos,
+                    vel,
+                    t_us: t,
+                    missed: 0,
+                });
+                TrackOutcome::Tracked {
+                    position: pos,
+                    blob,
+                    candidates: self.candidates.len(),
+                    full_search,
+                    merged_with_static: merged,
+                }
+            }
+            None => match (self.state, prediction) {
+                (Some(s), Some(p)) if s.missed < self.params.coast_frames => {
+                    self.state = Some(State {
+                        pos: p,
+                        t_us: t,
+                        missed: s.missed + 1,
+                        ..s
+                    });
+                    TrackOutcome::Coasting {
+                        predicted: p,
+                        missed: s.missed + 1,
+                    }
+                }
+                _ => {
+                    self.state = None;
+                    TrackOutcome::Lost
+                }
+            },
+        }
+    }
+}

@@ -1,0 +1,135 @@
+//! Tracker behaviour: window tracking, passing over a static light (the seed's Figure 15),
+//! ambiguity, coasting and re-acquisition.
+
+mod common;
+
+use common::spots::{render, Spot};
+use fisheye_mocap::detect::{
+    static_lights, BlobDetector, DetectorParams, Frame, TrackOutcome, Tracker, TrackerParams,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+const W: u32 = 800;
+
+fn frame_at(spots: &[Spot], seq: u64, rng: &mut ChaCha8Rng) -> Frame {
+    let mut f = Frame::new();
+    render(&mut f, W, W, spots, 10.0, 2.0, rng);
+    f.seq = seq;
+    f.timestamp_us = seq * 33_333;
+    f
+}
+
+fn light(u: f64, v: f64) -> Spot {
+    Spot {
+        u,
+        v,
+        sigma: 1.3,
+        peak: 200.0,
+    }
+}
+
+#[test]
+fn passes_over_a_static_light_without_jumping_or_losing_the_track() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let statics = [light(400.0, 300.0), light(150.0, 620.0)];
+    // Learn the static lights from frames with the drone's light off.
+    let learn_frames: Vec<Frame> = (0..5).map(|i| frame_at(&statics, i, &mut rng)).collect();
+    let mut det = BlobDetector::new(DetectorParams::default());
+    let learned = static_lights::learn(&learn_frames, &mut det, None, 2.0);
+    assert_eq!(learned.len(), 2, "{learned:?}");
+    let mut tracker = Tracker::new(TrackerParams::default(), DetectorParams::default(), learned);
+    // The drone flies straight through the first static light at 6 px per frame.
+    let mut worst = 0.0f64;
+    let mut merged_frames = 0;
+    for k in 0..80u64 {
+        let truth = (160.0 + 6.0 * k as f64, 300.0 + 0.4 * (k as f64 - 40.0));
+        let mut spots = statics.to_vec();
+        spots.push(light(truth.0, truth.1));
+        let f = frame_at(&spots, 100 + k, &mut rng);
+        match tracker.update(&f) {
+            TrackOutcome::Tracked {
+                position,
+                full_search,
+                merged_with_static,
+                ..
+            } => {
+                let err = ((position.u - truth.0).powi(2) + (position.v - truth.1).powi(2)).sqrt();
+                worst = worst.max(err);
+                if k > 0 {
+                    assert!(!full_search, "frame {k}: fell back to a full search");
+                }
+                merged_frames += usize::from(merged_with_static);
+            }
+            TrackOutcome::Coasting { predicted, .. } => {
+                let err =
+                    ((predicted.u - truth.0).powi(2) + (predicted.v - truth.1).powi(2)).sqrt();
+                worst = worst.max(err);
+            }
+            TrackOutcome::Lost => panic!("frame {k}: track lost"),
+        }
+    }
+    println!(
+        "worst error while crossing the static light: {worst:.3} px, {merged_frames} merged frames"
+    );
+    assert!(merged_frames > 0, "the crossing never merged the lights");
+    // Never near the static light's 400,300 unless the drone is: errors stay small.
+    assert!(worst < 1.0, "worst error {worst} px");
+}
+
+#[test]
+fn reports_ambiguity_coasts_and_reacquires() {
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let mut tracker = Tracker::new(TrackerParams::default(), DetectorParams::default(), vec![]);
+    let f = frame_at(&[light(300.0, 300.0)], 0, &mut rng);
+    assert!(matches!(
+        tracker.update(&f),
+        TrackOutcome::Tracked {
+            full_search: true,
+            candidates: 1,
+            ..
+        }
+    ));
+    // A second light appears in the window: the nearest to the prediction wins, ambiguity 2.
+    let f = frame_at(&[light(303.0, 300.0), light(360.0, 330.0)], 1, &mut rng);
+    match tracker.update(&f) {
+        TrackOutcome::Tracked {
+            position,
+            candidates,
+            full_search,
+            ..
+        } => {
+            assert_eq!(candidates, 2);
+            assert!(!full_search);
+            assert!((position.u - 303.0).abs() < 0.2);
+        }
+        other => panic!("{other:?}"),
+    }
+    // The light disappears: coasting on the prediction (3 px per frame), then lost.
+    for k in 0..3 {
+        let f = frame_at(&[], 2 + k, &mut rng);
+        match tracker.update(&f) {
+            TrackOutcome::Coasting { predicted, missed } => {
+                assert_eq!(missed, k as u32 + 1);
+                assert!(
+                    (predicted.u - (306.0 + 3.0 * k as f64)).abs() < 0.5,
+                    "{predicted:?}"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+    assert_eq!(
+        tracker.update(&frame_at(&[], 5, &mut rng)),
+        TrackOutcome::Lost
+    );
+    // It comes back far away: the whole-frame search finds it.
+    let f = frame_at(&[light(700.0, 100.0)], 6, &mut rng);
+    assert!(matches!(
+        tracker.update(&f),
+        TrackOutcome::Tracked {
+            full_search: true,
+            ..
+        }
+    ));
+}
