@@ -212,9 +212,18 @@ fn union(parent: &mut [u32], a: u32, b: u32) {
     }
 }
 
+/// Maximum of a slice, written so that the compiler vectorises it (16 or 32 lanes).
 #[inline]
 fn chunk_max(c: &[u8]) -> u8 {
-    c.iter().fold(0u8, |m, &v| m.max(v))
+    let mut lanes = [0u8; CHUNK];
+    let mut it = c.chunks_exact(CHUNK);
+    for ch in &mut it {
+        for (l, v) in lanes.iter_mut().zip(ch) {
+            *l = (*l).max(*v);
+        }
+    }
+    let tail = it.remainder().iter().fold(0u8, |m, &v| m.max(v));
+    lanes.iter().fold(tail, |m, &v| m.max(v))
 }
 
 impl BlobDetector {
@@ -278,7 +287,8 @@ impl BlobDetector {
             let row = &frame.row(y)[rx0..rx1];
             let n = row.len();
             let start_len = self.runs.len();
-            let mut x = 0usize;
+            // Most rows are dark: one vectorised maximum over the row settles them.
+            let mut x = if chunk_max(row) <= t { n } else { 0 };
             while x < n {
                 while x + CHUNK <= n && chunk_max(&row[x..x + CHUNK]) <= t {
                     x += CHUNK;
