@@ -1,0 +1,11 @@
+//! The fisheye-mocap SITL harness: scenarios, a physically based fisheye frame renderer, the
+//! reference trajectory, and measured runs of the library's pipeline against known truth.
+//!
+//! The harness keeps its own *true* lens parameters and poses; the pipeline under test only
+//! sees what a user would have: frames, and calibrated values.
+
+pub mod measure;
+pub mod render;
+pub mod scenario;
+pub mod stats;
+pub mod trajectory;

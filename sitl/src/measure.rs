@@ -1,0 +1,525 @@
+//! A measured run: calibrate the camera poses from rendered pattern images, fly the reference
+//! trajectory, render every camera's frames, run the library's pipeline on them (tracker,
+//! unprojection, triangulation, lever arm) and compare with the truth.
+//!
+//! This is the open-loop part of the SITL: the vehicle follows the reference exactly. The
+//! built-in autopilot and the MAVLink link (issues 4 and 5) will close the loop around it.
+
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use fisheye_mocap::calib::pose::{self, AgreementTolerance};
+use fisheye_mocap::calib::{IdentifyParams, LightPattern};
+use fisheye_mocap::camera::{Camera, LensModel};
+use fisheye_mocap::detect::{
+    static_lights, BlobDetector, DetectorParams, Frame, TrackOutcome, Tracker, TrackerParams,
+};
+use fisheye_mocap::fusion::{nearest_point_seed, triangulate, Ray, TriangulationParams};
+use fisheye_mocap::geometry::{CamDir, CameraPose, RoomPoint};
+use nalgebra::Vector3;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::render::{LightInstance, Renderer};
+use crate::scenario::Scenario;
+use crate::stats::ErrorTable;
+use crate::trajectory::frd_to_flu;
+
+/// Options of a run.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Fly only this many seconds (default: the whole trajectory).
+    pub duration: Option<f64>,
+    pub out: PathBuf,
+    /// Log progress lines to standard error.
+    pub progress: bool,
+}
+
+/// Pose errors of one camera for each method.
+#[derive(Debug, Clone, Serialize)]
+pub struct CameraCalibration {
+    pub camera: String,
+    /// Seed's P3P averaging: position error (m), orientation error (deg).
+    pub seed_p3p_average: (f64, f64),
+    /// Seed's second method as specified (pseudo-inverse): orientation error (deg) of its
+    /// matrix's nearest rotation, and how far the matrix is from orthogonal (Frobenius).
+    pub seed_pseudo_inverse_deg: f64,
+    pub seed_pseudo_inverse_orthogonality: f64,
+    /// Kabsch with the position known: orientation error (deg).
+    pub kabsch_deg: f64,
+    /// Ours (P3P + LM over all frames): position error (m), orientation error (deg).
+    pub ours: (f64, f64),
+    /// Ours: predicted one-sigma position (m, largest axis) and rotation (deg).
+    pub ours_sigma: (f64, f64),
+    /// RMS angular residual of ours, degrees.
+    pub ours_rms_residual_deg: f64,
+}
+
+/// One method's position errors.
+#[derive(Debug, Clone, Serialize)]
+pub struct CaseResult {
+    pub name: String,
+    pub description: String,
+    /// Over the seed's evaluation window.
+    pub window: ErrorTable,
+    /// Over the whole flight.
+    pub flight: ErrorTable,
+    /// Frames where the method produced no fix.
+    pub missing: usize,
+}
+
+/// Everything a run measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    pub scenario: String,
+    pub notes: Vec<String>,
+    pub flight_s: f64,
+    pub frames: usize,
+    pub window_s: f64,
+    pub calibration: Vec<CameraCalibration>,
+    pub cases: Vec<CaseResult>,
+    /// Mean NEES of ours (pose from P3P) over the flight: 3 when the covariance is right.
+    pub ours_mean_nees: f64,
+    /// Wall-clock seconds of the run.
+    pub wall_s: f64,
+}
+
+/// Calibration errors and the three estimated pose sets: seed's P3P averaging, Kabsch with the
+/// position known, ours.
+struct Calibrated {
+    report: Vec<CameraCalibration>,
+    seed: Vec<CameraPose>,
+    kabsch: Vec<CameraPose>,
+    ours: Vec<CameraPose>,
+}
+
+struct CasePoses {
+    name: &'static str,
+    description: &'static str,
+    poses: Vec<CameraPose>,
+    seed_style: bool,
+}
+
+/// The pipeline's calibrated camera: the daemon's lens (true intrinsics until chessboard
+/// calibration lands, issue 7) and an estimated pose.
+fn bearing(cam: &Camera, px: fisheye_mocap::geometry::Pixel) -> Option<CamDir> {
+    cam.lens.unproject(&px)
+}
+
+fn calibrate(
+    sc: &Scenario,
+    renderer: &mut Renderer,
+    rng: &mut ChaCha8Rng,
+) -> anyhow::Result<Calibrated> {
+    let points = sc.pattern_points();
+    let pattern = LightPattern::new(
+        points
+            .clone()
+            .try_into()
+            .map_err(|_| anyhow::anyhow!("pattern.lights_m: need 5 lights"))?,
+    )
+    .context("pattern.lights_m")?;
+    let lights: Vec<LightInstance> = points
+        .iter()
+        .map(|p| LightInstance::still(p.0, sc.pattern.radius_m, sc.pattern.flux_e_at_1m))
+        .collect();
+    let mut det = BlobDetector::new(DetectorParams {
+        gaussian_fit: true,
+        ..DetectorParams::default()
+    });
+    let (mut out, mut seed_poses, mut kabsch_poses, mut ours_poses) =
+        (vec![], vec![], vec![], vec![]);
+    let mut frame = Frame::new();
+    for spec in &sc.cameras {
+        let cam = spec.camera_at(spec.pattern_resolution);
+        let truth = cam.pose;
+        let sigma = sc.evaluation.centroid_sigma_px / cam.lens.intrinsics().fx;
+        let mut all_b = Vec::new();
+        let mut all_p = Vec::new();
+        let mut seeds = Vec::new();
+        for k in 0..sc.pattern.frames {
+            renderer.render(&cam, &lights, rng, &mut frame);
+            let blobs = det.detect(&frame, None).to_vec();
+            let b: Vec<CamDir> = blobs
+                .iter()
+                .filter_map(|bl| bearing(&cam, bl.centroid))
+                .collect();
+            if b.len() != 5 {
+                bail!(
+                    "camera {}: pattern frame {k}: found {} lights, expected 5 (check pattern.flux_e_at_1m and the sensor)",
+                    spec.name,
+                    b.len()
+                );
+            }
+            let ids = pattern
+                .identify(&b, &IdentifyParams::default())
+                .with_context(|| format!("camera {}: pattern frame {k}", spec.name))?;
+            let ordered: Vec<CamDir> = ids.iter().map(|&i| b[i]).collect();
+            seeds.push(
+                pose::p3p_average(&ordered, &points, &AgreementTolerance::default())
+                    .with_context(|| format!("camera {}: pattern frame {k}", spec.name))?,
+            );
+            all_b.extend(ordered);
+            all_p.extend(points.iter().copied());
+        }
+        // The seed's way over several frames: average the per-frame averages.
+        let centre =
+            seeds.iter().fold(Vector3::zeros(), |s, p| s + p.centre.0) / seeds.len() as f64;
+        let rots: Vec<_> = seeds.iter().map(|p| p.rot_cam_to_room).collect();
+        let seed = CameraPose::new(
+            fisheye_mocap::geometry::rotation::mean_rotation(&rots).unwrap_or(rots[0]),
+            RoomPoint(centre),
+        );
+        let kabsch_r = pose::rotation_known_position(&all_b, &all_p, &truth.centre)?;
+        let kabsch = CameraPose::new(kabsch_r, truth.centre);
+        let seed_m = pose::rotation_known_position_seed(&all_b, &all_p, &truth.centre)?;
+        let seed_m_rot = fisheye_mocap::geometry::rotation::nearest_rotation(&seed_m);
+        let ours = pose::refine(&seed, &all_b, &all_p, sigma)?;
+        let deg = |p: &CameraPose| p.difference(&truth).1.to_degrees();
+        out.push(CameraCalibration {
+            camera: spec.name.clone(),
+            seed_p3p_average: (seed.difference(&truth).0, deg(&seed)),
+            seed_pseudo_inverse_deg: deg(&CameraPose::new(seed_m_rot, truth.centre)),
+            seed_pseudo_inverse_orthogonality: (seed_m.transpose() * seed_m
+                - nalgebra::Matrix3::identity())
+            .norm(),
+            kabsch_deg: deg(&kabsch),
+            ours: (ours.pose.difference(&truth).0, deg(&ours.pose)),
+            ours_sigma: (
+                ours.position_sigma().max(),
+                ours.rotation_sigma().to_degrees(),
+            ),
+            ours_rms_residual_deg: ours.rms.to_degrees(),
+        });
+        seed_poses.push(seed);
+        kabsch_poses.push(kabsch);
+        ours_poses.push(ours.pose);
+    }
+    Ok(Calibrated {
+        report: out,
+        seed: seed_poses,
+        kabsch: kabsch_poses,
+        ours: ours_poses,
+    })
+}
+
+/// Runs the scenario and writes the run directory.
+pub fn run(sc: &Scenario, opts: &RunOptions) -> anyhow::Result<RunSummary> {
+    let wall = Instant::now();
+    let mut rng = ChaCha8Rng::seed_from_u64(sc.seed);
+    let mut renderer = Renderer::new(sc.sensor, &mut rng);
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("{}: cannot create", opts.out.display()))?;
+
+    let Calibrated {
+        report: calibration,
+        seed: seed_poses,
+        kabsch: kabsch_poses,
+        ours: ours_poses,
+    } = calibrate(sc, &mut renderer, &mut rng)?;
+    let truth_poses: Vec<CameraPose> = sc.cameras.iter().map(|c| c.pose()).collect();
+    let cases = [
+        CasePoses {
+            name: "pose known",
+            description: "true camera poses (the seed's Table 6 case)",
+            poses: truth_poses,
+            seed_style: false,
+        },
+        CasePoses {
+            name: "position known, rotation estimated",
+            description: "Kabsch/Wahba rotation from the pattern, measured centre (Table 7 case)",
+            poses: kabsch_poses,
+            seed_style: false,
+        },
+        CasePoses {
+            name: "pose from P3P",
+            description: "ours: P3P + Levenberg-Marquardt on the pattern (Table 8 case)",
+            poses: ours_poses,
+            seed_style: false,
+        },
+        CasePoses {
+            name: "seed method reproduced",
+            description: "seed's P3P averaging, unweighted nearest point, no lever-arm correction",
+            poses: seed_poses,
+            seed_style: true,
+        },
+    ];
+
+    // The cameras as the pipeline sees them at the tracking resolution.
+    let track_cams: Vec<Camera> = sc
+        .cameras
+        .iter()
+        .map(|c| c.camera_at(c.resolution))
+        .collect();
+    let rate = sc.cameras[0].rate_hz;
+    let exposure = sc.cameras[0].exposure_ms * 1e-3;
+    let duration = opts
+        .duration
+        .unwrap_or_else(|| sc.trajectory.duration())
+        .min(sc.trajectory.duration());
+    let n_frames = (duration * rate).floor() as usize;
+
+    let pattern_lights: Vec<LightInstance> = if sc.pattern.lit_during_flight {
+        sc.pattern_points()
+            .iter()
+            .map(|p| LightInstance::still(p.0, sc.pattern.radius_m, sc.pattern.flux_e_at_1m))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    // Learn the static lights with the drone's light off, as a user would at start-up.
+    let det_params = DetectorParams::default();
+    let mut trackers = Vec::new();
+    let mut frame = Frame::new();
+    for cam in &track_cams {
+        let mut frames = Vec::new();
+        for k in 0..3u64 {
+            renderer.render(cam, &pattern_lights, &mut rng, &mut frame);
+            frame.timestamp_us = k;
+            frames.push(frame.clone());
+        }
+        let mut det = BlobDetector::new(det_params);
+        let learned = static_lights::learn(&frames, &mut det, None, 2.0);
+        trackers.push(Tracker::new(TrackerParams::default(), det_params, learned));
+    }
+
+    let offset_flu = frd_to_flu(&Vector3::from(sc.vehicle.light_offset_frd_m));
+    let tri = TriangulationParams::default();
+    let mut errors: Vec<Vec<(f64, Vector3<f64>)>> = vec![Vec::new(); cases.len()];
+    let mut missing = vec![0usize; cases.len()];
+    let mut nees_sum = 0.0;
+    let mut nees_n = 0usize;
+    let mut truth_csv =
+        String::from("t_s,x_m,y_m,z_m,light_x_m,light_y_m,light_z_m,roll_deg,pitch_deg,yaw_deg\n");
+    let mut est_csv = String::from(
+        "t_s,method,x_m,y_m,z_m,sigma_x_m,sigma_y_m,sigma_z_m,cameras,rms_residual_deg\n",
+    );
+    let mut last_log = Instant::now();
+    for k in 0..n_frames {
+        let t = k as f64 / rate;
+        let st = sc.trajectory.state(t);
+        let s0 = sc.trajectory.state(t - exposure / 2.0);
+        let s1 = sc.trajectory.state(t + exposure / 2.0);
+        let light_at = |s: &crate::trajectory::State| s.pos + s.att * offset_flu;
+        let drone = LightInstance {
+            start: light_at(&s0),
+            end: light_at(&s1),
+            radius: sc.vehicle.light_radius_m,
+            flux_e_at_1m: sc.vehicle.light_flux_e_at_1m,
+        };
+        let (roll, pitch, yaw) = st.att.euler_angles();
+        let lp = light_at(&st);
+        let _ = writeln!(
+            truth_csv,
+            "{t:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4}",
+            st.pos.x,
+            st.pos.y,
+            st.pos.z,
+            lp.x,
+            lp.y,
+            lp.z,
+            roll.to_degrees(),
+            pitch.to_degrees(),
+            yaw.to_degrees()
+        );
+        let mut lights = pattern_lights.clone();
+        lights.push(drone);
+        let mut seen: Vec<Option<CamDir>> = Vec::with_capacity(track_cams.len());
+        for (cam, tracker) in track_cams.iter().zip(trackers.iter_mut()) {
+            renderer.render(cam, &lights, &mut rng, &mut frame);
+            frame.seq = k as u64;
+            frame.timestamp_us = (t * 1e6).round() as u64;
+            seen.push(match tracker.update(&frame) {
+                TrackOutcome::Tracked { position, .. } => bearing(cam, position),
+                _ => None,
+            });
+        }
+        for (ci, case) in cases.iter().enumerate() {
+            let rays: Vec<Ray> = seen
+                .iter()
+                .zip(&case.poses)
+                .zip(&track_cams)
+                .filter_map(|((d, pose), cam)| {
+                    d.map(|d| Ray {
+                        origin: pose.centre,
+                        dir: pose.dir_to_room(&d),
+                        sigma: sc.evaluation.centroid_sigma_px / cam.lens.intrinsics().fx,
+                    })
+                })
+                .collect();
+            let est = if case.seed_style {
+                nearest_point_seed(&rays).ok().map(|p| (p.0, None, 0.0))
+            } else {
+                triangulate(&rays, &tri).ok().map(|f| {
+                    // Lever arm: the light is offset from the centre of gravity; the attitude
+                    // stands in for the autopilot's ATTITUDE message.
+                    (
+                        f.position.0 - st.att * offset_flu,
+                        Some(f.covariance),
+                        f.rms_residual(),
+                    )
+                })
+            };
+            match est {
+                Some((p, cov, res)) => {
+                    let e = p - st.pos;
+                    errors[ci].push((t, e));
+                    let sig = cov
+                        .map(|c| c.diagonal().map(f64::sqrt))
+                        .unwrap_or_else(|| Vector3::repeat(f64::NAN));
+                    if ci == 2 {
+                        if let Some(inv) = cov.and_then(|c| c.try_inverse()) {
+                            nees_sum += e.dot(&(inv * e));
+                            nees_n += 1;
+                        }
+                    }
+                    let _ = writeln!(
+                        est_csv,
+                        "{t:.6},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.6}",
+                        case.name,
+                        p.x,
+                        p.y,
+                        p.z,
+                        sig.x,
+                        sig.y,
+                        sig.z,
+                        rays.len(),
+                        res.to_degrees()
+                    );
+                }
+                None => missing[ci] += 1,
+            }
+        }
+        if opts.progress && last_log.elapsed().as_secs_f64() > 2.0 {
+            last_log = Instant::now();
+            let rms = errors[2].iter().map(|(_, e)| e.norm_squared()).sum::<f64>()
+                / errors[2].len().max(1) as f64;
+            eprintln!(
+                "sim {:6.2} s / {duration:.1} s  real-time factor {:.2}  running RMS (pose from P3P) {:.2} mm",
+                t,
+                t / wall.elapsed().as_secs_f64(),
+                rms.sqrt() * 1e3
+            );
+        }
+    }
+    let window_s = sc.evaluation.window_s;
+    let case_results: Vec<CaseResult> = cases
+        .iter()
+        .zip(&errors)
+        .zip(&missing)
+        .map(|((c, e), m)| {
+            let win: Vec<Vector3<f64>> = e
+                .iter()
+                .filter(|(t, _)| *t <= window_s)
+                .map(|(_, v)| *v)
+                .collect();
+            let all: Vec<Vector3<f64>> = e.iter().map(|(_, v)| *v).collect();
+            CaseResult {
+                name: c.name.into(),
+                description: c.description.into(),
+                window: ErrorTable::of(&win),
+                flight: ErrorTable::of(&all),
+                missing: *m,
+            }
+        })
+        .collect();
+    let summary = RunSummary {
+        scenario: sc.name.clone(),
+        notes: vec![
+            "Intrinsics: the pipeline was given the TRUE lens parameters; chessboard calibration (issue 7) is not built yet.".into(),
+            "Open loop: the vehicle follows the reference trajectory exactly and the attitude used for the lever arm is the true one; the built-in autopilot and the MAVLink link (issues 4 and 5) are not built yet.".into(),
+        ],
+        flight_s: duration,
+        frames: n_frames,
+        window_s,
+        calibration,
+        cases: case_results,
+        ours_mean_nees: if nees_n > 0 { nees_sum / nees_n as f64 } else { f64::NAN },
+        wall_s: wall.elapsed().as_secs_f64(),
+    };
+    write_outputs(&opts.out, &summary, &truth_csv, &est_csv)?;
+    Ok(summary)
+}
+
+fn write_outputs(dir: &Path, s: &RunSummary, truth: &str, est: &str) -> anyhow::Result<()> {
+    let w = |name: &str, text: &str| -> anyhow::Result<()> {
+        let p = dir.join(name);
+        let mut f =
+            std::fs::File::create(&p).with_context(|| format!("{}: cannot create", p.display()))?;
+        f.write_all(text.as_bytes())
+            .with_context(|| format!("{}: cannot write", p.display()))
+    };
+    w("truth.csv", truth)?;
+    w("estimates.csv", est)?;
+    w("summary.json", &serde_json::to_string_pretty(s)?)?;
+    w("summary.md", &markdown(s))?;
+    Ok(())
+}
+
+/// The summary as Markdown: calibration (Tables 2 to 5 form) and errors (Tables 6 to 8 form).
+pub fn markdown(s: &RunSummary) -> String {
+    let mut m = String::new();
+    for n in &s.notes {
+        let _ = writeln!(m, "> {n}");
+    }
+    let _ = writeln!(
+        m,
+        "\n# Scenario `{}`: {} frames over {:.2} s\n",
+        s.scenario, s.frames, s.flight_s
+    );
+    let _ = writeln!(m, "## Camera pose from the pattern (error against truth)\n");
+    let _ = writeln!(m, "| camera | seed P3P average: position mm, angle deg | seed pseudo-inverse: angle deg (orthogonality error) | Kabsch, position known: angle deg | ours P3P+LM: position mm, angle deg | ours predicted 1-sigma: mm, deg |");
+    let _ = writeln!(m, "|---|---|---|---|---|---|");
+    for c in &s.calibration {
+        let _ = writeln!(
+            m,
+            "| {} | {:.2}, {:.4} | {:.4} ({:.1e}) | {:.4} | {:.2}, {:.4} | {:.2}, {:.4} |",
+            c.camera,
+            c.seed_p3p_average.0 * 1e3,
+            c.seed_p3p_average.1,
+            c.seed_pseudo_inverse_deg,
+            c.seed_pseudo_inverse_orthogonality,
+            c.kabsch_deg,
+            c.ours.0 * 1e3,
+            c.ours.1,
+            c.ours_sigma.0 * 1e3,
+            c.ours_sigma.1
+        );
+    }
+    let _ = writeln!(m, "\nSeed paper, for comparison: camera position errors 15.2 mm and 7.1 mm, orientation errors up to 0.1 deg.\n");
+    for (label, pick) in [
+        ("first {w} s (the seed's window)", true),
+        ("whole flight", false),
+    ] {
+        let _ = writeln!(
+            m,
+            "## Drone position error, {}\n",
+            label.replace("{w}", &format!("{:.2}", s.window_s))
+        );
+        let _ = writeln!(m, "| method | n | x mean / RMS / std mm | y mean / RMS / std mm | z mean / RMS / std mm | total mean / RMS / var mm^2 / std mm | no fix |");
+        let _ = writeln!(m, "|---|---|---|---|---|---|---|");
+        for c in &s.cases {
+            let t = if pick { &c.window } else { &c.flight };
+            let mm = |v: f64| v * 1e3;
+            let _ = writeln!(
+                m,
+                "| {} | {} | {:.2} / {:.2} / {:.2} | {:.2} / {:.2} / {:.2} | {:.2} / {:.2} / {:.2} | {:.2} / {:.2} / {:.3} / {:.2} | {} |",
+                c.name,
+                t.n,
+                mm(t.x.mean), mm(t.x.rms), mm(t.x.std),
+                mm(t.y.mean), mm(t.y.rms), mm(t.y.std),
+                mm(t.z.mean), mm(t.z.rms), mm(t.z.std),
+                mm(t.total.mean), mm(t.total.rms), t.total.var * 1e6, mm(t.total.std),
+                c.missing
+            );
+        }
+        let _ = writeln!(m, "\nSeed paper, for comparison (pose from P3P): total RMS 42.3 mm, about 4 cm mean, mostly a vertical bias from the light sitting above the centre of gravity.\n");
+    }
+    let _ = writeln!(m, "Mean NEES of ours (pose from P3P) over the flight: {:.2} (3 when the reported covariance is right; camera pose errors are not in it).\n", s.ours_mean_nees);
+    let _ = writeln!(m, "Wall-clock time: {:.1} s.", s.wall_s);
+    m
+}

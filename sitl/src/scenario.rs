@@ -1,0 +1,283 @@
+//! Scenario files (`sitl/scenarios/*.toml`): room, cameras with their true lenses and poses,
+//! lights, vehicle, trajectory, sensor, seed.
+//!
+//! Camera orientations can be given as 3ds Max XYZ Euler angles, as the seed paper does:
+//! `R_max = Rz(c) Ry(b) Rx(a)` (about room X first, then Y, then Z) applied to a camera that,
+//! unrotated, looks straight down (-Z) with its image up along +Y. A 3ds Max camera looks along
+//! its local -Z with local +Y up the image and +X right; our (OpenCV) camera frame has y down the
+//! image and z forward, so `R_cam_to_room = R_max * diag(1, -1, -1)`.
+
+use std::path::Path;
+
+use fisheye_mocap::camera::{Camera, Lens, LensModel};
+use fisheye_mocap::geometry::rotation::rot_zyx_fixed_deg;
+use fisheye_mocap::geometry::{CameraPose, RoomPoint};
+use nalgebra::{Matrix3, Rotation3, Vector3};
+use serde::Deserialize;
+
+/// Why a scenario could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("{path}: {field}: {message}")]
+    Invalid {
+        path: String,
+        field: String,
+        message: String,
+    },
+}
+
+/// Sensor model shared by the cameras.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sensor {
+    /// Black level, DN.
+    pub dark_dn: f64,
+    /// Dim room background above the black level, DN.
+    pub background_dn: f64,
+    /// Read noise, DN (one sigma).
+    pub read_noise_dn: f64,
+    /// Electrons per DN (photon shot noise follows from it).
+    pub gain_e_per_dn: f64,
+    /// Lens point-spread function, Gaussian sigma in pixels of the rendered resolution.
+    pub psf_sigma_px: f64,
+    /// Sub-pixel samples per pixel side (at least; more for lights under a pixel wide).
+    pub supersample: u32,
+    /// Time samples across the exposure for motion blur.
+    pub time_samples: u32,
+}
+
+/// One camera, as the harness knows it (the truth).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSpec {
+    pub name: String,
+    /// Camera centre in the room, metres.
+    pub centre_m: [f64; 3],
+    /// 3ds Max XYZ Euler angles, degrees (see the module doc).
+    pub max_euler_xyz_deg: [f64; 3],
+    /// The true lens, at `lens_resolution`.
+    pub lens: Lens,
+    /// Square image side the lens parameters refer to, pixels.
+    pub lens_resolution: u32,
+    /// Tracking frames, pixels (square).
+    pub resolution: u32,
+    /// Pattern (extrinsic calibration) frames, pixels (square).
+    pub pattern_resolution: u32,
+    pub rate_hz: f64,
+    pub exposure_ms: f64,
+}
+
+/// The 5-light floor pattern.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PatternSpec {
+    /// Index light first, then counter-clockwise seen from above; metres.
+    pub lights_m: Vec<[f64; 3]>,
+    pub radius_m: f64,
+    /// Electrons collected from one light in one exposure at 1 m (falls as 1/d^2).
+    pub flux_e_at_1m: f64,
+    /// Pattern frames rendered per camera for the extrinsic calibration.
+    pub frames: u32,
+    /// Whether the pattern stays lit during the flight (as in the seed's Figure 15).
+    pub lit_during_flight: bool,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleSpec {
+    /// The light's offset from the centre of gravity, body frame FRD (z down), metres.
+    pub light_offset_frd_m: [f64; 3],
+    pub light_radius_m: f64,
+    pub light_flux_e_at_1m: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
+pub enum TrajectorySpec {
+    /// A rising circle: centre, radius, period of one turn, height at start and end.
+    Spiral {
+        centre_m: [f64; 2],
+        radius_m: f64,
+        period_s: f64,
+        z_start_m: f64,
+        z_end_m: f64,
+        duration_s: f64,
+        yaw_deg: f64,
+    },
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluationSpec {
+    /// The seed's accuracy figures cover this initial span of the flight, seconds.
+    pub window_s: f64,
+    /// Centroid noise the pipeline assumes, pixels (sets each ray's angular sigma).
+    pub centroid_sigma_px: f64,
+}
+
+/// A whole scenario.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
+    pub seed: u64,
+    pub sensor: Sensor,
+    pub cameras: Vec<CameraSpec>,
+    pub pattern: PatternSpec,
+    pub vehicle: VehicleSpec,
+    pub trajectory: TrajectorySpec,
+    pub evaluation: EvaluationSpec,
+}
+
+/// The conversion of the module doc: 3ds Max Euler angles to our camera -> room rotation.
+pub fn max_euler_to_cam_to_room(euler_deg: [f64; 3]) -> Rotation3<f64> {
+    let r_max = rot_zyx_fixed_deg(euler_deg[0], euler_deg[1], euler_deg[2]);
+    let flip = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
+    Rotation3::from_matrix_unchecked(r_max.matrix() * flip)
+}
+
+impl CameraSpec {
+    pub fn pose(&self) -> CameraPose {
+        CameraPose::new(
+            max_euler_to_cam_to_room(self.max_euler_xyz_deg),
+            RoomPoint(Vector3::from(self.centre_m)),
+        )
+    }
+
+    /// The true camera at a square resolution.
+    pub fn camera_at(&self, side: u32) -> Camera {
+        let s = f64::from(side) / f64::from(self.lens_resolution);
+        Camera {
+            lens: self.lens.scaled(s, s),
+            width: side,
+            height: side,
+            pose: self.pose(),
+        }
+    }
+}
+
+impl Scenario {
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            path: p.clone(),
+            source,
+        })?;
+        let s: Scenario = toml::from_str(&text).map_err(|e| ScenarioError::Parse {
+            path: p.clone(),
+            message: e.to_string().replace('\n', " "),
+        })?;
+        s.validate(&p)?;
+        Ok(s)
+    }
+
+    fn validate(&self, path: &str) -> Result<(), ScenarioError> {
+        let bad = |field: String, message: &str| ScenarioError::Invalid {
+            path: path.to_owned(),
+            field,
+            message: message.to_owned(),
+        };
+        if self.cameras.len() < 2 {
+            return Err(bad("cameras".into(), "at least two cameras are needed"));
+        }
+        for (i, c) in self.cameras.iter().enumerate() {
+            for (field, v) in [("rate_hz", c.rate_hz), ("exposure_ms", c.exposure_ms)] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(bad(
+                        format!("cameras[{i}].{field}"),
+                        "must be a positive number",
+                    ));
+                }
+            }
+            for (field, v) in [
+                ("resolution", c.resolution),
+                ("pattern_resolution", c.pattern_resolution),
+                ("lens_resolution", c.lens_resolution),
+            ] {
+                if v < 16 {
+                    return Err(bad(
+                        format!("cameras[{i}].{field}"),
+                        "must be at least 16 pixels",
+                    ));
+                }
+            }
+            if c.exposure_ms * 1e-3 >= 1.0 / c.rate_hz {
+                return Err(bad(
+                    format!("cameras[{i}].exposure_ms"),
+                    "must be shorter than the frame period",
+                ));
+            }
+        }
+        if self.pattern.lights_m.len() != 5 {
+            return Err(bad(
+                "pattern.lights_m".into(),
+                "the pattern has exactly 5 lights",
+            ));
+        }
+        let s = &self.sensor;
+        if !(s.gain_e_per_dn > 0.0
+            && s.psf_sigma_px > 0.0
+            && s.supersample >= 1
+            && s.time_samples >= 1)
+        {
+            return Err(bad(
+                "sensor".into(),
+                "gain, psf_sigma_px must be positive; supersample, time_samples at least 1",
+            ));
+        }
+        let TrajectorySpec::Spiral {
+            period_s,
+            duration_s,
+            ..
+        } = self.trajectory;
+        if !(period_s > 0.0 && duration_s > 0.0) {
+            return Err(bad(
+                "trajectory".into(),
+                "period_s and duration_s must be positive",
+            ));
+        }
+        Ok(())
+    }
+
+    pub fn pattern_points(&self) -> Vec<RoomPoint> {
+        self.pattern
+            .lights_m
+            .iter()
+            .map(|p| RoomPoint(Vector3::from(*p)))
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fisheye_mocap::geometry::rotation::rotation_angle;
+
+    #[test]
+    fn paper_camera_angles_match_the_seeds_absolute_angles() {
+        // The seed's "absolute angle" rows are the rotation angles of R_max itself.
+        let r1 = rot_zyx_fixed_deg(99.9874, 0.9607, -88.1316);
+        let r2 = rot_zyx_fixed_deg(94.9884, -2.7586, 0.9413);
+        assert!((rotation_angle(&r1).to_degrees() - 125.555).abs() < 1e-3);
+        assert!((rotation_angle(&r2).to_degrees() - 95.045).abs() < 1e-3);
+        // In our frame: camera 1 looks along +X, 10 degrees up; camera 2 along +Y, 5 up; image
+        // up (-y) is about room +Z.
+        let c1 = max_euler_to_cam_to_room([99.9874, 0.9607, -88.1316]);
+        let c2 = max_euler_to_cam_to_room([94.9884, -2.7586, 0.9413]);
+        let a1 = c1 * Vector3::z();
+        let a2 = c2 * Vector3::z();
+        assert!(a1.x > 0.98 && (a1.z.asin().to_degrees() - 10.0).abs() < 0.1);
+        assert!(a2.y > 0.99 && (a2.z.asin().to_degrees() - 5.0).abs() < 0.1);
+        assert!((c1 * -Vector3::y()).z > 0.98);
+        assert!((c1.matrix().determinant() - 1.0).abs() < 1e-12);
+    }
+}

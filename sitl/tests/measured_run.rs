@@ -1,0 +1,86 @@
+//! A short measured run of the paper scenario, as CI can afford: calibration from rendered
+//! pattern images, two seconds of flight, accuracy against the truth with loose bounds.
+
+use fisheye_mocap_sitl::measure::{self, RunOptions};
+use fisheye_mocap_sitl::scenario::Scenario;
+
+#[test]
+fn paper_scenario_two_seconds_meets_loose_bounds() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml");
+    let sc = Scenario::load(std::path::Path::new(path)).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let s = measure::run(
+        &sc,
+        &RunOptions {
+            duration: Some(2.0),
+            out: dir.path().to_owned(),
+            progress: false,
+        },
+    )
+    .unwrap();
+    assert_eq!(s.frames, 60);
+    for c in &s.calibration {
+        assert!(
+            c.ours.0 < 3e-3,
+            "{}: camera position error {} m",
+            c.camera,
+            c.ours.0
+        );
+        assert!(
+            c.ours.1 < 0.05,
+            "{}: camera angle error {} deg",
+            c.camera,
+            c.ours.1
+        );
+    }
+    let by = |name: &str| s.cases.iter().find(|c| c.name == name).unwrap();
+    let ours = by("pose from P3P");
+    assert_eq!(ours.missing, 0);
+    assert!(
+        ours.flight.total.rms < 3e-3,
+        "total RMS {} m",
+        ours.flight.total.rms
+    );
+    // The lever arm is corrected: no vertical bias beyond 1 mm.
+    assert!(
+        ours.flight.z.mean.abs() < 1e-3,
+        "z bias {} m",
+        ours.flight.z.mean
+    );
+    // The seed's pipeline keeps the light's 3 cm offset as a vertical bias.
+    let seed = by("seed method reproduced");
+    assert!(
+        (seed.flight.z.mean - 0.03).abs() < 3e-3,
+        "seed z bias {}",
+        seed.flight.z.mean
+    );
+    for f in ["truth.csv", "estimates.csv", "summary.json", "summary.md"] {
+        assert!(dir.path().join(f).exists(), "{f} missing");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(json["cases"].as_array().unwrap().len(), 4);
+}
+
+#[test]
+fn bad_scenarios_are_refused_naming_the_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let good =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml"))
+            .unwrap();
+    let p = dir.path().join("bad.toml");
+    std::fs::write(&p, good.replace("rate_hz = 30.0", "rate_hz = -1.0")).unwrap();
+    let e = Scenario::load(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("bad.toml") && e.contains("cameras[0].rate_hz"),
+        "{e}"
+    );
+    std::fs::write(
+        &p,
+        good.replace("seed = 20261213", "seed = 20261213\nsede = 1"),
+    )
+    .unwrap();
+    let e = Scenario::load(&p).unwrap_err().to_string();
+    assert!(e.contains("sede"), "unknown fields are errors: {e}");
+}
