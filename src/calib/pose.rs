@@ -262,7 +262,24 @@ fn tangent_basis(b: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     (e1, b.cross(&e1))
 }
 
-impl PoseProblem<'_> {
+impl<'a> PoseProblem<'a> {
+    /// The problem linearised at `pose` (`w = 0`).
+    fn at(
+        pose: &CameraPose,
+        bearings: &'a [CamDir],
+        points: &'a [RoomPoint],
+        tangents: Vec<(Vector3<f64>, Vector3<f64>)>,
+    ) -> Self {
+        let c = pose.centre.0;
+        Self {
+            base: pose.rot_cam_to_room,
+            params: Vector6::new(0.0, 0.0, 0.0, c.x, c.y, c.z),
+            bearings,
+            points,
+            tangents,
+        }
+    }
+
     fn rotation(&self) -> Rotation3<f64> {
         self.base * exp_so3(&self.params.fixed_rows::<3>(0).into_owned())
     }
@@ -347,20 +364,7 @@ pub fn refine(
     let mut pose = *initial;
     // Two passes: the second is re-linearised at the first's result, where w = 0.
     for _ in 0..2 {
-        let problem = PoseProblem {
-            base: pose.rot_cam_to_room,
-            params: Vector6::new(
-                0.0,
-                0.0,
-                0.0,
-                pose.centre.0.x,
-                pose.centre.0.y,
-                pose.centre.0.z,
-            ),
-            bearings,
-            points,
-            tangents: tangents.clone(),
-        };
+        let problem = PoseProblem::at(&pose, bearings, points, tangents.clone());
         let (solved, report) = LevenbergMarquardt::new()
             .with_ftol(1e-15)
             .with_xtol(1e-15)
@@ -371,20 +375,7 @@ pub fn refine(
         }
         pose = CameraPose::new(solved.rotation(), RoomPoint(solved.centre()));
     }
-    let problem = PoseProblem {
-        base: pose.rot_cam_to_room,
-        params: Vector6::new(
-            0.0,
-            0.0,
-            0.0,
-            pose.centre.0.x,
-            pose.centre.0.y,
-            pose.centre.0.z,
-        ),
-        bearings,
-        points,
-        tangents,
-    };
+    let problem = PoseProblem::at(&pose, bearings, points, tangents);
     let j = problem
         .jacobian()
         .ok_or_else(|| PoseError::Optimisation("a point is at the camera centre".into()))?;

@@ -649,8 +649,10 @@ mod tests {
 
     #[test]
     fn runs_across_chunk_boundaries_and_row_ends_are_whole() {
+        // A two-row bar from x = 28 to the row's end (crossing the 32-pixel chunk boundary),
+        // and a separate run at the start of the next row.
         let pts: Vec<_> = (28..70)
-            .map(|x| (x, 3, 90))
+            .flat_map(|x| [(x, 2, 90), (x, 3, 90)])
             .chain((0..3).map(|x| (x, 4, 90)))
             .collect();
         let f = frame_with(&pts, 70, 8);
@@ -662,7 +664,9 @@ mod tests {
         });
         let blobs = d.detect(&f, None);
         assert_eq!(blobs.len(), 2);
-        assert!(blobs.iter().any(|b| b.area == 42 && b.at_edge));
+        assert!(blobs
+            .iter()
+            .any(|b| b.area == 84 && b.at_edge && b.bbox == [28, 2, 69, 3]));
     }
 
     #[test]

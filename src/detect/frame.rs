@@ -54,6 +54,24 @@ fn needed(
     Ok(stride * (height as usize - 1) + row)
 }
 
+/// Checks that `src` holds a `width x height` image of `bytes_per_px` with rows `stride` apart.
+fn check_source(
+    width: u32,
+    height: u32,
+    src: &[u8],
+    stride: usize,
+    bytes_per_px: usize,
+) -> Result<(), FrameError> {
+    let n = needed(width, height, stride, bytes_per_px)?;
+    if src.len() < n {
+        return Err(FrameError::BufferTooSmall {
+            needed: n,
+            got: src.len(),
+        });
+    }
+    Ok(())
+}
+
 impl Frame {
     /// An empty frame; buffers grow on first use.
     pub fn new() -> Self {
@@ -109,13 +127,7 @@ impl Frame {
         src: &[u8],
         src_stride: usize,
     ) -> Result<(), FrameError> {
-        let n = needed(width, height, src_stride, 1)?;
-        if src.len() < n {
-            return Err(FrameError::BufferTooSmall {
-                needed: n,
-                got: src.len(),
-            });
-        }
+        check_source(width, height, src, src_stride, 1)?;
         self.resize(width, height)?;
         let w = width as usize;
         for y in 0..height as usize {
@@ -132,13 +144,7 @@ impl Frame {
         src: &[u8],
         src_stride: usize,
     ) -> Result<(), FrameError> {
-        let n = needed(width, height, src_stride, 3)?;
-        if src.len() < n {
-            return Err(FrameError::BufferTooSmall {
-                needed: n,
-                got: src.len(),
-            });
-        }
+        check_source(width, height, src, src_stride, 3)?;
         self.resize(width, height)?;
         let w = width as usize;
         for y in 0..height as usize {
@@ -163,13 +169,7 @@ impl Frame {
         if width % 2 != 0 {
             return Err(FrameError::OddYuyvWidth { width });
         }
-        let n = needed(width, height, src_stride, 2)?;
-        if src.len() < n {
-            return Err(FrameError::BufferTooSmall {
-                needed: n,
-                got: src.len(),
-            });
-        }
+        check_source(width, height, src, src_stride, 2)?;
         self.resize(width, height)?;
         let w = width as usize;
         for y in 0..height as usize {

@@ -3,21 +3,9 @@
 #![allow(dead_code)]
 
 use fisheye_mocap::detect::Frame;
+use fisheye_mocap::geometry::math::erf;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
-
-/// erf, Abramowitz and Stegun 7.1.26 (absolute error below 1.5e-7).
-pub fn erf(x: f64) -> f64 {
-    let s = x.signum();
-    let x = x.abs();
-    let t = 1.0 / (1.0 + 0.327_591_1 * x);
-    let y = 1.0
-        - (((((1.061_405_429 * t - 1.453_152_027) * t) + 1.421_413_741) * t - 0.284_496_736) * t
-            + 0.254_829_592)
-            * t
-            * (-x * x).exp();
-    s * y
-}
 
 /// Integral over the pixel `[i - 1/2, i + 1/2]` of a unit-peak 1D Gaussian centred at `c`.
 fn pixel_integral(i: f64, c: f64, sigma: f64) -> f64 {

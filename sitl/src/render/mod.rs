@@ -13,6 +13,7 @@
 
 use fisheye_mocap::camera::{Camera, LensModel};
 use fisheye_mocap::detect::Frame;
+use fisheye_mocap::geometry::math::erf;
 use fisheye_mocap::geometry::RoomPoint;
 use nalgebra::Vector3;
 use rand::Rng;
@@ -285,17 +286,4 @@ impl Renderer {
         }
         self.clear(w, &rects);
     }
-}
-
-/// erf, Abramowitz and Stegun 7.1.26 (absolute error below 1.5e-7).
-fn erf(x: f64) -> f64 {
-    let sign = x.signum();
-    let x = x.abs();
-    let t = 1.0 / (1.0 + 0.327_591_1 * x);
-    let y = 1.0
-        - (((((1.061_405_429 * t - 1.453_152_027) * t) + 1.421_413_741) * t - 0.284_496_736) * t
-            + 0.254_829_592)
-            * t
-            * (-x * x).exp();
-    sign * y
 }
