@@ -6,7 +6,13 @@
 
 pub mod calib;
 pub mod camera;
+pub mod clock;
+pub mod config;
+pub mod daemon;
 pub mod detect;
 pub mod fusion;
 pub mod geometry;
+pub mod link;
+pub mod pipeline;
+pub mod replay;
 pub mod source;

@@ -56,6 +56,32 @@ impl DetectOpts {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Validate a config and print what was understood.
+    Check {
+        #[arg(long)]
+        config: PathBuf,
+    },
+    /// Run the daemon: frames in from the frame stream, MAVLink out.
+    Run {
+        #[arg(long)]
+        config: PathBuf,
+        /// Print the messages that would be sent instead of sending them.
+        #[arg(long)]
+        dry_run: bool,
+        /// Seconds between status lines.
+        #[arg(long, default_value_t = 5.0)]
+        status_every: f64,
+    },
+    /// Replay a recorded image sequence (a directory with index.csv) through the pipeline.
+    Replay {
+        #[arg(long)]
+        config: PathBuf,
+        #[arg(long)]
+        data: PathBuf,
+        /// Output CSV of estimates.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Print every light the detector finds in each image.
     Detect {
         /// Image files (PNG, PGM, PPM).
@@ -217,9 +243,86 @@ fn learn_static(
     Ok(())
 }
 
+fn load_config(path: &std::path::Path) -> Result<fisheye_mocap::config::Config, ExitCode> {
+    fisheye_mocap::config::Config::load(path).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })
+}
+
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
+        Command::Check { config } => match load_config(config) {
+            Ok(c) => {
+                print!("{}", c.describe());
+                Ok(true)
+            }
+            Err(code) => return code,
+        },
+        Command::Run {
+            config,
+            dry_run,
+            status_every,
+        } => {
+            init_logging();
+            let cfg = match load_config(config) {
+                Ok(c) => c,
+                Err(code) => return code,
+            };
+            if !(status_every.is_finite() && *status_every > 0.0) {
+                eprintln!("error: --status-every must be a positive number of seconds");
+                return ExitCode::from(2);
+            }
+            let opts = fisheye_mocap::daemon::DaemonOptions {
+                dry_run: *dry_run,
+                status_interval: std::time::Duration::from_secs_f64(*status_every),
+            };
+            match tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()
+            {
+                Ok(rt) => rt
+                    .block_on(fisheye_mocap::daemon::run_until_signal(&cfg, &opts))
+                    .map(|()| true),
+                Err(e) => Err(e.into()),
+            }
+        }
+        Command::Replay { config, data, out } => {
+            init_logging();
+            let cfg = match load_config(config) {
+                Ok(c) => c,
+                Err(code) => return code,
+            };
+            fisheye_mocap::replay::replay(&cfg, data, out).map(|s| {
+                eprintln!(
+                    "{} frames, {} estimates written to {}{}{}",
+                    s.frames,
+                    s.estimates,
+                    out.display(),
+                    if s.unreadable > 0 {
+                        format!(", {} unreadable frames skipped", s.unreadable)
+                    } else {
+                        String::new()
+                    },
+                    if s.unknown_camera > 0 {
+                        format!(", {} frames of unknown cameras skipped", s.unknown_camera)
+                    } else {
+                        String::new()
+                    },
+                );
+                s.unreadable == 0
+            })
+        }
         Command::Detect { frames, opts, json } => detect(frames, opts, *json),
         Command::LearnStatic {
             frames,

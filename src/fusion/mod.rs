@@ -1,9 +1,16 @@
 //! From rays of several cameras to a position with its uncertainty.
 //!
 //! * [`triangulate`]: the seed's point nearest to N lines, and ours: weighted by the angular
-//!   noise and range of each ray, with a covariance and clear refusals.
+//!   noise and range of each ray, with a covariance and clear refusals;
+//! * [`associate`]: grouping rays of several cameras by capture time, rejecting outlier rays;
+//! * [`filter`]: the constant-velocity Kalman filter on the position.
 
+pub mod associate;
+pub mod filter;
 pub mod triangulate;
+
+pub use associate::{Associator, GroupResult, Observation};
+pub use filter::{PositionFilter, Update};
 
 pub use triangulate::{
     nearest_point_seed, triangulate, Fix, Ray, TriangulationError, TriangulationParams,

@@ -44,7 +44,7 @@ impl Default for TriangulationParams {
 }
 
 /// Why no point was produced.
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum TriangulationError {
     #[error("insufficient rays: {required} required, {actual} given")]
     InsufficientRays { required: usize, actual: usize },

@@ -1,5 +1,7 @@
-//! Where frames come from. For now: image files (PNG, PGM/PPM).
+//! Where frames come from: image files, recorded sequences, the live frame stream.
 
 pub mod image_file;
+pub mod sequence;
+pub mod stream;
 
 pub use image_file::{load_frame, SourceError};

@@ -74,4 +74,5 @@ pub fn perturb_dir<R: Rng>(rng: &mut R, d: &CamDir, sigma: f64) -> CamDir {
     CamDir::new_normalize(perturb(rng, d.as_vector(), sigma)).unwrap()
 }
 
+pub mod daemon;
 pub mod spots;

@@ -1,0 +1,486 @@
+//! The daemon's configuration: one TOML file describing the room, the cameras, the vehicle,
+//! fusion and the MAVLink link.
+//!
+//! Unknown fields are errors (a typo must not be silently ignored), and every error names the
+//! file and the field (`cameras[1].lens.fx`). Lens parameters are validated when they are read
+//! (see [`crate::camera`]). Example configs are in `config/`.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{Camera, Lens, LensModel};
+use crate::detect::{DetectorParams, StaticLight, TrackerParams};
+use crate::fusion::TriangulationParams;
+use crate::geometry::{CameraPose, RoomPoint};
+
+/// A configuration error: the file, the field and what was wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{path}: {field}: {message}")]
+    Invalid {
+        path: PathBuf,
+        field: String,
+        message: String,
+    },
+}
+
+/// Where the room is on the Earth.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoomConfig {
+    /// Heading of the room's +X axis, degrees clockwise from north.
+    pub heading_deg: f64,
+    /// EKF origin sent as SET_GPS_GLOBAL_ORIGIN (ArduPilot needs one to use vision).
+    pub origin: Option<OriginConfig>,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct OriginConfig {
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    /// Altitude sent with the origin. Keep 0 for PX4 with vision height (see the README).
+    #[serde(default)]
+    pub alt_m: f64,
+}
+
+/// A camera's pose in the room.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseConfig {
+    /// Camera centre in the room, metres.
+    pub centre_m: [f64; 3],
+    /// Rotation camera -> room as a unit quaternion `[w, x, y, z]`.
+    pub rotation_wxyz: [f64; 4],
+}
+
+/// One camera.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    pub name: String,
+    /// Camera id in the frame stream's headers.
+    pub id: u32,
+    /// Tracking image size, pixels.
+    pub width: u32,
+    pub height: u32,
+    /// The calibrated lens.
+    pub lens: Lens,
+    /// Image size the lens parameters refer to (scaled to `width x height`); default: the
+    /// tracking size.
+    pub lens_resolution: Option<[u32; 2]>,
+    pub pose: PoseConfig,
+    /// Centroid noise assumed for this camera, pixels (one sigma per axis).
+    #[serde(default = "default_centroid_sigma")]
+    pub centroid_sigma_px: f64,
+    /// Static lights to ignore, as written by `fisheye-mocap learn-static`.
+    #[serde(default)]
+    pub static_lights: Vec<StaticLight>,
+}
+
+fn default_centroid_sigma() -> f64 {
+    0.05
+}
+
+/// Who removes the light's offset from the centre of gravity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LeverArm {
+    /// The daemon, with the autopilot's ATTITUDE.
+    Daemon,
+    /// The autopilot (EKF2_EV_POS_* / VISO_POS_*): the light's position is sent.
+    Autopilot,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleConfig {
+    /// The light's offset from the centre of gravity, body frame FRD (z down), metres.
+    pub light_offset_frd_m: [f64; 3],
+    #[serde(default = "default_lever_arm")]
+    pub lever_arm: LeverArm,
+}
+
+fn default_lever_arm() -> LeverArm {
+    LeverArm::Daemon
+}
+
+/// The frame stream the cameras (or the SITL) send to.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct StreamConfig {
+    /// Listening address; loopback unless you name another.
+    #[serde(default = "default_stream_listen")]
+    pub listen: String,
+    /// Acknowledge each processed frame (the SITL's lockstep clock uses this).
+    #[serde(default)]
+    pub ack: bool,
+}
+
+fn default_stream_listen() -> String {
+    "127.0.0.1:5600".into()
+}
+
+impl Default for StreamConfig {
+    fn default() -> Self {
+        Self {
+            listen: default_stream_listen(),
+            ack: false,
+        }
+    }
+}
+
+/// Fusion settings.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FusionConfig {
+    /// Rays whose capture times differ by less than this are one observation, microseconds.
+    pub group_window_us: u64,
+    /// How long to wait for the other cameras of a group, microseconds of capture time.
+    pub group_timeout_us: u64,
+    pub triangulation: TriangulationParams,
+    /// White-acceleration noise of the constant-velocity filter, m/s^2 (one sigma).
+    pub accel_noise: f64,
+    /// Fixes further than this many sigmas from the filter's prediction are rejected.
+    pub gate_sigma: f64,
+}
+
+impl Default for FusionConfig {
+    fn default() -> Self {
+        Self {
+            group_window_us: 2_000,
+            group_timeout_us: 20_000,
+            triangulation: TriangulationParams::default(),
+            accel_noise: 4.0,
+            gate_sigma: 5.0,
+        }
+    }
+}
+
+/// Where the message's `usec` comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimestampSource {
+    /// Frame capture time mapped to the autopilot's clock through TIMESYNC (falls back to our
+    /// clock when the autopilot does not answer).
+    Timesync,
+    /// Frame capture time as the source stamped it (when the source shares the autopilot's
+    /// clock, as the SITL does).
+    Source,
+}
+
+/// The MAVLink link.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkConfig {
+    /// `udpout:HOST:PORT`, `udpin:ADDR:PORT`, `tcpout:HOST:PORT`, `tcpin:ADDR:PORT`,
+    /// `serial:DEVICE:BAUD`.
+    pub address: String,
+    /// Our system id; default: the target's (a companion shares its autopilot's id).
+    pub system_id: Option<u8>,
+    /// Our component id; default 197 (MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY).
+    #[serde(default = "default_component")]
+    pub component_id: u8,
+    /// The autopilot's system id.
+    #[serde(default = "default_target")]
+    pub target_system: u8,
+    /// Output rate limit, Hz (never above 50 for ArduPilot).
+    #[serde(default = "default_rate")]
+    pub rate_hz: f64,
+    #[serde(default = "default_true")]
+    pub send_vision_position_estimate: bool,
+    #[serde(default)]
+    pub send_odometry: bool,
+    /// Output stops when tracking has been lost this long, milliseconds.
+    #[serde(default = "default_lost")]
+    pub lost_timeout_ms: u64,
+    #[serde(default = "default_ts")]
+    pub timestamps: TimestampSource,
+    /// Rate at which to ask the autopilot for ATTITUDE, Hz.
+    #[serde(default = "default_attitude_rate")]
+    pub attitude_rate_hz: f64,
+    /// MAVLink 2 signing key file (32 bytes, hex or raw); unsigned when absent.
+    pub signing_key: Option<PathBuf>,
+}
+
+fn default_component() -> u8 {
+    197
+}
+fn default_target() -> u8 {
+    1
+}
+fn default_rate() -> f64 {
+    30.0
+}
+fn default_true() -> bool {
+    true
+}
+fn default_lost() -> u64 {
+    200
+}
+fn default_ts() -> TimestampSource {
+    TimestampSource::Timesync
+}
+fn default_attitude_rate() -> f64 {
+    50.0
+}
+
+/// The whole file.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    pub room: RoomConfig,
+    pub cameras: Vec<CameraConfig>,
+    pub vehicle: VehicleConfig,
+    #[serde(default)]
+    pub stream: StreamConfig,
+    #[serde(default)]
+    pub detector: DetectorParams,
+    #[serde(default)]
+    pub tracker: TrackerParams,
+    #[serde(default)]
+    pub fusion: FusionConfig,
+    pub link: LinkConfig,
+}
+
+impl Config {
+    /// Reads and validates a config file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates config text; `path` names it in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let c: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_owned(),
+            message: one_line(&e),
+        })?;
+        c.validate(path)?;
+        Ok(c)
+    }
+
+    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let bad = |field: String, message: String| ConfigError::Invalid {
+            path: path.to_owned(),
+            field,
+            message,
+        };
+        if !self.room.heading_deg.is_finite() {
+            return Err(bad(
+                "room.heading_deg".into(),
+                "must be a finite number of degrees".into(),
+            ));
+        }
+        if let Some(o) = &self.room.origin {
+            if !(o.lat_deg.abs() <= 90.0 && o.lon_deg.abs() <= 180.0 && o.alt_m.is_finite()) {
+                return Err(bad(
+                    "room.origin".into(),
+                    "lat_deg in [-90, 90], lon_deg in [-180, 180], alt_m finite".into(),
+                ));
+            }
+        }
+        if self.cameras.len() < 2 {
+            return Err(bad(
+                "cameras".into(),
+                format!(
+                    "at least 2 cameras are needed to triangulate, found {}",
+                    self.cameras.len()
+                ),
+            ));
+        }
+        for (i, c) in self.cameras.iter().enumerate() {
+            let f = |name: &str| format!("cameras[{i}].{name}");
+            if c.width == 0 || c.height == 0 || c.width > 16384 || c.height > 16384 {
+                return Err(bad(
+                    f("width"),
+                    format!(
+                        "image size {}x{} must be within 1..16384",
+                        c.width, c.height
+                    ),
+                ));
+            }
+            if self.cameras[..i].iter().any(|o| o.id == c.id) {
+                return Err(bad(
+                    f("id"),
+                    format!("id {} is used by another camera", c.id),
+                ));
+            }
+            if let Some([w, h]) = c.lens_resolution {
+                if w == 0 || h == 0 {
+                    return Err(bad(f("lens_resolution"), "must be positive".into()));
+                }
+            }
+            if !c.pose.centre_m.iter().all(|v| v.is_finite()) {
+                return Err(bad(f("pose.centre_m"), "must be finite".into()));
+            }
+            let q = c.pose.rotation_wxyz;
+            let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if !(n.is_finite() && (n - 1.0).abs() < 1e-3) {
+                return Err(bad(
+                    f("pose.rotation_wxyz"),
+                    format!("must be a unit quaternion [w, x, y, z], its norm is {n}"),
+                ));
+            }
+            if !(c.centroid_sigma_px.is_finite() && c.centroid_sigma_px > 0.0) {
+                return Err(bad(f("centroid_sigma_px"), "must be positive".into()));
+            }
+        }
+        if !self
+            .vehicle
+            .light_offset_frd_m
+            .iter()
+            .all(|v| v.is_finite() && v.abs() < 10.0)
+        {
+            return Err(bad(
+                "vehicle.light_offset_frd_m".into(),
+                "must be finite metres".into(),
+            ));
+        }
+        let l = &self.link;
+        if !(l.rate_hz.is_finite() && l.rate_hz > 0.0 && l.rate_hz <= 200.0) {
+            return Err(bad("link.rate_hz".into(), "must be in (0, 200] Hz".into()));
+        }
+        if !(l.attitude_rate_hz.is_finite() && l.attitude_rate_hz > 0.0) {
+            return Err(bad(
+                "link.attitude_rate_hz".into(),
+                "must be positive".into(),
+            ));
+        }
+        crate::link::address::validate(&l.address).map_err(|m| bad("link.address".into(), m))?;
+        if self.fusion.group_window_us == 0
+            || self.fusion.accel_noise.is_nan()
+            || self.fusion.accel_noise <= 0.0
+            || self.fusion.gate_sigma.is_nan()
+            || self.fusion.gate_sigma <= 0.0
+        {
+            return Err(bad(
+                "fusion".into(),
+                "group_window_us, accel_noise and gate_sigma must be positive".into(),
+            ));
+        }
+        if self.stream.listen.parse::<std::net::SocketAddr>().is_err() {
+            return Err(bad(
+                "stream.listen".into(),
+                format!("`{}` is not an address:port", self.stream.listen),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The calibrated cameras at their tracking resolution.
+    pub fn cameras(&self) -> Result<Vec<Camera>, String> {
+        self.cameras
+            .iter()
+            .map(|c| {
+                let q = c.pose.rotation_wxyz;
+                let rot = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+                let pose = CameraPose::new(
+                    rot.to_rotation_matrix(),
+                    RoomPoint(Vector3::from(c.pose.centre_m)),
+                );
+                let [lw, lh] = c.lens_resolution.unwrap_or([c.width, c.height]);
+                let base = Camera::new(c.lens.clone(), lw, lh, pose)
+                    .map_err(|e| format!("camera {}: {e}", c.name))?;
+                base.at_resolution(c.width, c.height)
+                    .map_err(|e| format!("camera {}: {e}", c.name))
+            })
+            .collect()
+    }
+
+    /// A human-readable account of what was understood (`fisheye-mocap check`).
+    pub fn describe(&self) -> String {
+        let mut s = String::new();
+        s.push_str(&format!(
+            "room: X axis heading {:.2} deg from north",
+            self.room.heading_deg
+        ));
+        match &self.room.origin {
+            Some(o) => s.push_str(&format!(
+                ", EKF origin {:.7} {:.7} alt {:.2} m\n",
+                o.lat_deg, o.lon_deg, o.alt_m
+            )),
+            None => s.push_str(", no EKF origin (ArduPilot needs one)\n"),
+        }
+        match self.cameras() {
+            Ok(cams) => {
+                for (c, cam) in self.cameras.iter().zip(&cams) {
+                    let axis = cam.pose.optical_axis();
+                    let a = axis.as_vector();
+                    s.push_str(&format!(
+                        "camera {} (id {}): {}x{} {}, field of view {:.1} deg, centre ({:.3}, {:.3}, {:.3}) m, looking ({:.3}, {:.3}, {:.3}), {} static lights\n",
+                        c.name,
+                        c.id,
+                        c.width,
+                        c.height,
+                        cam.lens.name(),
+                        2.0 * cam.lens.max_angle().to_degrees(),
+                        cam.pose.centre.0.x,
+                        cam.pose.centre.0.y,
+                        cam.pose.centre.0.z,
+                        a.x,
+                        a.y,
+                        a.z,
+                        c.static_lights.len()
+                    ));
+                }
+            }
+            Err(e) => s.push_str(&format!("cameras: {e}\n")),
+        }
+        s.push_str(&format!(
+            "vehicle: light at ({:.3}, {:.3}, {:.3}) m FRD from the centre of gravity, lever arm removed by the {}\n",
+            self.vehicle.light_offset_frd_m[0],
+            self.vehicle.light_offset_frd_m[1],
+            self.vehicle.light_offset_frd_m[2],
+            match self.vehicle.lever_arm {
+                LeverArm::Daemon => "daemon",
+                LeverArm::Autopilot => "autopilot",
+            }
+        ));
+        s.push_str(&format!(
+            "frame stream: listening on {}{}\n",
+            self.stream.listen,
+            if self.stream.ack {
+                ", acknowledging frames"
+            } else {
+                ""
+            }
+        ));
+        let l = &self.link;
+        s.push_str(&format!(
+            "link: {} as system {} component {}, target system {}, {} Hz, {}{}, timestamps from {:?}, {}\n",
+            l.address,
+            l.system_id.unwrap_or(l.target_system),
+            l.component_id,
+            l.target_system,
+            l.rate_hz,
+            if l.send_vision_position_estimate { "VISION_POSITION_ESTIMATE" } else { "" },
+            if l.send_odometry { " + ODOMETRY" } else { "" },
+            l.timestamps,
+            if l.signing_key.is_some() { "signed" } else { "unsigned" }
+        ));
+        s
+    }
+}
+
+fn one_line(e: &toml::de::Error) -> String {
+    e.to_string()
+        .split('\n')
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}

@@ -1,0 +1,375 @@
+//! The live daemon: frame stream in, MAVLink out.
+//!
+//! * the frame-stream listener (tokio) reads frames and hands each to its camera's worker
+//!   through a bounded queue of two (a full queue drops the frame and counts it: a slow camera
+//!   never stalls the others);
+//! * one detection thread per camera ([`CameraStage`]): CPU work off the async reactor;
+//! * one fusion thread ([`Fuser`]) turns observations into estimates and replaces the newest in
+//!   a watch channel;
+//! * the link task ([`LinkTask`]) sends the newest estimate at its rate: a slow or absent link
+//!   never back-pressures the cameras;
+//! * a status line every few seconds; clean shutdown on SIGINT/SIGTERM.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{sync_channel, Receiver, Sender, SyncSender, TryRecvError, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use tokio::net::TcpListener;
+use tokio::sync::{mpsc, watch};
+
+use crate::clock;
+use crate::config::Config;
+use crate::detect::Frame;
+use crate::fusion::Observation;
+use crate::link::{LinkStats, LinkTask, OutgoingEstimate};
+use crate::pipeline::{CameraStage, CameraStats, Fuser, FusionStats};
+use crate::source::stream;
+
+/// Options of a live run.
+#[derive(Debug, Clone)]
+pub struct DaemonOptions {
+    /// Print the messages instead of sending them.
+    pub dry_run: bool,
+    pub status_interval: Duration,
+}
+
+impl Default for DaemonOptions {
+    fn default() -> Self {
+        Self {
+            dry_run: false,
+            status_interval: Duration::from_secs(5),
+        }
+    }
+}
+
+struct Job {
+    frame: Frame,
+    arrival_us: u64,
+    ack: Option<mpsc::UnboundedSender<(u32, u64)>>,
+    recycle: Sender<Frame>,
+}
+
+/// Shared counters for the status line.
+#[derive(Default)]
+pub struct DaemonStats {
+    pub cameras: Mutex<Vec<(String, CameraStats, bool)>>,
+    pub fusion: Mutex<FusionStats>,
+    pub frames_dropped: AtomicU64,
+    pub observations_dropped: AtomicU64,
+    pub bad_connections: AtomicU64,
+}
+
+/// A running daemon.
+pub struct Daemon {
+    pub stats: Arc<DaemonStats>,
+    pub link: Arc<LinkStats>,
+    pub listen_addr: std::net::SocketAddr,
+    shutdown: watch::Sender<bool>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl Daemon {
+    /// Starts every stage on the current tokio runtime.
+    pub async fn start(cfg: &Config, opts: &DaemonOptions) -> anyhow::Result<Daemon> {
+        let stages = CameraStage::from_config(cfg).map_err(anyhow::Error::msg)?;
+        let stats = Arc::new(DaemonStats::default());
+        if let Ok(mut c) = stats.cameras.lock() {
+            *c = stages
+                .iter()
+                .map(|s| (s.name.clone(), CameraStats::default(), false))
+                .collect();
+        }
+        let (shutdown, shutdown_rx) = watch::channel(false);
+        let (est_tx, est_rx) = watch::channel::<Option<OutgoingEstimate>>(None);
+
+        // Fusion thread.
+        let (obs_tx, obs_rx) = sync_channel::<Observation>(256);
+        let mut fuser = Fuser::from_config(cfg);
+        let fstats = stats.clone();
+        let mut threads = Vec::new();
+        threads.push(
+            std::thread::Builder::new()
+                .name("fusion".into())
+                .spawn(move || {
+                    while let Ok(o) = obs_rx.recv() {
+                        for e in fuser.push(o, clock::now_us()) {
+                            est_tx.send_replace(Some(e.estimate));
+                        }
+                        if let Ok(mut s) = fstats.fusion.lock() {
+                            *s = fuser.stats.clone();
+                        }
+                    }
+                })?,
+        );
+
+        // Camera threads.
+        let mut queues: HashMap<u32, SyncSender<Job>> = HashMap::new();
+        for mut stage in stages {
+            let (tx, rx) = sync_channel::<Job>(2);
+            queues.insert(stage.id, tx);
+            let obs_tx = obs_tx.clone();
+            let st = stats.clone();
+            threads.push(
+                std::thread::Builder::new()
+                    .name(format!("camera-{}", stage.name))
+                    .spawn(move || {
+                        camera_worker(&mut stage, rx, obs_tx, st);
+                    })?,
+            );
+        }
+        drop(obs_tx);
+
+        // Frame stream.
+        let listener = TcpListener::bind(&cfg.stream.listen).await.map_err(|e| {
+            anyhow::anyhow!("stream.listen {}: cannot listen: {e}", cfg.stream.listen)
+        })?;
+        let listen_addr = listener.local_addr()?;
+        tracing::info!(address = %listen_addr, "frame stream listening");
+        let mut tasks = Vec::new();
+        let ack = cfg.stream.ack;
+        let qs = Arc::new(queues);
+        let sst = stats.clone();
+        let mut sd = shutdown_rx.clone();
+        tasks.push(tokio::spawn(async move {
+            loop {
+                tokio::select! {
+                    r = listener.accept() => match r {
+                        Ok((sock, peer)) => {
+                            let _ = sock.set_nodelay(true);
+                            tokio::spawn(serve_connection(sock, peer, qs.clone(), ack, sst.clone()));
+                        }
+                        Err(e) => {
+                            tracing::warn!(error = %e, "accept failed");
+                            tokio::time::sleep(Duration::from_millis(50)).await;
+                        }
+                    },
+                    _ = sd.changed() => return,
+                }
+            }
+        }));
+
+        // Link.
+        let link = LinkTask::from_config(cfg, opts.dry_run)?;
+        let link_stats = link.stats.clone();
+        tasks.push(tokio::spawn(link.run(est_rx, shutdown_rx.clone())));
+
+        // Status line.
+        let (st, ls) = (stats.clone(), link_stats.clone());
+        let every = opts.status_interval;
+        let mut sd = shutdown_rx;
+        tasks.push(tokio::spawn(async move {
+            let mut tick = tokio::time::interval(every);
+            tick.tick().await;
+            let mut prev: Vec<u64> = Vec::new();
+            let mut prev_fixes = 0u64;
+            loop {
+                tokio::select! {
+                    _ = tick.tick() => {}
+                    _ = sd.changed() => return,
+                }
+                status_line(&st, &ls, every.as_secs_f64(), &mut prev, &mut prev_fixes);
+            }
+        }));
+
+        Ok(Daemon {
+            stats,
+            link: link_stats,
+            listen_addr,
+            shutdown,
+            tasks,
+            threads,
+        })
+    }
+
+    /// Stops every stage and waits for them.
+    pub async fn stop(self) {
+        let _ = self.shutdown.send(true);
+        for t in self.tasks {
+            let _ = tokio::time::timeout(Duration::from_secs(2), t).await;
+        }
+        // The camera and fusion threads end when their queues close.
+        drop(self.threads);
+    }
+}
+
+fn camera_worker(
+    stage: &mut CameraStage,
+    rx: Receiver<Job>,
+    obs: SyncSender<Observation>,
+    stats: Arc<DaemonStats>,
+) {
+    while let Ok(job) = rx.recv() {
+        let o = stage.process(&job.frame, job.arrival_us);
+        if let Err(TrySendError::Full(_)) = obs.try_send(o) {
+            stats.observations_dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        if let Some(a) = &job.ack {
+            let _ = a.send((job.frame.camera, job.frame.seq));
+        }
+        let tracked = o.ray.is_some();
+        let _ = job.recycle.send(job.frame);
+        if let Ok(mut c) = stats.cameras.lock() {
+            if let Some(slot) = c.get_mut(stage.index) {
+                slot.1 = stage.stats.clone();
+                slot.2 = tracked;
+            }
+        }
+    }
+}
+
+async fn serve_connection(
+    sock: tokio::net::TcpStream,
+    peer: std::net::SocketAddr,
+    queues: Arc<HashMap<u32, SyncSender<Job>>>,
+    ack: bool,
+    stats: Arc<DaemonStats>,
+) {
+    tracing::info!(%peer, "frame source connected");
+    let (mut rd, mut wr) = sock.into_split();
+    let (ack_tx, mut ack_rx) = mpsc::unbounded_channel::<(u32, u64)>();
+    let writer = tokio::spawn(async move {
+        while let Some((c, s)) = ack_rx.recv().await {
+            if stream::write_ack(&mut wr, c, s).await.is_err() {
+                return;
+            }
+        }
+    });
+    let (recycle_tx, recycle_rx) = std::sync::mpsc::channel::<Frame>();
+    let mut scratch = Vec::new();
+    let mut warned_unknown = false;
+    loop {
+        let mut frame = match recycle_rx.try_recv() {
+            Ok(f) => f,
+            Err(TryRecvError::Empty) | Err(TryRecvError::Disconnected) => Frame::new(),
+        };
+        match stream::read_frame(&mut rd, &mut frame, &mut scratch).await {
+            Ok(Some(h)) => {
+                let arrival_us = clock::now_us();
+                let Some(q) = queues.get(&h.camera) else {
+                    if !warned_unknown {
+                        tracing::warn!(%peer, camera = h.camera, "frame from a camera id the config does not have; ignored");
+                        warned_unknown = true;
+                    }
+                    if ack {
+                        let _ = ack_tx.send((h.camera, h.seq));
+                    }
+                    continue;
+                };
+                let job = Job {
+                    frame,
+                    arrival_us,
+                    ack: ack.then(|| ack_tx.clone()),
+                    recycle: recycle_tx.clone(),
+                };
+                match q.try_send(job) {
+                    Ok(()) => {}
+                    Err(TrySendError::Full(job)) | Err(TrySendError::Disconnected(job)) => {
+                        stats.frames_dropped.fetch_add(1, Ordering::Relaxed);
+                        if let Some(a) = &job.ack {
+                            let _ = a.send((h.camera, h.seq));
+                        }
+                    }
+                }
+            }
+            Ok(None) => {
+                tracing::info!(%peer, "frame source closed the connection");
+                break;
+            }
+            Err(e) => {
+                stats.bad_connections.fetch_add(1, Ordering::Relaxed);
+                tracing::warn!(%peer, error = %e, "bad frame; dropping the connection");
+                break;
+            }
+        }
+    }
+    drop(ack_tx);
+    let _ = writer.await;
+}
+
+fn percentile(v: &mut [u64], p: f64) -> u64 {
+    if v.is_empty() {
+        return 0;
+    }
+    v.sort_unstable();
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+fn status_line(
+    st: &DaemonStats,
+    ls: &LinkStats,
+    secs: f64,
+    prev: &mut Vec<u64>,
+    prev_fixes: &mut u64,
+) {
+    let mut parts = Vec::new();
+    if let Ok(c) = st.cameras.lock() {
+        prev.resize(c.len(), 0);
+        for (i, (name, s, tracked)) in c.iter().enumerate() {
+            let fps = (s.frames - prev[i]) as f64 / secs;
+            prev[i] = s.frames;
+            let mean = if s.frames > 0 {
+                s.detect_us_sum as f64 / s.frames as f64
+            } else {
+                0.0
+            };
+            parts.push(format!(
+                "{name}: {fps:.1} fps, detect {mean:.0} us (max {}), {}",
+                s.detect_us_max,
+                if *tracked { "tracked" } else { "lost" }
+            ));
+        }
+    }
+    let fixes = st.fusion.lock().map(|f| f.fixes).unwrap_or(0);
+    let fps = (fixes - *prev_fixes) as f64 / secs;
+    *prev_fixes = fixes;
+    let mut lat = ls
+        .latencies
+        .lock()
+        .map(|mut l| std::mem::take(&mut *l))
+        .unwrap_or_default();
+    let (p50, p99) = (percentile(&mut lat, 0.5), percentile(&mut lat, 0.99));
+    tracing::info!(
+        "{} | fixes {fps:.1}/s | link {} autopilot {} | sent {} dropped {} withheld {} | latency p50 {p50} us p99 {p99} us | frames dropped {}",
+        parts.join("; "),
+        if ls.connected.load(Ordering::Relaxed) { "open" } else { "closed" },
+        if ls.autopilot_up.load(Ordering::Relaxed) { "up" } else { "down" },
+        ls.sent.load(Ordering::Relaxed),
+        ls.dropped.load(Ordering::Relaxed),
+        ls.withheld.load(Ordering::Relaxed),
+        st.frames_dropped.load(Ordering::Relaxed),
+    );
+}
+
+/// Runs until SIGINT or SIGTERM.
+pub async fn run_until_signal(cfg: &Config, opts: &DaemonOptions) -> anyhow::Result<()> {
+    let d = Daemon::start(cfg, opts).await?;
+    wait_for_signal().await;
+    tracing::info!("shutting down");
+    d.stop().await;
+    Ok(())
+}
+
+async fn wait_for_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}

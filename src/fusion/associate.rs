@@ -1,0 +1,202 @@
+//! Grouping the rays of several cameras by capture time, and rejecting the ray that disagrees.
+//!
+//! Each camera reports every processed frame as an [`Observation`] (with or without a ray), so a
+//! group is complete as soon as every camera has reported for that instant; otherwise it is
+//! closed when an observation arrives `timeout_us` of capture time later. A closed group with
+//! at least two rays is triangulated; when the rays miss each other beyond the gate and there
+//! are three or more, the ray whose removal leaves the most consistent set is dropped (and
+//! counted), repeatedly, as long as two remain.
+
+use super::triangulate::{triangulate, Fix, Ray, TriangulationError, TriangulationParams};
+
+/// What one camera saw in one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    pub camera: usize,
+    /// Capture time, microseconds, on the source's clock.
+    pub capture_us: u64,
+    /// The daemon's clock when the frame arrived, microseconds.
+    pub arrival_us: u64,
+    pub ray: Option<Ray>,
+}
+
+/// A closed group, triangulated or not.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroupResult {
+    pub capture_us: u64,
+    pub arrival_us: u64,
+    /// Cameras whose rays entered the fix.
+    pub cameras: Vec<usize>,
+    pub fix: Result<Fix, TriangulationError>,
+    /// Rays dropped as outliers.
+    pub rejected: usize,
+}
+
+#[derive(Debug, Clone)]
+struct Group {
+    capture_us: u64,
+    arrival_us: u64,
+    obs: Vec<Observation>,
+}
+
+/// Collects observations into groups.
+#[derive(Debug, Clone)]
+pub struct Associator {
+    cameras: usize,
+    window_us: u64,
+    timeout_us: u64,
+    params: TriangulationParams,
+    open: Vec<Group>,
+}
+
+impl Associator {
+    pub fn new(
+        cameras: usize,
+        window_us: u64,
+        timeout_us: u64,
+        params: TriangulationParams,
+    ) -> Self {
+        Self {
+            cameras,
+            window_us,
+            timeout_us,
+            params,
+            open: Vec::new(),
+        }
+    }
+
+    /// Adds an observation; returns the groups it closed, oldest first.
+    pub fn push(&mut self, o: Observation) -> Vec<GroupResult> {
+        let mut out = Vec::new();
+        match self.open.iter_mut().find(|g| {
+            g.capture_us.abs_diff(o.capture_us) <= self.window_us
+                && !g.obs.iter().any(|x| x.camera == o.camera)
+        }) {
+            Some(g) => {
+                g.arrival_us = g.arrival_us.max(o.arrival_us);
+                g.obs.push(o);
+            }
+            None => self.open.push(Group {
+                capture_us: o.capture_us,
+                arrival_us: o.arrival_us,
+                obs: vec![o],
+            }),
+        }
+        // Close complete groups, and those the newest observation has left behind.
+        let newest = o.capture_us;
+        let mut i = 0;
+        while i < self.open.len() {
+            let g = &self.open[i];
+            let complete = g.obs.len() >= self.cameras;
+            let stale = newest > g.capture_us + self.timeout_us;
+            if complete || stale {
+                let g = self.open.remove(i);
+                out.push(self.close(g));
+            } else {
+                i += 1;
+            }
+        }
+        out.sort_by_key(|r| r.capture_us);
+        out
+    }
+
+    fn close(&self, g: Group) -> GroupResult {
+        let mut rays: Vec<(usize, Ray)> = g
+            .obs
+            .iter()
+            .filter_map(|o| o.ray.map(|r| (o.camera, r)))
+            .collect();
+        let mut rejected = 0;
+        loop {
+            let just: Vec<Ray> = rays.iter().map(|(_, r)| *r).collect();
+            let fix = triangulate(&just, &self.params);
+            let retry = matches!(fix, Err(TriangulationError::RaysMiss { .. })) && rays.len() >= 3;
+            if !retry {
+                return GroupResult {
+                    capture_us: g.capture_us,
+                    arrival_us: g.arrival_us,
+                    cameras: rays.iter().map(|(c, _)| *c).collect(),
+                    fix,
+                    rejected,
+                };
+            }
+            // Drop the ray whose removal gives the smallest chi-square.
+            let mut best: Option<(usize, f64)> = None;
+            for k in 0..rays.len() {
+                let sub: Vec<Ray> = rays
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| *i != k)
+                    .map(|(_, (_, r))| *r)
+                    .collect();
+                if let Ok(f) = triangulate(&sub, &self.params) {
+                    if best.is_none_or(|(_, c)| f.chi2 < c) {
+                        best = Some((k, f.chi2));
+                    }
+                }
+            }
+            match best {
+                Some((k, _)) => {
+                    rays.remove(k);
+                    rejected += 1;
+                }
+                None => {
+                    // No subset works: drop the worst ray of the whole set and try again.
+                    rays.pop();
+                    rejected += 1;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{RoomDir, RoomPoint};
+    use nalgebra::Vector3;
+
+    fn ray(o: [f64; 3], p: [f64; 3]) -> Ray {
+        let (o, p) = (Vector3::from(o), Vector3::from(p));
+        Ray {
+            origin: RoomPoint(o),
+            dir: RoomDir::new_normalize(p - o).unwrap(),
+            sigma: 1e-3,
+        }
+    }
+
+    fn obs(camera: usize, t: u64, r: Option<Ray>) -> Observation {
+        Observation {
+            camera,
+            capture_us: t,
+            arrival_us: t + 100,
+            ray: r,
+        }
+    }
+
+    #[test]
+    fn groups_close_when_complete_or_stale_and_outliers_are_dropped() {
+        let p = [0.2, 0.1, 1.0];
+        let cams = [[-3.0, 0.0, 1.0], [0.0, -4.0, 1.0], [3.0, 3.0, 2.5]];
+        let mut a = Associator::new(3, 2_000, 20_000, TriangulationParams::default());
+        assert!(a.push(obs(0, 1000, Some(ray(cams[0], p)))).is_empty());
+        assert!(a.push(obs(1, 1500, Some(ray(cams[1], p)))).is_empty());
+        // The third camera sees a reflection 30 cm away: rejected, fix from the other two.
+        let out = a.push(obs(2, 900, Some(ray(cams[2], [0.5, 0.1, 1.0]))));
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].rejected, 1);
+        assert_eq!(out[0].cameras, vec![0, 1]);
+        let fix = out[0].fix.as_ref().unwrap();
+        assert!((fix.position.0 - Vector3::from(p)).norm() < 1e-9);
+        // A camera that drops out: the group closes on the timeout with two rays.
+        assert!(a.push(obs(0, 40_000, Some(ray(cams[0], p)))).is_empty());
+        assert!(a.push(obs(1, 40_100, Some(ray(cams[1], p)))).is_empty());
+        let out = a.push(obs(0, 80_000, None));
+        assert_eq!(out.len(), 1);
+        assert!(out[0].fix.is_ok());
+        // A single camera cannot triangulate.
+        let out = a.push(obs(2, 120_000, None));
+        assert_eq!(out.len(), 1);
+        assert!(out[0].fix.is_err());
+    }
+}

@@ -1,0 +1,388 @@
+//! Building the messages we send, from our estimates.
+//!
+//! Positions go out in the autopilot's local NED frame (the room is rotated by its heading, see
+//! [`crate::geometry::RoomToNed`]), with the light's offset from the centre of gravity removed
+//! using the autopilot's own attitude when the daemon handles the lever arm. The attitude
+//! fields echo the autopilot's ATTITUDE (a single light observes none, and both ArduPilot and
+//! PX4 misbehave when the sent attitude disagrees with theirs). The covariance is the 6x6
+//! upper triangle (row-major): position variances at indices 0, 6 and 11 with their cross
+//! terms, and the angle variances at 15, 18 and 20 set to [`UNOBSERVED_ANGLE_VAR`] so that the
+//! autopilot does not fuse them. Every builder returns `None` rather than put a non-finite
+//! number on the wire.
+
+use mavlink::dialects::common::{
+    MavAutopilot, MavCmd, MavEstimatorType, MavFrame, MavMessage, MavModeFlag, MavState, MavType,
+    COMMAND_LONG_DATA, HEARTBEAT_DATA, ODOMETRY_DATA, TIMESYNC_DATA, VISION_POSITION_ESTIMATE_DATA,
+};
+use nalgebra::{Matrix3, Rotation3, Vector3};
+
+use crate::config::{LeverArm, OriginConfig};
+use crate::geometry::RoomToNed;
+
+/// Variance (rad^2) sent for the attitude we do not observe.
+pub const UNOBSERVED_ANGLE_VAR: f32 = 1.0e4;
+/// MAVLink message id of ATTITUDE.
+pub const ATTITUDE_ID: u32 = 30;
+
+/// The autopilot's attitude (from ATTITUDE): body FRD relative to NED, radians.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Attitude {
+    pub roll: f64,
+    pub pitch: f64,
+    pub yaw: f64,
+}
+
+impl Attitude {
+    pub const LEVEL: Attitude = Attitude {
+        roll: 0.0,
+        pitch: 0.0,
+        yaw: 0.0,
+    };
+
+    /// Body FRD -> NED rotation, `Rz(yaw) Ry(pitch) Rx(roll)`.
+    pub fn body_to_ned(&self) -> Rotation3<f64> {
+        Rotation3::from_euler_angles(self.roll, self.pitch, self.yaw)
+    }
+
+    pub fn is_finite(&self) -> bool {
+        self.roll.is_finite() && self.pitch.is_finite() && self.yaw.is_finite()
+    }
+}
+
+/// What the fusion stage hands to the link: the filtered light position in the room frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OutgoingEstimate {
+    /// Sequence number of the estimate (each is sent at most once).
+    pub seq: u64,
+    /// Capture time of the frames, microseconds, on the frame source's clock.
+    pub capture_us: u64,
+    /// Our monotonic clock when the estimate was made, microseconds.
+    pub made_us: u64,
+    pub position: Vector3<f64>,
+    pub covariance: Matrix3<f64>,
+    pub velocity: Vector3<f64>,
+    pub velocity_covariance: Matrix3<f64>,
+    /// Incremented whenever the estimate jumps (filter re-initialised after a loss).
+    pub reset_epoch: u32,
+    pub cameras: u8,
+}
+
+/// A vision sample in NED, ready for the wire.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VisionSample {
+    pub usec: u64,
+    pub position_ned: Vector3<f64>,
+    pub covariance_ned: Matrix3<f64>,
+    pub velocity_ned: Vector3<f64>,
+    pub velocity_covariance_ned: Matrix3<f64>,
+    pub attitude: Attitude,
+    pub reset_counter: u8,
+}
+
+/// Converts an estimate to NED and removes the lever arm.
+pub fn vision_sample(
+    est: &OutgoingEstimate,
+    room: &RoomToNed,
+    attitude: Option<Attitude>,
+    lever: LeverArm,
+    light_offset_frd: &Vector3<f64>,
+    usec: u64,
+    reset_counter: u8,
+) -> Option<VisionSample> {
+    let r = room.rotation();
+    let att = attitude
+        .filter(Attitude::is_finite)
+        .unwrap_or(Attitude::LEVEL);
+    let light_ned = r * est.position;
+    let position_ned = match lever {
+        LeverArm::Daemon => light_ned - att.body_to_ned() * light_offset_frd,
+        LeverArm::Autopilot => light_ned,
+    };
+    let covariance_ned = r.matrix() * est.covariance * r.matrix().transpose();
+    let velocity_ned = r * est.velocity;
+    let velocity_covariance_ned = r.matrix() * est.velocity_covariance * r.matrix().transpose();
+    let s = VisionSample {
+        usec,
+        position_ned,
+        covariance_ned,
+        velocity_ned,
+        velocity_covariance_ned,
+        attitude: att,
+        reset_counter,
+    };
+    let finite = s.position_ned.iter().all(|v| v.is_finite())
+        && s.covariance_ned.iter().all(|v| v.is_finite())
+        && s.velocity_ned.iter().all(|v| v.is_finite());
+    finite.then_some(s)
+}
+
+/// Index of `(i, j)`, `i <= j`, in a row-major upper triangle of a 6x6 matrix.
+pub const fn upper_index(i: usize, j: usize) -> usize {
+    i * 6 - i * (i.saturating_sub(1)) / 2 + (j - i)
+}
+
+fn pose_covariance(pos: &Matrix3<f64>) -> Option<[f32; 21]> {
+    let mut c = [0.0f32; 21];
+    for i in 0..3 {
+        for j in i..3 {
+            c[upper_index(i, j)] = pos[(i, j)] as f32;
+        }
+    }
+    for k in 3..6 {
+        c[upper_index(k, k)] = UNOBSERVED_ANGLE_VAR;
+    }
+    c.iter().all(|v| v.is_finite()).then_some(c)
+}
+
+fn finite32(v: &[f32]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+/// VISION_POSITION_ESTIMATE.
+pub fn vision_position_estimate(s: &VisionSample) -> Option<MavMessage> {
+    let covariance = pose_covariance(&s.covariance_ned)?;
+    let d = VISION_POSITION_ESTIMATE_DATA {
+        usec: s.usec,
+        x: s.position_ned.x as f32,
+        y: s.position_ned.y as f32,
+        z: s.position_ned.z as f32,
+        roll: s.attitude.roll as f32,
+        pitch: s.attitude.pitch as f32,
+        yaw: s.attitude.yaw as f32,
+        covariance,
+        reset_counter: s.reset_counter,
+    };
+    finite32(&[d.x, d.y, d.z, d.roll, d.pitch, d.yaw])
+        .then_some(MavMessage::VISION_POSITION_ESTIMATE(d))
+}
+
+/// ODOMETRY in MAV_FRAME_LOCAL_FRD with body-frame (FRD) velocity.
+pub fn odometry(s: &VisionSample) -> Option<MavMessage> {
+    let pose_covariance = pose_covariance(&s.covariance_ned)?;
+    let rb = s.attitude.body_to_ned();
+    let v_body = rb.inverse_transform_vector(&s.velocity_ned);
+    let vc = rb.matrix().transpose() * s.velocity_covariance_ned * rb.matrix();
+    let mut velocity_covariance = [0.0f32; 21];
+    for i in 0..3 {
+        for j in i..3 {
+            velocity_covariance[upper_index(i, j)] = vc[(i, j)] as f32;
+        }
+    }
+    for k in 3..6 {
+        velocity_covariance[upper_index(k, k)] = UNOBSERVED_ANGLE_VAR;
+    }
+    let q = nalgebra::UnitQuaternion::from_rotation_matrix(&rb);
+    let d = ODOMETRY_DATA {
+        time_usec: s.usec,
+        x: s.position_ned.x as f32,
+        y: s.position_ned.y as f32,
+        z: s.position_ned.z as f32,
+        q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+        vx: v_body.x as f32,
+        vy: v_body.y as f32,
+        vz: v_body.z as f32,
+        // Angular rates are not observed; zero with the angle variances above.
+        rollspeed: 0.0,
+        pitchspeed: 0.0,
+        yawspeed: 0.0,
+        pose_covariance,
+        velocity_covariance,
+        frame_id: MavFrame::MAV_FRAME_LOCAL_FRD,
+        child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+        reset_counter: s.reset_counter,
+        estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_VISION,
+        quality: -1,
+    };
+    let ok = finite32(&[d.x, d.y, d.z, d.vx, d.vy, d.vz])
+        && finite32(&d.q)
+        && finite32(&d.velocity_covariance);
+    ok.then_some(MavMessage::ODOMETRY(d))
+}
+
+/// Our HEARTBEAT: an onboard controller, not an autopilot.
+pub fn heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
+/// A TIMESYNC request (`tc1 = 0`) stamped with our time.
+pub fn timesync_request(now_ns: i64, target_system: u8) -> MavMessage {
+    MavMessage::TIMESYNC(TIMESYNC_DATA {
+        tc1: 0,
+        ts1: now_ns,
+        target_system,
+        target_component: 0,
+    })
+}
+
+/// The answer to a TIMESYNC request.
+pub fn timesync_response(now_ns: i64, their_ts1: i64, sys: u8, comp: u8) -> MavMessage {
+    MavMessage::TIMESYNC(TIMESYNC_DATA {
+        tc1: now_ns,
+        ts1: their_ts1,
+        target_system: sys,
+        target_component: comp,
+    })
+}
+
+/// MAV_CMD_SET_MESSAGE_INTERVAL for a message id at a rate.
+pub fn set_message_interval(target_system: u8, message_id: u32, rate_hz: f64) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: message_id as f32,
+        param2: (1e6 / rate_hz) as f32,
+        param3: 0.0,
+        param4: 0.0,
+        param5: 0.0,
+        param6: 0.0,
+        param7: 0.0,
+        command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        target_system,
+        target_component: 1,
+        confirmation: 0,
+    })
+}
+
+/// SET_GPS_GLOBAL_ORIGIN. The message set marks it superseded by MAV_CMD_DO_SET_GLOBAL_ORIGIN
+/// (2025), but ArduPilot's EKF3 (4.7) takes its origin from this message, so it is still sent.
+#[allow(deprecated)]
+pub fn set_gps_global_origin(target_system: u8, o: &OriginConfig) -> MavMessage {
+    use mavlink::dialects::common::SET_GPS_GLOBAL_ORIGIN_DATA;
+    MavMessage::SET_GPS_GLOBAL_ORIGIN(SET_GPS_GLOBAL_ORIGIN_DATA {
+        latitude: (o.lat_deg * 1e7).round() as i32,
+        longitude: (o.lon_deg * 1e7).round() as i32,
+        altitude: (o.alt_m * 1e3).round() as i32,
+        target_system,
+        time_usec: 0,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn est(p: Vector3<f64>) -> OutgoingEstimate {
+        OutgoingEstimate {
+            seq: 1,
+            capture_us: 10,
+            made_us: 11,
+            position: p,
+            covariance: Matrix3::from_diagonal(&Vector3::new(1e-6, 4e-6, 9e-6)),
+            velocity: Vector3::new(0.1, 0.0, 0.0),
+            velocity_covariance: Matrix3::identity() * 1e-4,
+            reset_epoch: 0,
+            cameras: 2,
+        }
+    }
+
+    #[test]
+    fn upper_triangle_indices_match_the_spec() {
+        assert_eq!(upper_index(0, 0), 0);
+        assert_eq!(upper_index(0, 5), 5);
+        assert_eq!(upper_index(1, 1), 6);
+        assert_eq!(upper_index(2, 2), 11);
+        assert_eq!(upper_index(3, 3), 15);
+        assert_eq!(upper_index(4, 4), 18);
+        assert_eq!(upper_index(5, 5), 20);
+    }
+
+    #[test]
+    fn room_to_ned_and_lever_arm() {
+        // Room X points east (heading 90): room (1, 2, 1.5) is N = 2, E = 1, D = -1.5.
+        let room = RoomToNed::new(90.0);
+        let off = Vector3::new(0.0, 0.0, -0.03);
+        let s = vision_sample(
+            &est(Vector3::new(1.0, 2.0, 1.5)),
+            &room,
+            None,
+            LeverArm::Daemon,
+            &off,
+            5,
+            0,
+        )
+        .unwrap();
+        // The light is 3 cm above the centre of gravity: the CoG is 3 cm lower (larger D).
+        assert!(
+            (s.position_ned - Vector3::new(2.0, 1.0, -1.47)).norm() < 1e-12,
+            "{:?}",
+            s.position_ned
+        );
+        // The room's x variance is east's now.
+        assert!((s.covariance_ned[(1, 1)] - 1e-6).abs() < 1e-18);
+        assert!((s.covariance_ned[(0, 0)] - 4e-6).abs() < 1e-18);
+        // Tilted 90 degrees in roll, the "up" offset points along east.
+        let tilted = Attitude {
+            roll: std::f64::consts::FRAC_PI_2,
+            pitch: 0.0,
+            yaw: 0.0,
+        };
+        let s2 = vision_sample(
+            &est(Vector3::new(1.0, 2.0, 1.5)),
+            &room,
+            Some(tilted),
+            LeverArm::Daemon,
+            &off,
+            5,
+            0,
+        )
+        .unwrap();
+        assert!(
+            (s2.position_ned - Vector3::new(2.0, 1.0 - 0.03, -1.5)).norm() < 1e-12,
+            "{:?}",
+            s2.position_ned
+        );
+        let s3 = vision_sample(
+            &est(Vector3::new(1.0, 2.0, 1.5)),
+            &room,
+            None,
+            LeverArm::Autopilot,
+            &off,
+            5,
+            0,
+        )
+        .unwrap();
+        assert!((s3.position_ned.z + 1.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn messages_carry_covariance_and_refuse_non_finite_values() {
+        let room = RoomToNed::new(0.0);
+        let s = vision_sample(
+            &est(Vector3::new(1.0, 2.0, 1.5)),
+            &room,
+            None,
+            LeverArm::Daemon,
+            &Vector3::zeros(),
+            7,
+            3,
+        )
+        .unwrap();
+        let Some(MavMessage::VISION_POSITION_ESTIMATE(v)) = vision_position_estimate(&s) else {
+            panic!("no message");
+        };
+        assert_eq!(v.usec, 7);
+        assert_eq!(v.reset_counter, 3);
+        assert!((v.covariance[0] - 1e-6).abs() < 1e-12);
+        assert!((v.covariance[6] - 4e-6).abs() < 1e-12);
+        assert!((v.covariance[11] - 9e-6).abs() < 1e-12);
+        assert_eq!(v.covariance[15], UNOBSERVED_ANGLE_VAR);
+        assert!(odometry(&s).is_some());
+        let mut bad = est(Vector3::new(f64::NAN, 0.0, 0.0));
+        assert!(
+            vision_sample(&bad, &room, None, LeverArm::Daemon, &Vector3::zeros(), 1, 0).is_none()
+        );
+        bad = est(Vector3::new(1.0, 0.0, 0.0));
+        bad.covariance[(0, 0)] = f64::INFINITY;
+        assert!(
+            vision_sample(&bad, &room, None, LeverArm::Daemon, &Vector3::zeros(), 1, 0).is_none()
+        );
+        let mut s_bad = s;
+        s_bad.covariance_ned[(0, 0)] = 1e300; // overflows f32
+        assert!(vision_position_estimate(&s_bad).is_none());
+    }
+}

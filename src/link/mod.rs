@@ -1,0 +1,20 @@
+//! The MAVLink link to the autopilot (MAVLink 2, common dialect, rust-mavlink 0.21 on tokio).
+//!
+//! * [`address`]: the connection strings (`udpout:`, `udpin:`, `tcpout:`, `tcpin:`, `serial:`);
+//! * [`messages`]: building VISION_POSITION_ESTIMATE / ODOMETRY / HEARTBEAT / TIMESYNC /
+//!   SET_GPS_GLOBAL_ORIGIN / SET_MESSAGE_INTERVAL from our estimates, in the autopilot's NED frame,
+//!   with the lever arm removed; nothing non-finite is ever built;
+//! * [`timesync`]: the offset between our clock and the autopilot's from TIMESYNC exchanges;
+//! * [`task`]: the task that owns the connection: reconnects with back-off, sends heartbeats,
+//!   timesync requests and the newest estimate at the configured rate, reads HEARTBEAT,
+//!   ATTITUDE and TIMESYNC.
+//!
+//! Message definitions follow the MAVLink common message set (mavlink.io).
+
+pub mod address;
+pub mod messages;
+pub mod task;
+pub mod timesync;
+
+pub use messages::{Attitude, OutgoingEstimate};
+pub use task::{LinkStats, LinkTask};

@@ -1,0 +1,568 @@
+//! The task that owns the MAVLink connection.
+//!
+//! It connects (and reconnects with back-off when the link fails), then at once sends
+//! SET_GPS_GLOBAL_ORIGIN when configured and asks for ATTITUDE with MAV_CMD_SET_MESSAGE_INTERVAL;
+//! it sends HEARTBEAT at 1 Hz, TIMESYNC requests at 10 Hz, and the newest estimate at the
+//! configured rate (each estimate at most once). A reader answers the autopilot's TIMESYNC
+//! requests at once and keeps its HEARTBEAT, ATTITUDE and our TIMESYNC answers. Estimates older
+//! than the lost-track timeout are not sent; when output resumes after such a gap, or after the
+//! filter re-initialised, `reset_counter` is incremented. The pipeline never waits for the link:
+//! it only replaces the value in a watch channel.
+
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use mavlink::dialects::common::MavMessage;
+use mavlink::{AsyncMavConnection, MavHeader, MavlinkVersion};
+use nalgebra::Vector3;
+use tokio::sync::watch;
+
+use super::messages::{self, Attitude, OutgoingEstimate, ATTITUDE_ID};
+use super::timesync::TimeSync;
+use crate::clock;
+use crate::config::{Config, LeverArm, OriginConfig, TimestampSource};
+use crate::geometry::RoomToNed;
+
+/// Counters and state shared with the status line.
+#[derive(Debug, Default)]
+pub struct LinkStats {
+    pub connected: AtomicBool,
+    /// The autopilot's heartbeat was seen within the last 3 s.
+    pub autopilot_up: AtomicBool,
+    pub last_heartbeat_us: AtomicU64,
+    pub sent: AtomicU64,
+    /// Estimates that could not be sent (non-finite after conversion, or a write error).
+    pub dropped: AtomicU64,
+    /// Estimates withheld because tracking was lost.
+    pub withheld: AtomicU64,
+    pub reconnects: AtomicU64,
+    /// Capture-to-write latency of the last message, microseconds.
+    pub last_latency_us: AtomicU64,
+    pub attitude: Mutex<Option<(Attitude, u64)>>,
+    pub timesync: Mutex<TimeSync>,
+    /// Every sent message's latency, for the status line's percentiles (drained by it).
+    pub latencies: Mutex<Vec<u64>>,
+}
+
+/// Everything the task needs, taken from the config.
+pub struct LinkTask {
+    address: String,
+    system_id: u8,
+    component_id: u8,
+    target_system: u8,
+    period: Duration,
+    send_vpe: bool,
+    send_odometry: bool,
+    lost_timeout_us: u64,
+    timestamps: TimestampSource,
+    attitude_rate_hz: f64,
+    origin: Option<OriginConfig>,
+    room: RoomToNed,
+    lever: LeverArm,
+    light_offset_frd: Vector3<f64>,
+    signing_key: Option<[u8; 32]>,
+    dry_run: bool,
+    pub stats: Arc<LinkStats>,
+}
+
+/// Why a signing key was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum KeyError {
+    #[error("{path}: cannot read signing key: {source}")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: signing key is readable by other users (mode {mode:o}); chmod 600 it")]
+    TooOpen { path: String, mode: u32 },
+    #[error("{path}: signing key must be 32 bytes, or 64 hexadecimal digits")]
+    BadLength { path: String },
+}
+
+/// Reads a 32-byte key (raw, or 64 hex digits), refusing files others can read.
+pub fn read_signing_key(path: &Path) -> Result<[u8; 32], KeyError> {
+    let p = path.display().to_string();
+    let meta = std::fs::metadata(path).map_err(|source| KeyError::Read {
+        path: p.clone(),
+        source,
+    })?;
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = meta.permissions().mode() & 0o777;
+        if mode & 0o077 != 0 {
+            return Err(KeyError::TooOpen { path: p, mode });
+        }
+    }
+    #[cfg(not(unix))]
+    let _ = meta;
+    let bytes = std::fs::read(path).map_err(|source| KeyError::Read {
+        path: p.clone(),
+        source,
+    })?;
+    if bytes.len() == 32 {
+        let mut k = [0u8; 32];
+        k.copy_from_slice(&bytes);
+        return Ok(k);
+    }
+    let text = String::from_utf8_lossy(&bytes);
+    let hex = text.trim();
+    if hex.len() != 64 {
+        return Err(KeyError::BadLength { path: p });
+    }
+    let mut k = [0u8; 32];
+    for (i, slot) in k.iter_mut().enumerate() {
+        *slot = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16)
+            .map_err(|_| KeyError::BadLength { path: p.clone() })?;
+    }
+    Ok(k)
+}
+
+impl LinkTask {
+    pub fn from_config(cfg: &Config, dry_run: bool) -> Result<Self, KeyError> {
+        let l = &cfg.link;
+        let signing_key = match &l.signing_key {
+            Some(p) => Some(read_signing_key(p)?),
+            None => None,
+        };
+        Ok(Self {
+            address: l.address.clone(),
+            system_id: l.system_id.unwrap_or(l.target_system),
+            component_id: l.component_id,
+            target_system: l.target_system,
+            period: Duration::from_secs_f64(1.0 / l.rate_hz),
+            send_vpe: l.send_vision_position_estimate,
+            send_odometry: l.send_odometry,
+            lost_timeout_us: l.lost_timeout_ms * 1000,
+            timestamps: l.timestamps,
+            attitude_rate_hz: l.attitude_rate_hz,
+            origin: cfg.room.origin,
+            room: RoomToNed::new(cfg.room.heading_deg),
+            lever: cfg.vehicle.lever_arm,
+            light_offset_frd: Vector3::from(cfg.vehicle.light_offset_frd_m),
+            signing_key,
+            dry_run,
+            stats: Arc::new(LinkStats::default()),
+        })
+    }
+
+    fn header(&self, seq: &mut u8) -> MavHeader {
+        *seq = seq.wrapping_add(1);
+        MavHeader {
+            system_id: u32::from(self.system_id),
+            component_id: self.component_id,
+            sequence: *seq,
+        }
+    }
+
+    /// Runs until `shutdown` turns true.
+    pub async fn run(
+        self,
+        mut estimates: watch::Receiver<Option<OutgoingEstimate>>,
+        mut shutdown: watch::Receiver<bool>,
+    ) {
+        if self.dry_run {
+            self.run_dry(&mut estimates, &mut shutdown).await;
+            return;
+        }
+        let mut backoff = Duration::from_millis(250);
+        loop {
+            if *shutdown.borrow() {
+                return;
+            }
+            match mavlink::connect_async::<MavMessage>(&self.address).await {
+                Ok(mut conn) => {
+                    conn.set_protocol_version(MavlinkVersion::V2);
+                    if let Some(key) = self.signing_key {
+                        conn.setup_signing(Some(mavlink::SigningConfig::new(key, 0, true, false)));
+                    }
+                    tracing::info!(address = %self.address, "MAVLink link open");
+                    self.stats.connected.store(true, Ordering::Relaxed);
+                    backoff = Duration::from_millis(250);
+                    let conn = Arc::new(conn);
+                    let reader = tokio::spawn(read_loop(
+                        conn.clone(),
+                        self.stats.clone(),
+                        self.target_system,
+                        self.system_id,
+                        self.component_id,
+                    ));
+                    let r = self
+                        .write_loop(conn.as_ref(), &mut estimates, &mut shutdown)
+                        .await;
+                    reader.abort();
+                    self.stats.connected.store(false, Ordering::Relaxed);
+                    match r {
+                        Ok(()) => return,
+                        Err(e) => {
+                            tracing::warn!(address = %self.address, error = %e, "MAVLink link failed; reconnecting");
+                            self.stats.reconnects.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                }
+                Err(e) => {
+                    tracing::warn!(address = %self.address, error = %e, retry_in_ms = backoff.as_millis() as u64, "cannot open MAVLink link");
+                }
+            }
+            tokio::select! {
+                _ = tokio::time::sleep(backoff) => {}
+                _ = shutdown.changed() => {}
+            }
+            backoff = (backoff * 2).min(Duration::from_secs(5));
+        }
+    }
+
+    /// What would go on the wire, printed instead of sent.
+    async fn run_dry(
+        &self,
+        estimates: &mut watch::Receiver<Option<OutgoingEstimate>>,
+        shutdown: &mut watch::Receiver<bool>,
+    ) {
+        let mut out = Output::default();
+        let mut tick = tokio::time::interval(self.period);
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {
+                    let est = *estimates.borrow();
+                    for m in self.prepare(est, &mut out) {
+                        println!("{}", serde_json::to_string(&DryRun::from(&m)).unwrap_or_default());
+                    }
+                }
+                _ = shutdown.changed() => return,
+            }
+        }
+    }
+
+    /// The messages to send for the newest estimate now (none if it was sent already, is
+    /// stale, or cannot be built).
+    fn prepare(&self, est: Option<OutgoingEstimate>, out: &mut Output) -> Vec<MavMessage> {
+        let Some(est) = est else {
+            return Vec::new();
+        };
+        if out.last_seq == Some(est.seq) {
+            return Vec::new();
+        }
+        let now = clock::now_us();
+        if now.saturating_sub(est.made_us) > self.lost_timeout_us {
+            if !out.gap {
+                self.stats.withheld.fetch_add(1, Ordering::Relaxed);
+            }
+            out.gap = true;
+            return Vec::new();
+        }
+        if out.gap || out.epoch.is_some_and(|e| e != est.reset_epoch) {
+            if out.last_seq.is_some() {
+                out.reset_counter = out.reset_counter.wrapping_add(1);
+            }
+            out.gap = false;
+        }
+        out.epoch = Some(est.reset_epoch);
+        out.last_seq = Some(est.seq);
+        let attitude = self
+            .stats
+            .attitude
+            .lock()
+            .ok()
+            .and_then(|a| *a)
+            .filter(|(_, t)| now.saturating_sub(*t) < 1_000_000)
+            .map(|(a, _)| a);
+        let usec = match self.timestamps {
+            TimestampSource::Source => est.capture_us,
+            TimestampSource::Timesync => {
+                let local = est.made_us;
+                self.stats
+                    .timesync
+                    .lock()
+                    .ok()
+                    .and_then(|t| t.to_autopilot_us(local))
+                    .unwrap_or(local)
+            }
+        };
+        let Some(sample) = messages::vision_sample(
+            &est,
+            &self.room,
+            attitude,
+            self.lever,
+            &self.light_offset_frd,
+            usec,
+            out.reset_counter,
+        ) else {
+            self.stats.dropped.fetch_add(1, Ordering::Relaxed);
+            return Vec::new();
+        };
+        let mut v = Vec::with_capacity(2);
+        if self.send_vpe {
+            match messages::vision_position_estimate(&sample) {
+                Some(m) => v.push(m),
+                None => {
+                    self.stats.dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+        if self.send_odometry && attitude.is_some() {
+            if let Some(m) = messages::odometry(&sample) {
+                v.push(m);
+            }
+        }
+        if !v.is_empty() {
+            let lat = now.saturating_sub(est.made_us);
+            self.stats.last_latency_us.store(lat, Ordering::Relaxed);
+            if let Ok(mut l) = self.stats.latencies.lock() {
+                if l.len() < 100_000 {
+                    l.push(lat);
+                }
+            }
+        }
+        v
+    }
+
+    async fn write_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
+        &self,
+        conn: &C,
+        estimates: &mut watch::Receiver<Option<OutgoingEstimate>>,
+        shutdown: &mut watch::Receiver<bool>,
+    ) -> Result<(), mavlink::error::MessageWriteError> {
+        let mut seq = 0u8;
+        let mut out = Output::default();
+        let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
+        let mut timesync = tokio::time::interval(Duration::from_millis(100));
+        let mut requests = tokio::time::interval(Duration::from_secs(5));
+        let mut tick = tokio::time::interval(self.period);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut last_hb_seen = 0u64;
+        let mut last_send = std::time::Instant::now() - self.period;
+        loop {
+            tokio::select! {
+                _ = heartbeat.tick() => {
+                    conn.send(&self.header(&mut seq), &messages::heartbeat()).await?;
+                    let hb = self.stats.last_heartbeat_us.load(Ordering::Relaxed);
+                    let up = hb > 0 && clock::now_us().saturating_sub(hb) < 3_000_000;
+                    let was = self.stats.autopilot_up.swap(up, Ordering::Relaxed);
+                    if up != was {
+                        if up { tracing::info!("autopilot heartbeat seen: link up"); } else { tracing::warn!("no autopilot heartbeat for 3 s: link down"); }
+                    }
+                }
+                _ = timesync.tick() => {
+                    conn.send(&self.header(&mut seq), &messages::timesync_request(clock::now_ns(), self.target_system)).await?;
+                }
+                _ = requests.tick() => {
+                    // Ask for ATTITUDE until it streams; re-send the origin when the autopilot
+                    // (re)appears.
+                    let att_fresh = self.stats.attitude.lock().ok().and_then(|a| *a).is_some_and(|(_, t)| clock::now_us().saturating_sub(t) < 1_000_000);
+                    if !att_fresh {
+                        conn.send(&self.header(&mut seq), &messages::set_message_interval(self.target_system, ATTITUDE_ID, self.attitude_rate_hz)).await?;
+                    }
+                    let hb = self.stats.last_heartbeat_us.load(Ordering::Relaxed);
+                    if let Some(o) = &self.origin {
+                        if hb != 0 && (last_hb_seen == 0 || hb.saturating_sub(last_hb_seen) > 3_000_000) {
+                            conn.send(&self.header(&mut seq), &messages::set_gps_global_origin(self.target_system, o)).await?;
+                            tracing::info!(lat = o.lat_deg, lon = o.lon_deg, alt = o.alt_m, "sent SET_GPS_GLOBAL_ORIGIN");
+                        }
+                    }
+                    last_hb_seen = hb;
+                }
+                // A new estimate goes out at once unless the rate limit says wait; the tick
+                // sends what waited.
+                r = estimates.changed() => {
+                    if r.is_err() {
+                        return Ok(());
+                    }
+                    if last_send.elapsed() >= self.period {
+                        self.send_newest(conn, estimates, &mut out, &mut seq).await?;
+                        last_send = std::time::Instant::now();
+                    }
+                }
+                _ = tick.tick() => {
+                    if last_send.elapsed() >= self.period {
+                        self.send_newest(conn, estimates, &mut out, &mut seq).await?;
+                        last_send = std::time::Instant::now();
+                    }
+                }
+                r = shutdown.changed() => {
+                    if r.is_err() || *shutdown.borrow() {
+                        return Ok(());
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl LinkTask {
+    async fn send_newest<C: AsyncMavConnection<MavMessage> + Sync + Send>(
+        &self,
+        conn: &C,
+        estimates: &watch::Receiver<Option<OutgoingEstimate>>,
+        out: &mut Output,
+        seq: &mut u8,
+    ) -> Result<(), mavlink::error::MessageWriteError> {
+        let est = *estimates.borrow();
+        for m in self.prepare(est, out) {
+            match conn.send(&self.header(seq), &m).await {
+                Ok(_) => {
+                    self.stats.sent.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(e) => {
+                    self.stats.dropped.fetch_add(1, Ordering::Relaxed);
+                    return Err(e);
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Output bookkeeping: what was sent last, the reset counter.
+#[derive(Debug, Default)]
+struct Output {
+    last_seq: Option<u64>,
+    epoch: Option<u32>,
+    gap: bool,
+    reset_counter: u8,
+}
+
+async fn read_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
+    conn: Arc<C>,
+    stats: Arc<LinkStats>,
+    target: u8,
+    our_sys: u8,
+    our_comp: u8,
+) {
+    let mut seq = 100u8;
+    loop {
+        match conn.recv().await {
+            Ok((hdr, msg)) => {
+                if hdr.system_id != u32::from(target) {
+                    continue;
+                }
+                match msg {
+                    MavMessage::HEARTBEAT(h)
+                        if h.autopilot
+                            != mavlink::dialects::common::MavAutopilot::MAV_AUTOPILOT_INVALID =>
+                    {
+                        stats
+                            .last_heartbeat_us
+                            .store(clock::now_us(), Ordering::Relaxed);
+                    }
+                    MavMessage::ATTITUDE(a) => {
+                        let att = Attitude {
+                            roll: f64::from(a.roll),
+                            pitch: f64::from(a.pitch),
+                            yaw: f64::from(a.yaw),
+                        };
+                        if att.is_finite() {
+                            if let Ok(mut s) = stats.attitude.lock() {
+                                *s = Some((att, clock::now_us()));
+                            }
+                        }
+                    }
+                    MavMessage::TIMESYNC(t) => {
+                        let now = clock::now_ns();
+                        if t.tc1 == 0 {
+                            seq = seq.wrapping_add(1);
+                            let h = MavHeader {
+                                system_id: u32::from(our_sys),
+                                component_id: our_comp,
+                                sequence: seq,
+                            };
+                            let reply = messages::timesync_response(
+                                now,
+                                t.ts1,
+                                hdr.system_id as u8,
+                                hdr.component_id,
+                            );
+                            if conn.send(&h, &reply).await.is_err() {
+                                return;
+                            }
+                        } else if let Ok(mut ts) = stats.timesync.lock() {
+                            ts.on_response(now, t.tc1, t.ts1);
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            Err(mavlink::error::MessageReadError::Io(e)) => {
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::UnexpectedEof
+                        | std::io::ErrorKind::ConnectionReset
+                        | std::io::ErrorKind::BrokenPipe
+                ) {
+                    tracing::debug!(error = %e, "MAVLink reader closed");
+                    return;
+                }
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
+            Err(_) => {}
+        }
+    }
+}
+
+/// A message as `--dry-run` prints it.
+#[derive(serde::Serialize)]
+struct DryRun {
+    message: &'static str,
+    usec: u64,
+    x: f32,
+    y: f32,
+    z: f32,
+    roll: f32,
+    pitch: f32,
+    yaw: f32,
+    var_x: f32,
+    var_y: f32,
+    var_z: f32,
+    reset_counter: u8,
+}
+
+impl From<&MavMessage> for DryRun {
+    fn from(m: &MavMessage) -> Self {
+        match m {
+            MavMessage::VISION_POSITION_ESTIMATE(v) => DryRun {
+                message: "VISION_POSITION_ESTIMATE",
+                usec: v.usec,
+                x: v.x,
+                y: v.y,
+                z: v.z,
+                roll: v.roll,
+                pitch: v.pitch,
+                yaw: v.yaw,
+                var_x: v.covariance[0],
+                var_y: v.covariance[6],
+                var_z: v.covariance[11],
+                reset_counter: v.reset_counter,
+            },
+            MavMessage::ODOMETRY(o) => DryRun {
+                message: "ODOMETRY",
+                usec: o.time_usec,
+                x: o.x,
+                y: o.y,
+                z: o.z,
+                roll: 0.0,
+                pitch: 0.0,
+                yaw: 0.0,
+                var_x: o.pose_covariance[0],
+                var_y: o.pose_covariance[6],
+                var_z: o.pose_covariance[11],
+                reset_counter: o.reset_counter,
+            },
+            _ => DryRun {
+                message: "other",
+                usec: 0,
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                roll: 0.0,
+                pitch: 0.0,
+                yaw: 0.0,
+                var_x: 0.0,
+                var_y: 0.0,
+                var_z: 0.0,
+                reset_counter: 0,
+            },
+        }
+    }
+}

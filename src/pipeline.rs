@@ -1,0 +1,224 @@
+//! The stages between frames and estimates, as plain values, shared by `run` and `replay`.
+//!
+//! [`CameraStage`]: one camera's tracker, and the pixel -> room-frame ray through the calibrated
+//! lens (never a pinhole approximation), with the ray's angular noise from the centroid noise
+//! and the lens' local scale. [`Fuser`]: rays grouped by capture time, triangulated, filtered;
+//! its output is what the link sends.
+
+use std::time::Instant;
+
+use nalgebra::Vector3;
+
+use crate::camera::{Camera, LensModel};
+use crate::config::Config;
+use crate::detect::{Frame, TrackOutcome, Tracker};
+use crate::fusion::{Associator, Fix, Observation, PositionFilter, Ray, Update};
+use crate::geometry::{CamPoint, Pixel};
+use crate::link::OutgoingEstimate;
+
+/// Per-camera counters.
+#[derive(Debug, Clone, Default)]
+pub struct CameraStats {
+    pub frames: u64,
+    pub tracked: u64,
+    pub lost: u64,
+    pub ambiguous: u64,
+    /// Sum of detection times, microseconds.
+    pub detect_us_sum: u64,
+    pub detect_us_max: u64,
+}
+
+/// One camera's stage.
+pub struct CameraStage {
+    pub index: usize,
+    pub name: String,
+    pub id: u32,
+    camera: Camera,
+    tracker: Tracker,
+    centroid_sigma_px: f64,
+    pub stats: CameraStats,
+    pub last_outcome: Option<TrackOutcome>,
+}
+
+impl CameraStage {
+    /// The stages of every camera of a config.
+    pub fn from_config(cfg: &Config) -> Result<Vec<CameraStage>, String> {
+        let cams = cfg.cameras()?;
+        Ok(cfg
+            .cameras
+            .iter()
+            .zip(cams)
+            .enumerate()
+            .map(|(index, (c, camera))| CameraStage {
+                index,
+                name: c.name.clone(),
+                id: c.id,
+                camera,
+                tracker: Tracker::new(cfg.tracker, cfg.detector, c.static_lights.clone()),
+                centroid_sigma_px: c.centroid_sigma_px,
+                stats: CameraStats::default(),
+                last_outcome: None,
+            })
+            .collect())
+    }
+
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// The ray through a pixel, with its angular sigma.
+    pub fn ray(&self, px: Pixel) -> Option<Ray> {
+        let d = self.camera.lens.unproject(&px)?;
+        // Pixels per radian across the ray: the Jacobian on the tangent plane.
+        let b = *d.as_vector();
+        let (_, j) = self.camera.lens.project_with_jacobian(&CamPoint(b))?;
+        let helper = if b.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        let e1 = (helper - b * helper.dot(&b)).normalize();
+        let e2 = b.cross(&e1);
+        let a = j * e1;
+        let c = j * e2;
+        let px_per_rad = (a.x * c.y - a.y * c.x).abs().sqrt();
+        if !(px_per_rad.is_finite() && px_per_rad > 0.0) {
+            return None;
+        }
+        Some(Ray {
+            origin: self.camera.pose.centre,
+            dir: self.camera.pose.dir_to_room(&d),
+            sigma: self.centroid_sigma_px / px_per_rad,
+        })
+    }
+
+    /// Tracks the light in a frame and reports it.
+    pub fn process(&mut self, frame: &Frame, arrival_us: u64) -> Observation {
+        let t0 = Instant::now();
+        let outcome = self.tracker.update(frame);
+        let us = t0.elapsed().as_micros() as u64;
+        self.stats.frames += 1;
+        self.stats.detect_us_sum += us;
+        self.stats.detect_us_max = self.stats.detect_us_max.max(us);
+        let ray = match outcome {
+            TrackOutcome::Tracked {
+                position,
+                candidates,
+                ..
+            } => {
+                self.stats.tracked += 1;
+                if candidates > 1 {
+                    self.stats.ambiguous += 1;
+                }
+                self.ray(position)
+            }
+            TrackOutcome::Coasting { .. } | TrackOutcome::Lost => {
+                self.stats.lost += 1;
+                None
+            }
+        };
+        self.last_outcome = Some(outcome);
+        Observation {
+            camera: self.index,
+            capture_us: frame.timestamp_us,
+            arrival_us,
+            ray,
+        }
+    }
+}
+
+/// Fusion counters.
+#[derive(Debug, Clone, Default)]
+pub struct FusionStats {
+    pub groups: u64,
+    pub fixes: u64,
+    pub no_fix: u64,
+    pub rays_rejected: u64,
+    pub filter_rejected: u64,
+    pub resets: u64,
+}
+
+/// One estimate with the raw fix it came from.
+#[derive(Debug, Clone)]
+pub struct FusedEstimate {
+    pub estimate: OutgoingEstimate,
+    pub fix: Fix,
+    pub cameras: Vec<usize>,
+}
+
+/// Grouping, triangulation and filtering.
+pub struct Fuser {
+    assoc: Associator,
+    filter: PositionFilter,
+    seq: u64,
+    pub stats: FusionStats,
+}
+
+impl Fuser {
+    pub fn from_config(cfg: &Config) -> Self {
+        let f = &cfg.fusion;
+        Self {
+            assoc: Associator::new(
+                cfg.cameras.len(),
+                f.group_window_us,
+                f.group_timeout_us,
+                f.triangulation,
+            ),
+            filter: PositionFilter::new(
+                f.accel_noise,
+                f.gate_sigma,
+                cfg.link.lost_timeout_ms * 1000,
+            ),
+            seq: 0,
+            stats: FusionStats::default(),
+        }
+    }
+
+    /// Adds an observation; returns the estimates it completed.
+    pub fn push(&mut self, o: Observation, now_us: u64) -> Vec<FusedEstimate> {
+        let mut out = Vec::new();
+        for g in self.assoc.push(o) {
+            self.stats.groups += 1;
+            self.stats.rays_rejected += g.rejected as u64;
+            let fix = match g.fix {
+                Ok(f) => f,
+                Err(_) => {
+                    self.stats.no_fix += 1;
+                    continue;
+                }
+            };
+            self.stats.fixes += 1;
+            let epoch_before = self.filter.epoch();
+            match self
+                .filter
+                .update(g.capture_us, &fix.position.0, &fix.covariance)
+            {
+                Update::Rejected { .. } => {
+                    self.stats.filter_rejected += 1;
+                    continue;
+                }
+                Update::Accepted | Update::Initialised => {}
+            }
+            if self.filter.epoch() != epoch_before {
+                self.stats.resets += 1;
+            }
+            self.seq += 1;
+            out.push(FusedEstimate {
+                estimate: OutgoingEstimate {
+                    seq: self.seq,
+                    capture_us: g.capture_us,
+                    made_us: now_us,
+                    position: self.filter.position(),
+                    covariance: self.filter.position_covariance(),
+                    velocity: self.filter.velocity(),
+                    velocity_covariance: self.filter.velocity_covariance(),
+                    reset_epoch: self.filter.epoch(),
+                    cameras: g.cameras.len() as u8,
+                },
+                fix,
+                cameras: g.cameras,
+            });
+        }
+        out
+    }
+}

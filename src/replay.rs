@@ -1,0 +1,77 @@
+//! Offline replay: a recorded image sequence through the same stages as the live daemon, as
+//! fast as it goes, one CSV row per estimate.
+//!
+//! Output columns: `capture_us` (frames' capture time), `x_m, y_m, z_m` (the filtered light
+//! position in the room frame; the lever arm needs the autopilot's attitude and is not removed
+//! here), `vx, vy, vz` (m/s), the position covariance's upper triangle `cxx, cxy, cxz, cyy, cyz,
+//! czz` (m^2), `cameras` (rays used), `rms_residual_deg` (the raw fix's ray residual).
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use crate::config::Config;
+use crate::detect::Frame;
+use crate::pipeline::{CameraStage, Fuser};
+use crate::source::{load_frame, sequence};
+
+/// What a replay did.
+#[derive(Debug, Clone, Default)]
+pub struct ReplaySummary {
+    pub frames: usize,
+    pub unreadable: usize,
+    pub unknown_camera: usize,
+    pub estimates: usize,
+}
+
+/// Replays `data` (a directory with `index.csv`) and writes the estimates to `out`.
+pub fn replay(cfg: &Config, data: &Path, out: &Path) -> anyhow::Result<ReplaySummary> {
+    let index = sequence::read_index(data)?;
+    let mut stages = CameraStage::from_config(cfg).map_err(anyhow::Error::msg)?;
+    let mut fuser = Fuser::from_config(cfg);
+    let mut frame = Frame::new();
+    let mut s = ReplaySummary::default();
+    let mut csv = String::from("capture_us,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras,rms_residual_deg\n");
+    for e in &index {
+        let Some(stage) = stages.iter_mut().find(|st| st.id == e.camera) else {
+            s.unknown_camera += 1;
+            continue;
+        };
+        if let Err(err) = load_frame(&e.file, &mut frame) {
+            tracing::warn!("{err}");
+            s.unreadable += 1;
+            continue;
+        }
+        frame.camera = e.camera;
+        frame.seq = e.seq;
+        frame.timestamp_us = e.timestamp_us;
+        s.frames += 1;
+        let o = stage.process(&frame, e.timestamp_us);
+        for f in fuser.push(o, e.timestamp_us) {
+            let est = f.estimate;
+            let (p, v, c) = (est.position, est.velocity, est.covariance);
+            let _ = writeln!(
+                csv,
+                "{},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{},{:.5}",
+                est.capture_us,
+                p.x,
+                p.y,
+                p.z,
+                v.x,
+                v.y,
+                v.z,
+                c[(0, 0)],
+                c[(0, 1)],
+                c[(0, 2)],
+                c[(1, 1)],
+                c[(1, 2)],
+                c[(2, 2)],
+                est.cameras,
+                f.fix.rms_residual().to_degrees()
+            );
+            s.estimates += 1;
+        }
+    }
+    std::fs::write(out, csv)
+        .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", out.display()))?;
+    Ok(s)
+}

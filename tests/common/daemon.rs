@@ -1,0 +1,94 @@
+//! A two-camera config and frame synthesis for daemon tests.
+#![allow(dead_code)]
+
+use fisheye_mocap::camera::Camera;
+use fisheye_mocap::config::Config;
+use fisheye_mocap::detect::Frame;
+use fisheye_mocap::geometry::RoomPoint;
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use rand::Rng;
+
+use super::spots::{render, Spot};
+
+/// Camera -> room rotation of a camera looking along `forward` with image up along room +Z.
+pub fn looking(forward: Vector3<f64>) -> [f64; 4] {
+    let z = forward.normalize();
+    let y = (-Vector3::z() - z * (-Vector3::z()).dot(&z)).normalize();
+    let x = y.cross(&z);
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+    let q = UnitQuaternion::from_rotation_matrix(&r);
+    [q.w, q.i, q.j, q.k]
+}
+
+/// Config text: two 800x800 Kannala-Brandt cameras on two walls, a light 3 cm above the CoG.
+pub fn config_text(listen: &str, link: &str, extra_link: &str) -> String {
+    let q1 = looking(Vector3::new(1.0, 0.0, 0.0));
+    let q2 = looking(Vector3::new(0.0, 1.0, 0.0));
+    format!(
+        r#"
+[room]
+heading_deg = 0.0
+
+[[cameras]]
+name = "west"
+id = 0
+width = 800
+height = 800
+lens = {{ model = "kannala_brandt", fx = 254.6, fy = 254.1, cx = 399.7, cy = 400.4, k = [0.0213, -0.0042, 0.00061, -0.000052] }}
+pose = {{ centre_m = [-3.0, 0.2, 1.0], rotation_wxyz = [{}, {}, {}, {}] }}
+
+[[cameras]]
+name = "south"
+id = 1
+width = 800
+height = 800
+lens = {{ model = "kannala_brandt", fx = 254.6, fy = 254.1, cx = 399.7, cy = 400.4, k = [0.0213, -0.0042, 0.00061, -0.000052] }}
+pose = {{ centre_m = [0.1, -3.5, 1.0], rotation_wxyz = [{}, {}, {}, {}] }}
+
+[vehicle]
+light_offset_frd_m = [0.0, 0.0, -0.03]
+
+[stream]
+listen = "{listen}"
+ack = true
+
+[link]
+address = "{link}"
+timestamps = "source"
+rate_hz = 50.0
+{extra_link}
+"#,
+        q1[0], q1[1], q1[2], q1[3], q2[0], q2[1], q2[2], q2[3]
+    )
+}
+
+pub fn config(listen: &str, link: &str, extra_link: &str) -> Config {
+    Config::parse(
+        &config_text(listen, link, extra_link),
+        std::path::Path::new("test.toml"),
+    )
+    .unwrap()
+}
+
+/// The frame a camera takes of a light at `p` (room frame).
+pub fn frame_of<R: Rng>(cam: &Camera, p: &Vector3<f64>, seq: u64, t_us: u64, rng: &mut R) -> Frame {
+    let px = cam.project_room(&RoomPoint(*p)).unwrap();
+    let mut f = Frame::new();
+    render(
+        &mut f,
+        cam.width,
+        cam.height,
+        &[Spot {
+            u: px.u,
+            v: px.v,
+            sigma: 1.2,
+            peak: 200.0,
+        }],
+        5.0,
+        1.0,
+        rng,
+    );
+    f.seq = seq;
+    f.timestamp_us = t_us;
+    f
+}

@@ -1,0 +1,243 @@
+//! The daemon end to end: frames over the stream protocol in, MAVLink to a fake autopilot on
+//! loopback UDP out; bad frame streams; the config checker.
+
+mod common;
+
+use std::net::UdpSocket;
+use std::time::{Duration, Instant};
+
+use fisheye_mocap::config::Config;
+use fisheye_mocap::daemon::{Daemon, DaemonOptions};
+use fisheye_mocap::source::stream;
+use mavlink::dialects::common::{
+    MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
+};
+use mavlink::{MavHeader, MavlinkVersion};
+use nalgebra::Vector3;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tokio::io::AsyncWriteExt;
+
+fn decode(buf: &[u8]) -> Vec<(MavHeader, MavMessage)> {
+    let mut r = mavlink::MavlinkReader::new(buf);
+    let mut out = Vec::new();
+    while let Ok(m) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
+        out.push(m);
+    }
+    out
+}
+
+fn autopilot_heartbeat() -> Vec<u8> {
+    let mut v = Vec::new();
+    let msg = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_QUADROTOR,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_STANDBY,
+        mavlink_version: 3,
+    });
+    mavlink::write_v2_msg(
+        &mut v,
+        MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        },
+        &msg,
+    )
+    .unwrap();
+    v
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn frames_in_vision_position_estimates_out_to_a_fake_autopilot() {
+    let ap = UdpSocket::bind("127.0.0.1:0").unwrap();
+    ap.set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let port = ap.local_addr().unwrap().port();
+    let cfg = common::daemon::config("127.0.0.1:0", &format!("udpout:127.0.0.1:{port}"), "");
+    let cams = cfg.cameras().unwrap();
+    let d = Daemon::start(&cfg, &DaemonOptions::default())
+        .await
+        .unwrap();
+
+    let mut sock = tokio::net::TcpStream::connect(d.listen_addr).await.unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut sent = Vec::new();
+    for k in 0..40u64 {
+        let t = 1_000_000 + k * 33_333;
+        let p = Vector3::new(0.2 + 0.01 * k as f64, -0.3, 1.1);
+        for (i, cam) in cams.iter().enumerate() {
+            let f = common::daemon::frame_of(cam, &p, k, t, &mut rng);
+            stream::write_grey_frame(&mut sock, i as u32, &f)
+                .await
+                .unwrap();
+        }
+        sock.flush().await.unwrap();
+        // Lockstep on the acknowledgements, as the SITL does.
+        let (mut rd, _) = sock.split();
+        for _ in 0..2 {
+            let (_, s) = tokio::time::timeout(Duration::from_secs(5), stream::read_ack(&mut rd))
+                .await
+                .unwrap()
+                .unwrap();
+            assert_eq!(s, k);
+        }
+        sent.push((t, p));
+    }
+
+    // The fake autopilot: collect what arrives for a while, answering with heartbeats.
+    let mut vpe = Vec::new();
+    let (mut heartbeats, mut interval_requests) = (0, 0);
+    let start = Instant::now();
+    let mut buf = [0u8; 2048];
+    while start.elapsed() < Duration::from_secs(3) {
+        if let Ok((n, from)) = ap.recv_from(&mut buf) {
+            ap.send_to(&autopilot_heartbeat(), from).unwrap();
+            for (h, m) in decode(&buf[..n]) {
+                match m {
+                    MavMessage::HEARTBEAT(hb) => {
+                        assert_eq!(hb.mavtype, MavType::MAV_TYPE_ONBOARD_CONTROLLER);
+                        assert_eq!((h.system_id, h.component_id), (1, 197));
+                        heartbeats += 1;
+                    }
+                    MavMessage::VISION_POSITION_ESTIMATE(v) => vpe.push(v),
+                    MavMessage::COMMAND_LONG(c) if c.param1 == 30.0 => interval_requests += 1,
+                    _ => {}
+                }
+            }
+        }
+        if heartbeats >= 2 && !vpe.is_empty() && interval_requests > 0 {
+            break;
+        }
+    }
+    d.stop().await;
+    assert!(heartbeats >= 1, "no HEARTBEAT");
+    assert!(interval_requests >= 1, "ATTITUDE was never requested");
+    assert!(!vpe.is_empty(), "no VISION_POSITION_ESTIMATE");
+    for v in &vpe {
+        let (_, p) = sent
+            .iter()
+            .find(|(t, _)| *t == v.usec)
+            .expect("usec is a capture time");
+        // Room X = north, room Y = west, up = -down; the CoG is 3 cm below the light.
+        let want = Vector3::new(p.x, -p.y, -p.z + 0.03);
+        let got = Vector3::new(f64::from(v.x), f64::from(v.y), f64::from(v.z));
+        assert!((got - want).norm() < 5e-3, "sent {got:?}, truth {want:?}");
+        assert!(v.covariance[0] > 0.0 && v.covariance[0] < 1e-4);
+        assert!(v.covariance.iter().all(|c| c.is_finite()));
+        assert_eq!(v.reset_counter, 0);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn garbage_on_the_frame_stream_drops_that_connection_only() {
+    let cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:9", "");
+    let d = Daemon::start(
+        &cfg,
+        &DaemonOptions {
+            dry_run: true,
+            ..DaemonOptions::default()
+        },
+    )
+    .await
+    .unwrap();
+    let mut bad = tokio::net::TcpStream::connect(d.listen_addr).await.unwrap();
+    bad.write_all(&[0x55u8; 200]).await.unwrap();
+    // The daemon closes the bad connection...
+    let mut b = [0u8; 16];
+    let n = tokio::time::timeout(
+        Duration::from_secs(5),
+        tokio::io::AsyncReadExt::read(&mut bad, &mut b),
+    )
+    .await
+    .unwrap()
+    .unwrap_or(0);
+    assert_eq!(n, 0, "connection should be closed");
+    // ...and still serves a new one.
+    let cams = cfg.cameras().unwrap();
+    let mut good = tokio::net::TcpStream::connect(d.listen_addr).await.unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let f = common::daemon::frame_of(&cams[0], &Vector3::new(0.0, 0.0, 1.0), 7, 5, &mut rng);
+    stream::write_grey_frame(&mut good, 0, &f).await.unwrap();
+    let (c, s) = tokio::time::timeout(Duration::from_secs(5), stream::read_ack(&mut good))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!((c, s), (0, 7));
+    assert!(
+        d.stats
+            .bad_connections
+            .load(std::sync::atomic::Ordering::Relaxed)
+            >= 1
+    );
+    d.stop().await;
+}
+
+#[test]
+fn config_errors_name_the_file_and_field_and_unknown_fields_are_refused() {
+    let good = common::daemon::config_text("127.0.0.1:0", "udpout:127.0.0.1:14550", "");
+    let path = std::path::Path::new("lab.toml");
+    assert!(Config::parse(&good, path).is_ok());
+    let cases = [
+        (
+            good.replace("fx = 254.6, fy = 254.1", "fx = -1.0, fy = 254.1"),
+            "fx",
+        ),
+        (
+            good.replace("rate_hz = 50.0", "rate_hz = 50.0\nrte_hz = 3"),
+            "rte_hz",
+        ),
+        (
+            good.replace("udpout:127.0.0.1:14550", "udp:127.0.0.1:14550"),
+            "link.address",
+        ),
+        (good.replace("id = 1", "id = 0"), "cameras[1].id"),
+        (
+            good.replace("heading_deg = 0.0", "heading_deg = \"north\""),
+            "heading_deg",
+        ),
+    ];
+    for (text, field) in cases {
+        let e = Config::parse(&text, path).unwrap_err().to_string();
+        assert!(e.starts_with("lab.toml"), "{e}");
+        assert!(e.contains(field), "expected `{field}` in: {e}");
+        assert!(!e.contains('\n'), "one line: {e}");
+    }
+}
+
+#[test]
+fn check_command_prints_what_it_understood_and_exits_2_on_bad_config() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("lab.toml");
+    std::fs::write(
+        &p,
+        common::daemon::config_text("127.0.0.1:5600", "udpout:127.0.0.1:14550", ""),
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
+        .args(["check", "--config"])
+        .arg(&p)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains("camera west (id 0): 800x800 kannala_brandt"),
+        "{text}"
+    );
+    assert!(text.contains("link: udpout:127.0.0.1:14550"), "{text}");
+    std::fs::write(&p, "[room]\nheading_deg = 0\n").unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
+        .args(["check", "--config"])
+        .arg(&p)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("lab.toml"));
+}
