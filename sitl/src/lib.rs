@@ -4,8 +4,11 @@
 //! The harness keeps its own *true* lens parameters and poses; the pipeline under test only
 //! sees what a user would have: frames, and calibrated values.
 
+pub mod autopilot;
+pub mod closed_loop;
 pub mod measure;
 pub mod render;
 pub mod scenario;
 pub mod stats;
 pub mod trajectory;
+pub mod vehicle;

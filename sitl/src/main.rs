@@ -35,6 +35,9 @@ enum Command {
         /// No progress lines.
         #[arg(long)]
         quiet: bool,
+        /// Only the open-loop measurement (the seed's tables), no closed loop.
+        #[arg(long)]
+        open_loop_only: bool,
     },
 }
 
@@ -55,6 +58,7 @@ fn real_main() -> anyhow::Result<()> {
             out,
             duration,
             quiet,
+            open_loop_only,
         } => {
             if let Some(d) = duration {
                 anyhow::ensure!(
@@ -79,7 +83,29 @@ fn real_main() -> anyhow::Result<()> {
                 },
             )
             .with_context(|| format!("scenario {}", scenario.display()))?;
-            print!("{}", measure::markdown(&summary));
+            let mut md = measure::markdown(&summary);
+            if !open_loop_only {
+                let cl = fisheye_mocap_sitl::closed_loop::run(
+                    &sc,
+                    &fisheye_mocap_sitl::closed_loop::ClosedLoopOptions {
+                        duration,
+                        out: out.clone(),
+                        progress: !quiet,
+                    },
+                )
+                .with_context(|| format!("scenario {}: closed loop", scenario.display()))?;
+                md.push('\n');
+                md.push_str(&fisheye_mocap_sitl::closed_loop::markdown(&cl));
+                let json = serde_json::json!({ "open_loop": summary, "closed_loop": cl });
+                std::fs::write(
+                    out.join("summary.json"),
+                    serde_json::to_string_pretty(&json)?,
+                )
+                .with_context(|| format!("{}: cannot write summary.json", out.display()))?;
+                std::fs::write(out.join("summary.md"), &md)
+                    .with_context(|| format!("{}: cannot write summary.md", out.display()))?;
+            }
+            print!("{md}");
             println!("\nRun written to {}", out.display());
             Ok(())
         }

@@ -90,11 +90,11 @@ pub struct RunSummary {
 
 /// Calibration errors and the three estimated pose sets: seed's P3P averaging, Kabsch with the
 /// position known, ours.
-struct Calibrated {
-    report: Vec<CameraCalibration>,
-    seed: Vec<CameraPose>,
-    kabsch: Vec<CameraPose>,
-    ours: Vec<CameraPose>,
+pub struct Calibrated {
+    pub report: Vec<CameraCalibration>,
+    pub seed: Vec<CameraPose>,
+    pub kabsch: Vec<CameraPose>,
+    pub ours: Vec<CameraPose>,
 }
 
 struct CasePoses {
@@ -110,7 +110,7 @@ fn bearing(cam: &Camera, px: fisheye_mocap::geometry::Pixel) -> Option<CamDir> {
     cam.lens.unproject(&px)
 }
 
-fn calibrate(
+pub fn calibrate(
     sc: &Scenario,
     renderer: &mut Renderer,
     rng: &mut ChaCha8Rng,
@@ -207,6 +207,40 @@ fn calibrate(
     })
 }
 
+/// The pattern's lights as the flight sees them (lit, or none).
+pub fn flight_pattern_lights(sc: &Scenario) -> Vec<LightInstance> {
+    if sc.pattern.lit_during_flight {
+        sc.pattern_points()
+            .iter()
+            .map(|p| LightInstance::still(p.0, sc.pattern.radius_m, sc.pattern.flux_e_at_1m))
+            .collect()
+    } else {
+        Vec::new()
+    }
+}
+
+/// Static lights learned per camera from three frames with the drone's light off.
+pub fn learn_static_lights(
+    cams: &[Camera],
+    lights: &[LightInstance],
+    renderer: &mut Renderer,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Vec<fisheye_mocap::detect::StaticLight>> {
+    let mut frame = Frame::new();
+    cams.iter()
+        .map(|cam| {
+            let mut frames = Vec::new();
+            for k in 0..3u64 {
+                renderer.render(cam, lights, rng, &mut frame);
+                frame.timestamp_us = k;
+                frames.push(frame.clone());
+            }
+            let mut det = BlobDetector::new(DetectorParams::default());
+            static_lights::learn(&frames, &mut det, None, 2.0)
+        })
+        .collect()
+}
+
 /// Runs the scenario and writes the run directory.
 pub fn run(sc: &Scenario, opts: &RunOptions) -> anyhow::Result<RunSummary> {
     let wall = Instant::now();
@@ -263,29 +297,16 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> anyhow::Result<RunSummary> {
         .min(sc.trajectory.duration());
     let n_frames = (duration * rate).floor() as usize;
 
-    let pattern_lights: Vec<LightInstance> = if sc.pattern.lit_during_flight {
-        sc.pattern_points()
-            .iter()
-            .map(|p| LightInstance::still(p.0, sc.pattern.radius_m, sc.pattern.flux_e_at_1m))
-            .collect()
-    } else {
-        Vec::new()
-    };
+    let pattern_lights = flight_pattern_lights(sc);
     // Learn the static lights with the drone's light off, as a user would at start-up.
     let det_params = DetectorParams::default();
-    let mut trackers = Vec::new();
     let mut frame = Frame::new();
-    for cam in &track_cams {
-        let mut frames = Vec::new();
-        for k in 0..3u64 {
-            renderer.render(cam, &pattern_lights, &mut rng, &mut frame);
-            frame.timestamp_us = k;
-            frames.push(frame.clone());
-        }
-        let mut det = BlobDetector::new(det_params);
-        let learned = static_lights::learn(&frames, &mut det, None, 2.0);
-        trackers.push(Tracker::new(TrackerParams::default(), det_params, learned));
-    }
+    let trackers_statics =
+        learn_static_lights(&track_cams, &pattern_lights, &mut renderer, &mut rng);
+    let mut trackers: Vec<Tracker> = trackers_statics
+        .into_iter()
+        .map(|learned| Tracker::new(TrackerParams::default(), det_params, learned))
+        .collect();
 
     let offset_flu = frd_to_flu(&Vector3::from(sc.vehicle.light_offset_frd_m));
     let tri = TriangulationParams::default();

@@ -1,0 +1,397 @@
+//! The closed loop: the simulated quadrotor flies the scenario's trajectory on the built-in
+//! autopilot, whose only position source is the daemon's VISION_POSITION_ESTIMATE.
+//!
+//! The run calibrates the camera poses from rendered pattern images (as a user would), writes
+//! the daemon config that calibration gives (`daemon.toml` in the run directory) and starts the
+//! daemon's own pipeline inside this process; the harness talks to it only through its two
+//! sockets, the frame stream and MAVLink, exactly as to a separate daemon. Clock: lockstep.
+//! Physics runs at 600 Hz; at each camera frame the harness renders every camera, streams the
+//! frames, waits for their acknowledgements and then for the estimate of that capture time (or a
+//! timeout when there is none, e.g. while the light is lost), so runs are deterministic and
+//! independent of machine load.
+
+use std::fmt::Write as _;
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use fisheye_mocap::config::{
+    CameraConfig, Config, FusionConfig, LeverArm, LinkConfig, PoseConfig, RoomConfig, StreamConfig,
+    TimestampSource, VehicleConfig,
+};
+use fisheye_mocap::daemon::{Daemon, DaemonOptions};
+use fisheye_mocap::detect::{DetectorParams, Frame, StaticLight, TrackerParams};
+use fisheye_mocap::geometry::{CameraPose, RoomToNed};
+use fisheye_mocap::source::stream::{Header, PixelFormat, ACK_MAGIC};
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::Serialize;
+
+use crate::autopilot::ahrs::Ahrs;
+use crate::autopilot::control::Controller;
+use crate::autopilot::endpoint::Endpoint;
+use crate::autopilot::estimator::Estimator;
+use crate::measure::{calibrate, flight_pattern_lights, learn_static_lights};
+use crate::render::{LightInstance, Renderer};
+use crate::scenario::Scenario;
+use crate::stats::ErrorTable;
+use crate::trajectory::frd_to_flu;
+use crate::vehicle::{imu_sample, ImuParams, Quad, QuadParams};
+
+/// Physics rate, Hz.
+pub const PHYSICS_HZ: u64 = 600;
+/// How long to wait for the daemon's estimate of a frame, wall-clock.
+const ESTIMATE_TIMEOUT: Duration = Duration::from_millis(60);
+/// Heading sensor noise, radians.
+const HEADING_NOISE: f64 = 0.005;
+
+#[derive(Debug, Clone)]
+pub struct ClosedLoopOptions {
+    pub duration: Option<f64>,
+    pub out: PathBuf,
+    pub progress: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ClosedLoopSummary {
+    pub flight_s: f64,
+    pub frames: u64,
+    pub estimates_received: u64,
+    pub estimates_fused: u64,
+    /// Error of the true path against the reference (x, y, z, total), over the flight after the
+    /// first second.
+    pub tracking: ErrorTable,
+    /// The autopilot's estimate against the truth.
+    pub autopilot_estimate: ErrorTable,
+    /// The daemon's estimates (as received, centre of gravity) against the truth at capture time.
+    pub daemon_estimate: ErrorTable,
+    pub failsafe_s: f64,
+    pub wall_s: f64,
+    pub real_time_factor: f64,
+}
+
+/// The daemon config the calibration gives.
+pub fn daemon_config(
+    sc: &Scenario,
+    poses: &[CameraPose],
+    statics: &[Vec<StaticLight>],
+    ap_port: u16,
+) -> Config {
+    let cameras = sc
+        .cameras
+        .iter()
+        .zip(poses)
+        .zip(statics)
+        .enumerate()
+        .map(|(i, ((c, pose), st))| {
+            let q = UnitQuaternion::from_rotation_matrix(&pose.rot_cam_to_room);
+            CameraConfig {
+                name: c.name.clone(),
+                id: i as u32,
+                width: c.resolution,
+                height: c.resolution,
+                // The true lens until chessboard calibration (issue 7) replaces it.
+                lens: c.lens.clone(),
+                lens_resolution: Some([c.lens_resolution, c.lens_resolution]),
+                pose: PoseConfig {
+                    centre_m: [pose.centre.0.x, pose.centre.0.y, pose.centre.0.z],
+                    rotation_wxyz: [q.w, q.i, q.j, q.k],
+                },
+                centroid_sigma_px: sc.evaluation.centroid_sigma_px,
+                static_lights: st.clone(),
+            }
+        })
+        .collect();
+    Config {
+        room: RoomConfig {
+            heading_deg: 0.0,
+            origin: None,
+        },
+        cameras,
+        vehicle: VehicleConfig {
+            light_offset_frd_m: sc.vehicle.light_offset_frd_m,
+            lever_arm: LeverArm::Daemon,
+        },
+        stream: StreamConfig {
+            listen: "127.0.0.1:0".into(),
+            ack: true,
+        },
+        detector: DetectorParams::default(),
+        tracker: TrackerParams::default(),
+        fusion: FusionConfig::default(),
+        link: LinkConfig {
+            address: format!("udpout:127.0.0.1:{ap_port}"),
+            system_id: None,
+            component_id: 197,
+            target_system: 1,
+            // Lockstep runs faster than real time: the wall-clock rate limit must not drop
+            // estimates of simulated frames.
+            rate_hz: 200.0,
+            send_vision_position_estimate: true,
+            send_odometry: false,
+            lost_timeout_ms: 200,
+            timestamps: TimestampSource::Source,
+            attitude_rate_hz: 50.0,
+            signing_key: None,
+        },
+    }
+}
+
+fn send_frame(sock: &mut TcpStream, camera: u32, f: &Frame) -> std::io::Result<()> {
+    let h = Header {
+        format: PixelFormat::Grey8,
+        camera,
+        width: f.width(),
+        height: f.height(),
+        seq: f.seq,
+        timestamp_us: f.timestamp_us,
+        payload_len: f.width() * f.height(),
+    };
+    let mut buf = Vec::with_capacity(40 + (f.width() * f.height()) as usize);
+    buf.extend_from_slice(&h.encode());
+    for y in 0..f.height() {
+        buf.extend_from_slice(f.row(y));
+    }
+    sock.write_all(&buf)
+}
+
+fn read_ack(sock: &mut TcpStream) -> std::io::Result<(u32, u64)> {
+    let mut b = [0u8; 16];
+    sock.read_exact(&mut b)?;
+    if b[0..4] != ACK_MAGIC {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            "bad ack",
+        ));
+    }
+    let mut s = [0u8; 8];
+    s.copy_from_slice(&b[8..16]);
+    Ok((
+        u32::from_le_bytes([b[4], b[5], b[6], b[7]]),
+        u64::from_le_bytes(s),
+    ))
+}
+
+/// Flies the scenario in closed loop.
+pub fn run(sc: &Scenario, opts: &ClosedLoopOptions) -> anyhow::Result<ClosedLoopSummary> {
+    let wall = Instant::now();
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("{}: cannot create", opts.out.display()))?;
+    let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x5eed_c105);
+    let mut renderer = Renderer::new(sc.sensor, &mut rng);
+    let cal = calibrate(sc, &mut renderer, &mut rng)?;
+    let track_cams: Vec<_> = sc
+        .cameras
+        .iter()
+        .map(|c| c.camera_at(c.resolution))
+        .collect();
+    let pattern_lights = flight_pattern_lights(sc);
+    let statics = learn_static_lights(&track_cams, &pattern_lights, &mut renderer, &mut rng);
+
+    let room = RoomToNed::new(0.0);
+    let mut endpoint = Endpoint::bind(room).context("autopilot UDP socket")?;
+    let cfg = daemon_config(sc, &cal.ours, &statics, endpoint.port()?);
+    std::fs::write(opts.out.join("daemon.toml"), toml::to_string(&cfg)?).context("daemon.toml")?;
+
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let daemon = rt.block_on(Daemon::start(
+        &cfg,
+        &DaemonOptions {
+            dry_run: false,
+            status_interval: Duration::from_secs(3600),
+        },
+    ))?;
+    let mut sock = TcpStream::connect(daemon.listen_addr).context("daemon frame stream")?;
+    sock.set_nodelay(true)?;
+    sock.set_read_timeout(Some(Duration::from_secs(5)))?;
+
+    let duration = opts
+        .duration
+        .unwrap_or_else(|| sc.trajectory.duration())
+        .min(sc.trajectory.duration());
+    let rate = sc.cameras[0].rate_hz;
+    let steps_per_frame = ((PHYSICS_HZ as f64 / rate).round() as u64).max(1);
+    let dt = 1.0 / PHYSICS_HZ as f64;
+    let exposure = sc.cameras[0].exposure_ms * 1e-3;
+    let offset_flu = frd_to_flu(&Vector3::from(sc.vehicle.light_offset_frd_m));
+    let start = sc.trajectory.state(0.0);
+    let yaw = match sc.trajectory {
+        crate::scenario::TrajectorySpec::Spiral { yaw_deg, .. } => yaw_deg.to_radians(),
+    };
+    let mut quad = Quad::hovering(QuadParams::default(), start.pos, yaw);
+    let imu = ImuParams::default();
+    let mut ahrs = Ahrs::new(quad.s.att);
+    let mut est = Estimator::new(start.pos, 0);
+    let mut ctl = Controller::default();
+    let mut frame = Frame::new();
+    let n_steps = (duration * PHYSICS_HZ as f64).round() as u64;
+
+    let mut csv = String::from("t_s,true_x,true_y,true_z,ref_x,ref_y,ref_z,est_x,est_y,est_z,vision_x,vision_y,vision_z,failsafe\n");
+    let (mut track_err, mut est_err, mut vis_err) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut frames, mut received, mut failsafe_steps) = (0u64, 0u64, 0u64);
+    let mut last_log = Instant::now();
+    for k in 0..n_steps {
+        let t_us = k * 1_000_000 / PHYSICS_HZ;
+        let t = t_us as f64 * 1e-6;
+        let reference = sc.trajectory.state(t);
+        let s = imu_sample(&quad, &imu, &mut rng);
+        let (_, _, true_yaw) = quad.s.att.euler_angles();
+        let noise: f64 = StandardNormal.sample(&mut rng);
+        ahrs.update(&s.gyro, &s.accel, true_yaw + HEADING_NOISE * noise, dt);
+        est.predict(t_us, &s.accel, &ahrs.q.to_rotation_matrix());
+
+        let mut vision_now = None;
+        if k % steps_per_frame == 0 {
+            // The cameras expose around t; the light moves with the vehicle.
+            let light = quad.s.pos + quad.s.att * offset_flu;
+            let half = quad.s.vel * (exposure / 2.0);
+            let mut lights = pattern_lights.clone();
+            lights.push(LightInstance {
+                start: light - half,
+                end: light + half,
+                radius: sc.vehicle.light_radius_m,
+                flux_e_at_1m: sc.vehicle.light_flux_e_at_1m,
+            });
+            for (i, cam) in track_cams.iter().enumerate() {
+                renderer.render(cam, &lights, &mut rng, &mut frame);
+                frame.seq = frames;
+                frame.timestamp_us = t_us;
+                send_frame(&mut sock, i as u32, &frame).context("sending a frame to the daemon")?;
+            }
+            for _ in 0..track_cams.len() {
+                read_ack(&mut sock).context("waiting for the daemon's acknowledgement")?;
+            }
+            frames += 1;
+            // Wait for the estimate of this capture time.
+            let w = Instant::now();
+            'wait: while w.elapsed() < ESTIMATE_TIMEOUT {
+                for v in endpoint.poll(t_us) {
+                    received += 1;
+                    if v.usec == t_us {
+                        vision_now = Some(v);
+                    }
+                    est.fuse_position(v.usec, &v.pos_room, &v.cov_room);
+                }
+                if vision_now.is_some() {
+                    break 'wait;
+                }
+                std::thread::sleep(Duration::from_micros(200));
+            }
+        } else {
+            for v in endpoint.poll(t_us) {
+                received += 1;
+                est.fuse_position(v.usec, &v.pos_room, &v.cov_room);
+            }
+        }
+        if k % 12 == 0 {
+            endpoint.send_attitude(&ahrs.q, &(s.gyro - ahrs.gyro_bias), t_us);
+        }
+        if k % PHYSICS_HZ == 0 {
+            endpoint.send_heartbeat();
+        }
+        let age = match est.last_vision_us {
+            Some(tv) => t_us.saturating_sub(tv),
+            None if t < 1.0 => 0,
+            None => t_us,
+        };
+        let cmd = ctl.update(
+            &quad,
+            &reference,
+            yaw,
+            &est.position(),
+            &est.velocity(),
+            &ahrs.q,
+            &(s.gyro - ahrs.gyro_bias),
+            age,
+            dt,
+        );
+        failsafe_steps += u64::from(ctl.failsafe);
+
+        if k % steps_per_frame == 0 {
+            let p = quad.s.pos;
+            let e = est.position();
+            if t >= 1.0 {
+                track_err.push(p - reference.pos);
+                est_err.push(e - p);
+                if let Some(v) = &vision_now {
+                    vis_err.push(v.pos_room - p);
+                }
+            }
+            let (vx, vy, vz) = vision_now
+                .map(|v| (v.pos_room.x, v.pos_room.y, v.pos_room.z))
+                .unwrap_or((f64::NAN, f64::NAN, f64::NAN));
+            let _ = writeln!(
+                csv,
+                "{t:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{vx:.5},{vy:.5},{vz:.5},{}",
+                p.x, p.y, p.z, reference.pos.x, reference.pos.y, reference.pos.z, e.x, e.y, e.z, u8::from(ctl.failsafe)
+            );
+            if opts.progress && last_log.elapsed().as_secs_f64() > 2.0 {
+                last_log = Instant::now();
+                let rms = (track_err
+                    .iter()
+                    .map(|e: &Vector3<f64>| e.norm_squared())
+                    .sum::<f64>()
+                    / track_err.len().max(1) as f64)
+                    .sqrt();
+                eprintln!(
+                    "closed loop: sim {t:6.2} s / {duration:.1} s  real-time factor {:.2}  tracking RMS {:.1} mm",
+                    t / wall.elapsed().as_secs_f64(),
+                    rms * 1e3
+                );
+            }
+        }
+        quad.step(&cmd, dt);
+    }
+    drop(sock);
+    rt.block_on(daemon.stop());
+    rt.shutdown_timeout(Duration::from_secs(1));
+    std::fs::write(opts.out.join("closed_loop.csv"), csv).context("closed_loop.csv")?;
+    let wall_s = wall.elapsed().as_secs_f64();
+    Ok(ClosedLoopSummary {
+        flight_s: duration,
+        frames,
+        estimates_received: received,
+        estimates_fused: est.fused,
+        tracking: ErrorTable::of(&track_err),
+        autopilot_estimate: ErrorTable::of(&est_err),
+        daemon_estimate: ErrorTable::of(&vis_err),
+        failsafe_s: failsafe_steps as f64 / PHYSICS_HZ as f64,
+        wall_s,
+        real_time_factor: duration / wall_s,
+    })
+}
+
+/// The closed-loop summary as Markdown.
+pub fn markdown(s: &ClosedLoopSummary) -> String {
+    let mm = |v: f64| v * 1e3;
+    let row = |name: &str, t: &ErrorTable| {
+        format!(
+            "| {name} | {} | {:.2} | {:.2} | {:.2} | {:.2} / {:.2} |\n",
+            t.n,
+            mm(t.x.rms),
+            mm(t.y.rms),
+            mm(t.z.rms),
+            mm(t.total.mean),
+            mm(t.total.rms)
+        )
+    };
+    let mut m = String::new();
+    let _ = writeln!(
+        m,
+        "## Closed loop (built-in autopilot flying on the daemon's VISION_POSITION_ESTIMATE)\n"
+    );
+    let _ = writeln!(m, "{:.1} s of flight, {} frames per camera, {} estimates received, {} fused; failsafe active {:.2} s; {:.1} s wall clock (real-time factor {:.2}).\n", s.flight_s, s.frames, s.estimates_received, s.estimates_fused, s.failsafe_s, s.wall_s, s.real_time_factor);
+    let _ = writeln!(m, "| error (after the first second) | n | x RMS mm | y RMS mm | z RMS mm | total mean / RMS mm |");
+    let _ = writeln!(m, "|---|---|---|---|---|---|");
+    m.push_str(&row("true path vs reference (tracking)", &s.tracking));
+    m.push_str(&row("autopilot estimate vs truth", &s.autopilot_estimate));
+    m.push_str(&row("daemon estimate vs truth", &s.daemon_estimate));
+    m
+}
