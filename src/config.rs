@@ -421,13 +421,13 @@ impl Config {
                     let axis = cam.pose.optical_axis();
                     let a = axis.as_vector();
                     s.push_str(&format!(
-                        "camera {} (id {}): {}x{} {}, field of view {:.1} deg, centre ({:.3}, {:.3}, {:.3}) m, looking ({:.3}, {:.3}, {:.3}), {} static lights\n",
+                        "camera {} (id {}): {}x{} {}, field of view {}, centre ({:.3}, {:.3}, {:.3}) m, looking ({:.3}, {:.3}, {:.3}), {} static lights\n",
                         c.name,
                         c.id,
                         c.width,
                         c.height,
                         cam.lens.name(),
-                        2.0 * cam.lens.max_angle().to_degrees(),
+                        field_of_view(cam),
                         cam.pose.centre.0.x,
                         cam.pose.centre.0.y,
                         cam.pose.centre.0.z,
@@ -474,6 +474,29 @@ impl Config {
         ));
         s
     }
+}
+
+/// Horizontal x vertical (diagonal) field of view seen by the sensor, from the rays through the
+/// middles of its edges and its corners.
+fn field_of_view(cam: &Camera) -> String {
+    use crate::geometry::Pixel;
+    let (w, h) = (f64::from(cam.width) - 1.0, f64::from(cam.height) - 1.0);
+    let axis = crate::geometry::CamDir::new_normalize(Vector3::z());
+    let ang = |u: f64, v: f64| -> Option<f64> {
+        let d = cam.lens.unproject(&Pixel::new(u, v))?;
+        axis.map(|a| a.angle_to(&d).to_degrees())
+    };
+    let (cx, cy) = (w / 2.0, h / 2.0);
+    let pair = |a: Option<f64>, b: Option<f64>| match (a, b) {
+        (Some(a), Some(b)) => format!("{:.1}", a + b),
+        _ => "beyond the lens model".into(),
+    };
+    format!(
+        "{} x {} deg (diagonal {})",
+        pair(ang(0.0, cy), ang(w, cy)),
+        pair(ang(cx, 0.0), ang(cx, h)),
+        pair(ang(0.0, 0.0), ang(w, h))
+    )
 }
 
 fn one_line(e: &toml::de::Error) -> String {
