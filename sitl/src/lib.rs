@@ -7,6 +7,7 @@
 pub mod autopilot;
 pub mod closed_loop;
 pub mod measure;
+pub mod record;
 pub mod render;
 pub mod scenario;
 pub mod stats;

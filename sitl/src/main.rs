@@ -21,6 +21,16 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Write the offline dataset (frames, index.csv, truth.csv, daemon.toml) that
+    /// `fisheye-mocap replay` reads.
+    Record {
+        scenario: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// Record only the first this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+    },
     /// Calibrate the cameras from rendered pattern images, fly the scenario's trajectory,
     /// render every frame, run the pipeline and report its accuracy against the truth.
     Run {
@@ -53,6 +63,15 @@ fn main() -> ExitCode {
 
 fn real_main() -> anyhow::Result<()> {
     match Cli::parse().command {
+        Command::Record { scenario, out, duration } => {
+            if let Some(d) = duration {
+                anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be a positive number of seconds, got {d}");
+            }
+            let sc = Scenario::load(&scenario)?;
+            let r = fisheye_mocap_sitl::record::record(&sc, &out, duration)?;
+            println!("{} frames written to {}", r.frames, r.dir.display());
+            Ok(())
+        }
         Command::Run {
             scenario,
             out,

@@ -1,0 +1,97 @@
+//! `fisheye-mocap-sitl record`: the offline dataset that `fisheye-mocap replay` reads.
+//!
+//! Calibrates the cameras as the run does, then renders every camera's frames along the
+//! reference trajectory and writes `DIR/index.csv` (camera, seq, timestamp_us, file),
+//! `DIR/cam<N>/<seq>.png`, `DIR/truth.csv` (capture time, centre of gravity, light) and
+//! `DIR/daemon.toml` (the config the calibration gives, stream and link on loopback).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use fisheye_mocap::detect::Frame;
+use fisheye_mocap::source::sequence::{write_index, IndexEntry};
+use nalgebra::Vector3;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::closed_loop::daemon_config;
+use crate::measure::{calibrate, flight_pattern_lights, learn_static_lights};
+use crate::render::{LightInstance, Renderer};
+use crate::scenario::Scenario;
+use crate::trajectory::frd_to_flu;
+
+/// What was written.
+#[derive(Debug, Clone)]
+pub struct Recorded {
+    pub frames: usize,
+    pub dir: PathBuf,
+}
+
+fn save_png(path: &Path, f: &Frame) -> anyhow::Result<()> {
+    let mut buf = Vec::with_capacity((f.width() * f.height()) as usize);
+    for y in 0..f.height() {
+        buf.extend_from_slice(f.row(y));
+    }
+    let img = image::GrayImage::from_raw(f.width(), f.height(), buf).context("frame buffer")?;
+    img.save(path).with_context(|| format!("{}: cannot write", path.display()))
+}
+
+/// Records `duration` seconds (default: the whole trajectory) of the scenario into `dir`.
+pub fn record(sc: &Scenario, dir: &Path, duration: Option<f64>) -> anyhow::Result<Recorded> {
+    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x0000_7ec0);
+    let mut renderer = Renderer::new(sc.sensor, &mut rng);
+    let cal = calibrate(sc, &mut renderer, &mut rng)?;
+    let cams: Vec<_> = sc.cameras.iter().map(|c| c.camera_at(c.resolution)).collect();
+    let pattern = flight_pattern_lights(sc);
+    let statics = learn_static_lights(&cams, &pattern, &mut renderer, &mut rng);
+    let mut cfg = daemon_config(sc, &cal.ours, &statics, 14550);
+    cfg.stream.ack = false;
+    cfg.stream.listen = "127.0.0.1:5600".into();
+    std::fs::write(dir.join("daemon.toml"), toml::to_string(&cfg)?).context("daemon.toml")?;
+
+    let rate = sc.cameras[0].rate_hz;
+    let exposure = sc.cameras[0].exposure_ms * 1e-3;
+    let duration = duration.unwrap_or_else(|| sc.trajectory.duration()).min(sc.trajectory.duration());
+    let n = (duration * rate).floor() as usize;
+    let offset = frd_to_flu(&Vector3::from(sc.vehicle.light_offset_frd_m));
+    let mut index = Vec::new();
+    let mut truth = String::from("timestamp_us,x_m,y_m,z_m,light_x_m,light_y_m,light_z_m\n");
+    let mut frame = Frame::new();
+    for (i, _) in cams.iter().enumerate() {
+        std::fs::create_dir_all(dir.join(format!("cam{i}")))?;
+    }
+    for k in 0..n {
+        let t = k as f64 / rate;
+        let t_us = (t * 1e6).round() as u64;
+        let st = sc.trajectory.state(t);
+        let at = |s: &crate::trajectory::State| s.pos + s.att * offset;
+        let mut lights = pattern.clone();
+        lights.push(LightInstance {
+            start: at(&sc.trajectory.state(t - exposure / 2.0)),
+            end: at(&sc.trajectory.state(t + exposure / 2.0)),
+            radius: sc.vehicle.light_radius_m,
+            flux_e_at_1m: sc.vehicle.light_flux_e_at_1m,
+        });
+        let lp = at(&st);
+        let _ = writeln!(truth, "{t_us},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}", st.pos.x, st.pos.y, st.pos.z, lp.x, lp.y, lp.z);
+        for (i, cam) in cams.iter().enumerate() {
+            renderer.render(cam, &lights, &mut rng, &mut frame);
+            let file = dir.join(format!("cam{i}/{k:06}.png"));
+            save_png(&file, &frame)?;
+            index.push(IndexEntry {
+                camera: i as u32,
+                seq: k as u64,
+                timestamp_us: t_us,
+                file,
+            });
+        }
+    }
+    write_index(dir, &index)?;
+    std::fs::write(dir.join("truth.csv"), truth).context("truth.csv")?;
+    Ok(Recorded {
+        frames: index.len(),
+        dir: dir.to_owned(),
+    })
+}

@@ -1,0 +1,90 @@
+//! Offline replay of a recorded dataset (checked in, produced by the SITL recorder), checked
+//! against its truth; and the replay command's handling of an unreadable frame.
+
+use std::path::{Path, PathBuf};
+
+use fisheye_mocap::config::Config;
+use nalgebra::Vector3;
+
+fn fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/replay-paper")
+}
+
+fn truth(dir: &Path) -> Vec<(u64, Vector3<f64>)> {
+    std::fs::read_to_string(dir.join("truth.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<f64> = l.split(',').map(|v| v.parse().unwrap()).collect();
+            (f[0] as u64, Vector3::new(f[4], f[5], f[6]))
+        })
+        .collect()
+}
+
+fn estimates(path: &Path) -> Vec<(u64, Vector3<f64>, f64)> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<f64> = l.split(',').map(|v| v.parse().unwrap()).collect();
+            (f[0] as u64, Vector3::new(f[1], f[2], f[3]), f[7])
+        })
+        .collect()
+}
+
+#[test]
+fn replayed_positions_match_the_recorded_truth() {
+    let dir = fixture();
+    let cfg = Config::load(&dir.join("daemon.toml")).unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let csv = out.path().join("estimates.csv");
+    let s = fisheye_mocap::replay::replay(&cfg, &dir, &csv).unwrap();
+    assert_eq!(s.frames, 12);
+    assert_eq!(s.unreadable, 0);
+    let est = estimates(&csv);
+    assert!(est.len() >= 5, "{} estimates", est.len());
+    let truth = truth(&dir);
+    for (t, p, cxx) in &est {
+        let (_, want) = truth.iter().find(|(tt, _)| tt == t).expect("estimate at a capture time");
+        let err = (p - want).norm();
+        assert!(err < 3e-3, "at {t} us: {err} m off");
+        assert!(*cxx > 0.0 && *cxx < 1e-4);
+    }
+}
+
+#[test]
+fn replay_command_skips_an_unreadable_frame_and_says_which() {
+    let src = fixture();
+    let dir = tempfile::tempdir().unwrap();
+    for sub in ["cam0", "cam1"] {
+        std::fs::create_dir_all(dir.path().join(sub)).unwrap();
+        for e in std::fs::read_dir(src.join(sub)).unwrap() {
+            let e = e.unwrap();
+            std::fs::copy(e.path(), dir.path().join(sub).join(e.file_name())).unwrap();
+        }
+    }
+    for f in ["index.csv", "truth.csv", "daemon.toml"] {
+        std::fs::copy(src.join(f), dir.path().join(f)).unwrap();
+    }
+    let victim = dir.path().join("cam1/000003.png");
+    let bytes = std::fs::read(&victim).unwrap();
+    std::fs::write(&victim, &bytes[..bytes.len() / 4]).unwrap();
+    let out = dir.path().join("est.csv");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
+        .args(["replay", "--config"])
+        .arg(dir.path().join("daemon.toml"))
+        .arg("--data")
+        .arg(dir.path())
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("000003.png"), "{err}");
+    assert!(err.contains("1 unreadable frames skipped"), "{err}");
+    // The other frames still gave estimates.
+    assert!(estimates(&out).len() >= 4);
+}
