@@ -47,7 +47,10 @@ fn replayed_positions_match_the_recorded_truth() {
     assert!(est.len() >= 5, "{} estimates", est.len());
     let truth = truth(&dir);
     for (t, p, cxx) in &est {
-        let (_, want) = truth.iter().find(|(tt, _)| tt == t).expect("estimate at a capture time");
+        let (_, want) = truth
+            .iter()
+            .find(|(tt, _)| tt == t)
+            .expect("estimate at a capture time");
         let err = (p - want).norm();
         assert!(err < 3e-3, "at {t} us: {err} m off");
         assert!(*cxx > 0.0 && *cxx < 1e-4);

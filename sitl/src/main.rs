@@ -63,9 +63,16 @@ fn main() -> ExitCode {
 
 fn real_main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Record { scenario, out, duration } => {
+        Command::Record {
+            scenario,
+            out,
+            duration,
+        } => {
             if let Some(d) = duration {
-                anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be a positive number of seconds, got {d}");
+                anyhow::ensure!(
+                    d.is_finite() && d > 0.0,
+                    "--duration must be a positive number of seconds, got {d}"
+                );
             }
             let sc = Scenario::load(&scenario)?;
             let r = fisheye_mocap_sitl::record::record(&sc, &out, duration)?;

@@ -34,7 +34,8 @@ fn save_png(path: &Path, f: &Frame) -> anyhow::Result<()> {
         buf.extend_from_slice(f.row(y));
     }
     let img = image::GrayImage::from_raw(f.width(), f.height(), buf).context("frame buffer")?;
-    img.save(path).with_context(|| format!("{}: cannot write", path.display()))
+    img.save(path)
+        .with_context(|| format!("{}: cannot write", path.display()))
 }
 
 /// Records `duration` seconds (default: the whole trajectory) of the scenario into `dir`.
@@ -43,7 +44,11 @@ pub fn record(sc: &Scenario, dir: &Path, duration: Option<f64>) -> anyhow::Resul
     let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x0000_7ec0);
     let mut renderer = Renderer::new(sc.sensor, &mut rng);
     let cal = calibrate(sc, &mut renderer, &mut rng)?;
-    let cams: Vec<_> = sc.cameras.iter().map(|c| c.camera_at(c.resolution)).collect();
+    let cams: Vec<_> = sc
+        .cameras
+        .iter()
+        .map(|c| c.camera_at(c.resolution))
+        .collect();
     let pattern = flight_pattern_lights(sc);
     let statics = learn_static_lights(&cams, &pattern, &mut renderer, &mut rng);
     let mut cfg = daemon_config(sc, &cal.ours, &statics, 14550);
@@ -53,7 +58,9 @@ pub fn record(sc: &Scenario, dir: &Path, duration: Option<f64>) -> anyhow::Resul
 
     let rate = sc.cameras[0].rate_hz;
     let exposure = sc.cameras[0].exposure_ms * 1e-3;
-    let duration = duration.unwrap_or_else(|| sc.trajectory.duration()).min(sc.trajectory.duration());
+    let duration = duration
+        .unwrap_or_else(|| sc.trajectory.duration())
+        .min(sc.trajectory.duration());
     let n = (duration * rate).floor() as usize;
     let offset = frd_to_flu(&Vector3::from(sc.vehicle.light_offset_frd_m));
     let mut index = Vec::new();
@@ -75,7 +82,11 @@ pub fn record(sc: &Scenario, dir: &Path, duration: Option<f64>) -> anyhow::Resul
             flux_e_at_1m: sc.vehicle.light_flux_e_at_1m,
         });
         let lp = at(&st);
-        let _ = writeln!(truth, "{t_us},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}", st.pos.x, st.pos.y, st.pos.z, lp.x, lp.y, lp.z);
+        let _ = writeln!(
+            truth,
+            "{t_us},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
+            st.pos.x, st.pos.y, st.pos.z, lp.x, lp.y, lp.z
+        );
         for (i, cam) in cams.iter().enumerate() {
             renderer.render(cam, &lights, &mut rng, &mut frame);
             let file = dir.join(format!("cam{i}/{k:06}.png"));

@@ -242,15 +242,16 @@ impl LinkTask {
         let Some(est) = est else {
             return Vec::new();
         };
-        if out.last_seq == Some(est.seq) {
-            return Vec::new();
-        }
+        // Staleness first: a silence after the last sent estimate is a loss too.
         let now = clock::now_us();
         if now.saturating_sub(est.made_us) > self.lost_timeout_us {
             if !out.gap {
                 self.stats.withheld.fetch_add(1, Ordering::Relaxed);
             }
             out.gap = true;
+            return Vec::new();
+        }
+        if out.last_seq == Some(est.seq) {
             return Vec::new();
         }
         if out.gap || out.epoch.is_some_and(|e| e != est.reset_epoch) {
@@ -564,5 +565,41 @@ impl From<&MavMessage> for DryRun {
                 reset_counter: 0,
             },
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[cfg(unix)]
+    #[test]
+    fn signing_keys_are_refused_when_others_can_read_them() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = std::env::temp_dir().join(format!("fm-key-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("k");
+        std::fs::write(
+            &p,
+            "00112233445566778899aabbccddeeff00112233445566778899aabbccddeeff\n",
+        )
+        .unwrap();
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o644)).unwrap();
+        assert!(matches!(
+            read_signing_key(&p),
+            Err(KeyError::TooOpen { mode: 0o644, .. })
+        ));
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).unwrap();
+        let k = read_signing_key(&p).unwrap();
+        assert_eq!(k[1], 0x11);
+        assert_eq!(k[31], 0xff);
+        std::fs::write(&p, [7u8; 32]).unwrap();
+        assert_eq!(read_signing_key(&p).unwrap(), [7u8; 32]);
+        std::fs::write(&p, "abc").unwrap();
+        assert!(matches!(
+            read_signing_key(&p),
+            Err(KeyError::BadLength { .. })
+        ));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -92,3 +92,40 @@ pub fn frame_of<R: Rng>(cam: &Camera, p: &Vector3<f64>, seq: u64, t_us: u64, rng
     f.timestamp_us = t_us;
     f
 }
+
+/// Streams frames `first..first + n` of a light moving near the room centre to a daemon, waiting for each
+/// frame's acknowledgement; returns the capture times and light positions.
+pub async fn feed(
+    addr: std::net::SocketAddr,
+    cams: &[Camera],
+    first: u64,
+    n: u64,
+    seed: u64,
+) -> Vec<(u64, Vector3<f64>)> {
+    use fisheye_mocap::source::stream;
+    use rand::SeedableRng;
+    use tokio::io::AsyncWriteExt;
+    let mut sock = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut sent = Vec::new();
+    for k in first..first + n {
+        let t = 1_000_000 + k * 33_333;
+        let p = Vector3::new(0.2 + 0.01 * k as f64, -0.3, 1.1);
+        for (i, cam) in cams.iter().enumerate() {
+            let f = frame_of(cam, &p, k, t, &mut rng);
+            stream::write_grey_frame(&mut sock, i as u32, &f)
+                .await
+                .unwrap();
+        }
+        sock.flush().await.unwrap();
+        let (mut rd, _) = sock.split();
+        for _ in 0..cams.len() {
+            tokio::time::timeout(std::time::Duration::from_secs(5), stream::read_ack(&mut rd))
+                .await
+                .unwrap()
+                .unwrap();
+        }
+        sent.push((t, p));
+    }
+    sent
+}

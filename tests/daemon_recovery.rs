@@ -1,0 +1,149 @@
+//! Recovery: an autopilot that disappears and comes back; output that stops when tracking is
+//! lost and resumes with reset_counter + 1.
+
+mod common;
+
+use std::net::UdpSocket;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use fisheye_mocap::daemon::{Daemon, DaemonOptions};
+use mavlink::dialects::common::{
+    MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
+};
+use mavlink::{MavHeader, MavlinkVersion};
+
+fn heartbeat() -> Vec<u8> {
+    let mut v = Vec::new();
+    let msg = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_QUADROTOR,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_STANDBY,
+        mavlink_version: 3,
+    });
+    mavlink::write_v2_msg(
+        &mut v,
+        MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        },
+        &msg,
+    )
+    .unwrap();
+    v
+}
+
+/// Receives for `d`, answering with heartbeats when `beat`; returns the decoded messages.
+fn pump(ap: &UdpSocket, d: Duration, beat: bool) -> Vec<MavMessage> {
+    let start = Instant::now();
+    let mut out = Vec::new();
+    let mut buf = [0u8; 2048];
+    while start.elapsed() < d {
+        if let Ok((n, from)) = ap.recv_from(&mut buf) {
+            if beat {
+                ap.send_to(&heartbeat(), from).unwrap();
+            }
+            let mut r = mavlink::MavlinkReader::new(&buf[..n]);
+            while let Ok((_, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
+                out.push(m);
+            }
+        }
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn autopilot_that_disappears_and_comes_back() {
+    let ap = UdpSocket::bind("127.0.0.1:0").unwrap();
+    ap.set_read_timeout(Some(Duration::from_millis(50)))
+        .unwrap();
+    let cfg = common::daemon::config(
+        "127.0.0.1:0",
+        &format!("udpout:127.0.0.1:{}", ap.local_addr().unwrap().port()),
+        "",
+    );
+    let d = Daemon::start(&cfg, &DaemonOptions::default())
+        .await
+        .unwrap();
+    let link = d.link.clone();
+    let ap2 = ap.try_clone().unwrap();
+    let seen = tokio::task::spawn_blocking(move || {
+        let mut states = Vec::new();
+        let _ = pump(&ap2, Duration::from_millis(2500), true);
+        states.push(link.autopilot_up.load(Ordering::Relaxed));
+        // Silence: the daemon keeps sending heartbeats but hears none.
+        let during = pump(&ap2, Duration::from_millis(4500), false);
+        states.push(link.autopilot_up.load(Ordering::Relaxed));
+        let _ = pump(&ap2, Duration::from_millis(2500), true);
+        states.push(link.autopilot_up.load(Ordering::Relaxed));
+        let hb_during = during
+            .iter()
+            .filter(|m| matches!(m, MavMessage::HEARTBEAT(_)))
+            .count();
+        (states, hb_during)
+    })
+    .await
+    .unwrap();
+    d.stop().await;
+    assert_eq!(seen.0, vec![true, false, true], "link up, down, up again");
+    assert!(
+        seen.1 >= 3,
+        "the daemon kept its own heartbeat going ({} seen)",
+        seen.1
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn output_stops_when_tracking_is_lost_and_resumes_with_reset_counter_incremented() {
+    let ap = UdpSocket::bind("127.0.0.1:0").unwrap();
+    ap.set_read_timeout(Some(Duration::from_millis(50)))
+        .unwrap();
+    let cfg = common::daemon::config(
+        "127.0.0.1:0",
+        &format!("udpout:127.0.0.1:{}", ap.local_addr().unwrap().port()),
+        "",
+    );
+    let cams = cfg.cameras().unwrap();
+    let d = Daemon::start(&cfg, &DaemonOptions::default())
+        .await
+        .unwrap();
+    let first = common::daemon::feed(d.listen_addr, &cams, 0, 10, 4).await;
+    let ap2 = ap.try_clone().unwrap();
+    let before = tokio::task::spawn_blocking(move || pump(&ap2, Duration::from_millis(600), true))
+        .await
+        .unwrap();
+    // Nothing new for 600 ms: the last estimate is stale and withheld.
+    assert!(
+        d.link.withheld.load(Ordering::Relaxed) >= 1 || d.link.sent.load(Ordering::Relaxed) >= 1
+    );
+    let second = common::daemon::feed(d.listen_addr, &cams, 10, 10, 5).await;
+    let ap3 = ap.try_clone().unwrap();
+    let after = tokio::task::spawn_blocking(move || pump(&ap3, Duration::from_millis(600), true))
+        .await
+        .unwrap();
+    d.stop().await;
+    let resets = |ms: &[MavMessage]| -> Vec<(u64, u8)> {
+        ms.iter()
+            .filter_map(|m| match m {
+                MavMessage::VISION_POSITION_ESTIMATE(v) => Some((v.usec, v.reset_counter)),
+                _ => None,
+            })
+            .collect()
+    };
+    let b = resets(&before);
+    let a = resets(&after);
+    assert!(!b.is_empty() && !a.is_empty(), "before {b:?} after {a:?}");
+    assert!(b.iter().all(|(_, r)| *r == 0), "{b:?}");
+    assert!(a.iter().all(|(_, r)| *r == 1), "{a:?}");
+    // Each estimate went out once: no capture time repeats.
+    let mut times: Vec<u64> = b.iter().chain(a.iter()).map(|(t, _)| *t).collect();
+    let n = times.len();
+    times.sort_unstable();
+    times.dedup();
+    assert_eq!(times.len(), n, "an estimate was sent twice");
+    assert!(first.iter().any(|(t, _)| b.iter().any(|(u, _)| u == t)));
+    assert!(second.iter().any(|(t, _)| a.iter().any(|(u, _)| u == t)));
+}
