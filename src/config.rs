@@ -351,8 +351,8 @@ impl Config {
             ));
         }
         let l = &self.link;
-        if !(l.rate_hz.is_finite() && l.rate_hz > 0.0 && l.rate_hz <= 200.0) {
-            return Err(bad("link.rate_hz".into(), "must be in (0, 200] Hz".into()));
+        if !(l.rate_hz.is_finite() && l.rate_hz > 0.0 && l.rate_hz <= 1000.0) {
+            return Err(bad("link.rate_hz".into(), "must be in (0, 1000] Hz".into()));
         }
         if !(l.attitude_rate_hz.is_finite() && l.attitude_rate_hz > 0.0) {
             return Err(bad(

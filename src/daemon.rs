@@ -322,7 +322,11 @@ fn status_line(
             ));
         }
     }
-    let fixes = st.fusion.lock().map(|f| f.fixes).unwrap_or(0);
+    let (fixes, rejected) = st
+        .fusion
+        .lock()
+        .map(|f| (f.fixes, f.filter_rejected + f.rays_rejected))
+        .unwrap_or((0, 0));
     let fps = (fixes - *prev_fixes) as f64 / secs;
     *prev_fixes = fixes;
     let mut lat = ls
@@ -332,7 +336,7 @@ fn status_line(
         .unwrap_or_default();
     let (p50, p99) = (percentile(&mut lat, 0.5), percentile(&mut lat, 0.99));
     tracing::info!(
-        "{} | fixes {fps:.1}/s | link {} autopilot {} | sent {} dropped {} withheld {} | latency p50 {p50} us p99 {p99} us | frames dropped {}",
+        "{} | fixes {fps:.1}/s ({rejected} outliers so far) | link {} autopilot {} | sent {} dropped {} withheld {} | latency p50 {p50} us p99 {p99} us | frames dropped {}",
         parts.join("; "),
         if ls.connected.load(Ordering::Relaxed) { "open" } else { "closed" },
         if ls.autopilot_up.load(Ordering::Relaxed) { "up" } else { "down" },

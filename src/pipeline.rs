@@ -208,6 +208,7 @@ impl Fuser {
                     seq: self.seq,
                     capture_us: g.capture_us,
                     made_us: now_us,
+                    arrival_us: g.arrival_us,
                     position: self.filter.position(),
                     covariance: self.filter.position_covariance(),
                     velocity: self.filter.velocity(),

@@ -18,6 +18,7 @@ fn pymavlink_decodes_our_messages() {
         seq: 1,
         capture_us: 123_456_789,
         made_us: 0,
+        arrival_us: 0,
         position: Vector3::new(1.25, -0.5, 1.1),
         covariance: Matrix3::new(1e-6, 2e-7, 0.0, 2e-7, 4e-6, 1e-7, 0.0, 1e-7, 9e-6),
         velocity: Vector3::new(0.1, 0.2, -0.05),

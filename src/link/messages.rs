@@ -58,6 +58,8 @@ pub struct OutgoingEstimate {
     pub capture_us: u64,
     /// Our monotonic clock when the estimate was made, microseconds.
     pub made_us: u64,
+    /// Our monotonic clock when the last frame of its group arrived, microseconds.
+    pub arrival_us: u64,
     pub position: Vector3<f64>,
     pub covariance: Matrix3<f64>,
     pub velocity: Vector3<f64>,
@@ -271,6 +273,7 @@ mod tests {
             seq: 1,
             capture_us: 10,
             made_us: 11,
+            arrival_us: 10,
             position: p,
             covariance: Matrix3::from_diagonal(&Vector3::new(1e-6, 4e-6, 9e-6)),
             velocity: Vector3::new(0.1, 0.0, 0.0),

@@ -38,11 +38,12 @@ pub struct LinkStats {
     /// Estimates withheld because tracking was lost.
     pub withheld: AtomicU64,
     pub reconnects: AtomicU64,
-    /// Capture-to-write latency of the last message, microseconds.
+    /// Frame-arrival-to-write latency of the last message, microseconds.
     pub last_latency_us: AtomicU64,
     pub attitude: Mutex<Option<(Attitude, u64)>>,
     pub timesync: Mutex<TimeSync>,
-    /// Every sent message's latency, for the status line's percentiles (drained by it).
+    /// Every sent message's frame-arrival-to-write latency, microseconds, for the status line's
+    /// percentiles (drained by it).
     pub latencies: Mutex<Vec<u64>>,
 }
 
@@ -226,7 +227,7 @@ impl LinkTask {
         loop {
             tokio::select! {
                 _ = tick.tick() => {
-                    let est = *estimates.borrow();
+                    let est = *estimates.borrow_and_update();
                     for m in self.prepare(est, &mut out) {
                         println!("{}", serde_json::to_string(&DryRun::from(&m)).unwrap_or_default());
                     }
@@ -309,7 +310,8 @@ impl LinkTask {
             }
         }
         if !v.is_empty() {
-            let lat = now.saturating_sub(est.made_us);
+            // Frame arrival to message written.
+            let lat = now.saturating_sub(est.arrival_us);
             self.stats.last_latency_us.store(lat, Ordering::Relaxed);
             if let Ok(mut l) = self.stats.latencies.lock() {
                 if l.len() < 100_000 {
@@ -331,10 +333,11 @@ impl LinkTask {
         let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
         let mut timesync = tokio::time::interval(Duration::from_millis(100));
         let mut requests = tokio::time::interval(Duration::from_secs(5));
-        let mut tick = tokio::time::interval(self.period);
+        let mut tick = tokio::time::interval(Duration::from_millis(50));
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut last_hb_seen = 0u64;
         let mut last_send = std::time::Instant::now() - self.period;
+        let mut deadline: Option<std::time::Instant> = None;
         loop {
             tokio::select! {
                 _ = heartbeat.tick() => {
@@ -365,8 +368,8 @@ impl LinkTask {
                     }
                     last_hb_seen = hb;
                 }
-                // A new estimate goes out at once unless the rate limit says wait; the tick
-                // sends what waited.
+                // A new estimate goes out at once unless the rate limit says wait; then it goes
+                // out exactly when the limit allows (the newest one at that moment).
                 r = estimates.changed() => {
                     if r.is_err() {
                         return Ok(());
@@ -374,13 +377,20 @@ impl LinkTask {
                     if last_send.elapsed() >= self.period {
                         self.send_newest(conn, estimates, &mut out, &mut seq).await?;
                         last_send = std::time::Instant::now();
+                        deadline = None;
+                    } else {
+                        estimates.borrow_and_update();
+                        deadline.get_or_insert(last_send + self.period);
                     }
                 }
+                _ = async { if let Some(d) = deadline { tokio::time::sleep_until(d.into()).await } }, if deadline.is_some() => {
+                    self.send_newest(conn, estimates, &mut out, &mut seq).await?;
+                    last_send = std::time::Instant::now();
+                    deadline = None;
+                }
+                // Notices lost tracking (a stale newest estimate) when nothing new arrives.
                 _ = tick.tick() => {
-                    if last_send.elapsed() >= self.period {
-                        self.send_newest(conn, estimates, &mut out, &mut seq).await?;
-                        last_send = std::time::Instant::now();
-                    }
+                    self.send_newest(conn, estimates, &mut out, &mut seq).await?;
                 }
                 r = shutdown.changed() => {
                     if r.is_err() || *shutdown.borrow() {
@@ -396,11 +406,12 @@ impl LinkTask {
     async fn send_newest<C: AsyncMavConnection<MavMessage> + Sync + Send>(
         &self,
         conn: &C,
-        estimates: &watch::Receiver<Option<OutgoingEstimate>>,
+        estimates: &mut watch::Receiver<Option<OutgoingEstimate>>,
         out: &mut Output,
         seq: &mut u8,
     ) -> Result<(), mavlink::error::MessageWriteError> {
-        let est = *estimates.borrow();
+        // Marks the value seen, so that `changed()` waits for the next one.
+        let est = *estimates.borrow_and_update();
         for m in self.prepare(est, out) {
             match conn.send(&self.header(seq), &m).await {
                 Ok(_) => {
