@@ -15,4 +15,5 @@ pub mod geometry;
 pub mod link;
 pub mod pipeline;
 pub mod replay;
+pub mod report;
 pub mod source;

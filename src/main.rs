@@ -72,6 +72,30 @@ enum Command {
         #[arg(long, default_value_t = 5.0)]
         status_every: f64,
     },
+    /// Build the accuracy report (index.html, summary.json, summary.md) of a run.
+    Report {
+        /// A SITL run directory (truth.csv, estimates.csv, daemon.toml, closed_loop.csv).
+        #[arg(long, conflicts_with_all = ["truth", "tlog"])]
+        run: Option<PathBuf>,
+        /// Truth CSV (with --estimates).
+        #[arg(long, requires = "estimates")]
+        truth: Option<PathBuf>,
+        /// Estimates CSV, e.g. the output of `replay`.
+        #[arg(long)]
+        estimates: Option<PathBuf>,
+        /// A MAVLink telemetry log with our VISION_POSITION_ESTIMATE and the simulator's SIM_STATE.
+        #[arg(long, conflicts_with = "truth")]
+        tlog: Option<PathBuf>,
+        /// The daemon config: camera places, the room's heading and origin (for --tlog).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Also tabulate the first this many seconds (the seed used 18.57).
+        #[arg(long)]
+        window: Option<f64>,
+        /// Output directory (default: RUN/report, or ./report).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Replay a recorded image sequence (a directory with index.csv) through the pipeline.
     Replay {
         #[arg(long)]
@@ -259,6 +283,84 @@ fn init_logging() {
         .try_init();
 }
 
+fn report(
+    run: Option<&std::path::Path>,
+    truth: Option<&std::path::Path>,
+    estimates: Option<&std::path::Path>,
+    tlog: Option<&std::path::Path>,
+    config: Option<&std::path::Path>,
+    window: Option<f64>,
+    out: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
+    use fisheye_mocap::report::{self, analysis, inputs};
+    let mut input = if let Some(dir) = run {
+        report::from_run_dir(dir).map_err(anyhow::Error::msg)?
+    } else if let Some(t) = tlog {
+        let cfg = match config {
+            Some(c) => Some(fisheye_mocap::config::Config::load(c)?),
+            None => None,
+        };
+        let heading = cfg.as_ref().map(|c| c.room.heading_deg).unwrap_or(0.0);
+        let origin = cfg
+            .as_ref()
+            .and_then(|c| c.room.origin)
+            .map(|o| (o.lat_deg, o.lon_deg, o.alt_m));
+        let (truth, estimates) = inputs::read_tlog(t, heading, origin)?;
+        analysis::ReportInput {
+            title: format!("Telemetry log {}", t.display()),
+            notes: vec![
+                "Estimates and truth are timed by the log's receive timestamps: the link's latency is part of the error.".into(),
+                "The truth comes from SIM_STATE in degE7 (about 1.1 cm steps in latitude): errors below about 3 mm RMS cannot be resolved from a telemetry log.".into(),
+            ],
+            truth,
+            estimates,
+            ..Default::default()
+        }
+    } else {
+        let (Some(t), Some(e)) = (truth, estimates) else {
+            bail!("give --run DIR, --truth FILE --estimates FILE, or --tlog FILE");
+        };
+        let name = e
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "estimates".into());
+        analysis::ReportInput {
+            title: format!("{} against {}", e.display(), t.display()),
+            truth: inputs::read_truth(t)?,
+            estimates: inputs::read_estimates(e, &name)?,
+            ..Default::default()
+        }
+    };
+    if let Some(c) = config {
+        if run.is_none() {
+            input.cameras = analysis::cameras_from_config(c).map_err(anyhow::Error::msg)?;
+        }
+    }
+    if let Some(w) = window {
+        anyhow::ensure!(
+            w.is_finite() && w > 0.0,
+            "--window must be a positive number of seconds"
+        );
+        input.window_s = Some(w);
+    }
+    let out = out.map(std::path::Path::to_path_buf).unwrap_or_else(|| {
+        run.map(|r| r.join("report"))
+            .unwrap_or_else(|| PathBuf::from("report"))
+    });
+    let s = report::build(&input, &out).map_err(anyhow::Error::msg)?;
+    for m in &s.methods {
+        eprintln!(
+            "{}: {} estimates, total RMS {:.2} mm, p95 {:.2} mm",
+            m.name,
+            m.n,
+            m.flight.total.rms * 1e3,
+            m.percentiles.p95 * 1e3
+        );
+    }
+    eprintln!("report written to {}", out.join("index.html").display());
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
@@ -297,6 +399,24 @@ fn main() -> ExitCode {
                 Err(e) => Err(e.into()),
             }
         }
+        Command::Report {
+            run,
+            truth,
+            estimates,
+            tlog,
+            config,
+            window,
+            out,
+        } => report(
+            run.as_deref(),
+            truth.as_deref(),
+            estimates.as_deref(),
+            tlog.as_deref(),
+            config.as_deref(),
+            *window,
+            out.as_deref(),
+        )
+        .map(|()| true),
         Command::Replay { config, data, out } => {
             init_logging();
             let cfg = match load_config(config) {

@@ -1,7 +1,7 @@
 //! Offline replay: a recorded image sequence through the same stages as the live daemon, as
 //! fast as it goes, one CSV row per estimate.
 //!
-//! Output columns: `capture_us` (frames' capture time), `x_m, y_m, z_m` (the filtered light
+//! Output columns: `capture_us` (frames' capture time), `light_x_m, light_y_m, light_z_m` (the filtered light
 //! position in the room frame; the lever arm needs the autopilot's attitude and is not removed
 //! here), `vx, vy, vz` (m/s), the position covariance's upper triangle `cxx, cxy, cxz, cyy, cyz,
 //! czz` (m^2), `cameras` (rays used), `rms_residual_deg` (the raw fix's ray residual).
@@ -30,7 +30,7 @@ pub fn replay(cfg: &Config, data: &Path, out: &Path) -> anyhow::Result<ReplaySum
     let mut fuser = Fuser::from_config(cfg);
     let mut frame = Frame::new();
     let mut s = ReplaySummary::default();
-    let mut csv = String::from("capture_us,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras,rms_residual_deg\n");
+    let mut csv = String::from("capture_us,light_x_m,light_y_m,light_z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras,rms_residual_deg\n");
     for e in &index {
         let Some(stage) = stages.iter_mut().find(|st| st.id == e.camera) else {
             s.unknown_camera += 1;

@@ -38,9 +38,9 @@ use crate::autopilot::estimator::Estimator;
 use crate::measure::{calibrate, flight_pattern_lights, learn_static_lights};
 use crate::render::{LightInstance, Renderer};
 use crate::scenario::Scenario;
-use crate::stats::ErrorTable;
 use crate::trajectory::frd_to_flu;
 use crate::vehicle::{imu_sample, ImuParams, Quad, QuadParams};
+use fisheye_mocap::report::metrics::ErrorTable;
 
 /// Physics rate, Hz.
 pub const PHYSICS_HZ: u64 = 600;

@@ -10,6 +10,6 @@ pub mod measure;
 pub mod record;
 pub mod render;
 pub mod scenario;
-pub mod stats;
+
 pub mod trajectory;
 pub mod vehicle;

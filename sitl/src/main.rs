@@ -131,8 +131,16 @@ fn real_main() -> anyhow::Result<()> {
                 std::fs::write(out.join("summary.md"), &md)
                     .with_context(|| format!("{}: cannot write summary.md", out.display()))?;
             }
+            // The report of the run (issue 6's format): index.html with figures.
+            let report_dir = out.join("report");
+            let input = fisheye_mocap::report::from_run_dir(&out).map_err(anyhow::Error::msg)?;
+            fisheye_mocap::report::build(&input, &report_dir).map_err(anyhow::Error::msg)?;
             print!("{md}");
-            println!("\nRun written to {}", out.display());
+            println!(
+                "\nRun written to {}; report: {}",
+                out.display(),
+                report_dir.join("index.html").display()
+            );
             Ok(())
         }
     }

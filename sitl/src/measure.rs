@@ -26,8 +26,8 @@ use serde::Serialize;
 
 use crate::render::{LightInstance, Renderer};
 use crate::scenario::Scenario;
-use crate::stats::ErrorTable;
 use crate::trajectory::frd_to_flu;
+use fisheye_mocap::report::metrics::ErrorTable;
 
 /// Options of a run.
 #[derive(Debug, Clone)]
@@ -264,7 +264,7 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> anyhow::Result<RunSummary> {
             seed_style: false,
         },
         CasePoses {
-            name: "position known, rotation estimated",
+            name: "rotation estimated (position known)",
             description: "Kabsch/Wahba rotation from the pattern, measured centre (Table 7 case)",
             poses: kabsch_poses,
             seed_style: false,
@@ -452,7 +452,7 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> anyhow::Result<RunSummary> {
         scenario: sc.name.clone(),
         notes: vec![
             "Intrinsics: the pipeline was given the TRUE lens parameters; chessboard calibration (issue 7) is not built yet.".into(),
-            "Open loop: the vehicle follows the reference trajectory exactly and the attitude used for the lever arm is the true one; the built-in autopilot and the MAVLink link (issues 4 and 5) are not built yet.".into(),
+            "These tables are from the open-loop pass: the vehicle follows the reference trajectory exactly and the lever arm uses the true attitude, so that the four pose cases see the same flight. The closed loop (built-in autopilot flying on the daemon's MAVLink) is reported separately.".into(),
         ],
         flight_s: duration,
         frames: n_frames,

@@ -1,0 +1,404 @@
+//! From aligned inputs to every number the report shows.
+
+use std::path::Path;
+
+use nalgebra::{Matrix3, Vector3};
+use serde::Serialize;
+
+use super::inputs::{self, Estimate, InputError, Point, Truth};
+use super::metrics::{binned, Bin, Consistency, Dropouts, ErrorTable, Percentiles};
+use crate::config::Config;
+
+/// A camera's place, for the distance breakdown and the placement figure.
+#[derive(Debug, Clone, Serialize)]
+pub struct CameraInfo {
+    pub name: String,
+    pub centre: [f64; 3],
+    pub axis: [f64; 3],
+}
+
+/// The closed loop's log (the SITL's `closed_loop.csv`).
+#[derive(Debug, Clone, Default)]
+pub struct ClosedLoopLog {
+    pub t_us: Vec<u64>,
+    pub truth: Vec<Vector3<f64>>,
+    pub reference: Vec<Vector3<f64>>,
+    pub autopilot: Vec<Vector3<f64>>,
+    pub vision: Vec<Option<Vector3<f64>>>,
+}
+
+/// Everything a report is made from.
+#[derive(Debug, Clone, Default)]
+pub struct ReportInput {
+    pub title: String,
+    pub notes: Vec<String>,
+    pub truth: Vec<Truth>,
+    pub estimates: Vec<Estimate>,
+    pub cameras: Vec<CameraInfo>,
+    /// The seed's evaluation window, seconds from the start, if it applies.
+    pub window_s: Option<f64>,
+    /// Camera pose errors (the seed's Tables 2 to 5 form), passed through from a SITL run.
+    pub calibration: Option<serde_json::Value>,
+    pub closed_loop: Option<ClosedLoopLog>,
+}
+
+/// One method's results.
+#[derive(Debug, Clone, Serialize)]
+pub struct MethodResult {
+    pub name: String,
+    pub compared_with: String,
+    pub n: usize,
+    /// Estimates outside the truth's time span.
+    pub unmatched: usize,
+    pub flight: ErrorTable,
+    pub window: Option<ErrorTable>,
+    pub percentiles: Percentiles,
+    pub consistency: Option<Consistency>,
+    pub by_distance: Vec<Bin>,
+    pub by_cameras: Vec<Bin>,
+    pub dropouts: Dropouts,
+}
+
+/// The closed loop's tables.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClosedLoopResult {
+    pub tracking: ErrorTable,
+    pub autopilot_estimate: ErrorTable,
+    pub vision: ErrorTable,
+}
+
+/// The seed paper's published figures that the issues quote.
+#[derive(Debug, Clone, Serialize)]
+pub struct SeedPublished {
+    pub pose_from_p3p_total_rms_m: f64,
+    pub mean_error_m: f64,
+    pub camera_position_error_m: [f64; 2],
+    pub camera_orientation_error_max_deg: f64,
+}
+
+pub const SEED: SeedPublished = SeedPublished {
+    pose_from_p3p_total_rms_m: 0.0423,
+    mean_error_m: 0.04,
+    camera_position_error_m: [0.0152, 0.0071],
+    camera_orientation_error_max_deg: 0.1,
+};
+
+/// Every number of the report.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub title: String,
+    pub notes: Vec<String>,
+    pub window_s: Option<f64>,
+    pub seed_published: SeedPublished,
+    pub methods: Vec<MethodResult>,
+    pub calibration: Option<serde_json::Value>,
+    pub closed_loop: Option<ClosedLoopResult>,
+}
+
+/// Aligned errors of one method: time, error, covariance, cameras, estimate.
+pub type Aligned = Vec<(
+    u64,
+    Vector3<f64>,
+    Option<Matrix3<f64>>,
+    Option<u32>,
+    Vector3<f64>,
+)>;
+
+/// The method names in order of first appearance.
+pub fn methods(input: &ReportInput) -> Vec<String> {
+    let mut names: Vec<String> = Vec::new();
+    for e in &input.estimates {
+        if !names.contains(&e.method) {
+            names.push(e.method.clone());
+        }
+    }
+    names
+}
+
+/// Errors of one method against the interpolated truth.
+pub fn align(input: &ReportInput, method: &str) -> (Aligned, usize, Point) {
+    let mut out = Vec::new();
+    let mut unmatched = 0;
+    let mut point = Point::CentreOfGravity;
+    for e in input.estimates.iter().filter(|e| e.method == method) {
+        point = e.point;
+        let Some(t) = inputs::truth_at(&input.truth, e.t_us) else {
+            unmatched += 1;
+            continue;
+        };
+        let want = match e.point {
+            Point::CentreOfGravity => Some(t.cog),
+            Point::Light => t.light,
+        };
+        match want {
+            Some(w) => out.push((e.t_us, e.pos - w, e.cov, e.cameras, e.pos)),
+            None => unmatched += 1,
+        }
+    }
+    (out, unmatched, point)
+}
+
+fn t0(input: &ReportInput) -> u64 {
+    input.truth.first().map(|t| t.t_us).unwrap_or(0)
+}
+
+/// Computes the summary.
+pub fn analyse(input: &ReportInput) -> Summary {
+    let start = t0(input);
+    let methods = methods(input)
+        .into_iter()
+        .map(|name| {
+            let (a, unmatched, point) = align(input, &name);
+            let errs: Vec<Vector3<f64>> = a.iter().map(|x| x.1).collect();
+            let norms: Vec<f64> = errs.iter().map(|e| e.norm()).collect();
+            let window = input.window_s.map(|w| {
+                let v: Vec<Vector3<f64>> = a
+                    .iter()
+                    .filter(|x| (x.0.saturating_sub(start)) as f64 * 1e-6 <= w)
+                    .map(|x| x.1)
+                    .collect();
+                ErrorTable::of(&v)
+            });
+            let with_cov: Vec<(Vector3<f64>, Matrix3<f64>)> =
+                a.iter().filter_map(|x| x.2.map(|c| (x.1, c))).collect();
+            let by_distance = if input.cameras.is_empty() {
+                Vec::new()
+            } else {
+                let pairs: Vec<(f64, f64)> = a
+                    .iter()
+                    .map(|x| {
+                        let d = input
+                            .cameras
+                            .iter()
+                            .map(|c| (x.4 - Vector3::from(c.centre)).norm())
+                            .fold(f64::INFINITY, f64::min);
+                        (d, x.1.norm())
+                    })
+                    .collect();
+                binned(&pairs, 0.5, "m")
+            };
+            let cams: Vec<(f64, f64)> = a
+                .iter()
+                .filter_map(|x| x.3.map(|c| (f64::from(c), x.1.norm())))
+                .collect();
+            let times: Vec<u64> = a.iter().map(|x| x.0).collect();
+            MethodResult {
+                compared_with: match point {
+                    Point::CentreOfGravity => "true centre of gravity".into(),
+                    Point::Light => "true light position".into(),
+                },
+                name,
+                n: a.len(),
+                unmatched,
+                flight: ErrorTable::of(&errs),
+                window,
+                percentiles: Percentiles::of(&norms),
+                consistency: (!with_cov.is_empty()).then(|| Consistency::of(&with_cov)),
+                by_distance,
+                by_cameras: binned(&cams, 1.0, ""),
+                dropouts: Dropouts::of(&times, 2.5),
+            }
+        })
+        .collect();
+    let closed_loop = input.closed_loop.as_ref().map(|c| {
+        let after = |i: usize| c.t_us[i].saturating_sub(c.t_us[0]) >= 1_000_000;
+        let idx: Vec<usize> = (0..c.t_us.len()).filter(|i| after(*i)).collect();
+        ClosedLoopResult {
+            tracking: ErrorTable::of(
+                &idx.iter()
+                    .map(|&i| c.truth[i] - c.reference[i])
+                    .collect::<Vec<_>>(),
+            ),
+            autopilot_estimate: ErrorTable::of(
+                &idx.iter()
+                    .map(|&i| c.autopilot[i] - c.truth[i])
+                    .collect::<Vec<_>>(),
+            ),
+            vision: ErrorTable::of(
+                &idx.iter()
+                    .filter_map(|&i| c.vision[i].map(|v| v - c.truth[i]))
+                    .collect::<Vec<_>>(),
+            ),
+        }
+    });
+    Summary {
+        title: input.title.clone(),
+        notes: input.notes.clone(),
+        window_s: input.window_s,
+        seed_published: SEED,
+        methods,
+        calibration: input.calibration.clone(),
+        closed_loop,
+    }
+}
+
+/// Camera places from a daemon config.
+pub fn cameras_from_config(path: &Path) -> Result<Vec<CameraInfo>, String> {
+    let cfg = Config::load(path).map_err(|e| e.to_string())?;
+    let cams = cfg.cameras()?;
+    Ok(cfg
+        .cameras
+        .iter()
+        .zip(cams)
+        .map(|(c, cam)| {
+            let a = cam.pose.optical_axis();
+            let a = a.as_vector();
+            CameraInfo {
+                name: c.name.clone(),
+                centre: [
+                    cam.pose.centre.0.x,
+                    cam.pose.centre.0.y,
+                    cam.pose.centre.0.z,
+                ],
+                axis: [a.x, a.y, a.z],
+            }
+        })
+        .collect())
+}
+
+/// Reads the SITL's `closed_loop.csv`.
+pub fn read_closed_loop(path: &Path) -> Result<ClosedLoopLog, InputError> {
+    let text = std::fs::read_to_string(path).map_err(|source| InputError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
+    let mut log = ClosedLoopLog::default();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<f64> = line
+            .split(',')
+            .map(|v| v.trim().parse::<f64>().unwrap_or(f64::NAN))
+            .collect();
+        if f.len() < 14 || !f[0].is_finite() {
+            return Err(InputError::Format {
+                path: path.to_owned(),
+                message: format!("line {}: expected 14 numeric columns", i + 1),
+            });
+        }
+        let v = |k: usize| Vector3::new(f[k], f[k + 1], f[k + 2]);
+        log.t_us.push((f[0] * 1e6).round() as u64);
+        log.truth.push(v(1));
+        log.reference.push(v(4));
+        log.autopilot.push(v(7));
+        let vis = v(10);
+        log.vision
+            .push(vis.iter().all(|x| x.is_finite()).then_some(vis));
+    }
+    Ok(log)
+}
+
+/// A SITL run directory: truth.csv, estimates.csv, daemon.toml, summary.json, closed_loop.csv.
+pub fn from_run_dir(dir: &Path) -> Result<ReportInput, String> {
+    let truth = inputs::read_truth(&dir.join("truth.csv")).map_err(|e| e.to_string())?;
+    let estimates = inputs::read_estimates(&dir.join("estimates.csv"), "estimates")
+        .map_err(|e| e.to_string())?;
+    let cameras = if dir.join("daemon.toml").exists() {
+        cameras_from_config(&dir.join("daemon.toml"))?
+    } else {
+        Vec::new()
+    };
+    let summary: Option<serde_json::Value> = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    let open = summary
+        .as_ref()
+        .map(|s| s.get("open_loop").unwrap_or(s).clone());
+    let notes = open
+        .as_ref()
+        .and_then(|o| o["notes"].as_array().cloned())
+        .map(|a| {
+            a.iter()
+                .filter_map(|n| n.as_str().map(String::from))
+                .collect()
+        })
+        .unwrap_or_default();
+    let closed_loop = if dir.join("closed_loop.csv").exists() {
+        Some(read_closed_loop(&dir.join("closed_loop.csv")).map_err(|e| e.to_string())?)
+    } else {
+        None
+    };
+    Ok(ReportInput {
+        title: format!(
+            "SITL run {}",
+            open.as_ref()
+                .and_then(|o| o["scenario"].as_str())
+                .unwrap_or("?")
+        ),
+        notes,
+        truth,
+        estimates,
+        cameras,
+        window_s: open.as_ref().and_then(|o| o["window_s"].as_f64()),
+        calibration: open.as_ref().map(|o| o["calibration"].clone()),
+        closed_loop,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn known_errors_give_known_tables() {
+        // Truth along x; two methods, one 1 mm high, one 2 mm east with a 1 mm sigma.
+        let truth: Vec<Truth> = (0..=10)
+            .map(|k| Truth {
+                t_us: k * 100_000,
+                cog: Vector3::new(k as f64 * 0.1, 0.0, 1.0),
+                light: None,
+                reference: None,
+            })
+            .collect();
+        let mut estimates = Vec::new();
+        for k in 0..10u64 {
+            let t = k * 100_000 + 50_000;
+            let p = Vector3::new(k as f64 * 0.1 + 0.05, 0.0, 1.0);
+            estimates.push(Estimate {
+                t_us: t,
+                method: "high".into(),
+                pos: p + Vector3::new(0.0, 0.0, 0.001),
+                point: Point::CentreOfGravity,
+                cov: None,
+                cameras: Some(2),
+            });
+            estimates.push(Estimate {
+                t_us: t,
+                method: "east".into(),
+                pos: p + Vector3::new(0.0, 0.002, 0.0),
+                point: Point::CentreOfGravity,
+                cov: Some(Matrix3::identity() * 1e-6),
+                cameras: Some(3),
+            });
+        }
+        estimates.push(Estimate {
+            t_us: 5_000_000,
+            method: "high".into(),
+            pos: Vector3::zeros(),
+            point: Point::CentreOfGravity,
+            cov: None,
+            cameras: None,
+        });
+        let input = ReportInput {
+            truth,
+            estimates,
+            window_s: Some(0.5),
+            ..ReportInput::default()
+        };
+        let s = analyse(&input);
+        assert_eq!(s.methods.len(), 2);
+        let high = &s.methods[0];
+        assert_eq!((high.n, high.unmatched), (10, 1));
+        assert!((high.flight.z.mean - 0.001).abs() < 1e-12);
+        assert!((high.flight.total.rms - 0.001).abs() < 1e-12);
+        assert!(high.flight.x.rms < 1e-12);
+        assert_eq!(high.window.unwrap().n, 5);
+        assert!(high.consistency.is_none());
+        let east = &s.methods[1];
+        // Every error is 2 sigma: NEES 4, all outside 1 sigma, inside 3.
+        let c = east.consistency.unwrap();
+        assert!((c.mean_nees - 4.0).abs() < 1e-9);
+        assert_eq!(c.inside[0], 0.0);
+        assert_eq!(c.inside[2], 1.0);
+        assert_eq!(east.by_cameras.len(), 1);
+        assert_eq!(east.by_cameras[0].label, "3");
+    }
+}

@@ -1,0 +1,400 @@
+//! What a report is made from, and its time alignment.
+//!
+//! CSV files are read by their header, so the SITL's logs, `fisheye-mocap replay`'s output and a
+//! user's own files all work:
+//! * time: `t_s` (seconds) or `timestamp_us` / `capture_us` (microseconds);
+//! * truth: the centre of gravity in `x_m, y_m, z_m` (or `true_x, true_y, true_z`), optionally
+//!   the light in `light_x_m, light_y_m, light_z_m` and the reference path in `ref_x, ref_y,
+//!   ref_z`;
+//! * estimates: `x_m, y_m, z_m` (centre of gravity) or `light_x_m, light_y_m, light_z_m` (the
+//!   light, compared with the truth's light), an optional `method` column, an optional covariance
+//!   (`cxx, cxy, cxz, cyy, cyz, czz`, or `sigma_x_m, sigma_y_m, sigma_z_m`), optional `cameras`.
+//!
+//! Telemetry logs (`.tlog`, as MAVProxy and QGroundControl write them: an 8-byte big-endian
+//! microsecond timestamp before each MAVLink packet) give estimates from our
+//! VISION_POSITION_ESTIMATE and truth from the simulator's SIM_STATE (lat_int/lon_int in degE7,
+//! falling back to lat/lon), mapped to NED about an origin and into the room through its heading;
+//! both are timed by the log's receive timestamps, so the link's latency is part of the error,
+//! and degE7 latitudes quantise the truth to about 1.1 cm (3.2 mm RMS).
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use mavlink::dialects::common::MavMessage;
+use mavlink::MavlinkVersion;
+use nalgebra::{Matrix3, Vector3};
+
+use crate::geometry::RoomToNed;
+
+/// Why an input could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum InputError {
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Format { path: PathBuf, message: String },
+}
+
+/// One truth sample (room frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Truth {
+    pub t_us: u64,
+    pub cog: Vector3<f64>,
+    pub light: Option<Vector3<f64>>,
+    pub reference: Option<Vector3<f64>>,
+}
+
+/// Which point an estimate is of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Point {
+    CentreOfGravity,
+    Light,
+}
+
+/// One estimate (room frame).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimate {
+    pub t_us: u64,
+    pub method: String,
+    pub pos: Vector3<f64>,
+    pub point: Point,
+    pub cov: Option<Matrix3<f64>>,
+    pub cameras: Option<u32>,
+}
+
+struct Csv {
+    path: PathBuf,
+    cols: HashMap<String, usize>,
+    rows: Vec<Vec<String>>,
+}
+
+impl Csv {
+    fn read(path: &Path) -> Result<Csv, InputError> {
+        let text = std::fs::read_to_string(path).map_err(|source| InputError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        let mut lines = text
+            .lines()
+            .filter(|l| !l.trim().is_empty() && !l.starts_with('#'));
+        let header = lines.next().ok_or_else(|| InputError::Format {
+            path: path.to_owned(),
+            message: "empty file".into(),
+        })?;
+        let cols = header
+            .split(',')
+            .enumerate()
+            .map(|(i, c)| (c.trim().to_string(), i))
+            .collect();
+        let rows = lines
+            .map(|l| l.split(',').map(|f| f.trim().to_string()).collect())
+            .collect();
+        Ok(Csv {
+            path: path.to_owned(),
+            cols,
+            rows,
+        })
+    }
+
+    fn has(&self, c: &str) -> bool {
+        self.cols.contains_key(c)
+    }
+
+    fn num(&self, row: usize, c: &str) -> Result<f64, InputError> {
+        let i = self.cols[c];
+        let v = self.rows[row].get(i).map(String::as_str).unwrap_or("");
+        v.parse::<f64>().map_err(|_| InputError::Format {
+            path: self.path.clone(),
+            message: format!("line {}: column `{c}`: `{v}` is not a number", row + 2),
+        })
+    }
+
+    fn time_us(&self, row: usize) -> Result<u64, InputError> {
+        let t = if self.has("t_s") {
+            self.num(row, "t_s")? * 1e6
+        } else if self.has("timestamp_us") {
+            self.num(row, "timestamp_us")?
+        } else if self.has("capture_us") {
+            self.num(row, "capture_us")?
+        } else {
+            return Err(InputError::Format {
+                path: self.path.clone(),
+                message: "no time column (t_s, timestamp_us or capture_us)".into(),
+            });
+        };
+        if !(t.is_finite() && t >= 0.0) {
+            return Err(InputError::Format {
+                path: self.path.clone(),
+                message: format!("line {}: time {t} is not a non-negative number", row + 2),
+            });
+        }
+        Ok(t.round() as u64)
+    }
+
+    fn vec3(&self, row: usize, names: [&str; 3]) -> Result<Option<Vector3<f64>>, InputError> {
+        if !names.iter().all(|n| self.has(n)) {
+            return Ok(None);
+        }
+        let v = Vector3::new(
+            self.num(row, names[0])?,
+            self.num(row, names[1])?,
+            self.num(row, names[2])?,
+        );
+        Ok(v.iter().all(|x| x.is_finite()).then_some(v))
+    }
+}
+
+/// Reads a truth CSV, sorted by time.
+pub fn read_truth(path: &Path) -> Result<Vec<Truth>, InputError> {
+    let csv = Csv::read(path)?;
+    let cog_cols = if csv.has("x_m") {
+        ["x_m", "y_m", "z_m"]
+    } else {
+        ["true_x", "true_y", "true_z"]
+    };
+    if !cog_cols.iter().all(|c| csv.has(c)) {
+        return Err(InputError::Format {
+            path: path.to_owned(),
+            message: "no position columns (x_m, y_m, z_m or true_x, true_y, true_z)".into(),
+        });
+    }
+    let mut out = Vec::with_capacity(csv.rows.len());
+    for r in 0..csv.rows.len() {
+        let Some(cog) = csv.vec3(r, cog_cols)? else {
+            continue;
+        };
+        out.push(Truth {
+            t_us: csv.time_us(r)?,
+            cog,
+            light: csv.vec3(r, ["light_x_m", "light_y_m", "light_z_m"])?,
+            reference: csv.vec3(r, ["ref_x", "ref_y", "ref_z"])?,
+        });
+    }
+    out.sort_by_key(|t| t.t_us);
+    Ok(out)
+}
+
+/// Reads an estimates CSV; `default_method` names rows without a `method` column.
+pub fn read_estimates(path: &Path, default_method: &str) -> Result<Vec<Estimate>, InputError> {
+    let csv = Csv::read(path)?;
+    let (cols, point) = if csv.has("light_x_m") {
+        (["light_x_m", "light_y_m", "light_z_m"], Point::Light)
+    } else {
+        (["x_m", "y_m", "z_m"], Point::CentreOfGravity)
+    };
+    if !cols.iter().all(|c| csv.has(c)) {
+        return Err(InputError::Format {
+            path: path.to_owned(),
+            message: "no position columns (x_m, y_m, z_m or light_x_m, light_y_m, light_z_m)"
+                .into(),
+        });
+    }
+    let mut out = Vec::with_capacity(csv.rows.len());
+    for r in 0..csv.rows.len() {
+        let Some(pos) = csv.vec3(r, cols)? else {
+            continue;
+        };
+        let cov = if csv.has("cxx") {
+            let g = |c: &str| csv.num(r, c);
+            let (xx, xy, xz, yy, yz, zz) = (
+                g("cxx")?,
+                g("cxy")?,
+                g("cxz")?,
+                g("cyy")?,
+                g("cyz")?,
+                g("czz")?,
+            );
+            Some(Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz))
+        } else {
+            csv.vec3(r, ["sigma_x_m", "sigma_y_m", "sigma_z_m"])?
+                .map(|s| Matrix3::from_diagonal(&s.component_mul(&s)))
+        };
+        let method = match csv.cols.get("method") {
+            Some(i) => csv.rows[r].get(*i).cloned().unwrap_or_default(),
+            None => default_method.to_string(),
+        };
+        let cameras = if csv.has("cameras") {
+            Some(csv.num(r, "cameras")? as u32)
+        } else {
+            None
+        };
+        out.push(Estimate {
+            t_us: csv.time_us(r)?,
+            method,
+            pos,
+            point,
+            cov: cov.filter(|c| c.iter().all(|v| v.is_finite())),
+            cameras,
+        });
+    }
+    Ok(out)
+}
+
+/// The truth at `t_us`, interpolated linearly; `None` outside the truth's span.
+pub fn truth_at(truth: &[Truth], t_us: u64) -> Option<Truth> {
+    let i = truth.partition_point(|s| s.t_us < t_us);
+    if i < truth.len() && truth[i].t_us == t_us {
+        return Some(truth[i]);
+    }
+    if i == 0 || i >= truth.len() {
+        return None;
+    }
+    let (a, b) = (&truth[i - 1], &truth[i]);
+    let f = (t_us - a.t_us) as f64 / (b.t_us - a.t_us) as f64;
+    let lerp = |x: Vector3<f64>, y: Vector3<f64>| x + (y - x) * f;
+    Some(Truth {
+        t_us,
+        cog: lerp(a.cog, b.cog),
+        light: a.light.zip(b.light).map(|(x, y)| lerp(x, y)),
+        reference: a.reference.zip(b.reference).map(|(x, y)| lerp(x, y)),
+    })
+}
+
+/// Reads a telemetry log: our VISION_POSITION_ESTIMATE as estimates (method `tlog`) and the
+/// simulator's SIM_STATE as truth. `origin` is `(lat_deg, lon_deg, alt_m)`; the first SIM_STATE
+/// when `None`.
+pub fn read_tlog(
+    path: &Path,
+    heading_deg: f64,
+    origin: Option<(f64, f64, f64)>,
+) -> Result<(Vec<Truth>, Vec<Estimate>), InputError> {
+    const EARTH_RADIUS_M: f64 = 6_378_137.0;
+    let bytes = std::fs::read(path).map_err(|source| InputError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
+    let room = RoomToNed::new(heading_deg);
+    let (mut truth, mut est) = (Vec::new(), Vec::new());
+    let mut origin = origin;
+    let mut t0: Option<u64> = None;
+    let mut i = 0usize;
+    while i + 8 < bytes.len() {
+        let mut ts = [0u8; 8];
+        ts.copy_from_slice(&bytes[i..i + 8]);
+        let t_abs = u64::from_be_bytes(ts);
+        let p = i + 8;
+        let len = match bytes[p] {
+            0xFD if p + 10 <= bytes.len() => {
+                12 + bytes[p + 1] as usize + if bytes[p + 2] & 1 != 0 { 13 } else { 0 }
+            }
+            0xFE if p + 6 <= bytes.len() => 8 + bytes[p + 1] as usize,
+            _ => {
+                i += 1;
+                continue;
+            }
+        };
+        if p + len > bytes.len() {
+            break;
+        }
+        let version = if bytes[p] == 0xFD {
+            MavlinkVersion::V2
+        } else {
+            MavlinkVersion::V1
+        };
+        let mut r = mavlink::MavlinkReader::new(&bytes[p..p + len]);
+        if let Ok((_, msg)) = r.read_message::<MavMessage>(version) {
+            let t_rel = t_abs.saturating_sub(*t0.get_or_insert(t_abs));
+            match msg {
+                MavMessage::VISION_POSITION_ESTIMATE(v) => {
+                    let ned = Vector3::new(f64::from(v.x), f64::from(v.y), f64::from(v.z));
+                    let c = &v.covariance;
+                    let cov_ned = Matrix3::new(
+                        f64::from(c[0]),
+                        f64::from(c[1]),
+                        f64::from(c[2]),
+                        f64::from(c[1]),
+                        f64::from(c[6]),
+                        f64::from(c[7]),
+                        f64::from(c[2]),
+                        f64::from(c[7]),
+                        f64::from(c[11]),
+                    );
+                    let rt = room.rotation().matrix().transpose();
+                    est.push(Estimate {
+                        t_us: t_rel,
+                        method: "tlog".into(),
+                        pos: room.vector_from_ned(&ned),
+                        point: Point::CentreOfGravity,
+                        cov: cov_ned
+                            .iter()
+                            .all(|x| x.is_finite())
+                            .then(|| rt * cov_ned * rt.transpose()),
+                        cameras: None,
+                    });
+                }
+                MavMessage::SIM_STATE(s) => {
+                    let deg = |int: i32, f: f32| {
+                        if int != 0 {
+                            f64::from(int) * 1e-7
+                        } else if f64::from(f).abs() > 360.0 {
+                            f64::from(f) * 1e-7
+                        } else {
+                            f64::from(f)
+                        }
+                    };
+                    let (lat, lon, alt) = (
+                        deg(s.lat_int, s.lat),
+                        deg(s.lon_int, s.lon),
+                        f64::from(s.alt),
+                    );
+                    let (lat0, lon0, alt0) = *origin.get_or_insert((lat, lon, alt));
+                    let ned = Vector3::new(
+                        (lat - lat0).to_radians() * EARTH_RADIUS_M,
+                        (lon - lon0).to_radians() * EARTH_RADIUS_M * lat0.to_radians().cos(),
+                        -(alt - alt0),
+                    );
+                    truth.push(Truth {
+                        t_us: t_rel,
+                        cog: room.vector_from_ned(&ned),
+                        light: None,
+                        reference: None,
+                    });
+                }
+                _ => {}
+            }
+        }
+        i = p + len;
+    }
+    if truth.is_empty() {
+        return Err(InputError::Format {
+            path: path.to_owned(),
+            message:
+                "no SIM_STATE messages (request them with MAV_CMD_SET_MESSAGE_INTERVAL, id 108)"
+                    .into(),
+        });
+    }
+    truth.sort_by_key(|t| t.t_us);
+    Ok((truth, est))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn truth_interpolates_and_csv_columns_are_found_by_name() {
+        let dir = std::env::temp_dir().join(format!("fm-inputs-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let t = dir.join("truth.csv");
+        std::fs::write(&t, "timestamp_us,x_m,y_m,z_m,light_x_m,light_y_m,light_z_m\n0,0,0,1,0,0,1.03\n100,1,0,1,1,0,1.03\n").unwrap();
+        let truth = read_truth(&t).unwrap();
+        let mid = truth_at(&truth, 25).unwrap();
+        assert!((mid.cog - Vector3::new(0.25, 0.0, 1.0)).norm() < 1e-12);
+        assert!(truth_at(&truth, 101).is_none());
+        let e = dir.join("est.csv");
+        std::fs::write(&e, "capture_us,light_x_m,light_y_m,light_z_m,cxx,cxy,cxz,cyy,cyz,czz,cameras\n50,0.5,0,1.03,1e-6,0,0,1e-6,0,1e-6,2\n").unwrap();
+        let est = read_estimates(&e, "replay").unwrap();
+        assert_eq!(est[0].point, Point::Light);
+        assert_eq!(est[0].method, "replay");
+        assert_eq!(est[0].cameras, Some(2));
+        assert!((est[0].cov.unwrap()[(1, 1)] - 1e-6).abs() < 1e-18);
+        std::fs::write(&e, "t_s,method,x_m,y_m,z_m\n0.1,a,abc,0,0\n").unwrap();
+        let err = read_estimates(&e, "x").unwrap_err().to_string();
+        assert!(err.contains("line 2") && err.contains("x_m"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
