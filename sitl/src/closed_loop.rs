@@ -17,6 +17,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use fisheye_mocap::camera::Lens;
 use fisheye_mocap::config::{
     CameraConfig, Config, FusionConfig, LeverArm, LinkConfig, PoseConfig, RoomConfig, StreamConfig,
     TimestampSource, VehicleConfig,
@@ -77,6 +78,7 @@ pub struct ClosedLoopSummary {
 /// The daemon config the calibration gives.
 pub fn daemon_config(
     sc: &Scenario,
+    lenses: &[Lens],
     poses: &[CameraPose],
     statics: &[Vec<StaticLight>],
     ap_port: u16,
@@ -94,8 +96,8 @@ pub fn daemon_config(
                 id: i as u32,
                 width: c.resolution,
                 height: c.resolution,
-                // The true lens until chessboard calibration (issue 7) replaces it.
-                lens: c.lens.clone(),
+                // The calibrated lens (the true one only with --true-intrinsics).
+                lens: lenses[i].clone(),
                 lens_resolution: Some([c.lens_resolution, c.lens_resolution]),
                 pose: PoseConfig {
                     centre_m: [pose.centre.0.x, pose.centre.0.y, pose.centre.0.z],
@@ -177,13 +179,17 @@ fn read_ack(sock: &mut TcpStream) -> std::io::Result<(u32, u64)> {
 }
 
 /// Flies the scenario in closed loop.
-pub fn run(sc: &Scenario, opts: &ClosedLoopOptions) -> anyhow::Result<ClosedLoopSummary> {
+pub fn run(
+    sc: &Scenario,
+    opts: &ClosedLoopOptions,
+    lenses: &[Lens],
+) -> anyhow::Result<ClosedLoopSummary> {
     let wall = Instant::now();
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("{}: cannot create", opts.out.display()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x5eed_c105);
     let mut renderer = Renderer::new(sc.sensor, &mut rng);
-    let cal = calibrate(sc, &mut renderer, &mut rng)?;
+    let cal = calibrate(sc, &mut renderer, &mut rng, lenses)?;
     let track_cams: Vec<_> = sc
         .cameras
         .iter()
@@ -194,7 +200,7 @@ pub fn run(sc: &Scenario, opts: &ClosedLoopOptions) -> anyhow::Result<ClosedLoop
 
     let room = RoomToNed::new(0.0);
     let mut endpoint = Endpoint::bind(room).context("autopilot UDP socket")?;
-    let cfg = daemon_config(sc, &cal.ours, &statics, endpoint.port()?);
+    let cfg = daemon_config(sc, lenses, &cal.ours, &statics, endpoint.port()?);
     std::fs::write(opts.out.join("daemon.toml"), toml::to_string(&cfg)?).context("daemon.toml")?;
 
     let rt = tokio::runtime::Builder::new_multi_thread()

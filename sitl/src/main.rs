@@ -30,6 +30,9 @@ enum Command {
         /// Record only the first this many seconds.
         #[arg(long)]
         duration: Option<f64>,
+        /// Give the pipeline the true lens parameters instead of calibrating them.
+        #[arg(long)]
+        true_intrinsics: bool,
     },
     /// Calibrate the cameras from rendered pattern images, fly the scenario's trajectory,
     /// render every frame, run the pipeline and report its accuracy against the truth.
@@ -48,7 +51,51 @@ enum Command {
         /// Only the open-loop measurement (the seed's tables), no closed loop.
         #[arg(long)]
         open_loop_only: bool,
+        /// Give the pipeline the true lens parameters instead of calibrating them from rendered
+        /// chessboards (faster; the report says so).
+        #[arg(long)]
+        true_intrinsics: bool,
     },
+}
+
+/// The lenses the pipeline gets: calibrated from rendered chessboards, or the true ones.
+fn lenses_for(
+    sc: &Scenario,
+    true_intrinsics: bool,
+) -> anyhow::Result<(
+    Vec<fisheye_mocap::camera::Lens>,
+    String,
+    Vec<fisheye_mocap_sitl::intrinsics::IntrinsicsCheck>,
+)> {
+    use rand::SeedableRng;
+    if true_intrinsics {
+        return Ok((
+            measure::true_lenses(sc),
+            "Intrinsics: the pipeline was given the TRUE lens parameters (--true-intrinsics)."
+                .into(),
+            Vec::new(),
+        ));
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(sc.seed ^ 0xb0a4d);
+    let (mut lenses, mut checks) = (Vec::new(), Vec::new());
+    for c in &sc.cameras {
+        let (cal, check) =
+            fisheye_mocap_sitl::intrinsics::calibrate_camera(c, c.lens_resolution, 10, &mut rng)?;
+        lenses.push(cal.lens);
+        checks.push(check);
+    }
+    let worst = |f: fn(&fisheye_mocap_sitl::intrinsics::IntrinsicsCheck) -> f64| {
+        checks.iter().map(f).fold(0.0, f64::max)
+    };
+    let note = format!(
+        "Intrinsics: calibrated from 10 rendered chessboards per camera at {} px (RMS up to {:.3} px, focal error up to {:.4}%, principal point up to {:.2} px, rays within {:.4} deg of the truth); no true lens parameter reaches the pipeline.",
+        sc.cameras[0].lens_resolution,
+        worst(|c| c.rms_px),
+        worst(|c| c.focal_error_rel) * 100.0,
+        worst(|c| c.principal_point_error_px),
+        worst(|c| c.max_ray_error_deg)
+    );
+    Ok((lenses, note, checks))
 }
 
 fn main() -> ExitCode {
@@ -67,6 +114,7 @@ fn real_main() -> anyhow::Result<()> {
             scenario,
             out,
             duration,
+            true_intrinsics,
         } => {
             if let Some(d) = duration {
                 anyhow::ensure!(
@@ -75,7 +123,9 @@ fn real_main() -> anyhow::Result<()> {
                 );
             }
             let sc = Scenario::load(&scenario)?;
-            let r = fisheye_mocap_sitl::record::record(&sc, &out, duration)?;
+            let (lenses, note, _) = lenses_for(&sc, true_intrinsics)?;
+            eprintln!("{note}");
+            let r = fisheye_mocap_sitl::record::record(&sc, &out, duration, &lenses)?;
             println!("{} frames written to {}", r.frames, r.dir.display());
             Ok(())
         }
@@ -85,6 +135,7 @@ fn real_main() -> anyhow::Result<()> {
             duration,
             quiet,
             open_loop_only,
+            true_intrinsics,
         } => {
             if let Some(d) = duration {
                 anyhow::ensure!(
@@ -100,6 +151,10 @@ fn real_main() -> anyhow::Result<()> {
                     .unwrap_or(0);
                 PathBuf::from("runs").join(format!("{}-{stamp}", sc.name))
             });
+            let (lenses, note, checks) = lenses_for(&sc, true_intrinsics)?;
+            if !quiet {
+                eprintln!("{note}");
+            }
             let summary = measure::run(
                 &sc,
                 &RunOptions {
@@ -107,9 +162,26 @@ fn real_main() -> anyhow::Result<()> {
                     out: out.clone(),
                     progress: !quiet,
                 },
+                &lenses,
+                &note,
             )
             .with_context(|| format!("scenario {}", scenario.display()))?;
             let mut md = measure::markdown(&summary);
+            if !checks.is_empty() {
+                md.push_str("\n## Intrinsics from rendered chessboards (against the true lens)\n\n| camera | px | boards used | RMS px | focal error | principal point error px | worst ray error deg |\n|---|---|---|---|---|---|---|\n");
+                for c in &checks {
+                    md.push_str(&format!(
+                        "| {} | {} | {} | {:.3} | {:.4}% | {:.3} | {:.4} |\n",
+                        c.camera,
+                        c.resolution,
+                        c.views - c.images_dropped,
+                        c.rms_px,
+                        c.focal_error_rel * 100.0,
+                        c.principal_point_error_px,
+                        c.max_ray_error_deg
+                    ));
+                }
+            }
             if !open_loop_only {
                 let cl = fisheye_mocap_sitl::closed_loop::run(
                     &sc,
@@ -118,11 +190,12 @@ fn real_main() -> anyhow::Result<()> {
                         out: out.clone(),
                         progress: !quiet,
                     },
+                    &lenses,
                 )
                 .with_context(|| format!("scenario {}: closed loop", scenario.display()))?;
                 md.push('\n');
                 md.push_str(&fisheye_mocap_sitl::closed_loop::markdown(&cl));
-                let json = serde_json::json!({ "open_loop": summary, "closed_loop": cl });
+                let json = serde_json::json!({ "open_loop": summary, "closed_loop": cl, "intrinsics": checks });
                 std::fs::write(
                     out.join("summary.json"),
                     serde_json::to_string_pretty(&json)?,

@@ -13,7 +13,7 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use fisheye_mocap::calib::pose::{self, AgreementTolerance};
 use fisheye_mocap::calib::{IdentifyParams, LightPattern};
-use fisheye_mocap::camera::{Camera, LensModel};
+use fisheye_mocap::camera::{Camera, Lens, LensModel};
 use fisheye_mocap::detect::{
     static_lights, BlobDetector, DetectorParams, Frame, TrackOutcome, Tracker, TrackerParams,
 };
@@ -104,16 +104,23 @@ struct CasePoses {
     seed_style: bool,
 }
 
-/// The pipeline's calibrated camera: the daemon's lens (true intrinsics until chessboard
-/// calibration lands, issue 7) and an estimated pose.
-fn bearing(cam: &Camera, px: fisheye_mocap::geometry::Pixel) -> Option<CamDir> {
-    cam.lens.unproject(&px)
+/// The pipeline's lens of camera `i` at a square resolution: the calibrated (or, when asked,
+/// true) lens given at the camera's `lens_resolution`, scaled.
+pub fn pipeline_lens(sc: &Scenario, lenses: &[Lens], i: usize, side: u32) -> Lens {
+    let s = f64::from(side) / f64::from(sc.cameras[i].lens_resolution);
+    lenses[i].scaled(s, s)
+}
+
+/// The true lenses at their `lens_resolution` (for `--true-intrinsics`).
+pub fn true_lenses(sc: &Scenario) -> Vec<Lens> {
+    sc.cameras.iter().map(|c| c.lens.clone()).collect()
 }
 
 pub fn calibrate(
     sc: &Scenario,
     renderer: &mut Renderer,
     rng: &mut ChaCha8Rng,
+    lenses: &[Lens],
 ) -> anyhow::Result<Calibrated> {
     let points = sc.pattern_points();
     let pattern = LightPattern::new(
@@ -134,10 +141,11 @@ pub fn calibrate(
     let (mut out, mut seed_poses, mut kabsch_poses, mut ours_poses) =
         (vec![], vec![], vec![], vec![]);
     let mut frame = Frame::new();
-    for spec in &sc.cameras {
+    for (ci, spec) in sc.cameras.iter().enumerate() {
         let cam = spec.camera_at(spec.pattern_resolution);
+        let lens = pipeline_lens(sc, lenses, ci, spec.pattern_resolution);
         let truth = cam.pose;
-        let sigma = sc.evaluation.centroid_sigma_px / cam.lens.intrinsics().fx;
+        let sigma = sc.evaluation.centroid_sigma_px / lens.intrinsics().fx;
         let mut all_b = Vec::new();
         let mut all_p = Vec::new();
         let mut seeds = Vec::new();
@@ -146,7 +154,7 @@ pub fn calibrate(
             let blobs = det.detect(&frame, None).to_vec();
             let b: Vec<CamDir> = blobs
                 .iter()
-                .filter_map(|bl| bearing(&cam, bl.centroid))
+                .filter_map(|bl| lens.unproject(&bl.centroid))
                 .collect();
             if b.len() != 5 {
                 bail!(
@@ -242,7 +250,12 @@ pub fn learn_static_lights(
 }
 
 /// Runs the scenario and writes the run directory.
-pub fn run(sc: &Scenario, opts: &RunOptions) -> anyhow::Result<RunSummary> {
+pub fn run(
+    sc: &Scenario,
+    opts: &RunOptions,
+    lenses: &[Lens],
+    intrinsics_note: &str,
+) -> anyhow::Result<RunSummary> {
     let wall = Instant::now();
     let mut rng = ChaCha8Rng::seed_from_u64(sc.seed);
     let mut renderer = Renderer::new(sc.sensor, &mut rng);
@@ -254,7 +267,7 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> anyhow::Result<RunSummary> {
         seed: seed_poses,
         kabsch: kabsch_poses,
         ours: ours_poses,
-    } = calibrate(sc, &mut renderer, &mut rng)?;
+    } = calibrate(sc, &mut renderer, &mut rng, lenses)?;
     let truth_poses: Vec<CameraPose> = sc.cameras.iter().map(|c| c.pose()).collect();
     let cases = [
         CasePoses {
@@ -288,6 +301,9 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> anyhow::Result<RunSummary> {
         .cameras
         .iter()
         .map(|c| c.camera_at(c.resolution))
+        .collect();
+    let pipe_lenses: Vec<Lens> = (0..sc.cameras.len())
+        .map(|i| pipeline_lens(sc, lenses, i, sc.cameras[i].resolution))
         .collect();
     let rate = sc.cameras[0].rate_hz;
     let exposure = sc.cameras[0].exposure_ms * 1e-3;
@@ -355,7 +371,9 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> anyhow::Result<RunSummary> {
             frame.seq = k as u64;
             frame.timestamp_us = (t * 1e6).round() as u64;
             seen.push(match tracker.update(&frame) {
-                TrackOutcome::Tracked { position, .. } => bearing(cam, position),
+                TrackOutcome::Tracked { position, .. } => {
+                    pipe_lenses[seen.len()].unproject(&position)
+                }
                 _ => None,
             });
         }
@@ -363,12 +381,12 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> anyhow::Result<RunSummary> {
             let rays: Vec<Ray> = seen
                 .iter()
                 .zip(&case.poses)
-                .zip(&track_cams)
-                .filter_map(|((d, pose), cam)| {
+                .zip(&pipe_lenses)
+                .filter_map(|((d, pose), lens)| {
                     d.map(|d| Ray {
                         origin: pose.centre,
                         dir: pose.dir_to_room(&d),
-                        sigma: sc.evaluation.centroid_sigma_px / cam.lens.intrinsics().fx,
+                        sigma: sc.evaluation.centroid_sigma_px / lens.intrinsics().fx,
                     })
                 })
                 .collect();
@@ -451,7 +469,7 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> anyhow::Result<RunSummary> {
     let summary = RunSummary {
         scenario: sc.name.clone(),
         notes: vec![
-            "Intrinsics: the pipeline was given the TRUE lens parameters; chessboard calibration (issue 7) is not built yet.".into(),
+            intrinsics_note.to_string(),
             "These tables are from the open-loop pass: the vehicle follows the reference trajectory exactly and the lever arm uses the true attitude, so that the four pose cases see the same flight. The closed loop (built-in autopilot flying on the daemon's MAVLink) is reported separately.".into(),
         ],
         flight_s: duration,

@@ -39,11 +39,16 @@ fn save_png(path: &Path, f: &Frame) -> anyhow::Result<()> {
 }
 
 /// Records `duration` seconds (default: the whole trajectory) of the scenario into `dir`.
-pub fn record(sc: &Scenario, dir: &Path, duration: Option<f64>) -> anyhow::Result<Recorded> {
+pub fn record(
+    sc: &Scenario,
+    dir: &Path,
+    duration: Option<f64>,
+    lenses: &[fisheye_mocap::camera::Lens],
+) -> anyhow::Result<Recorded> {
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x0000_7ec0);
     let mut renderer = Renderer::new(sc.sensor, &mut rng);
-    let cal = calibrate(sc, &mut renderer, &mut rng)?;
+    let cal = calibrate(sc, &mut renderer, &mut rng, lenses)?;
     let cams: Vec<_> = sc
         .cameras
         .iter()
@@ -51,7 +56,7 @@ pub fn record(sc: &Scenario, dir: &Path, duration: Option<f64>) -> anyhow::Resul
         .collect();
     let pattern = flight_pattern_lights(sc);
     let statics = learn_static_lights(&cams, &pattern, &mut renderer, &mut rng);
-    let mut cfg = daemon_config(sc, &cal.ours, &statics, 14550);
+    let mut cfg = daemon_config(sc, lenses, &cal.ours, &statics, 14550);
     cfg.stream.ack = false;
     cfg.stream.listen = "127.0.0.1:5600".into();
     std::fs::write(dir.join("daemon.toml"), toml::to_string(&cfg)?).context("daemon.toml")?;

@@ -16,6 +16,8 @@ fn paper_scenario_two_seconds_meets_loose_bounds() {
             out: dir.path().to_owned(),
             progress: false,
         },
+        &measure::true_lenses(&sc),
+        "Intrinsics: true (test).",
     )
     .unwrap();
     assert_eq!(s.frames, 60);

@@ -21,6 +21,8 @@ use rand_distr::{Distribution, StandardNormal};
 
 use crate::scenario::Sensor;
 
+pub mod chessboard;
+
 /// Rings of the disc sampling pattern (8 i points on ring i: 80 points for 4 rings).
 const DISC_RINGS: usize = 4;
 
