@@ -74,8 +74,13 @@ pub struct CameraConfig {
     /// Tracking image size, pixels.
     pub width: u32,
     pub height: u32,
-    /// The calibrated lens.
-    pub lens: Lens,
+    /// The calibrated lens, inline; or give `lens_file`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lens: Option<Lens>,
+    /// A calibration file written by `fisheye-mocap calibrate intrinsics` (relative paths are
+    /// relative to the config file); it also gives `lens_resolution`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lens_file: Option<PathBuf>,
     /// Image size the lens parameters refer to (scaled to `width x height`); default: the
     /// tracking size.
     pub lens_resolution: Option<[u32; 2]>,
@@ -265,12 +270,54 @@ impl Config {
 
     /// Parses and validates config text; `path` names it in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let c: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+        let mut c: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
             path: path.to_owned(),
             message: one_line(&e),
         })?;
+        c.resolve_lens_files(path)?;
         c.validate(path)?;
         Ok(c)
+    }
+
+    /// Reads each camera's `lens_file` into `lens` (exactly one of the two must be given).
+    fn resolve_lens_files(&mut self, path: &Path) -> Result<(), ConfigError> {
+        let base = path.parent().unwrap_or(Path::new("."));
+        for (i, c) in self.cameras.iter_mut().enumerate() {
+            match (&c.lens, &c.lens_file) {
+                (Some(_), Some(_)) => {
+                    return Err(ConfigError::Invalid {
+                        path: path.to_owned(),
+                        field: format!("cameras[{i}].lens_file"),
+                        message: "give either lens or lens_file, not both".into(),
+                    })
+                }
+                (None, None) => return Err(ConfigError::Invalid {
+                    path: path.to_owned(),
+                    field: format!("cameras[{i}].lens"),
+                    message:
+                        "missing: give lens = { model = ... } or lens_file = \"calibration.toml\""
+                            .into(),
+                }),
+                (Some(_), None) => {}
+                (None, Some(f)) => {
+                    let full = if f.is_absolute() {
+                        f.clone()
+                    } else {
+                        base.join(f)
+                    };
+                    let cal = crate::calib::file::CalibrationFile::read(&full).map_err(|e| {
+                        ConfigError::Invalid {
+                            path: path.to_owned(),
+                            field: format!("cameras[{i}].lens_file"),
+                            message: e.to_string(),
+                        }
+                    })?;
+                    c.lens = Some(cal.lens);
+                    c.lens_resolution.get_or_insert([cal.width, cal.height]);
+                }
+            }
+        }
+        Ok(())
     }
 
     fn validate(&self, path: &Path) -> Result<(), ConfigError> {
@@ -393,7 +440,11 @@ impl Config {
                     RoomPoint(Vector3::from(c.pose.centre_m)),
                 );
                 let [lw, lh] = c.lens_resolution.unwrap_or([c.width, c.height]);
-                let base = Camera::new(c.lens.clone(), lw, lh, pose)
+                let lens = c
+                    .lens
+                    .clone()
+                    .ok_or_else(|| format!("camera {}: no lens", c.name))?;
+                let base = Camera::new(lens, lw, lh, pose)
                     .map_err(|e| format!("camera {}: {e}", c.name))?;
                 base.at_resolution(c.width, c.height)
                     .map_err(|e| format!("camera {}: {e}", c.name))

@@ -55,7 +55,45 @@ impl DetectOpts {
 }
 
 #[derive(Subcommand)]
+enum CalibrateCommand {
+    /// Lens intrinsics from chessboard images.
+    Intrinsics {
+        /// Chessboard images (PNG, PGM, PPM) of one camera at one resolution.
+        #[arg(required = true)]
+        images: Vec<PathBuf>,
+        /// Inner corners, columns x rows, e.g. 9x6.
+        #[arg(long, value_parser = parse_board)]
+        board: (u32, u32),
+        /// Square size, metres.
+        #[arg(long)]
+        square: f64,
+        /// kannala_brandt (default), double_sphere or pinhole_radtan.
+        #[arg(long, default_value = "kannala_brandt")]
+        model: fisheye_mocap::calib::intrinsics::ModelKind,
+        /// Output calibration file (TOML); the coverage and residual figures go beside it.
+        #[arg(long, short)]
+        out: PathBuf,
+    },
+}
+
+fn parse_board(s: &str) -> Result<(u32, u32), String> {
+    let (a, b) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("expected COLSxROWS, e.g. 9x6, got `{s}`"))?;
+    let (c, r) = (a.trim().parse::<u32>(), b.trim().parse::<u32>());
+    match (c, r) {
+        (Ok(c), Ok(r)) if c >= 2 && r >= 2 => Ok((c, r)),
+        _ => Err(format!(
+            "expected COLSxROWS with at least 2x2 inner corners, got `{s}`"
+        )),
+    }
+}
+
+#[derive(Subcommand)]
 enum Command {
+    /// Calibrate cameras.
+    #[command(subcommand)]
+    Calibrate(CalibrateCommand),
     /// Validate a config and print what was understood.
     Check {
         #[arg(long)]
@@ -283,6 +321,112 @@ fn init_logging() {
         .try_init();
 }
 
+fn calibrate_intrinsics(
+    images: &[PathBuf],
+    board: (u32, u32),
+    square: f64,
+    model: fisheye_mocap::calib::intrinsics::ModelKind,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
+    use fisheye_mocap::calib::file::CalibrationFile;
+    use fisheye_mocap::calib::intrinsics::{self, BoardSpec};
+    anyhow::ensure!(
+        square.is_finite() && square > 0.0,
+        "--square must be a positive length in metres, got {square}"
+    );
+    let spec = BoardSpec {
+        cols: board.0,
+        rows: board.1,
+        square_m: square,
+    };
+    let bar = indicatif::ProgressBar::new(images.len() as u64);
+    if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} images {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let mut views = Vec::new();
+    let mut size: Option<(u32, u32)> = None;
+    for path in images {
+        let name = path.display().to_string();
+        bar.set_message(name.clone());
+        let img = match image::open(path) {
+            Ok(i) => i.to_luma8(),
+            Err(e) => {
+                bar.suspend(|| eprintln!("warning: {name}: cannot read image: {e}"));
+                bar.inc(1);
+                continue;
+            }
+        };
+        if let Some(s) = size {
+            anyhow::ensure!(
+                s == img.dimensions(),
+                "{name}: size {}x{} differs from the first image's {}x{}",
+                img.width(),
+                img.height(),
+                s.0,
+                s.1
+            );
+        }
+        size = Some(img.dimensions());
+        match intrinsics::detect_view(&name, &img, &spec) {
+            Ok(v) => views.push(v),
+            Err(e) => bar.suspend(|| eprintln!("warning: {e}")),
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let (w, h) = size.ok_or_else(|| anyhow::anyhow!("no image could be read"))?;
+    let cal = intrinsics::calibrate(&views, w, h, model)?;
+    CalibrationFile::from_calibration(&cal, spec).write(out)?;
+    let figs = [
+        (
+            "coverage",
+            fisheye_mocap::report::figures::coverage(
+                w,
+                h,
+                &cal.residuals
+                    .iter()
+                    .map(|(p, r)| (p.u, p.v, r[0].hypot(r[1])))
+                    .collect::<Vec<_>>(),
+            ),
+        ),
+        (
+            "residuals",
+            fisheye_mocap::report::figures::residual_scatter(
+                &cal.residuals
+                    .iter()
+                    .map(|(_, r)| (r[0], r[1]))
+                    .collect::<Vec<_>>(),
+            ),
+        ),
+    ];
+    for (name, svg) in figs {
+        let p = out.with_extension(format!("{name}.svg"));
+        let svg = svg.map_err(anyhow::Error::msg)?;
+        std::fs::write(&p, svg).with_context(|| format!("{}: cannot write", p.display()))?;
+    }
+    println!(
+        "{} of {} images used, RMS reprojection error {:.3} px",
+        cal.images.iter().filter(|i| i.used).count(),
+        images.len(),
+        cal.rms_px
+    );
+    for p in &cal.parameters {
+        println!("  {:>5} = {:>12.6} +- {:.6}", p.name, p.value, p.std);
+    }
+    for i in cal.images.iter().filter(|i| !i.used) {
+        println!("  dropped as an outlier: {} ({:.3} px)", i.image, i.rms_px);
+    }
+    println!(
+        "written to {} (and its .coverage.svg, .residuals.svg)",
+        out.display()
+    );
+    Ok(())
+}
+
 fn report(
     run: Option<&std::path::Path>,
     truth: Option<&std::path::Path>,
@@ -364,6 +508,13 @@ fn report(
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
+        Command::Calibrate(CalibrateCommand::Intrinsics {
+            images,
+            board,
+            square,
+            model,
+            out,
+        }) => calibrate_intrinsics(images, *board, *square, *model, out).map(|()| true),
         Command::Check { config } => match load_config(config) {
             Ok(c) => {
                 print!("{}", c.describe());

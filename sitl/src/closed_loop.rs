@@ -97,7 +97,8 @@ pub fn daemon_config(
                 width: c.resolution,
                 height: c.resolution,
                 // The calibrated lens (the true one only with --true-intrinsics).
-                lens: lenses[i].clone(),
+                lens: Some(lenses[i].clone()),
+                lens_file: None,
                 lens_resolution: Some([c.lens_resolution, c.lens_resolution]),
                 pose: PoseConfig {
                     centre_m: [pose.centre.0.x, pose.centre.0.y, pose.centre.0.z],

@@ -21,6 +21,21 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Write rendered chessboard images of one camera (9x6 inner corners, 60 mm squares) for
+    /// `fisheye-mocap calibrate intrinsics`.
+    Boards {
+        scenario: PathBuf,
+        /// Camera index in the scenario.
+        #[arg(long, default_value_t = 0)]
+        camera: usize,
+        /// Image side, pixels (default: the camera's lens_resolution).
+        #[arg(long)]
+        resolution: Option<u32>,
+        #[arg(long, default_value_t = 10)]
+        count: usize,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Write the offline dataset (frames, index.csv, truth.csv, daemon.toml) that
     /// `fisheye-mocap replay` reads.
     Record {
@@ -110,6 +125,49 @@ fn main() -> ExitCode {
 
 fn real_main() -> anyhow::Result<()> {
     match Cli::parse().command {
+        Command::Boards {
+            scenario,
+            camera,
+            resolution,
+            count,
+            out,
+        } => {
+            use rand::SeedableRng;
+            let sc = Scenario::load(&scenario)?;
+            let spec = sc.cameras.get(camera).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--camera {camera}: the scenario has {} cameras",
+                    sc.cameras.len()
+                )
+            })?;
+            let side = resolution.unwrap_or(spec.lens_resolution);
+            anyhow::ensure!(
+                (16..=8192).contains(&side),
+                "--resolution must be 16 to 8192 pixels"
+            );
+            std::fs::create_dir_all(&out)
+                .with_context(|| format!("{}: cannot create", out.display()))?;
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(sc.seed ^ 0xb0a4d ^ camera as u64);
+            for (name, f) in
+                fisheye_mocap_sitl::intrinsics::board_frames(spec, side, count, &mut rng)
+            {
+                let mut buf = Vec::with_capacity((f.width() * f.height()) as usize);
+                for y in 0..f.height() {
+                    buf.extend_from_slice(f.row(y));
+                }
+                let p = out.join(format!("{name}.png"));
+                image::GrayImage::from_raw(f.width(), f.height(), buf)
+                    .ok_or_else(|| anyhow::anyhow!("frame buffer"))?
+                    .save(&p)
+                    .with_context(|| format!("{}: cannot write", p.display()))?;
+            }
+            println!(
+                "{count} board images of {} at {side} px written to {}",
+                spec.name,
+                out.display()
+            );
+            Ok(())
+        }
         Command::Record {
             scenario,
             out,

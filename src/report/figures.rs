@@ -339,6 +339,78 @@ pub fn histograms(methods: &[(&str, Vec<f64>)]) -> Result<String, String> {
     Ok(svg)
 }
 
+/// Where on the sensor the calibration corners fell, coloured by their residual.
+pub fn coverage(width: u32, height: u32, corners: &[(f64, f64, f64)]) -> Result<String, String> {
+    let mut svg = String::new();
+    {
+        let aspect = f64::from(height) / f64::from(width);
+        let root = SVGBackend::with_string(&mut svg, (700, (700.0 * aspect) as u32 + 60))
+            .into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .margin(10)
+            .x_label_area_size(28)
+            .y_label_area_size(50)
+            .caption(
+                "Corner coverage (colour: residual, blue 0 to red 0.5 px)",
+                ("sans-serif", 16),
+            )
+            .build_cartesian_2d(0.0..f64::from(width), f64::from(height)..0.0)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("u [px]")
+            .y_desc("v [px]")
+            .draw()
+            .map_err(err)?;
+        chart
+            .draw_series(corners.iter().map(|(u, v, r)| {
+                let a = (r / 0.5).clamp(0.0, 1.0);
+                let c = RGBColor((255.0 * a) as u8, 40, (255.0 * (1.0 - a)) as u8);
+                Circle::new((*u, *v), 2, c.filled())
+            }))
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// Residual vectors (pixels) of all corners, as a scatter around zero.
+pub fn residual_scatter(residuals: &[(f64, f64)]) -> Result<String, String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (560, 560)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let m = residuals
+            .iter()
+            .map(|(a, b)| a.abs().max(b.abs()))
+            .fold(0.1f64, f64::max)
+            * 1.1;
+        let mut chart = ChartBuilder::on(&root)
+            .margin(10)
+            .x_label_area_size(28)
+            .y_label_area_size(50)
+            .caption("Reprojection residuals [px]", ("sans-serif", 16))
+            .build_cartesian_2d(-m..m, -m..m)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("du [px]")
+            .y_desc("dv [px]")
+            .draw()
+            .map_err(err)?;
+        chart
+            .draw_series(
+                residuals
+                    .iter()
+                    .map(|(a, b)| Circle::new((*a, *b), 1, PALETTE[0].filled())),
+            )
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,0 +1,111 @@
+//! `fisheye-mocap calibrate intrinsics` on rendered chessboards with a known lens, the file it
+//! writes read back through a daemon config's `lens_file`, and bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use fisheye_mocap::calib::file::CalibrationFile;
+use fisheye_mocap::camera::LensModel;
+
+fn boards() -> Vec<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/boards-800");
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    v.sort();
+    v
+}
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
+}
+
+#[test]
+fn calibrates_the_known_lens_and_the_daemon_reads_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("cam1.toml");
+    let o = bin()
+        .args(["calibrate", "intrinsics"])
+        .args(boards())
+        .args(["--board", "9x6", "--square", "0.06", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cal = CalibrationFile::read(&out).unwrap();
+    assert_eq!((cal.width, cal.height), (800, 800));
+    assert!(cal.rms_px < 0.15, "rms {}", cal.rms_px);
+    let i = cal.lens.intrinsics();
+    assert!((i.fx / 247.667 - 1.0).abs() < 2e-3, "fx {}", i.fx);
+    assert!(
+        (i.cx - 399.600).abs() < 0.5 && (i.cy - 399.867).abs() < 0.5,
+        "{i:?}"
+    );
+    assert_eq!(cal.images.len(), 6);
+    assert!(cal.parameters.iter().all(|p| p.std > 0.0));
+    assert!(out.with_extension("coverage.svg").exists());
+    assert!(out.with_extension("residuals.svg").exists());
+    // A daemon config can name the file.
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/config/paper-lab.toml"
+    ))
+    .unwrap();
+    let text = text.replacen(
+        r#"lens_resolution = [2400, 2400]
+lens = { model = "kannala_brandt", fx = 743.0, fy = 742.6, cx = 1199.8, cy = 1200.6, k = [0.012, -0.003, 0.0006, -0.00005] }"#,
+        r#"lens_file = "cam1.toml""#,
+        1,
+    );
+    assert!(text.contains("lens_file"));
+    let cfg_path = dir.path().join("lab.toml");
+    std::fs::write(&cfg_path, &text).unwrap();
+    let cfg = fisheye_mocap::config::Config::load(&cfg_path).unwrap();
+    let cams = cfg.cameras().unwrap();
+    assert!((cams[0].lens.intrinsics().fx - i.fx).abs() < 1e-9);
+    // Both lens and lens_file is an error naming the field.
+    let both = text.replacen(r#"lens_file = "cam1.toml""#, "lens_file = \"cam1.toml\"\nlens = { model = \"kannala_brandt\", fx = 1.0, fy = 1.0, cx = 0.0, cy = 0.0, k = [0.0, 0.0, 0.0, 0.0] }", 1);
+    std::fs::write(&cfg_path, both).unwrap();
+    let e = fisheye_mocap::config::Config::load(&cfg_path)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("cameras[0].lens_file"), "{e}");
+}
+
+#[test]
+fn wrong_board_size_and_unreadable_images_are_refused_clearly() {
+    let dir = tempfile::tempdir().unwrap();
+    let junk = dir.path().join("junk.png");
+    std::fs::write(&junk, b"not a png").unwrap();
+    let o = bin()
+        .args(["calibrate", "intrinsics"])
+        .args(boards())
+        .arg(&junk)
+        .args(["--board", "5x4", "--square", "0.06", "--out"])
+        .arg(dir.path().join("x.toml"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("junk.png"), "{err}");
+    assert!(err.contains("wrong --board"), "{err}");
+    assert!(err.contains("too few usable views"), "{err}");
+    let o = bin()
+        .args([
+            "calibrate",
+            "intrinsics",
+            "a.png",
+            "--board",
+            "9",
+            "--square",
+            "0.06",
+            "--out",
+            "x.toml",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("COLSxROWS"));
+}
