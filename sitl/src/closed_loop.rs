@@ -243,7 +243,7 @@ pub fn run(
     let mut csv = String::from("t_s,true_x,true_y,true_z,ref_x,ref_y,ref_z,est_x,est_y,est_z,vision_x,vision_y,vision_z,failsafe\n");
     let (mut track_err, mut est_err, mut vis_err) = (Vec::new(), Vec::new(), Vec::new());
     let (mut frames, mut received, mut failsafe_steps) = (0u64, 0u64, 0u64);
-    let mut last_log = Instant::now();
+    let mut progress = crate::progress::Progress::new("closed loop", duration, opts.progress);
     for k in 0..n_steps {
         let t_us = k * 1_000_000 / PHYSICS_HZ;
         let t = t_us as f64 * 1e-6;
@@ -339,23 +339,19 @@ pub fn run(
                 "{t:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{vx:.5},{vy:.5},{vz:.5},{}",
                 p.x, p.y, p.z, reference.pos.x, reference.pos.y, reference.pos.z, e.x, e.y, e.z, u8::from(ctl.failsafe)
             );
-            if opts.progress && last_log.elapsed().as_secs_f64() > 2.0 {
-                last_log = Instant::now();
+            if track_err.len() % 15 == 0 {
                 let rms = (track_err
                     .iter()
                     .map(|e: &Vector3<f64>| e.norm_squared())
                     .sum::<f64>()
                     / track_err.len().max(1) as f64)
                     .sqrt();
-                eprintln!(
-                    "closed loop: sim {t:6.2} s / {duration:.1} s  real-time factor {:.2}  tracking RMS {:.1} mm",
-                    t / wall.elapsed().as_secs_f64(),
-                    rms * 1e3
-                );
+                progress.update(t, "tracking RMS", rms);
             }
         }
         quad.step(&cmd, dt);
     }
+    progress.finish();
     drop(sock);
     rt.block_on(daemon.stop());
     rt.shutdown_timeout(Duration::from_secs(1));

@@ -8,6 +8,7 @@ pub mod autopilot;
 pub mod closed_loop;
 pub mod intrinsics;
 pub mod measure;
+pub mod progress;
 pub mod record;
 pub mod render;
 pub mod scenario;

@@ -335,7 +335,7 @@ pub fn run(
     let mut est_csv = String::from(
         "t_s,method,x_m,y_m,z_m,sigma_x_m,sigma_y_m,sigma_z_m,cameras,rms_residual_deg\n",
     );
-    let mut last_log = Instant::now();
+    let mut progress = crate::progress::Progress::new("open loop", duration, opts.progress);
     for k in 0..n_frames {
         let t = k as f64 / rate;
         let st = sc.trajectory.state(t);
@@ -433,18 +433,13 @@ pub fn run(
                 None => missing[ci] += 1,
             }
         }
-        if opts.progress && last_log.elapsed().as_secs_f64() > 2.0 {
-            last_log = Instant::now();
+        if k % 15 == 0 {
             let rms = errors[2].iter().map(|(_, e)| e.norm_squared()).sum::<f64>()
                 / errors[2].len().max(1) as f64;
-            eprintln!(
-                "sim {:6.2} s / {duration:.1} s  real-time factor {:.2}  running RMS (pose from P3P) {:.2} mm",
-                t,
-                t / wall.elapsed().as_secs_f64(),
-                rms.sqrt() * 1e3
-            );
+            progress.update(t, "RMS (pose from P3P)", rms.sqrt());
         }
     }
+    progress.finish();
     let window_s = sc.evaluation.window_s;
     let case_results: Vec<CaseResult> = cases
         .iter()
