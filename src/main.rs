@@ -74,6 +74,46 @@ enum CalibrateCommand {
         #[arg(long, short)]
         out: PathBuf,
     },
+    /// Camera pose in the room from images of the 5-light floor pattern.
+    Extrinsics {
+        /// Pattern images (dark room, the five pattern lights on) of one camera.
+        #[arg(required = true)]
+        images: Vec<PathBuf>,
+        /// The camera's calibration file (at any resolution: it is scaled to the images).
+        #[arg(long)]
+        intrinsics: PathBuf,
+        /// TOML file with `lights_m = [[x, y, z], ...]`: index light first, then
+        /// counter-clockwise seen from above, room frame, metres.
+        #[arg(long)]
+        pattern: PathBuf,
+        /// The camera centre if measured, x,y,z in metres (adds the seed's second method).
+        #[arg(long, value_parser = parse_xyz)]
+        position: Option<[f64; 3]>,
+        /// Centroid noise of the pattern lights, pixels.
+        #[arg(long, default_value_t = 0.05)]
+        sigma_px: f64,
+        /// Write the pose as a TOML `pose = { ... }` line for the camera's config.
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+    },
+}
+
+fn parse_xyz(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("expected x,y,z in metres: {e}"))?;
+    match v.as_slice() {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
+        _ => Err(format!("expected 3 numbers x,y,z, got `{s}`")),
+    }
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PatternFile {
+    lights_m: Vec<[f64; 3]>,
 }
 
 fn parse_board(s: &str) -> Result<(u32, u32), String> {
@@ -427,6 +467,119 @@ fn calibrate_intrinsics(
     Ok(())
 }
 
+fn calibrate_extrinsics(
+    images: &[PathBuf],
+    intrinsics: &std::path::Path,
+    pattern: &std::path::Path,
+    position: Option<[f64; 3]>,
+    sigma_px: f64,
+    out: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
+    use fisheye_mocap::calib::{extrinsics, file::CalibrationFile, LightPattern};
+    use fisheye_mocap::camera::LensModel;
+    use fisheye_mocap::geometry::RoomPoint;
+    anyhow::ensure!(
+        sigma_px.is_finite() && sigma_px > 0.0,
+        "--sigma-px must be positive"
+    );
+    let cal = CalibrationFile::read(intrinsics)?;
+    let text = std::fs::read_to_string(pattern)
+        .with_context(|| format!("{}: cannot read", pattern.display()))?;
+    let pf: PatternFile = toml::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: {}",
+            pattern.display(),
+            e.to_string().replace('\n', " ")
+        )
+    })?;
+    let lights: [RoomPoint; 5] = pf
+        .lights_m
+        .iter()
+        .map(|p| RoomPoint::new(p[0], p[1], p[2]))
+        .collect::<Vec<_>>()
+        .try_into()
+        .map_err(|v: Vec<RoomPoint>| {
+            anyhow::anyhow!(
+                "{}: lights_m: the pattern has 5 lights, found {}",
+                pattern.display(),
+                v.len()
+            )
+        })?;
+    let pat = LightPattern::new(lights)
+        .map_err(|e| anyhow::anyhow!("{}: lights_m: {e}", pattern.display()))?;
+    let mut det = extrinsics::pattern_detector();
+    let mut frame = fisheye_mocap::detect::Frame::new();
+    let mut obs = Vec::new();
+    let mut lens = None;
+    for path in images {
+        load_frame(path, &mut frame)?;
+        let l = lens.get_or_insert_with(|| {
+            let (sx, sy) = (
+                f64::from(frame.width()) / f64::from(cal.width),
+                f64::from(frame.height()) / f64::from(cal.height),
+            );
+            cal.lens.scaled(sx, sy)
+        });
+        obs.push(extrinsics::observe(
+            &path.display().to_string(),
+            &frame,
+            l,
+            &pat,
+            &mut det,
+        )?);
+    }
+    let lens = lens.ok_or_else(|| anyhow::anyhow!("no image"))?;
+    let sigma = sigma_px / lens.intrinsics().fx;
+    let known = position.map(|p| RoomPoint::new(p[0], p[1], p[2]));
+    let (r, ours) = extrinsics::solve(&obs, &pat, known, sigma)?;
+    let show = |name: &str, p: &fisheye_mocap::geometry::CameraPose| {
+        let a = p.optical_axis();
+        let a = a.as_vector();
+        println!(
+            "{name:<34} centre ({:.4}, {:.4}, {:.4}) m, looking ({:.4}, {:.4}, {:.4})",
+            p.centre.0.x, p.centre.0.y, p.centre.0.z, a.x, a.y, a.z
+        );
+    };
+    println!("{} images", r.images);
+    show("seed: P3P on triplets, averaged", &r.seed_p3p_average);
+    if let Some(k) = &r.known_position {
+        show(
+            "seed: position known, pseudo-inverse",
+            &k.seed_pseudo_inverse,
+        );
+        println!(
+            "{:<34} (that matrix is {:.1e} from a rotation)",
+            "", k.seed_orthogonality_error
+        );
+        show("position known, Kabsch", &k.kabsch);
+    }
+    show("ours: P3P + Levenberg-Marquardt", &r.ours);
+    let s = r.ours_position_sigma_m;
+    println!(
+        "ours, 1 sigma: position ({:.2}, {:.2}, {:.2}) mm, rotation {:.4} deg; residual per light {:?} deg",
+        s[0] * 1e3,
+        s[1] * 1e3,
+        s[2] * 1e3,
+        r.ours_rotation_sigma_deg,
+        r.residual_per_light_deg.map(|v| (v * 1e4).round() / 1e4)
+    );
+    if s.iter().any(|v| *v > 3e-3) || r.ours_rotation_sigma_deg > 0.01 {
+        eprintln!("warning: the predicted pose uncertainty exceeds 3 mm or 0.01 deg: the pattern is small in the image; use more images, a larger pattern, or a higher resolution");
+    }
+    let _ = ours;
+    if let Some(out) = out {
+        let q = nalgebra::UnitQuaternion::from_rotation_matrix(&r.ours.rot_cam_to_room);
+        let c = r.ours.centre.0;
+        let text = format!(
+            "# Camera pose from {} pattern images (fisheye-mocap calibrate extrinsics).\npose = {{ centre_m = [{:.6}, {:.6}, {:.6}], rotation_wxyz = [{:.8}, {:.8}, {:.8}, {:.8}] }}\n",
+            r.images, c.x, c.y, c.z, q.w, q.i, q.j, q.k
+        );
+        std::fs::write(out, text).with_context(|| format!("{}: cannot write", out.display()))?;
+        println!("pose written to {}", out.display());
+    }
+    Ok(())
+}
+
 fn report(
     run: Option<&std::path::Path>,
     truth: Option<&std::path::Path>,
@@ -515,6 +668,22 @@ fn main() -> ExitCode {
             model,
             out,
         }) => calibrate_intrinsics(images, *board, *square, *model, out).map(|()| true),
+        Command::Calibrate(CalibrateCommand::Extrinsics {
+            images,
+            intrinsics,
+            pattern,
+            position,
+            sigma_px,
+            out,
+        }) => calibrate_extrinsics(
+            images,
+            intrinsics,
+            pattern,
+            *position,
+            *sigma_px,
+            out.as_deref(),
+        )
+        .map(|()| true),
         Command::Check { config } => match load_config(config) {
             Ok(c) => {
                 print!("{}", c.describe());

@@ -109,3 +109,76 @@ fn wrong_board_size_and_unreadable_images_are_refused_clearly() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("COLSxROWS"));
 }
+
+#[test]
+fn extrinsics_from_pattern_images_land_near_the_true_pose() {
+    let dir = tempfile::tempdir().unwrap();
+    let intr = dir.path().join("cam1.toml");
+    let o = bin()
+        .args(["calibrate", "intrinsics"])
+        .args(boards())
+        .args(["--board", "9x6", "--square", "0.06", "--out"])
+        .arg(&intr)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/pattern-800");
+    let mut images: Vec<PathBuf> = std::fs::read_dir(&fixture)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    images.sort();
+    let pose = dir.path().join("pose.toml");
+    let o = bin()
+        .args(["calibrate", "extrinsics"])
+        .args(&images)
+        .arg("--intrinsics")
+        .arg(&intr)
+        .arg("--pattern")
+        .arg(fixture.join("pattern.toml"))
+        .arg("--position=-3.146839,0.449737,1.0")
+        .arg("--out")
+        .arg(&pose)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        stdout.contains("seed: P3P on triplets")
+            && stdout.contains("Kabsch")
+            && stdout.contains("ours"),
+        "{stdout}"
+    );
+    // The pose line goes into a camera config as it is.
+    #[derive(serde::Deserialize)]
+    struct P {
+        pose: fisheye_mocap::config::PoseConfig,
+    }
+    let p: P = toml::from_str(&std::fs::read_to_string(&pose).unwrap()).unwrap();
+    let c = nalgebra::Vector3::from(p.pose.centre_m);
+    let err = (c - nalgebra::Vector3::new(-3.146839, 0.449737, 1.0)).norm();
+    assert!(err < 5e-3, "camera centre {err} m off");
+    // A pattern file with four lights is refused, naming the file and the field.
+    let bad = dir.path().join("four.toml");
+    std::fs::write(
+        &bad,
+        "lights_m = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]\n",
+    )
+    .unwrap();
+    let o = bin()
+        .args(["calibrate", "extrinsics"])
+        .args(&images)
+        .arg("--intrinsics")
+        .arg(&intr)
+        .arg("--pattern")
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("four.toml") && e.contains("lights_m") && e.contains("found 4"),
+        "{e}"
+    );
+}

@@ -21,6 +21,20 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Write rendered images of the 5-light pattern seen by one camera, and pattern.toml, for
+    /// `fisheye-mocap calibrate extrinsics`.
+    Pattern {
+        scenario: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        camera: usize,
+        /// Image side, pixels (default: the camera's pattern_resolution).
+        #[arg(long)]
+        resolution: Option<u32>,
+        #[arg(long, default_value_t = 3)]
+        count: usize,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Write rendered chessboard images of one camera (9x6 inner corners, 60 mm squares) for
     /// `fisheye-mocap calibrate intrinsics`.
     Boards {
@@ -125,6 +139,77 @@ fn main() -> ExitCode {
 
 fn real_main() -> anyhow::Result<()> {
     match Cli::parse().command {
+        Command::Pattern {
+            scenario,
+            camera,
+            resolution,
+            count,
+            out,
+        } => {
+            use rand::SeedableRng;
+            let sc = Scenario::load(&scenario)?;
+            let spec = sc.cameras.get(camera).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--camera {camera}: the scenario has {} cameras",
+                    sc.cameras.len()
+                )
+            })?;
+            let side = resolution.unwrap_or(spec.pattern_resolution);
+            anyhow::ensure!(
+                (16..=8192).contains(&side),
+                "--resolution must be 16 to 8192 pixels"
+            );
+            std::fs::create_dir_all(&out)
+                .with_context(|| format!("{}: cannot create", out.display()))?;
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(sc.seed ^ 0x9a77 ^ camera as u64);
+            let mut renderer = fisheye_mocap_sitl::render::Renderer::new(sc.sensor, &mut rng);
+            let cam = spec.camera_at(side);
+            let lights: Vec<_> = sc
+                .pattern_points()
+                .iter()
+                .map(|p| {
+                    fisheye_mocap_sitl::render::LightInstance::still(
+                        p.0,
+                        sc.pattern.radius_m,
+                        sc.pattern.flux_e_at_1m,
+                    )
+                })
+                .collect();
+            let mut f = fisheye_mocap::detect::Frame::new();
+            for k in 0..count {
+                renderer.render(&cam, &lights, &mut rng, &mut f);
+                let mut buf = Vec::with_capacity((f.width() * f.height()) as usize);
+                for y in 0..f.height() {
+                    buf.extend_from_slice(f.row(y));
+                }
+                let p = out.join(format!("{}-pattern{k:02}.png", spec.name));
+                image::GrayImage::from_raw(f.width(), f.height(), buf)
+                    .ok_or_else(|| anyhow::anyhow!("frame buffer"))?
+                    .save(&p)
+                    .with_context(|| format!("{}: cannot write", p.display()))?;
+            }
+            let lights_m: Vec<String> = sc
+                .pattern
+                .lights_m
+                .iter()
+                .map(|p| format!("  [{}, {}, {}],", p[0], p[1], p[2]))
+                .collect();
+            let q = nalgebra::UnitQuaternion::from_rotation_matrix(&cam.pose.rot_cam_to_room);
+            let c = cam.pose.centre.0;
+            std::fs::write(
+                out.join("pattern.toml"),
+                format!(
+                    "# The 5-light pattern: index light first, then counter-clockwise seen from above.\nlights_m = [\n{}\n]\n# The true pose of {} (for checking): centre_m = [{}, {}, {}], rotation_wxyz = [{}, {}, {}, {}]\n",
+                    lights_m.join("\n"), spec.name, c.x, c.y, c.z, q.w, q.i, q.j, q.k
+                ),
+            )?;
+            println!(
+                "{count} pattern images of {} at {side} px and pattern.toml written to {}",
+                spec.name,
+                out.display()
+            );
+            Ok(())
+        }
         Command::Boards {
             scenario,
             camera,

@@ -10,15 +10,14 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{bail, Context};
-use fisheye_mocap::calib::pose::{self, AgreementTolerance};
-use fisheye_mocap::calib::{IdentifyParams, LightPattern};
+use anyhow::Context;
+use fisheye_mocap::calib::LightPattern;
 use fisheye_mocap::camera::{Camera, Lens, LensModel};
 use fisheye_mocap::detect::{
     static_lights, BlobDetector, DetectorParams, Frame, TrackOutcome, Tracker, TrackerParams,
 };
 use fisheye_mocap::fusion::{nearest_point_seed, triangulate, Ray, TriangulationParams};
-use fisheye_mocap::geometry::{CamDir, CameraPose, RoomPoint};
+use fisheye_mocap::geometry::{CamDir, CameraPose};
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -122,6 +121,7 @@ pub fn calibrate(
     rng: &mut ChaCha8Rng,
     lenses: &[Lens],
 ) -> anyhow::Result<Calibrated> {
+    use fisheye_mocap::calib::extrinsics;
     let points = sc.pattern_points();
     let pattern = LightPattern::new(
         points
@@ -134,10 +134,7 @@ pub fn calibrate(
         .iter()
         .map(|p| LightInstance::still(p.0, sc.pattern.radius_m, sc.pattern.flux_e_at_1m))
         .collect();
-    let mut det = BlobDetector::new(DetectorParams {
-        gaussian_fit: true,
-        ..DetectorParams::default()
-    });
+    let mut det = extrinsics::pattern_detector();
     let (mut out, mut seed_poses, mut kabsch_poses, mut ours_poses) =
         (vec![], vec![], vec![], vec![]);
     let mut frame = Frame::new();
@@ -146,56 +143,31 @@ pub fn calibrate(
         let lens = pipeline_lens(sc, lenses, ci, spec.pattern_resolution);
         let truth = cam.pose;
         let sigma = sc.evaluation.centroid_sigma_px / lens.intrinsics().fx;
-        let mut all_b = Vec::new();
-        let mut all_p = Vec::new();
-        let mut seeds = Vec::new();
+        let mut obs = Vec::new();
         for k in 0..sc.pattern.frames {
             renderer.render(&cam, &lights, rng, &mut frame);
-            let blobs = det.detect(&frame, None).to_vec();
-            let b: Vec<CamDir> = blobs
-                .iter()
-                .filter_map(|bl| lens.unproject(&bl.centroid))
-                .collect();
-            if b.len() != 5 {
-                bail!(
-                    "camera {}: pattern frame {k}: found {} lights, expected 5 (check pattern.flux_e_at_1m and the sensor)",
-                    spec.name,
-                    b.len()
-                );
-            }
-            let ids = pattern
-                .identify(&b, &IdentifyParams::default())
-                .with_context(|| format!("camera {}: pattern frame {k}", spec.name))?;
-            let ordered: Vec<CamDir> = ids.iter().map(|&i| b[i]).collect();
-            seeds.push(
-                pose::p3p_average(&ordered, &points, &AgreementTolerance::default())
-                    .with_context(|| format!("camera {}: pattern frame {k}", spec.name))?,
-            );
-            all_b.extend(ordered);
-            all_p.extend(points.iter().copied());
+            obs.push(extrinsics::observe(
+                &format!("camera {} pattern frame {k}", spec.name),
+                &frame,
+                &lens,
+                &pattern,
+                &mut det,
+            )?);
         }
-        // The seed's way over several frames: average the per-frame averages.
-        let centre =
-            seeds.iter().fold(Vector3::zeros(), |s, p| s + p.centre.0) / seeds.len() as f64;
-        let rots: Vec<_> = seeds.iter().map(|p| p.rot_cam_to_room).collect();
-        let seed = CameraPose::new(
-            fisheye_mocap::geometry::rotation::mean_rotation(&rots).unwrap_or(rots[0]),
-            RoomPoint(centre),
-        );
-        let kabsch_r = pose::rotation_known_position(&all_b, &all_p, &truth.centre)?;
-        let kabsch = CameraPose::new(kabsch_r, truth.centre);
-        let seed_m = pose::rotation_known_position_seed(&all_b, &all_p, &truth.centre)?;
-        let seed_m_rot = fisheye_mocap::geometry::rotation::nearest_rotation(&seed_m);
-        let ours = pose::refine(&seed, &all_b, &all_p, sigma)?;
+        // The measured centre stands in for the truth here (the seed's second method).
+        let (r, ours) = extrinsics::solve(&obs, &pattern, Some(truth.centre), sigma)?;
+        let kp = r
+            .known_position
+            .as_ref()
+            .ok_or_else(|| anyhow::anyhow!("known-position result missing"))?;
+        let seed = r.seed_p3p_average;
         let deg = |p: &CameraPose| p.difference(&truth).1.to_degrees();
         out.push(CameraCalibration {
             camera: spec.name.clone(),
             seed_p3p_average: (seed.difference(&truth).0, deg(&seed)),
-            seed_pseudo_inverse_deg: deg(&CameraPose::new(seed_m_rot, truth.centre)),
-            seed_pseudo_inverse_orthogonality: (seed_m.transpose() * seed_m
-                - nalgebra::Matrix3::identity())
-            .norm(),
-            kabsch_deg: deg(&kabsch),
+            seed_pseudo_inverse_deg: deg(&kp.seed_pseudo_inverse),
+            seed_pseudo_inverse_orthogonality: kp.seed_orthogonality_error,
+            kabsch_deg: deg(&kp.kabsch),
             ours: (ours.pose.difference(&truth).0, deg(&ours.pose)),
             ours_sigma: (
                 ours.position_sigma().max(),
@@ -204,7 +176,7 @@ pub fn calibrate(
             ours_rms_residual_deg: ours.rms.to_degrees(),
         });
         seed_poses.push(seed);
-        kabsch_poses.push(kabsch);
+        kabsch_poses.push(kp.kabsch);
         ours_poses.push(ours.pose);
     }
     Ok(Calibrated {

@@ -6,6 +6,7 @@
 //! * [`pose`]: the three ways of the seed method and ours (P3P averaging, rotation with the
 //!   position known, Levenberg-Marquardt refinement with covariance).
 
+pub mod extrinsics;
 pub mod file;
 pub mod intrinsics;
 pub mod p3p;
