@@ -16,7 +16,8 @@ use fisheye_mocap::camera::{Camera, Lens, LensModel};
 use fisheye_mocap::detect::{
     static_lights, BlobDetector, DetectorParams, Frame, TrackOutcome, Tracker, TrackerParams,
 };
-use fisheye_mocap::fusion::{nearest_point_seed, triangulate, Ray, TriangulationParams};
+use fisheye_mocap::fusion::associate::triangulate_rejecting;
+use fisheye_mocap::fusion::{nearest_point_seed, Ray, TriangulationParams};
 use fisheye_mocap::geometry::{CamDir, CameraPose};
 use nalgebra::Vector3;
 use rand::SeedableRng;
@@ -365,7 +366,9 @@ pub fn run(
             let est = if case.seed_style {
                 nearest_point_seed(&rays).ok().map(|p| (p.0, None, 0.0))
             } else {
-                triangulate(&rays, &tri).ok().map(|f| {
+                // Ours rejects a ray that disagrees with the others, as the daemon does.
+                let tagged: Vec<(usize, Ray)> = rays.iter().copied().enumerate().collect();
+                triangulate_rejecting(tagged, &tri).0.ok().map(|f| {
                     // Lever arm: the light is offset from the centre of gravity; the attitude
                     // stands in for the autopilot's ATTITUDE message.
                     (

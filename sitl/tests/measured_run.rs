@@ -86,3 +86,32 @@ fn bad_scenarios_are_refused_naming_the_field() {
     let e = Scenario::load(&p).unwrap_err().to_string();
     assert!(e.contains("sede"), "unknown fields are errors: {e}");
 }
+
+#[test]
+fn four_camera_scenario_one_second() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/four-camera.toml");
+    let sc = Scenario::load(std::path::Path::new(path)).unwrap();
+    assert_eq!(sc.cameras.len(), 4);
+    let dir = tempfile::tempdir().unwrap();
+    let s = measure::run(
+        &sc,
+        &RunOptions {
+            duration: Some(1.0),
+            out: dir.path().to_owned(),
+            progress: false,
+        },
+        &measure::true_lenses(&sc),
+        "Intrinsics: true (test).",
+    )
+    .unwrap();
+    let ours = s.cases.iter().find(|c| c.name == "pose from P3P").unwrap();
+    assert_eq!(ours.missing, 0, "every frame triangulated");
+    assert!(
+        ours.flight.total.rms < 2e-3,
+        "total RMS {} m",
+        ours.flight.total.rms
+    );
+    for c in &s.calibration {
+        assert!(c.ours.0 < 3e-3, "{}: {} m", c.camera, c.ours.0);
+    }
+}

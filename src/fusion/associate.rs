@@ -101,52 +101,60 @@ impl Associator {
     }
 
     fn close(&self, g: Group) -> GroupResult {
-        let mut rays: Vec<(usize, Ray)> = g
+        let rays: Vec<(usize, Ray)> = g
             .obs
             .iter()
             .filter_map(|o| o.ray.map(|r| (o.camera, r)))
             .collect();
-        let mut rejected = 0;
-        loop {
-            let just: Vec<Ray> = rays.iter().map(|(_, r)| *r).collect();
-            let fix = triangulate(&just, &self.params);
-            let retry = matches!(fix, Err(TriangulationError::RaysMiss { .. })) && rays.len() >= 3;
-            if !retry {
-                return GroupResult {
-                    capture_us: g.capture_us,
-                    arrival_us: g.arrival_us,
-                    cameras: rays.iter().map(|(c, _)| *c).collect(),
-                    fix,
-                    rejected,
-                };
-            }
-            // Drop the ray whose removal gives the smallest chi-square.
-            let mut best: Option<(usize, f64)> = None;
-            for k in 0..rays.len() {
-                let sub: Vec<Ray> = rays
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, _)| *i != k)
-                    .map(|(_, (_, r))| *r)
-                    .collect();
-                if let Ok(f) = triangulate(&sub, &self.params) {
-                    if best.is_none_or(|(_, c)| f.chi2 < c) {
-                        best = Some((k, f.chi2));
-                    }
-                }
-            }
-            match best {
-                Some((k, _)) => {
-                    rays.remove(k);
-                    rejected += 1;
-                }
-                None => {
-                    // No subset works: drop the worst ray of the whole set and try again.
-                    rays.pop();
-                    rejected += 1;
+        let (fix, cameras, rejected) = triangulate_rejecting(rays, &self.params);
+        GroupResult {
+            capture_us: g.capture_us,
+            arrival_us: g.arrival_us,
+            cameras,
+            fix,
+            rejected,
+        }
+    }
+}
+
+/// Triangulates `(camera, ray)` pairs; while the rays miss each other beyond the gate and three
+/// or more remain, drops the ray whose removal leaves the smallest chi-square. Returns the fix,
+/// the cameras used and the number of rays dropped.
+pub fn triangulate_rejecting(
+    mut rays: Vec<(usize, Ray)>,
+    params: &TriangulationParams,
+) -> (Result<Fix, TriangulationError>, Vec<usize>, usize) {
+    let mut rejected = 0;
+    loop {
+        let just: Vec<Ray> = rays.iter().map(|(_, r)| *r).collect();
+        let fix = triangulate(&just, params);
+        let retry = matches!(fix, Err(TriangulationError::RaysMiss { .. })) && rays.len() >= 3;
+        if !retry {
+            return (fix, rays.iter().map(|(c, _)| *c).collect(), rejected);
+        }
+        let mut best: Option<(usize, f64)> = None;
+        for k in 0..rays.len() {
+            let sub: Vec<Ray> = rays
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| *i != k)
+                .map(|(_, (_, r))| *r)
+                .collect();
+            if let Ok(f) = triangulate(&sub, params) {
+                if best.is_none_or(|(_, c)| f.chi2 < c) {
+                    best = Some((k, f.chi2));
                 }
             }
         }
+        match best {
+            Some((k, _)) => {
+                rays.remove(k);
+            }
+            None => {
+                rays.pop();
+            }
+        }
+        rejected += 1;
     }
 }
 
