@@ -136,20 +136,30 @@ pub struct FusionStats {
     pub rays_rejected: u64,
     pub filter_rejected: u64,
     pub resets: u64,
+    /// Single rays fused by the filter (cameras not triggered together).
+    pub single_rays: u64,
 }
 
-/// One estimate with the raw fix it came from.
+/// One estimate with the raw fix it came from (`None` for a single ray fused by the filter).
 #[derive(Debug, Clone)]
 pub struct FusedEstimate {
     pub estimate: OutgoingEstimate,
-    pub fix: Fix,
+    pub fix: Option<Fix>,
     pub cameras: Vec<usize>,
 }
+
+/// Rays of different cameras at most this far apart in capture time may start the filter when
+/// the cameras are not triggered together, microseconds.
+const INIT_WINDOW_US: u64 = 50_000;
+/// Speed assumed when initialising from rays taken at different times, m/s.
+const INIT_SPEED: f64 = 2.0;
 
 /// Grouping, triangulation and filtering.
 pub struct Fuser {
     assoc: Associator,
     filter: PositionFilter,
+    params: crate::fusion::TriangulationParams,
+    latest: Vec<Option<(u64, Ray)>>,
     seq: u64,
     pub stats: FusionStats,
 }
@@ -169,6 +179,8 @@ impl Fuser {
                 f.gate_sigma,
                 cfg.link.lost_timeout_ms * 1000,
             ),
+            params: f.triangulation,
+            latest: vec![None; cfg.cameras.len()],
             seq: 0,
             stats: FusionStats::default(),
         }
@@ -180,24 +192,74 @@ impl Fuser {
         for g in self.assoc.push(o) {
             self.stats.groups += 1;
             self.stats.rays_rejected += g.rejected as u64;
-            let fix = match g.fix {
-                Ok(f) => f,
+            for (c, r) in &g.rays {
+                if let Some(slot) = self.latest.get_mut(*c) {
+                    *slot = Some((g.capture_us, *r));
+                }
+            }
+            let epoch_before = self.filter.epoch();
+            let (update, fix, cameras) = match g.fix {
+                Ok(fix) => {
+                    self.stats.fixes += 1;
+                    let u = self
+                        .filter
+                        .update(g.capture_us, &fix.position.0, &fix.covariance);
+                    (u, Some(fix), g.cameras)
+                }
+                Err(_) if g.rays.len() == 1 => {
+                    // A camera not triggered with the others: fuse its ray alone when the
+                    // filter has a state, else try to start it from every camera's latest ray.
+                    let (c, r) = g.rays[0];
+                    if self.filter.is_initialised() {
+                        self.stats.single_rays += 1;
+                        let u = self.filter.update_ray(
+                            g.capture_us,
+                            &r.origin.0,
+                            r.dir.as_vector(),
+                            r.sigma,
+                        );
+                        (u, None, vec![c])
+                    } else {
+                        let recent: Vec<(usize, Ray)> = self
+                            .latest
+                            .iter()
+                            .enumerate()
+                            .filter_map(|(i, l)| {
+                                l.filter(|(t, _)| g.capture_us.saturating_sub(*t) <= INIT_WINDOW_US)
+                                    .map(|(_, r)| (i, r))
+                            })
+                            .collect();
+                        let spread = self
+                            .latest
+                            .iter()
+                            .flatten()
+                            .map(|(t, _)| g.capture_us.saturating_sub(*t))
+                            .filter(|d| *d <= INIT_WINDOW_US)
+                            .max()
+                            .unwrap_or(0);
+                        match crate::fusion::associate::triangulate_rejecting(recent, &self.params)
+                        {
+                            (Ok(fix), cams, _) => {
+                                let blur = (INIT_SPEED * spread as f64 * 1e-6).powi(2);
+                                let cov = fix.covariance + nalgebra::Matrix3::identity() * blur;
+                                let u = self.filter.update(g.capture_us, &fix.position.0, &cov);
+                                (u, Some(fix), cams)
+                            }
+                            _ => {
+                                self.stats.no_fix += 1;
+                                continue;
+                            }
+                        }
+                    }
+                }
                 Err(_) => {
                     self.stats.no_fix += 1;
                     continue;
                 }
             };
-            self.stats.fixes += 1;
-            let epoch_before = self.filter.epoch();
-            match self
-                .filter
-                .update(g.capture_us, &fix.position.0, &fix.covariance)
-            {
-                Update::Rejected { .. } => {
-                    self.stats.filter_rejected += 1;
-                    continue;
-                }
-                Update::Accepted | Update::Initialised => {}
+            if let Update::Rejected { .. } = update {
+                self.stats.filter_rejected += 1;
+                continue;
             }
             if self.filter.epoch() != epoch_before {
                 self.stats.resets += 1;
@@ -214,10 +276,10 @@ impl Fuser {
                     velocity: self.filter.velocity(),
                     velocity_covariance: self.filter.velocity_covariance(),
                     reset_epoch: self.filter.epoch(),
-                    cameras: g.cameras.len() as u8,
+                    cameras: cameras.len() as u8,
                 },
                 fix,
-                cameras: g.cameras,
+                cameras,
             });
         }
         out

@@ -66,7 +66,7 @@ pub fn replay(cfg: &Config, data: &Path, out: &Path) -> anyhow::Result<ReplaySum
                 c[(1, 2)],
                 c[(2, 2)],
                 est.cameras,
-                f.fix.rms_residual().to_degrees()
+                f.fix.as_ref().map(|x| x.rms_residual().to_degrees()).unwrap_or(f64::NAN)
             );
             s.estimates += 1;
         }

@@ -30,6 +30,8 @@ pub struct GroupResult {
     pub fix: Result<Fix, TriangulationError>,
     /// Rays dropped as outliers.
     pub rejected: usize,
+    /// Every ray of the group, with its camera.
+    pub rays: Vec<(usize, Ray)>,
 }
 
 #[derive(Debug, Clone)]
@@ -106,13 +108,14 @@ impl Associator {
             .iter()
             .filter_map(|o| o.ray.map(|r| (o.camera, r)))
             .collect();
-        let (fix, cameras, rejected) = triangulate_rejecting(rays, &self.params);
+        let (fix, cameras, rejected) = triangulate_rejecting(rays.clone(), &self.params);
         GroupResult {
             capture_us: g.capture_us,
             arrival_us: g.arrival_us,
             cameras,
             fix,
             rejected,
+            rays,
         }
     }
 }

@@ -141,6 +141,73 @@ impl PositionFilter {
         Update::Accepted
     }
 
+    /// Fuses a single ray (a camera not triggered with the others): the position lies on the
+    /// line through `origin` along the unit `dir`, a linear constraint on the two axes across
+    /// the ray, with noise `sigma` (radians) times the predicted range. Needs an initialised,
+    /// recent state.
+    pub fn update_ray(
+        &mut self,
+        t_us: u64,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        sigma: f64,
+    ) -> Update {
+        let Some(t0) = self.t_us else {
+            return Update::Rejected {
+                mahalanobis: f64::NAN,
+            };
+        };
+        if t_us < t0 || t_us - t0 > self.max_gap_us {
+            return Update::Rejected {
+                mahalanobis: f64::NAN,
+            };
+        }
+        let (x, p) = self.predicted(t_us);
+        let pos = x.fixed_rows::<3>(0).into_owned();
+        let range = (pos - origin).dot(dir);
+        if range <= 0.0 {
+            return Update::Rejected {
+                mahalanobis: f64::NAN,
+            };
+        }
+        let helper = if dir.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        let e1 = (helper - dir * helper.dot(dir)).normalize();
+        let e2 = dir.cross(&e1);
+        let mut h = nalgebra::Matrix2x6::zeros();
+        for k in 0..3 {
+            h[(0, k)] = e1[k];
+            h[(1, k)] = e2[k];
+        }
+        // z = 0: the perpendicular offset of the predicted position from the ray.
+        let off = pos - origin;
+        let innov = -nalgebra::Vector2::new(e1.dot(&off), e2.dot(&off));
+        let r = nalgebra::Matrix2::identity() * (sigma * range).powi(2);
+        let s = h * p * h.transpose() + r;
+        let Some(si) = s.try_inverse() else {
+            return Update::Rejected {
+                mahalanobis: f64::NAN,
+            };
+        };
+        let d2 = innov.dot(&(si * innov));
+        if !(d2.is_finite() && d2 <= self.gate * self.gate) {
+            self.rejections += 1;
+            return Update::Rejected {
+                mahalanobis: d2.sqrt(),
+            };
+        }
+        let k = p * h.transpose() * si;
+        self.x = x + k * innov;
+        let ikh = Matrix6::identity() - k * h;
+        self.p = ikh * p * ikh.transpose() + k * r * k.transpose();
+        self.t_us = Some(t_us);
+        self.rejections = 0;
+        Update::Accepted
+    }
+
     pub fn position(&self) -> Vector3<f64> {
         self.x.fixed_rows::<3>(0).into_owned()
     }
@@ -161,6 +228,39 @@ impl PositionFilter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn single_rays_from_unsynchronised_cameras_keep_the_track() {
+        // Two cameras 90 degrees apart, alternating every 16.7 ms; the point moves at 0.5 m/s.
+        let cams = [Vector3::new(-3.0, 0.0, 1.0), Vector3::new(0.0, -3.0, 1.0)];
+        let v = Vector3::new(0.3, 0.4, 0.0);
+        let truth = |t: f64| Vector3::new(0.0, 0.0, 1.0) + v * t;
+        let mut f = PositionFilter::new(2.0, 5.0, 500_000);
+        f.update(0, &truth(0.0), &(Matrix3::identity() * 1e-4));
+        let mut worst = 0.0f64;
+        for k in 1..120u64 {
+            let t_us = k * 16_667;
+            let t = t_us as f64 * 1e-6;
+            let c = cams[(k % 2) as usize];
+            let d = (truth(t) - c).normalize();
+            assert_eq!(
+                f.update_ray(t_us, &c, &d, 1e-4),
+                Update::Accepted,
+                "ray {k}"
+            );
+            if k > 30 {
+                worst = worst.max((f.position() - truth(t)).norm());
+            }
+        }
+        assert!(worst < 2e-3, "worst {worst} m");
+        assert!((f.velocity() - v).norm() < 0.02, "{:?}", f.velocity());
+        // Without a state there is nothing to update.
+        let mut g = PositionFilter::new(2.0, 5.0, 500_000);
+        assert!(matches!(
+            g.update_ray(0, &cams[0], &Vector3::x(), 1e-4),
+            Update::Rejected { .. }
+        ));
+    }
 
     #[test]
     fn tracks_constant_velocity_and_rejects_outliers() {
