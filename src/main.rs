@@ -206,8 +206,14 @@ enum Command {
         #[arg(long, default_value_t = 2.0)]
         tolerance: f64,
         /// Output TOML file (`[[static_lights]]` tables); `-` for standard output.
-        #[arg(long, short)]
-        out: PathBuf,
+        #[arg(long, short, required_unless_present = "config")]
+        out: Option<PathBuf>,
+        /// Instead, write the lights into this daemon config (comments are kept)...
+        #[arg(long, requires = "camera", conflicts_with = "out")]
+        config: Option<PathBuf>,
+        /// ...as the `static_lights` of the camera with this name.
+        #[arg(long)]
+        camera: Option<String>,
     },
 }
 
@@ -295,11 +301,66 @@ struct StaticFile {
     static_lights: Vec<StaticLight>,
 }
 
+/// Writes static lights into a camera's table of a daemon config, keeping the rest of the file.
+fn write_static_into_config(
+    path: &std::path::Path,
+    camera: &str,
+    lights: &[StaticLight],
+) -> anyhow::Result<()> {
+    let original = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read", path.display()))?;
+    let mut doc: toml_edit::DocumentMut = original
+        .parse()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let cams = doc
+        .get_mut("cameras")
+        .and_then(|c| c.as_array_of_tables_mut())
+        .ok_or_else(|| anyhow::anyhow!("{}: no [[cameras]] tables", path.display()))?;
+    let names: Vec<String> = cams
+        .iter()
+        .filter_map(|t| t.get("name").and_then(|v| v.as_str()).map(String::from))
+        .collect();
+    let cam = cams
+        .iter_mut()
+        .find(|t| t.get("name").and_then(|v| v.as_str()) == Some(camera))
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}: no camera named `{camera}` (cameras: {})",
+                path.display(),
+                names.join(", ")
+            )
+        })?;
+    let mut arr = toml_edit::Array::new();
+    let r = |v: f64, d: f64| (v * d).round() / d;
+    for l in lights {
+        let mut t = toml_edit::InlineTable::new();
+        t.insert("u", r(l.u, 1e3).into());
+        t.insert("v", r(l.v, 1e3).into());
+        t.insert("radius", r(l.radius, 1e2).into());
+        t.insert("flux", r(l.flux, 10.0).into());
+        t.insert("area", r(l.area, 10.0).into());
+        arr.push(t);
+    }
+    for v in arr.iter_mut() {
+        v.decor_mut().set_prefix("\n  ");
+    }
+    arr.set_trailing("\n");
+    arr.set_trailing_comma(true);
+    cam["static_lights"] = toml_edit::value(arr);
+    let text = doc.to_string();
+    // Keep the change only if the config is still valid.
+    fisheye_mocap::config::Config::parse(&text, path)
+        .map_err(|e| anyhow::anyhow!("the updated config would be invalid, left unchanged: {e}"))?;
+    std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))?;
+    Ok(())
+}
+
 fn learn_static(
     frames: &[PathBuf],
     opts: &DetectOpts,
     tolerance: f64,
-    out: &PathBuf,
+    out: Option<&std::path::Path>,
+    into: Option<(&std::path::Path, &str)>,
 ) -> anyhow::Result<()> {
     if !(tolerance.is_finite() && tolerance > 0.0) {
         bail!("--tolerance must be a positive number of pixels, got {tolerance}");
@@ -332,6 +393,17 @@ fn learn_static(
             static_lights: lights.clone()
         })?
     );
+    if let Some((cfg, camera)) = into {
+        write_static_into_config(cfg, camera, &lights)?;
+        eprintln!(
+            "{} static lights written into {} for camera {camera}",
+            lights.len(),
+            cfg.display()
+        );
+        return Ok(());
+    }
+    let out =
+        out.ok_or_else(|| anyhow::anyhow!("give --out FILE or --config FILE --camera NAME"))?;
     if out.as_os_str() == "-" {
         print!("{text}");
     } else {
@@ -769,7 +841,16 @@ fn main() -> ExitCode {
             opts,
             tolerance,
             out,
-        } => learn_static(frames, opts, *tolerance, out).map(|()| true),
+            config,
+            camera,
+        } => learn_static(
+            frames,
+            opts,
+            *tolerance,
+            out.as_deref(),
+            config.as_deref().zip(camera.as_deref()),
+        )
+        .map(|()| true),
     };
     match result {
         Ok(true) => ExitCode::SUCCESS,

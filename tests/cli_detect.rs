@@ -143,3 +143,48 @@ fn learn_static_writes_toml_static_lights() {
         .fold(f64::MAX, f64::min);
     assert!((u0 - 100.25).abs() < 0.1);
 }
+
+#[test]
+fn learn_static_writes_into_the_cameras_config_keeping_comments() {
+    let dir = tempfile::tempdir().unwrap();
+    let (path, _) = scene(dir.path());
+    let cfg = dir.path().join("lab.toml");
+    let text = format!(
+        "# my lab, keep this comment\n{}",
+        common::daemon::config_text("127.0.0.1:5600", "udpout:127.0.0.1:14550", "")
+    );
+    std::fs::write(&cfg, &text).unwrap();
+    let out = bin()
+        .arg("learn-static")
+        .arg(&path)
+        .arg(&path)
+        .args(["--config"])
+        .arg(&cfg)
+        .args(["--camera", "south"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let new = std::fs::read_to_string(&cfg).unwrap();
+    assert!(new.starts_with("# my lab, keep this comment"));
+    let c = fisheye_mocap::config::Config::load(&cfg).unwrap();
+    assert_eq!(c.cameras[0].static_lights.len(), 0);
+    assert_eq!(c.cameras[1].static_lights.len(), 2);
+    let bad = bin()
+        .arg("learn-static")
+        .arg(&path)
+        .args(["--config"])
+        .arg(&cfg)
+        .args(["--camera", "north"])
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        e.contains("no camera named `north`") && e.contains("west, south"),
+        "{e}"
+    );
+}

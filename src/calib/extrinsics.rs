@@ -6,6 +6,8 @@
 //! the seed's P3P averaging (per image, then averaged), the seed's second method with the
 //! camera centre known (its pseudo-inverse matrix, and Kabsch for a proper rotation), and ours:
 //! Levenberg-Marquardt over every observation from the seed's start, with the pose covariance.
+//! A pose that leaves any light of any image further than the tolerance from its bearing is
+//! refused with the image named.
 
 use serde::Serialize;
 
@@ -15,6 +17,11 @@ use crate::camera::{Lens, LensModel};
 use crate::detect::{BlobDetector, DetectorParams, Frame};
 use crate::geometry::rotation::{mean_rotation, nearest_rotation};
 use crate::geometry::{CamDir, CameraPose, RoomPoint};
+
+/// A light may miss the solved pose by this many bearing sigmas...
+const REPROJECTION_SIGMAS: f64 = 20.0;
+/// ...and by at least this much, radians (0.06 degrees).
+const MIN_REPROJECTION_TOL: f64 = 1e-3;
 
 /// Why an extrinsic calibration failed.
 #[derive(Debug, thiserror::Error)]
@@ -107,6 +114,54 @@ pub struct ExtrinsicsResult {
     pub residual_per_light_deg: [f64; 5],
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Rotation3;
+
+    #[test]
+    fn a_pose_that_does_not_reproject_is_refused() {
+        let pattern = LightPattern::new([
+            RoomPoint::new(0.05, -0.30, 0.0),
+            RoomPoint::new(0.40, -0.30, 0.0),
+            RoomPoint::new(0.30, 0.35, 0.0),
+            RoomPoint::new(-0.25, 0.30, 0.0),
+            RoomPoint::new(-0.40, -0.30, 0.0),
+        ])
+        .unwrap();
+        let truth = CameraPose::new(
+            Rotation3::from_euler_angles(-1.7, 0.05, 1.5),
+            RoomPoint::new(-3.1, 0.4, 1.0),
+        );
+        let good: Vec<CamDir> = pattern
+            .lights()
+            .iter()
+            .map(|p| CamDir::new_normalize(truth.room_to_cam(p).0).unwrap())
+            .collect();
+        let obs = vec![Observation {
+            image: "a.png".into(),
+            bearings: good.clone(),
+        }];
+        let (r, _) = solve(&obs, &pattern, None, 2e-4).unwrap();
+        assert!(r.ours.difference(&truth).0 < 1e-6);
+        // One light displaced by 2 degrees (a reflection taken for it): refused, naming the image.
+        let mut bad = good;
+        bad[2] = CamDir::new_normalize(
+            Rotation3::from_euler_angles(0.0, 0.035, 0.0) * bad[2].as_vector(),
+        )
+        .unwrap();
+        let obs = vec![Observation {
+            image: "b.png".into(),
+            bearings: bad,
+        }];
+        let e = solve(&obs, &pattern, None, 2e-4).unwrap_err().to_string();
+        assert!(
+            e.starts_with("b.png") && (e.contains("reprojection") || e.contains("disagree")),
+            "{e}"
+        );
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct KnownPosition {
     pub seed_pseudo_inverse: CameraPose,
@@ -161,6 +216,20 @@ pub fn solve(
         None => None,
     };
     let ours = pose::refine(&seed, &all_b, &all_p, sigma).map_err(err)?;
+    // A wrong identification or a stray light gives a pose that does not reproject: refuse it
+    // rather than return a wrong pose.
+    for o in obs {
+        pose::check_reprojection(
+            &ours.pose,
+            &o.bearings,
+            &points,
+            (REPROJECTION_SIGMAS * sigma).max(MIN_REPROJECTION_TOL),
+        )
+        .map_err(|source| ExtrinsicsError::Pose {
+            image: o.image.clone(),
+            source,
+        })?;
+    }
     let mut per_light = [0.0f64; 5];
     for (i, r) in ours.residuals.iter().enumerate() {
         per_light[i % 5] += r * r;
