@@ -81,11 +81,7 @@ fn main() {
                 1.0,
                 &mut rng,
             );
-            let mut bytes = Vec::with_capacity((cam.width * cam.height) as usize);
-            for y in 0..f.height() {
-                bytes.extend_from_slice(f.row(y));
-            }
-            frames[i].push(bytes);
+            frames[i].push(f.packed());
         }
     }
 

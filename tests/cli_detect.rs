@@ -11,14 +11,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn write_png(path: &Path, f: &Frame) {
-    let mut buf = Vec::new();
-    for y in 0..f.height() {
-        buf.extend_from_slice(f.row(y));
-    }
-    image::GrayImage::from_raw(f.width(), f.height(), buf)
-        .unwrap()
-        .save(path)
-        .unwrap();
+    fisheye_mocap::source::save_frame(path, f).unwrap();
 }
 
 fn bin() -> Command {

@@ -25,7 +25,7 @@ use fisheye_mocap::config::{
 use fisheye_mocap::daemon::{Daemon, DaemonOptions};
 use fisheye_mocap::detect::{DetectorParams, Frame, StaticLight, TrackerParams};
 use fisheye_mocap::geometry::{CameraPose, RoomToNed};
-use fisheye_mocap::source::stream::{Header, PixelFormat, ACK_MAGIC};
+use fisheye_mocap::source::stream;
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -144,39 +144,21 @@ pub fn daemon_config(
     }
 }
 
-fn send_frame(sock: &mut TcpStream, camera: u32, f: &Frame) -> std::io::Result<()> {
-    let h = Header {
-        format: PixelFormat::Grey8,
-        camera,
-        width: f.width(),
-        height: f.height(),
-        seq: f.seq,
-        timestamp_us: f.timestamp_us,
-        payload_len: f.width() * f.height(),
-    };
-    let mut buf = Vec::with_capacity(40 + (f.width() * f.height()) as usize);
-    buf.extend_from_slice(&h.encode());
-    for y in 0..f.height() {
-        buf.extend_from_slice(f.row(y));
-    }
-    sock.write_all(&buf)
+fn send_frame(
+    sock: &mut TcpStream,
+    camera: u32,
+    f: &Frame,
+    buf: &mut Vec<u8>,
+) -> std::io::Result<()> {
+    buf.clear();
+    fisheye_mocap::source::stream::encode_grey_frame(camera, f, buf);
+    sock.write_all(buf)
 }
 
 fn read_ack(sock: &mut TcpStream) -> std::io::Result<(u32, u64)> {
     let mut b = [0u8; 16];
     sock.read_exact(&mut b)?;
-    if b[0..4] != ACK_MAGIC {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            "bad ack",
-        ));
-    }
-    let mut s = [0u8; 8];
-    s.copy_from_slice(&b[8..16]);
-    Ok((
-        u32::from_le_bytes([b[4], b[5], b[6], b[7]]),
-        u64::from_le_bytes(s),
-    ))
+    stream::decode_ack(&b)
 }
 
 /// Flies the scenario in closed loop.
@@ -238,6 +220,7 @@ pub fn run(
     let mut est = Estimator::new(start.pos, 0);
     let mut ctl = Controller::default();
     let mut frame = Frame::new();
+    let mut wire = Vec::new();
     let n_steps = (duration * PHYSICS_HZ as f64).round() as u64;
 
     let mut csv = String::from("t_s,true_x,true_y,true_z,ref_x,ref_y,ref_z,est_x,est_y,est_z,vision_x,vision_y,vision_z,failsafe\n");
@@ -270,7 +253,8 @@ pub fn run(
                 renderer.render(cam, &lights, &mut rng, &mut frame);
                 frame.seq = frames;
                 frame.timestamp_us = t_us;
-                send_frame(&mut sock, i as u32, &frame).context("sending a frame to the daemon")?;
+                send_frame(&mut sock, i as u32, &frame, &mut wire)
+                    .context("sending a frame to the daemon")?;
             }
             for _ in 0..track_cams.len() {
                 read_ack(&mut sock).context("waiting for the daemon's acknowledgement")?;

@@ -101,11 +101,7 @@ pub fn calibrate_camera(
     };
     let mut views: Vec<View> = Vec::new();
     for (name, f) in board_frames(spec, side, n, rng) {
-        let mut buf = Vec::with_capacity((f.width() * f.height()) as usize);
-        for y in 0..f.height() {
-            buf.extend_from_slice(f.row(y));
-        }
-        let img = image::GrayImage::from_raw(f.width(), f.height(), buf).context("board image")?;
+        let img = fisheye_mocap::source::to_gray_image(&f);
         match intrinsics::detect_view(&name, &img, &board) {
             Ok(v) => views.push(v),
             Err(e) => tracing::warn!("{e}"),

@@ -178,15 +178,8 @@ fn real_main() -> anyhow::Result<()> {
             let mut f = fisheye_mocap::detect::Frame::new();
             for k in 0..count {
                 renderer.render(&cam, &lights, &mut rng, &mut f);
-                let mut buf = Vec::with_capacity((f.width() * f.height()) as usize);
-                for y in 0..f.height() {
-                    buf.extend_from_slice(f.row(y));
-                }
                 let p = out.join(format!("{}-pattern{k:02}.png", spec.name));
-                image::GrayImage::from_raw(f.width(), f.height(), buf)
-                    .ok_or_else(|| anyhow::anyhow!("frame buffer"))?
-                    .save(&p)
-                    .with_context(|| format!("{}: cannot write", p.display()))?;
+                fisheye_mocap::source::save_frame(&p, &f)?;
             }
             let lights_m: Vec<String> = sc
                 .pattern
@@ -236,15 +229,8 @@ fn real_main() -> anyhow::Result<()> {
             for (name, f) in
                 fisheye_mocap_sitl::intrinsics::board_frames(spec, side, count, &mut rng)
             {
-                let mut buf = Vec::with_capacity((f.width() * f.height()) as usize);
-                for y in 0..f.height() {
-                    buf.extend_from_slice(f.row(y));
-                }
                 let p = out.join(format!("{name}.png"));
-                image::GrayImage::from_raw(f.width(), f.height(), buf)
-                    .ok_or_else(|| anyhow::anyhow!("frame buffer"))?
-                    .save(&p)
-                    .with_context(|| format!("{}: cannot write", p.display()))?;
+                fisheye_mocap::source::save_frame(&p, &f)?;
             }
             println!(
                 "{count} board images of {} at {side} px written to {}",

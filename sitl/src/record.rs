@@ -28,16 +28,6 @@ pub struct Recorded {
     pub dir: PathBuf,
 }
 
-fn save_png(path: &Path, f: &Frame) -> anyhow::Result<()> {
-    let mut buf = Vec::with_capacity((f.width() * f.height()) as usize);
-    for y in 0..f.height() {
-        buf.extend_from_slice(f.row(y));
-    }
-    let img = image::GrayImage::from_raw(f.width(), f.height(), buf).context("frame buffer")?;
-    img.save(path)
-        .with_context(|| format!("{}: cannot write", path.display()))
-}
-
 /// Records `duration` seconds (default: the whole trajectory) of the scenario into `dir`.
 pub fn record(
     sc: &Scenario,
@@ -95,7 +85,7 @@ pub fn record(
         for (i, cam) in cams.iter().enumerate() {
             renderer.render(cam, &lights, &mut rng, &mut frame);
             let file = dir.join(format!("cam{i}/{k:06}.png"));
-            save_png(&file, &frame)?;
+            fisheye_mocap::source::save_frame(&file, &frame)?;
             index.push(IndexEntry {
                 camera: i as u32,
                 seq: k as u64,

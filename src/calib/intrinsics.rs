@@ -269,37 +269,24 @@ fn solve_view(lens: &Lens, v: &View) -> Option<(CameraPose, f64)> {
 }
 
 fn pixel_rms(lens: &Lens, pose: &CameraPose, v: &View) -> f64 {
-    let mut s = 0.0;
-    for (px, p) in v.pixels.iter().zip(&v.points) {
-        let e = match lens.project(&pose.room_to_cam(&RoomPoint(*p))) {
-            Some(q) => (q.u - px.u).powi(2) + (q.v - px.v).powi(2),
-            None => UNPROJECTABLE_PX * UNPROJECTABLE_PX,
-        };
-        s += e;
-    }
-    (s / v.pixels.len().max(1) as f64).sqrt()
+    let mut r = vec![0.0; 2 * v.pixels.len()];
+    view_residuals(lens, &pose_params(pose), v, &mut r);
+    (r.iter().map(|e| e * e).sum::<f64>() / v.pixels.len().max(1) as f64).sqrt()
 }
 
-/// Residuals of one view for intrinsics `k` and pose `p` (world -> camera), into `out`.
-fn view_residuals(kind: ModelKind, k: &[f64], p: &[f64], v: &View, out: &mut [f64]) -> bool {
-    let Some(lens) = kind.lens(k) else {
-        return false;
-    };
+/// Residuals (pixels) of one view for a lens and a pose `p` (world -> camera rotation vector
+/// and translation), into `out`; a corner the lens cannot project gets [`UNPROJECTABLE_PX`].
+fn view_residuals(lens: &Lens, p: &[f64], v: &View, out: &mut [f64]) {
     let t = iso(p);
     for (i, (px, pt)) in v.pixels.iter().zip(&v.points).enumerate() {
         let pc = t * nalgebra::Point3::from(*pt);
-        match lens.project(&CamPoint(pc.coords)) {
-            Some(q) => {
-                out[2 * i] = q.u - px.u;
-                out[2 * i + 1] = q.v - px.v;
-            }
-            None => {
-                out[2 * i] = UNPROJECTABLE_PX;
-                out[2 * i + 1] = UNPROJECTABLE_PX;
-            }
-        }
+        let (du, dv) = match lens.project(&CamPoint(pc.coords)) {
+            Some(q) => (q.u - px.u, q.v - px.v),
+            None => (UNPROJECTABLE_PX, UNPROJECTABLE_PX),
+        };
+        out[2 * i] = du;
+        out[2 * i + 1] = dv;
     }
-    true
 }
 
 struct Problem<'a> {
@@ -311,20 +298,20 @@ struct Problem<'a> {
 }
 
 impl Problem<'_> {
+    /// All residuals; `None` if the intrinsics do not make a valid lens. The lens is built
+    /// once per call (building a Kannala-Brandt lens scans for its monotonic limit).
     fn residuals(&self, x: &[f64]) -> Option<DVector<f64>> {
+        let lens = self.kind.lens(&x[..self.nk])?;
         let mut r = DVector::zeros(self.n_res);
         for (vi, v) in self.views.iter().enumerate() {
             let p = &x[self.nk + 6 * vi..self.nk + 6 * vi + 6];
             let o = self.offsets[vi];
-            if !view_residuals(
-                self.kind,
-                &x[..self.nk],
+            view_residuals(
+                &lens,
                 p,
                 v,
                 &mut r.as_mut_slice()[o..o + 2 * v.pixels.len()],
-            ) {
-                return None;
-            }
+            );
         }
         Some(r)
     }
@@ -343,6 +330,7 @@ impl Problem<'_> {
             xp[c] = x[c];
             j.set_column(c, &((a - b) / (2.0 * h)));
         }
+        let lens = self.kind.lens(&x[..self.nk])?;
         for (vi, v) in self.views.iter().enumerate() {
             let o = self.offsets[vi];
             let m = 2 * v.pixels.len();
@@ -353,9 +341,9 @@ impl Problem<'_> {
                 let h = 1e-7 * x[c].abs().max(1e-1);
                 let mut p = x[self.nk + 6 * vi..self.nk + 6 * vi + 6].to_vec();
                 p[q] = x[c] + h;
-                view_residuals(self.kind, &x[..self.nk], &p, v, &mut ra);
+                view_residuals(&lens, &p, v, &mut ra);
                 p[q] = x[c] - h;
-                view_residuals(self.kind, &x[..self.nk], &p, v, &mut rb);
+                view_residuals(&lens, &p, v, &mut rb);
                 for i in 0..m {
                     j[(o + i, c)] = (ra[i] - rb[i]) / (2.0 * h);
                 }

@@ -219,6 +219,15 @@ impl Frame {
     pub fn data(&self) -> &[u8] {
         &self.data
     }
+
+    /// The pixels row after row without the stride's padding (`width x height` bytes).
+    pub fn packed(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(self.width as usize * self.height as usize);
+        for y in 0..self.height {
+            out.extend_from_slice(self.row(y));
+        }
+        out
+    }
 }
 
 #[cfg(test)]

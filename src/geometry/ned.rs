@@ -46,6 +46,16 @@ impl RoomToNed {
     pub fn vector_from_ned(&self, v: &Vector3<f64>) -> Vector3<f64> {
         self.rot.inverse_transform_vector(v)
     }
+
+    /// A covariance of room-frame vectors expressed in NED: `R C R^T`.
+    pub fn covariance_to_ned(&self, c: &Matrix3<f64>) -> Matrix3<f64> {
+        self.rot.matrix() * c * self.rot.matrix().transpose()
+    }
+
+    /// A covariance of NED vectors expressed in the room frame: `R^T C R`.
+    pub fn covariance_from_ned(&self, c: &Matrix3<f64>) -> Matrix3<f64> {
+        self.rot.matrix().transpose() * c * self.rot.matrix()
+    }
 }
 
 #[cfg(test)]
@@ -69,5 +79,10 @@ mod tests {
         assert!((t.vector_to_ned(&Vector3::y()) - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-15);
         let v = Vector3::new(0.3, -1.2, 2.0);
         assert!((t.vector_from_ned(&t.vector_to_ned(&v)) - v).norm() < 1e-15);
+        // A variance along room X (east here) is a variance along NED east.
+        let c = Matrix3::from_diagonal(&Vector3::new(4.0, 1.0, 9.0));
+        let n = t.covariance_to_ned(&c);
+        assert!((n[(1, 1)] - 4.0).abs() < 1e-12 && (n[(0, 0)] - 1.0).abs() < 1e-12);
+        assert!((t.covariance_from_ned(&n) - c).norm() < 1e-12);
     }
 }

@@ -100,9 +100,9 @@ pub fn vision_sample(
         LeverArm::Daemon => light_ned - att.body_to_ned() * light_offset_frd,
         LeverArm::Autopilot => light_ned,
     };
-    let covariance_ned = r.matrix() * est.covariance * r.matrix().transpose();
+    let covariance_ned = room.covariance_to_ned(&est.covariance);
     let velocity_ned = r * est.velocity;
-    let velocity_covariance_ned = r.matrix() * est.velocity_covariance * r.matrix().transpose();
+    let velocity_covariance_ned = room.covariance_to_ned(&est.velocity_covariance);
     let s = VisionSample {
         usec,
         position_ned,
@@ -138,6 +138,16 @@ fn pose_covariance(pos: &Matrix3<f64>) -> Option<[f32; 21]> {
 
 fn finite32(v: &[f32]) -> bool {
     v.iter().all(|x| x.is_finite())
+}
+
+/// The position (NED, metres) and its 3x3 covariance of a received VISION_POSITION_ESTIMATE:
+/// the inverse of [`vision_position_estimate`]'s layout. `None` if anything is non-finite.
+pub fn decode_vision_position(
+    v: &VISION_POSITION_ESTIMATE_DATA,
+) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+    let ned = Vector3::new(f64::from(v.x), f64::from(v.y), f64::from(v.z));
+    let cov = Matrix3::from_fn(|i, j| f64::from(v.covariance[upper_index(i.min(j), i.max(j))]));
+    (ned.iter().all(|x| x.is_finite()) && cov.iter().all(|x| x.is_finite())).then_some((ned, cov))
 }
 
 /// VISION_POSITION_ESTIMATE.
@@ -374,6 +384,9 @@ mod tests {
         assert!((v.covariance[6] - 4e-6).abs() < 1e-12);
         assert!((v.covariance[11] - 9e-6).abs() < 1e-12);
         assert_eq!(v.covariance[15], UNOBSERVED_ANGLE_VAR);
+        let (ned, cov) = decode_vision_position(&v).unwrap();
+        assert!((ned - s.position_ned).norm() < 1e-6);
+        assert!((cov - s.covariance_ned).norm() < 1e-12);
         assert!(odometry(&s).is_some());
         let mut bad = est(Vector3::new(f64::NAN, 0.0, 0.0));
         assert!(

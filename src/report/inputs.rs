@@ -25,6 +25,7 @@ use mavlink::MavlinkVersion;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::geometry::RoomToNed;
+use crate::link::messages;
 
 /// Why an input could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -300,31 +301,20 @@ pub fn read_tlog(
             let t_rel = t_abs.saturating_sub(*t0.get_or_insert(t_abs));
             match msg {
                 MavMessage::VISION_POSITION_ESTIMATE(v) => {
+                    // A message with a non-finite position is not an estimate; a non-finite
+                    // covariance only loses the covariance.
                     let ned = Vector3::new(f64::from(v.x), f64::from(v.y), f64::from(v.z));
-                    let c = &v.covariance;
-                    let cov_ned = Matrix3::new(
-                        f64::from(c[0]),
-                        f64::from(c[1]),
-                        f64::from(c[2]),
-                        f64::from(c[1]),
-                        f64::from(c[6]),
-                        f64::from(c[7]),
-                        f64::from(c[2]),
-                        f64::from(c[7]),
-                        f64::from(c[11]),
-                    );
-                    let rt = room.rotation().matrix().transpose();
-                    est.push(Estimate {
-                        t_us: t_rel,
-                        method: "tlog".into(),
-                        pos: room.vector_from_ned(&ned),
-                        point: Point::CentreOfGravity,
-                        cov: cov_ned
-                            .iter()
-                            .all(|x| x.is_finite())
-                            .then(|| rt * cov_ned * rt.transpose()),
-                        cameras: None,
-                    });
+                    if ned.iter().all(|x| x.is_finite()) {
+                        est.push(Estimate {
+                            t_us: t_rel,
+                            method: "tlog".into(),
+                            pos: room.vector_from_ned(&ned),
+                            point: Point::CentreOfGravity,
+                            cov: messages::decode_vision_position(&v)
+                                .map(|(_, c)| room.covariance_from_ned(&c)),
+                            cameras: None,
+                        });
+                    }
                 }
                 MavMessage::SIM_STATE(s) => {
                     let deg = |int: i32, f: f32| {

@@ -25,6 +25,29 @@ pub enum SourceError {
         #[source]
         source: FrameError,
     },
+    #[error("{path}: cannot write image: {source}")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: image::ImageError,
+    },
+}
+
+/// The frame as an 8-bit grey image.
+pub fn to_gray_image(frame: &Frame) -> image::GrayImage {
+    let (w, h) = (frame.width(), frame.height());
+    // `packed` has exactly w x h bytes, which is all `from_raw` checks.
+    image::GrayImage::from_raw(w, h, frame.packed()).unwrap_or_else(|| image::GrayImage::new(w, h))
+}
+
+/// Saves a frame as an image file, the format chosen by the extension (PNG, PGM).
+pub fn save_frame(path: &Path, frame: &Frame) -> Result<(), SourceError> {
+    to_gray_image(frame)
+        .save(path)
+        .map_err(|source| SourceError::Write {
+            path: path.to_owned(),
+            source,
+        })
 }
 
 /// Loads an image file into `frame` (reusing its buffer).

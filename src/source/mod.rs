@@ -4,4 +4,4 @@ pub mod image_file;
 pub mod sequence;
 pub mod stream;
 
-pub use image_file::{load_frame, SourceError};
+pub use image_file::{load_frame, save_frame, to_gray_image, SourceError};

@@ -150,12 +150,8 @@ impl Header {
     }
 }
 
-/// Writes one grey frame.
-pub async fn write_grey_frame<W: AsyncWrite + Unpin>(
-    w: &mut W,
-    camera: u32,
-    frame: &Frame,
-) -> io::Result<()> {
+/// Appends one grey frame (header and pixels) to `out`.
+pub fn encode_grey_frame(camera: u32, frame: &Frame, out: &mut Vec<u8>) {
     let h = Header {
         format: PixelFormat::Grey8,
         camera,
@@ -165,11 +161,22 @@ pub async fn write_grey_frame<W: AsyncWrite + Unpin>(
         timestamp_us: frame.timestamp_us,
         payload_len: frame.width() * frame.height(),
     };
-    w.write_all(&h.encode()).await?;
+    out.reserve(HEADER_LEN + h.payload_len as usize);
+    out.extend_from_slice(&h.encode());
     for y in 0..frame.height() {
-        w.write_all(frame.row(y)).await?;
+        out.extend_from_slice(frame.row(y));
     }
-    Ok(())
+}
+
+/// Writes one grey frame.
+pub async fn write_grey_frame<W: AsyncWrite + Unpin>(
+    w: &mut W,
+    camera: u32,
+    frame: &Frame,
+) -> io::Result<()> {
+    let mut buf = Vec::new();
+    encode_grey_frame(camera, frame, &mut buf);
+    w.write_all(&buf).await
 }
 
 /// Reads one frame into `frame` (its buffer is reused; `scratch` holds colour payloads).
@@ -213,6 +220,11 @@ pub async fn write_ack<W: AsyncWrite + Unpin>(w: &mut W, camera: u32, seq: u64) 
 pub async fn read_ack<R: AsyncRead + Unpin>(r: &mut R) -> io::Result<(u32, u64)> {
     let mut b = [0u8; 16];
     r.read_exact(&mut b).await?;
+    decode_ack(&b)
+}
+
+/// Decodes the 16 bytes of an acknowledgement: `(camera, seq)`.
+pub fn decode_ack(b: &[u8; 16]) -> io::Result<(u32, u64)> {
     if b[0..4] != ACK_MAGIC {
         return Err(io::Error::new(
             io::ErrorKind::InvalidData,

@@ -6,6 +6,7 @@ use std::io;
 use std::net::{SocketAddr, UdpSocket};
 
 use fisheye_mocap::geometry::RoomToNed;
+use fisheye_mocap::link::messages;
 use mavlink::dialects::common::{
     MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, ATTITUDE_DATA, HEARTBEAT_DATA,
     TIMESYNC_DATA,
@@ -109,28 +110,12 @@ impl Endpoint {
             while let Ok((_, msg)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
                 match msg {
                     MavMessage::VISION_POSITION_ESTIMATE(v) => {
-                        let ned = Vector3::new(f64::from(v.x), f64::from(v.y), f64::from(v.z));
-                        let c = &v.covariance;
-                        let cov_ned = Matrix3::new(
-                            f64::from(c[0]),
-                            f64::from(c[1]),
-                            f64::from(c[2]),
-                            f64::from(c[1]),
-                            f64::from(c[6]),
-                            f64::from(c[7]),
-                            f64::from(c[2]),
-                            f64::from(c[7]),
-                            f64::from(c[11]),
-                        );
-                        let rt = self.room.rotation().matrix().transpose();
-                        let ok = ned.iter().all(|x| x.is_finite())
-                            && cov_ned.iter().all(|x| x.is_finite());
-                        if ok {
+                        if let Some((ned, cov_ned)) = messages::decode_vision_position(&v) {
                             self.vision_received += 1;
                             out.push(Vision {
                                 usec: v.usec,
                                 pos_room: self.room.vector_from_ned(&ned),
-                                cov_room: rt * cov_ned * rt.transpose(),
+                                cov_room: self.room.covariance_from_ned(&cov_ned),
                                 reset_counter: v.reset_counter,
                             });
                         }
