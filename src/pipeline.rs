@@ -7,8 +7,6 @@
 
 use std::time::Instant;
 
-use nalgebra::Vector3;
-
 use crate::camera::{Camera, LensModel};
 use crate::config::Config;
 use crate::detect::{Frame, TrackOutcome, Tracker};
@@ -72,13 +70,7 @@ impl CameraStage {
         // Pixels per radian across the ray: the Jacobian on the tangent plane.
         let b = *d.as_vector();
         let (_, j) = self.camera.lens.project_with_jacobian(&CamPoint(b))?;
-        let helper = if b.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        let e1 = (helper - b * helper.dot(&b)).normalize();
-        let e2 = b.cross(&e1);
+        let (e1, e2) = crate::geometry::math::tangent_basis(&b);
         let a = j * e1;
         let c = j * e2;
         let px_per_rad = (a.x * c.y - a.y * c.x).abs().sqrt();

@@ -9,45 +9,16 @@ use std::time::{Duration, Instant};
 use fisheye_mocap::config::Config;
 use fisheye_mocap::daemon::{Daemon, DaemonOptions};
 use fisheye_mocap::source::stream;
-use mavlink::dialects::common::{
-    MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
-};
-use mavlink::{MavHeader, MavlinkVersion};
+use mavlink::dialects::common::{MavAutopilot, MavMessage, MavType};
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tokio::io::AsyncWriteExt;
 
-fn decode(buf: &[u8]) -> Vec<(MavHeader, MavMessage)> {
-    let mut r = mavlink::MavlinkReader::new(buf);
-    let mut out = Vec::new();
-    while let Ok(m) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
-        out.push(m);
-    }
-    out
-}
+use common::daemon::decode;
 
 fn autopilot_heartbeat() -> Vec<u8> {
-    let mut v = Vec::new();
-    let msg = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: 0,
-        mavtype: MavType::MAV_TYPE_QUADROTOR,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
-        base_mode: MavModeFlag::empty(),
-        system_status: MavState::MAV_STATE_STANDBY,
-        mavlink_version: 3,
-    });
-    mavlink::write_v2_msg(
-        &mut v,
-        MavHeader {
-            system_id: 1,
-            component_id: 1,
-            sequence: 0,
-        },
-        &msg,
-    )
-    .unwrap();
-    v
+    common::daemon::autopilot_heartbeat(MavAutopilot::MAV_AUTOPILOT_PX4)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

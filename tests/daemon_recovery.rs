@@ -8,32 +8,10 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use fisheye_mocap::daemon::{Daemon, DaemonOptions};
-use mavlink::dialects::common::{
-    MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
-};
-use mavlink::{MavHeader, MavlinkVersion};
+use mavlink::dialects::common::{MavAutopilot, MavMessage};
 
 fn heartbeat() -> Vec<u8> {
-    let mut v = Vec::new();
-    let msg = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: 0,
-        mavtype: MavType::MAV_TYPE_QUADROTOR,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-        base_mode: MavModeFlag::empty(),
-        system_status: MavState::MAV_STATE_STANDBY,
-        mavlink_version: 3,
-    });
-    mavlink::write_v2_msg(
-        &mut v,
-        MavHeader {
-            system_id: 1,
-            component_id: 1,
-            sequence: 0,
-        },
-        &msg,
-    )
-    .unwrap();
-    v
+    common::daemon::autopilot_heartbeat(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA)
 }
 
 /// Receives for `d`, answering with heartbeats when `beat`; returns the decoded messages.
@@ -46,10 +24,11 @@ fn pump(ap: &UdpSocket, d: Duration, beat: bool) -> Vec<MavMessage> {
             if beat {
                 ap.send_to(&heartbeat(), from).unwrap();
             }
-            let mut r = mavlink::MavlinkReader::new(&buf[..n]);
-            while let Ok((_, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
-                out.push(m);
-            }
+            out.extend(
+                common::daemon::decode(&buf[..n])
+                    .into_iter()
+                    .map(|(_, m)| m),
+            );
         }
     }
     out

@@ -169,13 +169,7 @@ impl LightPattern {
             });
         }
         // Tangent basis (e1, e2, m) right-handed like the camera's (x, y, z).
-        let ref_axis = if m.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        let e1 = (ref_axis - m * ref_axis.dot(&m)).normalize();
-        let e2 = m.cross(&e1);
+        let (e1, e2) = crate::geometry::math::tangent_basis(&m);
         // The camera's y points down in the image: flip it so that the order is the one a
         // person looking at the image (and the room from above) calls counter-clockwise.
         let plane: Vec<Vector2<f64>> = bearings

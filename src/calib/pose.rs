@@ -16,6 +16,7 @@ use nalgebra::{
 };
 
 use super::p3p::p3p;
+use crate::geometry::math::tangent_basis;
 use crate::geometry::rotation::{exp_so3, mean_rotation, nearest_rotation, skew};
 use crate::geometry::{CamDir, CameraPose, RoomPoint};
 
@@ -250,16 +251,6 @@ struct PoseProblem<'a> {
     points: &'a [RoomPoint],
     /// Orthonormal basis of the plane perpendicular to each observed bearing.
     tangents: Vec<(Vector3<f64>, Vector3<f64>)>,
-}
-
-fn tangent_basis(b: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
-    let a = if b.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let e1 = (a - b * a.dot(b)).normalize();
-    (e1, b.cross(&e1))
 }
 
 impl<'a> PoseProblem<'a> {

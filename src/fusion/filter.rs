@@ -8,7 +8,7 @@
 //! or a gap longer than `max_gap_us`, the filter re-initialises on the next fix and its epoch
 //! (sent as MAVLink's reset_counter) increments.
 
-use nalgebra::{Matrix3, Matrix3x6, Matrix6, Vector3, Vector6};
+use nalgebra::{Const, DimMin, Matrix3, Matrix3x6, Matrix6, SMatrix, SVector, Vector3, Vector6};
 
 /// Rejections in a row after which the filter restarts on the next fix.
 const MAX_REJECTIONS: u32 = 5;
@@ -118,27 +118,7 @@ impl PositionFilter {
             0.0,
         );
         let innov = z - h * x;
-        let s = h * p * h.transpose() + r;
-        let Some(s_inv) = s.try_inverse() else {
-            return Update::Rejected {
-                mahalanobis: f64::NAN,
-            };
-        };
-        let d2 = innov.dot(&(s_inv * innov));
-        if !(d2.is_finite() && d2 <= self.gate * self.gate) {
-            self.rejections += 1;
-            return Update::Rejected {
-                mahalanobis: d2.sqrt(),
-            };
-        }
-        let k = p * h.transpose() * s_inv;
-        self.x = x + k * innov;
-        // Joseph form keeps P symmetric and positive.
-        let ikh = Matrix6::identity() - k * h;
-        self.p = ikh * p * ikh.transpose() + k * r * k.transpose();
-        self.t_us = Some(t_us);
-        self.rejections = 0;
-        Update::Accepted
+        self.correct(t_us, x, p, &h, &innov, r)
     }
 
     /// Fuses a single ray (a camera not triggered with the others): the position lies on the
@@ -170,13 +150,7 @@ impl PositionFilter {
                 mahalanobis: f64::NAN,
             };
         }
-        let helper = if dir.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        let e1 = (helper - dir * helper.dot(dir)).normalize();
-        let e2 = dir.cross(&e1);
+        let (e1, e2) = crate::geometry::math::tangent_basis(dir);
         let mut h = nalgebra::Matrix2x6::zeros();
         for k in 0..3 {
             h[(0, k)] = e1[k];
@@ -186,20 +160,38 @@ impl PositionFilter {
         let off = pos - origin;
         let innov = -nalgebra::Vector2::new(e1.dot(&off), e2.dot(&off));
         let r = nalgebra::Matrix2::identity() * (sigma * range).powi(2);
+        self.correct(t_us, x, p, &h, &innov, &r)
+    }
+
+    /// The Kalman correction shared by every measurement: gate on the Mahalanobis distance of
+    /// the innovation, then update the predicted state `(x, p)` at `t_us` (Joseph form, which
+    /// keeps P symmetric and positive).
+    fn correct<const M: usize>(
+        &mut self,
+        t_us: u64,
+        x: Vector6<f64>,
+        p: Matrix6<f64>,
+        h: &SMatrix<f64, M, 6>,
+        innov: &SVector<f64, M>,
+        r: &SMatrix<f64, M, M>,
+    ) -> Update
+    where
+        Const<M>: DimMin<Const<M>, Output = Const<M>>,
+    {
         let s = h * p * h.transpose() + r;
-        let Some(si) = s.try_inverse() else {
+        let Some(s_inv) = s.try_inverse() else {
             return Update::Rejected {
                 mahalanobis: f64::NAN,
             };
         };
-        let d2 = innov.dot(&(si * innov));
+        let d2 = innov.dot(&(s_inv * innov));
         if !(d2.is_finite() && d2 <= self.gate * self.gate) {
             self.rejections += 1;
             return Update::Rejected {
                 mahalanobis: d2.sqrt(),
             };
         }
-        let k = p * h.transpose() * si;
+        let k = p * h.transpose() * s_inv;
         self.x = x + k * innov;
         let ikh = Matrix6::identity() - k * h;
         self.p = ikh * p * ikh.transpose() + k * r * k.transpose();

@@ -1,5 +1,20 @@
 //! Small numeric helpers shared by the library, the harness and the tests.
 
+use nalgebra::Vector3;
+
+/// An orthonormal basis `(e1, e2)` of the plane perpendicular to the unit vector `n`, with
+/// `(e1, e2, n)` right-handed: `e1` is the room or camera x axis (y when `n` is near x) made
+/// perpendicular to `n`, and `e2 = n x e1`.
+pub fn tangent_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let a = if n.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let e1 = (a - n * a.dot(n)).normalize();
+    (e1, n.cross(&e1))
+}
+
 /// The error function, Abramowitz and Stegun 7.1.26 (absolute error below 1.5e-7).
 pub fn erf(x: f64) -> f64 {
     let sign = x.signum();
@@ -16,6 +31,22 @@ pub fn erf(x: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tangent_basis_is_orthonormal_and_right_handed() {
+        for n in [
+            Vector3::z(),
+            Vector3::x(),
+            Vector3::new(0.3, -0.5, 0.8).normalize(),
+        ] {
+            let (e1, e2) = tangent_basis(&n);
+            assert!(
+                e1.dot(&n).abs() < 1e-15 && e2.dot(&n).abs() < 1e-15 && e1.dot(&e2).abs() < 1e-15
+            );
+            assert!((e1.norm() - 1.0).abs() < 1e-15 && (e2.norm() - 1.0).abs() < 1e-15);
+            assert!((e1.cross(&e2) - n).norm() < 1e-15);
+        }
+    }
 
     #[test]
     fn erf_matches_reference_values() {

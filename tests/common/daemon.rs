@@ -129,3 +129,36 @@ pub async fn feed(
     }
     sent
 }
+
+/// Every MAVLink 2 message in a datagram.
+pub fn decode(buf: &[u8]) -> Vec<(mavlink::MavHeader, mavlink::dialects::common::MavMessage)> {
+    let mut r = mavlink::MavlinkReader::new(buf);
+    let mut out = Vec::new();
+    while let Ok(m) =
+        r.read_message::<mavlink::dialects::common::MavMessage>(mavlink::MavlinkVersion::V2)
+    {
+        out.push(m);
+    }
+    out
+}
+
+/// A fake autopilot's HEARTBEAT (system 1, component 1), encoded.
+pub fn autopilot_heartbeat(autopilot: mavlink::dialects::common::MavAutopilot) -> Vec<u8> {
+    use mavlink::dialects::common::{MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA};
+    let msg = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_QUADROTOR,
+        autopilot,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_STANDBY,
+        mavlink_version: 3,
+    });
+    let mut v = Vec::new();
+    let h = mavlink::MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+    mavlink::write_v2_msg(&mut v, h, &msg).unwrap();
+    v
+}

@@ -58,13 +58,7 @@ pub fn all_lenses() -> Vec<(Lens, f64)> {
 
 /// Perturbs a unit vector by an isotropic angular noise of `sigma` radians per axis.
 pub fn perturb<R: Rng>(rng: &mut R, d: &Vector3<f64>, sigma: f64) -> Vector3<f64> {
-    let a = if d.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let e1 = (a - d * a.dot(d)).normalize();
-    let e2 = d.cross(&e1);
+    let (e1, e2) = fisheye_mocap::geometry::math::tangent_basis(d);
     let g1: f64 = StandardNormal.sample(rng);
     let g2: f64 = StandardNormal.sample(rng);
     (d + (e1 * g1 + e2 * g2) * sigma).normalize()

@@ -167,13 +167,7 @@ impl Renderer {
                 let dist = to.norm();
                 let n = to / dist;
                 let ang = (l.radius / dist).asin();
-                let helper = if n.x.abs() < 0.9 {
-                    Vector3::x()
-                } else {
-                    Vector3::y()
-                };
-                let e1 = (helper - n * helper.dot(&n)).normalize();
-                let e2 = n.cross(&e1);
+                let (e1, e2) = fisheye_mocap::geometry::math::tangent_basis(&n);
                 for &(dx, dy) in &self.disc {
                     let dir = n + (e1 * dx + e2 * dy) * ang.tan();
                     let q = RoomPoint(c + dir * dist);
