@@ -158,9 +158,11 @@ enum Command {
         /// Truth CSV (with --estimates).
         #[arg(long, requires = "estimates")]
         truth: Option<PathBuf>,
-        /// Estimates CSV, e.g. the output of `replay`.
+        /// Estimates CSV, e.g. the output of `replay`. Repeat it to compare several files; each
+        /// file's rows without a `method` column are named after the file. With --run or --tlog,
+        /// these are added beside the run's own estimates.
         #[arg(long)]
-        estimates: Option<PathBuf>,
+        estimates: Vec<PathBuf>,
         /// A MAVLink telemetry log with our VISION_POSITION_ESTIMATE and the simulator's SIM_STATE.
         #[arg(long, conflicts_with = "truth")]
         tlog: Option<PathBuf>,
@@ -655,7 +657,7 @@ fn calibrate_extrinsics(
 fn report(
     run: Option<&std::path::Path>,
     truth: Option<&std::path::Path>,
-    estimates: Option<&std::path::Path>,
+    estimates: &[PathBuf],
     tlog: Option<&std::path::Path>,
     config: Option<&std::path::Path>,
     window: Option<f64>,
@@ -686,20 +688,24 @@ fn report(
             ..Default::default()
         }
     } else {
-        let (Some(t), Some(e)) = (truth, estimates) else {
+        let (Some(t), false) = (truth, estimates.is_empty()) else {
             bail!("give --run DIR, --truth FILE --estimates FILE, or --tlog FILE");
         };
+        let names: Vec<String> = estimates.iter().map(|e| e.display().to_string()).collect();
+        analysis::ReportInput {
+            title: format!("{} against {}", names.join(", "), t.display()),
+            truth: inputs::read_truth(t)?,
+            ..Default::default()
+        }
+    };
+    // Every --estimates file is one more method (beside a run's or a log's own estimates).
+    for e in estimates {
         let name = e
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "estimates".into());
-        analysis::ReportInput {
-            title: format!("{} against {}", e.display(), t.display()),
-            truth: inputs::read_truth(t)?,
-            estimates: inputs::read_estimates(e, &name)?,
-            ..Default::default()
-        }
-    };
+        input.estimates.extend(inputs::read_estimates(e, &name)?);
+    }
     if let Some(c) = config {
         if run.is_none() {
             input.cameras = analysis::cameras_from_config(c).map_err(anyhow::Error::msg)?;
@@ -802,7 +808,7 @@ fn main() -> ExitCode {
         } => report(
             run.as_deref(),
             truth.as_deref(),
-            estimates.as_deref(),
+            estimates,
             tlog.as_deref(),
             config.as_deref(),
             *window,

@@ -4,10 +4,15 @@
 //! Output columns: `capture_us` (frames' capture time), `light_x_m, light_y_m, light_z_m` (the filtered light
 //! position in the room frame; the lever arm needs the autopilot's attitude and is not removed
 //! here), `vx, vy, vz` (m/s), the position covariance's upper triangle `cxx, cxy, cxz, cyy, cyz,
-//! czz` (m^2), `cameras` (rays used), `rms_residual_deg` (the raw fix's ray residual).
+//! czz` (m^2), `cameras` (rays used), `rms_residual_deg` (the raw fix's ray residual),
+//! `reset_counter` (as the link would send it: incremented when the filter restarts or the
+//! capture times of two estimates are further apart than the link's `lost_timeout_ms`) and
+//! `latency_us` (wall clock from the frame being in memory to its estimate, i.e. the pipeline's
+//! own cost on this machine; decoding the image file is not counted).
 
 use std::fmt::Write as _;
 use std::path::Path;
+use std::time::Instant;
 
 use crate::config::Config;
 use crate::detect::Frame;
@@ -30,7 +35,9 @@ pub fn replay(cfg: &Config, data: &Path, out: &Path) -> anyhow::Result<ReplaySum
     let mut fuser = Fuser::from_config(cfg);
     let mut frame = Frame::new();
     let mut s = ReplaySummary::default();
-    let mut csv = String::from("capture_us,light_x_m,light_y_m,light_z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras,rms_residual_deg\n");
+    let mut csv = String::from("capture_us,light_x_m,light_y_m,light_z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras,rms_residual_deg,reset_counter,latency_us\n");
+    let lost_timeout_us = cfg.link.lost_timeout_ms.saturating_mul(1000);
+    let mut resets = ResetCounter::default();
     for e in &index {
         let Some(stage) = stages.iter_mut().find(|st| st.id == e.camera) else {
             s.unknown_camera += 1;
@@ -45,13 +52,16 @@ pub fn replay(cfg: &Config, data: &Path, out: &Path) -> anyhow::Result<ReplaySum
         frame.seq = e.seq;
         frame.timestamp_us = e.timestamp_us;
         s.frames += 1;
+        let in_memory = Instant::now();
         let o = stage.process(&frame, e.timestamp_us);
         for f in fuser.push(o, e.timestamp_us) {
+            let latency_us = in_memory.elapsed().as_secs_f64() * 1e6;
             let est = f.estimate;
+            let reset = resets.next(est.capture_us, est.reset_epoch, lost_timeout_us);
             let (p, v, c) = (est.position, est.velocity, est.covariance);
             let _ = writeln!(
                 csv,
-                "{},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{},{:.5}",
+                "{},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{},{:.5},{reset},{latency_us:.1}",
                 est.capture_us,
                 p.x,
                 p.y,
@@ -74,4 +84,38 @@ pub fn replay(cfg: &Config, data: &Path, out: &Path) -> anyhow::Result<ReplaySum
     std::fs::write(out, csv)
         .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", out.display()))?;
     Ok(s)
+}
+
+/// The reset counter of a stream of estimates in capture time.
+#[derive(Debug, Clone, Default)]
+struct ResetCounter {
+    last: Option<(u64, u32)>,
+    counter: u8,
+}
+
+impl ResetCounter {
+    fn next(&mut self, capture_us: u64, epoch: u32, lost_timeout_us: u64) -> u8 {
+        if let Some((t, e)) = self.last {
+            if e != epoch || capture_us.saturating_sub(t) > lost_timeout_us {
+                self.counter = self.counter.wrapping_add(1);
+            }
+        }
+        self.last = Some((capture_us, epoch));
+        self.counter
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ResetCounter;
+
+    #[test]
+    fn resets_on_a_gap_or_a_new_filter_epoch() {
+        let mut r = ResetCounter::default();
+        assert_eq!(r.next(0, 0, 200_000), 0);
+        assert_eq!(r.next(100_000, 0, 200_000), 0);
+        assert_eq!(r.next(400_000, 0, 200_000), 1);
+        assert_eq!(r.next(410_000, 1, 200_000), 2);
+        assert_eq!(r.next(420_000, 1, 200_000), 2);
+    }
 }

@@ -91,3 +91,54 @@ fn replay_command_skips_an_unreadable_frame_and_says_which() {
     // The other frames still gave estimates.
     assert!(estimates(&out).len() >= 4);
 }
+
+#[test]
+fn a_gap_longer_than_the_lost_timeout_increments_the_reset_counter() {
+    // The fixture without captures 2 and 3 (a 100 ms hole), with a 50 ms lost timeout.
+    let src = fixture();
+    let dir = tempfile::tempdir().unwrap();
+    let index = std::fs::read_to_string(src.join("index.csv")).unwrap();
+    let mut kept = String::new();
+    for (i, line) in index.lines().enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        if i == 0 {
+            kept.push_str(line);
+        } else if f[1] == "2" || f[1] == "3" {
+            continue;
+        } else {
+            let file = src.join(f[3]);
+            kept.push_str(&format!("{},{},{},{}", f[0], f[1], f[2], file.display()));
+        }
+        kept.push('\n');
+    }
+    std::fs::write(dir.path().join("index.csv"), kept).unwrap();
+    let mut cfg = Config::load(&src.join("daemon.toml")).unwrap();
+    cfg.link.lost_timeout_ms = 50;
+    let csv = dir.path().join("estimates.csv");
+    let s = fisheye_mocap::replay::replay(&cfg, dir.path(), &csv).unwrap();
+    assert_eq!(s.frames, 8);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (ti, ri, li) = (col("capture_us"), col("reset_counter"), col("latency_us"));
+    let rows: Vec<(u64, u32, f64)> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[ti].parse().unwrap(),
+                f[ri].parse().unwrap(),
+                f[li].parse().unwrap(),
+            )
+        })
+        .collect();
+    for (t, reset, latency) in &rows {
+        assert_eq!(*reset, u32::from(*t > 100_000), "at {t} us");
+        assert!(*latency > 0.0 && *latency < 1e6, "latency {latency} us");
+    }
+    assert!(
+        rows.iter().any(|r| r.0 > 100_000),
+        "no estimate after the gap"
+    );
+}

@@ -84,6 +84,83 @@ fn report_command_writes_html_json_and_markdown_with_every_table_cell() {
 }
 
 #[test]
+fn several_estimate_files_are_compared_with_their_latency_and_resets() {
+    let dir = tempfile::tempdir().unwrap();
+    write_run(dir.path());
+    // A second file: 3 mm east, a logged latency of 2 ms + k us and a reset at t = 5 s.
+    let mut other = String::from("t_s,x_m,y_m,z_m,latency_us,reset_counter\n");
+    for k in 0..300 {
+        let t = k as f64 / 30.0 + 1.0 / 60.0;
+        let (x, y) = (0.5 * (0.3 * t).cos(), 0.5 * (0.3 * t).sin());
+        let reset = u32::from(k >= 150);
+        other.push_str(&format!(
+            "{t:.6},{x:.6},{:.6},1.0,{},{reset}\n",
+            y + 0.003,
+            2000 + k
+        ));
+    }
+    let second = dir.path().join("second.csv");
+    std::fs::write(&second, other).unwrap();
+    let out = dir.path().join("report");
+    let o = bin()
+        .args(["report", "--truth"])
+        .arg(dir.path().join("truth.csv"))
+        .arg("--estimates")
+        .arg(dir.path().join("estimates.csv"))
+        .arg("--estimates")
+        .arg(&second)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let m = json["methods"].as_array().unwrap();
+    assert_eq!(m.len(), 2);
+    assert_eq!(m[0]["name"], "ours");
+    assert!(m[0]["latency"].is_null() && m[0]["resets"].is_null());
+    assert_eq!(m[1]["name"], "second");
+    assert!((m[1]["flight"]["y"]["mean"].as_f64().unwrap() - 0.003).abs() < 1e-5);
+    // Latencies 2000..2299 us: nearest-rank median is the 150th, 2.149 ms.
+    assert!((m[1]["latency"]["p50_ms"].as_f64().unwrap() - 2.149).abs() < 1e-9);
+    assert!((m[1]["latency"]["max_ms"].as_f64().unwrap() - 2.299).abs() < 1e-9);
+    assert_eq!(m[1]["resets"]["count"], 1);
+    let at = m[1]["resets"]["times_s"][0].as_f64().unwrap();
+    assert!((at - (150.0 / 30.0 + 1.0 / 60.0)).abs() < 1e-6, "{at}");
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    assert!(html.contains("Latency and reset events"));
+    assert!(html.contains("latency, frame arrival to estimate out"));
+}
+
+#[test]
+fn a_log_with_only_ardupilots_simstate_is_refused_with_the_reason() {
+    // SIMSTATE (id 164, ardupilotmega) is not in the common dialect: write its frame by hand.
+    // Payload: 9 floats, then lat and lng as int32 degE7 (44 bytes).
+    let mut payload = vec![0u8; 36];
+    payload.extend_from_slice(&480_000_000i32.to_le_bytes());
+    payload.extend_from_slice(&110_000_000i32.to_le_bytes());
+    let mut frame = vec![0xFD, payload.len() as u8, 0, 0, 0, 1, 1, 164, 0, 0];
+    frame.extend_from_slice(&payload);
+    frame.extend_from_slice(&[0, 0]); // the checksum is not checked before the id is seen
+    let mut bytes = Vec::new();
+    for k in 0..5u64 {
+        bytes.extend_from_slice(&(1_700_000_000_000_000 + k * 20_000).to_be_bytes());
+        bytes.extend_from_slice(&frame);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ardupilot.tlog");
+    std::fs::write(&path, &bytes).unwrap();
+    let err = inputs::read_tlog(&path, 0.0, None).unwrap_err().to_string();
+    assert!(
+        err.contains("ardupilot.tlog")
+            && err.contains("5 of ArduPilot's SIMSTATE")
+            && err.contains("no altitude"),
+        "{err}"
+    );
+}
+
+#[test]
 fn telemetry_logs_give_truth_and_estimates() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("flight.tlog");

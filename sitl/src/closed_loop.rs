@@ -223,6 +223,38 @@ pub fn run(
     let mut wire = Vec::new();
     let n_steps = (duration * PHYSICS_HZ as f64).round() as u64;
 
+    // What the autopilot received: capture time, the estimate, the truth at capture time, and the
+    // wall-clock latency from the capture's last frame written to the socket to the message read.
+    let mut vision_csv = String::from("capture_us,x_m,y_m,z_m,cxx,cxy,cxz,cyy,cyz,czz,reset_counter,latency_us,true_x,true_y,true_z\n");
+    let mut sent: std::collections::VecDeque<(u64, Instant, Vector3<f64>)> =
+        std::collections::VecDeque::with_capacity(64);
+    let mut log_received =
+        |v: &crate::autopilot::endpoint::Vision,
+         sent: &std::collections::VecDeque<(u64, Instant, Vector3<f64>)>| {
+            let Some((_, at, truth)) = sent.iter().find(|(t, _, _)| *t == v.usec) else {
+                return;
+            };
+            let (p, c) = (v.pos_room, v.cov_room);
+            let _ = writeln!(
+            vision_csv,
+            "{},{:.6},{:.6},{:.6},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{},{:.1},{:.6},{:.6},{:.6}",
+            v.usec,
+            p.x,
+            p.y,
+            p.z,
+            c[(0, 0)],
+            c[(0, 1)],
+            c[(0, 2)],
+            c[(1, 1)],
+            c[(1, 2)],
+            c[(2, 2)],
+            v.reset_counter,
+            at.elapsed().as_secs_f64() * 1e6,
+            truth.x,
+            truth.y,
+            truth.z
+        );
+        };
     let mut csv = String::from("t_s,true_x,true_y,true_z,ref_x,ref_y,ref_z,est_x,est_y,est_z,vision_x,vision_y,vision_z,failsafe\n");
     let (mut track_err, mut est_err, mut vis_err) = (Vec::new(), Vec::new(), Vec::new());
     let (mut frames, mut received, mut failsafe_steps) = (0u64, 0u64, 0u64);
@@ -256,6 +288,10 @@ pub fn run(
                 send_frame(&mut sock, i as u32, &frame, &mut wire)
                     .context("sending a frame to the daemon")?;
             }
+            if sent.len() == 64 {
+                sent.pop_front();
+            }
+            sent.push_back((t_us, Instant::now(), quad.s.pos));
             for _ in 0..track_cams.len() {
                 read_ack(&mut sock).context("waiting for the daemon's acknowledgement")?;
             }
@@ -265,6 +301,7 @@ pub fn run(
             'wait: while w.elapsed() < ESTIMATE_TIMEOUT {
                 for v in endpoint.poll(t_us) {
                     received += 1;
+                    log_received(&v, &sent);
                     if v.usec == t_us {
                         vision_now = Some(v);
                     }
@@ -278,6 +315,7 @@ pub fn run(
         } else {
             for v in endpoint.poll(t_us) {
                 received += 1;
+                log_received(&v, &sent);
                 est.fuse_position(v.usec, &v.pos_room, &v.cov_room);
             }
         }
@@ -340,6 +378,7 @@ pub fn run(
     rt.block_on(daemon.stop());
     rt.shutdown_timeout(Duration::from_secs(1));
     std::fs::write(opts.out.join("closed_loop.csv"), csv).context("closed_loop.csv")?;
+    std::fs::write(opts.out.join("vision.csv"), vision_csv).context("vision.csv")?;
     let wall_s = wall.elapsed().as_secs_f64();
     Ok(ClosedLoopSummary {
         flight_s: duration,

@@ -6,7 +6,9 @@ use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
 
 use super::inputs::{self, Estimate, InputError, Point, Truth};
-use super::metrics::{binned, Bin, Consistency, Dropouts, ErrorTable, Percentiles};
+use super::metrics::{
+    binned, Bin, Consistency, Dropouts, ErrorTable, Latency, Percentiles, Resets,
+};
 use crate::config::Config;
 
 /// A camera's place, for the distance breakdown and the placement figure.
@@ -25,6 +27,15 @@ pub struct ClosedLoopLog {
     pub reference: Vec<Vector3<f64>>,
     pub autopilot: Vec<Vector3<f64>>,
     pub vision: Vec<Option<Vector3<f64>>>,
+    /// Every estimate the autopilot received (`vision.csv`), with the truth at its capture time.
+    pub received: Vec<Received>,
+}
+
+/// One estimate as the closed loop's autopilot received it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Received {
+    pub estimate: Estimate,
+    pub truth: Vector3<f64>,
 }
 
 /// Everything a report is made from.
@@ -57,6 +68,10 @@ pub struct MethodResult {
     pub by_distance: Vec<Bin>,
     pub by_cameras: Vec<Bin>,
     pub dropouts: Dropouts,
+    /// Frame arrival to estimate output, when the estimates log it.
+    pub latency: Option<Latency>,
+    /// Reset-counter changes, when the estimates log the counter.
+    pub resets: Option<Resets>,
 }
 
 /// The closed loop's tables.
@@ -65,6 +80,10 @@ pub struct ClosedLoopResult {
     pub tracking: ErrorTable,
     pub autopilot_estimate: ErrorTable,
     pub vision: ErrorTable,
+    /// Of every received estimate: frame written to the socket -> message read by the autopilot.
+    pub latency: Option<Latency>,
+    pub resets: Option<Resets>,
+    pub consistency: Option<Consistency>,
 }
 
 /// The seed paper's published figures that the issues quote.
@@ -182,6 +201,17 @@ pub fn analyse(input: &ReportInput) -> Summary {
                 .filter_map(|x| x.3.map(|c| (f64::from(c), x.1.norm())))
                 .collect();
             let times: Vec<u64> = a.iter().map(|x| x.0).collect();
+            let mine: Vec<&Estimate> = input
+                .estimates
+                .iter()
+                .filter(|e| e.method == name)
+                .collect();
+            let latencies: Vec<f64> = mine.iter().filter_map(|e| e.latency_us).collect();
+            let mut counters: Vec<(u64, u32)> = mine
+                .iter()
+                .filter_map(|e| e.reset_counter.map(|r| (e.t_us, r)))
+                .collect();
+            counters.sort_by_key(|c| c.0);
             MethodResult {
                 compared_with: match point {
                     Point::CentreOfGravity => "true centre of gravity".into(),
@@ -197,6 +227,8 @@ pub fn analyse(input: &ReportInput) -> Summary {
                 by_distance,
                 by_cameras: binned(&cams, 1.0, ""),
                 dropouts: Dropouts::of(&times, 2.5),
+                latency: Latency::of(&latencies),
+                resets: (!counters.is_empty()).then(|| Resets::of(&counters, start)),
             }
         })
         .collect();
@@ -219,6 +251,28 @@ pub fn analyse(input: &ReportInput) -> Summary {
                     .filter_map(|&i| c.vision[i].map(|v| v - c.truth[i]))
                     .collect::<Vec<_>>(),
             ),
+            latency: Latency::of(
+                &c.received
+                    .iter()
+                    .filter_map(|r| r.estimate.latency_us)
+                    .collect::<Vec<_>>(),
+            ),
+            resets: (!c.received.is_empty()).then(|| {
+                let v: Vec<(u64, u32)> = c
+                    .received
+                    .iter()
+                    .filter_map(|r| r.estimate.reset_counter.map(|k| (r.estimate.t_us, k)))
+                    .collect();
+                Resets::of(&v, c.t_us.first().copied().unwrap_or(0))
+            }),
+            consistency: {
+                let v: Vec<(Vector3<f64>, Matrix3<f64>)> = c
+                    .received
+                    .iter()
+                    .filter_map(|r| r.estimate.cov.map(|k| (r.estimate.pos - r.truth, k)))
+                    .collect();
+                (!v.is_empty()).then(|| Consistency::of(&v))
+            },
         }
     });
     Summary {
@@ -286,7 +340,29 @@ pub fn read_closed_loop(path: &Path) -> Result<ClosedLoopLog, InputError> {
     Ok(log)
 }
 
-/// A SITL run directory: truth.csv, estimates.csv, daemon.toml, summary.json, closed_loop.csv.
+/// Reads the SITL's `vision.csv`: an estimates file with the truth in `true_x, true_y, true_z`.
+pub fn read_received(path: &Path) -> Result<Vec<Received>, InputError> {
+    let est = inputs::read_estimates(path, "received")?;
+    let truth = inputs::read_truth_columns(path, ["true_x", "true_y", "true_z"])?;
+    if truth.len() != est.len() {
+        return Err(InputError::Format {
+            path: path.to_owned(),
+            message: format!(
+                "{} rows with an estimate but {} with a truth",
+                est.len(),
+                truth.len()
+            ),
+        });
+    }
+    Ok(est
+        .into_iter()
+        .zip(truth)
+        .map(|(estimate, truth)| Received { estimate, truth })
+        .collect())
+}
+
+/// A SITL run directory: truth.csv, estimates.csv, daemon.toml, summary.json, closed_loop.csv
+/// and vision.csv (what the closed loop's autopilot received, with latency and reset counter).
 pub fn from_run_dir(dir: &Path) -> Result<ReportInput, String> {
     let truth = inputs::read_truth(&dir.join("truth.csv")).map_err(|e| e.to_string())?;
     let estimates = inputs::read_estimates(&dir.join("estimates.csv"), "estimates")
@@ -312,7 +388,11 @@ pub fn from_run_dir(dir: &Path) -> Result<ReportInput, String> {
         })
         .unwrap_or_default();
     let closed_loop = if dir.join("closed_loop.csv").exists() {
-        Some(read_closed_loop(&dir.join("closed_loop.csv")).map_err(|e| e.to_string())?)
+        let mut log = read_closed_loop(&dir.join("closed_loop.csv")).map_err(|e| e.to_string())?;
+        if dir.join("vision.csv").exists() {
+            log.received = read_received(&dir.join("vision.csv")).map_err(|e| e.to_string())?;
+        }
+        Some(log)
     } else {
         None
     };
@@ -359,6 +439,8 @@ mod tests {
                 point: Point::CentreOfGravity,
                 cov: None,
                 cameras: Some(2),
+                latency_us: Some(1000.0 + k as f64),
+                reset_counter: Some(u32::from(k >= 5)),
             });
             estimates.push(Estimate {
                 t_us: t,
@@ -367,6 +449,8 @@ mod tests {
                 point: Point::CentreOfGravity,
                 cov: Some(Matrix3::identity() * 1e-6),
                 cameras: Some(3),
+                latency_us: None,
+                reset_counter: None,
             });
         }
         estimates.push(Estimate {
@@ -376,6 +460,8 @@ mod tests {
             point: Point::CentreOfGravity,
             cov: None,
             cameras: None,
+            latency_us: None,
+            reset_counter: None,
         });
         let input = ReportInput {
             truth,
@@ -392,6 +478,14 @@ mod tests {
         assert!(high.flight.x.rms < 1e-12);
         assert_eq!(high.window.unwrap().n, 5);
         assert!(high.consistency.is_none());
+        // Latencies 1.000..1.009 ms and the one unmatched row (none); one reset at 0.55 s.
+        let l = high.latency.unwrap();
+        assert_eq!(l.n, 10);
+        assert!((l.p50_ms - 1.004).abs() < 1e-12, "{l:?}");
+        let r = high.resets.as_ref().unwrap();
+        assert_eq!(r.count, 1);
+        assert!((r.times_s[0] - 0.55).abs() < 1e-12);
+        assert!(s.methods[1].latency.is_none() && s.methods[1].resets.is_none());
         let east = &s.methods[1];
         // Every error is 2 sigma: NEES 4, all outside 1 sigma, inside 3.
         let c = east.consistency.unwrap();

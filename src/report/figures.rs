@@ -285,8 +285,19 @@ pub fn view_3d(paths: &[Series]) -> Result<String, String> {
     Ok(svg)
 }
 
-/// Histograms of the error norm (millimetres), one panel per method.
+/// Histograms of the error norm (values in metres, drawn in millimetres), one panel per method.
 pub fn histograms(methods: &[(&str, Vec<f64>)]) -> Result<String, String> {
+    histograms_of(methods, "error norm", "error [mm]", 1e3)
+}
+
+/// Histograms of `quantity`, one panel per method; values are multiplied by `scale` to the
+/// unit `x_desc` names.
+pub fn histograms_of(
+    methods: &[(&str, Vec<f64>)],
+    quantity: &str,
+    x_desc: &str,
+    scale: f64,
+) -> Result<String, String> {
     let mut svg = String::new();
     {
         let rows = methods.len().max(1);
@@ -297,7 +308,7 @@ pub fn histograms(methods: &[(&str, Vec<f64>)]) -> Result<String, String> {
         for (i, ((name, v), area)) in methods.iter().zip(areas.iter()).enumerate() {
             let mut s: Vec<f64> = v
                 .iter()
-                .map(|e| e * 1e3)
+                .map(|e| e * scale)
                 .filter(|e| e.is_finite())
                 .collect();
             s.sort_by(|a, b| a.total_cmp(b));
@@ -318,12 +329,12 @@ pub fn histograms(methods: &[(&str, Vec<f64>)]) -> Result<String, String> {
                 .margin(8)
                 .x_label_area_size(28)
                 .y_label_area_size(50)
-                .caption(format!("{name}: error norm"), ("sans-serif", 15))
+                .caption(format!("{name}: {quantity}"), ("sans-serif", 15))
                 .build_cartesian_2d(0.0..top, 0usize..cmax + 1)
                 .map_err(err)?;
             chart
                 .configure_mesh()
-                .x_desc("error [mm]")
+                .x_desc(x_desc)
                 .y_desc("count")
                 .draw()
                 .map_err(err)?;

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use super::analysis::{align, methods, ReportInput, Summary};
 use super::figures::{self, CameraMark, Series};
-use super::metrics::ErrorTable;
+use super::metrics::{ErrorTable, Latency, Resets};
 
 fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
@@ -72,6 +72,68 @@ fn figure(svg: Result<String, String>) -> String {
 }
 
 /// Writes `index.html`, `summary.json` and `summary.md` into `out`.
+/// The latency distribution and reset events of the methods that log them.
+fn latency_and_resets(summary: &Summary, h: &mut String, md: &mut String) {
+    let mut rows: Vec<(String, Option<Latency>, Option<&Resets>)> = summary
+        .methods
+        .iter()
+        .map(|m| (m.name.clone(), m.latency, m.resets.as_ref()))
+        .collect();
+    if let Some(c) = &summary.closed_loop {
+        rows.push((
+            "closed loop: received by the autopilot".into(),
+            c.latency,
+            c.resets.as_ref(),
+        ));
+    }
+    rows.retain(|r| r.1.is_some() || r.2.is_some());
+    if rows.is_empty() {
+        return;
+    }
+    h.push_str("<h3>Latency and reset events</h3><p>Latency: from a frame's arrival to its estimate's output. A reset is a change of the estimate's reset counter (re-acquisition after a loss).</p><table><tr><th>method</th><th>n</th><th>mean ms</th><th>p50 ms</th><th>p95 ms</th><th>p99 ms</th><th>max ms</th><th>resets</th><th>at s</th></tr>\n");
+    md.push_str("### Latency and reset events\n\n| method | n | mean ms | p50 ms | p95 ms | p99 ms | max ms | resets | at s |\n|---|---|---|---|---|---|---|---|---|\n");
+    for (name, latency, resets) in rows {
+        let mut cells: Vec<String> = match latency {
+            Some(l) => vec![
+                l.n.to_string(),
+                format!("{:.3}", l.mean_ms),
+                format!("{:.3}", l.p50_ms),
+                format!("{:.3}", l.p95_ms),
+                format!("{:.3}", l.p99_ms),
+                format!("{:.3}", l.max_ms),
+            ],
+            None => vec!["-".to_string(); 6],
+        };
+        match resets {
+            Some(r) => {
+                cells.push(r.count.to_string());
+                let at: Vec<String> = r
+                    .times_s
+                    .iter()
+                    .take(20)
+                    .map(|t| format!("{t:.2}"))
+                    .collect();
+                let more = if r.times_s.len() > 20 { ", ..." } else { "" };
+                cells.push(format!("{}{more}", at.join(", ")));
+            }
+            None => cells.extend(["-".to_string(), "-".to_string()]),
+        }
+        let _ = writeln!(
+            h,
+            "<tr><td>{}</td><td>{}</td></tr>",
+            esc(&name),
+            cells
+                .iter()
+                .map(|c| esc(c))
+                .collect::<Vec<_>>()
+                .join("</td><td>")
+        );
+        let _ = writeln!(md, "| {name} | {} |", cells.join(" | "));
+    }
+    h.push_str("</table>\n");
+    md.push('\n');
+}
+
 pub fn write(input: &ReportInput, summary: &Summary, out: &Path) -> Result<(), String> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: cannot create: {e}", out.display()))?;
     let mut h = String::new();
@@ -187,6 +249,7 @@ pub fn write(input: &ReportInput, summary: &Summary, out: &Path) -> Result<(), S
         );
     }
     h.push_str("</table>\n");
+    latency_and_resets(summary, &mut h, &mut md);
     for (title, pick) in [
         ("Error against distance to the nearest camera", 0),
         ("Error against the number of cameras", 1),
@@ -248,6 +311,15 @@ pub fn write(input: &ReportInput, summary: &Summary, out: &Path) -> Result<(), S
         let (th, tm) = error_table_rows(&rows);
         let _ = writeln!(h, "<h2>Closed loop (after the first second), mm</h2>\n{th}");
         let _ = writeln!(md, "## Closed loop (after the first second), mm\n\n{tm}");
+        if let Some(k) = &c.consistency {
+            let line = format!(
+                "Covariance sent with the {} received estimates: mean NEES {:.2} (3 when honest), inside 1/2/3 sigma {:.2} / {:.2} / {:.2} (expected {:.2} / {:.2} / {:.2}).",
+                k.n, k.mean_nees, k.inside[0], k.inside[1], k.inside[2],
+                k.expected_inside[0], k.expected_inside[1], k.expected_inside[2]
+            );
+            let _ = writeln!(h, "<p>{}</p>", esc(&line));
+            let _ = writeln!(md, "{line}\n");
+        }
     }
 
     // Figures.
@@ -345,6 +417,27 @@ pub fn write(input: &ReportInput, summary: &Summary, out: &Path) -> Result<(), S
         })
         .collect();
     h.push_str(&figure(figures::histograms(&hist)));
+    let lat: Vec<(&str, Vec<f64>)> = names
+        .iter()
+        .map(|n| {
+            let v: Vec<f64> = input
+                .estimates
+                .iter()
+                .filter(|e| &e.method == n)
+                .filter_map(|e| e.latency_us)
+                .collect();
+            (n.as_str(), v)
+        })
+        .filter(|(_, v)| !v.is_empty())
+        .collect();
+    if !lat.is_empty() {
+        h.push_str(&figure(figures::histograms_of(
+            &lat,
+            "latency, frame arrival to estimate out",
+            "latency [ms]",
+            1e-3,
+        )));
+    }
     if !cams.is_empty() {
         let path_only = vec![Series {
             name: "truth",

@@ -65,6 +65,10 @@ pub struct Estimate {
     pub point: Point,
     pub cov: Option<Matrix3<f64>>,
     pub cameras: Option<u32>,
+    /// Time from the frame's arrival to this estimate's output, microseconds, when logged.
+    pub latency_us: Option<f64>,
+    /// The estimate's reset counter (MAVLink `reset_counter`), when logged.
+    pub reset_counter: Option<u32>,
 }
 
 struct Csv {
@@ -179,6 +183,25 @@ pub fn read_truth(path: &Path) -> Result<Vec<Truth>, InputError> {
     Ok(out)
 }
 
+/// The rows of `cols` in file order (rows with a non-finite value skipped), for files that
+/// carry a truth beside each estimate.
+pub fn read_truth_columns(path: &Path, cols: [&str; 3]) -> Result<Vec<Vector3<f64>>, InputError> {
+    let csv = Csv::read(path)?;
+    if !cols.iter().all(|c| csv.has(c)) {
+        return Err(InputError::Format {
+            path: path.to_owned(),
+            message: format!("no columns {}", cols.join(", ")),
+        });
+    }
+    let mut out = Vec::with_capacity(csv.rows.len());
+    for r in 0..csv.rows.len() {
+        if let Some(v) = csv.vec3(r, cols)? {
+            out.push(v);
+        }
+    }
+    Ok(out)
+}
+
 /// Reads an estimates CSV; `default_method` names rows without a `method` column.
 pub fn read_estimates(path: &Path, default_method: &str) -> Result<Vec<Estimate>, InputError> {
     let csv = Csv::read(path)?;
@@ -218,11 +241,16 @@ pub fn read_estimates(path: &Path, default_method: &str) -> Result<Vec<Estimate>
             Some(i) => csv.rows[r].get(*i).cloned().unwrap_or_default(),
             None => default_method.to_string(),
         };
-        let cameras = if csv.has("cameras") {
-            Some(csv.num(r, "cameras")? as u32)
-        } else {
-            None
+        let opt = |c: &str| -> Result<Option<f64>, InputError> {
+            if csv.has(c) {
+                Ok(Some(csv.num(r, c)?).filter(|v| v.is_finite() && *v >= 0.0))
+            } else {
+                Ok(None)
+            }
         };
+        let cameras = opt("cameras")?.map(|v| v as u32);
+        let latency_us = opt("latency_us")?;
+        let reset_counter = opt("reset_counter")?.map(|v| v as u32);
         out.push(Estimate {
             t_us: csv.time_us(r)?,
             method,
@@ -230,6 +258,8 @@ pub fn read_estimates(path: &Path, default_method: &str) -> Result<Vec<Estimate>
             point,
             cov: cov.filter(|c| c.iter().all(|v| v.is_finite())),
             cameras,
+            latency_us,
+            reset_counter,
         });
     }
     Ok(out)
@@ -255,9 +285,13 @@ pub fn truth_at(truth: &[Truth], t_us: u64) -> Option<Truth> {
     })
 }
 
+/// ArduPilot's SIMSTATE (ardupilotmega dialect): lat/lng without altitude.
+const SIMSTATE_ID: u32 = 164;
+
 /// Reads a telemetry log: our VISION_POSITION_ESTIMATE as estimates (method `tlog`) and the
 /// simulator's SIM_STATE as truth. `origin` is `(lat_deg, lon_deg, alt_m)`; the first SIM_STATE
-/// when `None`.
+/// when `None`. A log with only ArduPilot's SIMSTATE (164) is refused with that reason: it has
+/// no altitude.
 pub fn read_tlog(
     path: &Path,
     heading_deg: f64,
@@ -272,6 +306,7 @@ pub fn read_tlog(
     let (mut truth, mut est) = (Vec::new(), Vec::new());
     let mut origin = origin;
     let mut t0: Option<u64> = None;
+    let mut simstate = 0usize;
     let mut i = 0usize;
     while i + 8 < bytes.len() {
         let mut ts = [0u8; 8];
@@ -296,6 +331,14 @@ pub fn read_tlog(
         } else {
             MavlinkVersion::V1
         };
+        let msg_id = if version == MavlinkVersion::V2 {
+            u32::from(bytes[p + 7]) | u32::from(bytes[p + 8]) << 8 | u32::from(bytes[p + 9]) << 16
+        } else {
+            u32::from(bytes[p + 5])
+        };
+        if msg_id == SIMSTATE_ID {
+            simstate += 1;
+        }
         let mut r = mavlink::MavlinkReader::new(&bytes[p..p + len]);
         if let Ok((_, msg)) = r.read_message::<MavMessage>(version) {
             let t_rel = t_abs.saturating_sub(*t0.get_or_insert(t_abs));
@@ -313,6 +356,8 @@ pub fn read_tlog(
                             cov: messages::decode_vision_position(&v)
                                 .map(|(_, c)| room.covariance_from_ned(&c)),
                             cameras: None,
+                            latency_us: None,
+                            reset_counter: Some(u32::from(v.reset_counter)),
                         });
                     }
                 }
@@ -350,11 +395,14 @@ pub fn read_tlog(
         i = p + len;
     }
     if truth.is_empty() {
+        let message = if simstate > 0 {
+            format!("no SIM_STATE messages, only {simstate} of ArduPilot's SIMSTATE (id 164), which carries latitude and longitude but no altitude and so cannot be a 3D truth; request SIM_STATE (id 108) with MAV_CMD_SET_MESSAGE_INTERVAL")
+        } else {
+            "no SIM_STATE messages (request them with MAV_CMD_SET_MESSAGE_INTERVAL, id 108)".into()
+        };
         return Err(InputError::Format {
             path: path.to_owned(),
-            message:
-                "no SIM_STATE messages (request them with MAV_CMD_SET_MESSAGE_INTERVAL, id 108)"
-                    .into(),
+            message,
         });
     }
     truth.sort_by_key(|t| t.t_us);

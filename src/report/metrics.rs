@@ -203,6 +203,60 @@ impl Dropouts {
     }
 }
 
+/// The distribution of the time from a frame's arrival to its estimate's output.
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
+pub struct Latency {
+    pub n: usize,
+    pub mean_ms: f64,
+    pub p50_ms: f64,
+    pub p95_ms: f64,
+    pub p99_ms: f64,
+    pub max_ms: f64,
+}
+
+impl Latency {
+    /// From latencies in microseconds; `None` when there are none.
+    pub fn of(latencies_us: &[f64]) -> Option<Self> {
+        if latencies_us.is_empty() {
+            return None;
+        }
+        let ms: Vec<f64> = latencies_us.iter().map(|v| v * 1e-3).collect();
+        let p = Percentiles::of(&ms);
+        Some(Self {
+            n: ms.len(),
+            mean_ms: ms.iter().sum::<f64>() / ms.len() as f64,
+            p50_ms: p.p50,
+            p95_ms: p.p95,
+            p99_ms: p.p99,
+            max_ms: p.max,
+        })
+    }
+}
+
+/// Reset events: the estimates' reset counter changing (a re-acquisition after a loss, which an
+/// autopilot takes as a position jump).
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct Resets {
+    pub count: usize,
+    /// When each reset happened, seconds from the start of the run.
+    pub times_s: Vec<f64>,
+}
+
+impl Resets {
+    /// From `(time_us, reset_counter)` in time order; `start_us` is the run's start.
+    pub fn of(samples: &[(u64, u32)], start_us: u64) -> Self {
+        let times_s: Vec<f64> = samples
+            .windows(2)
+            .filter(|w| w[1].1 != w[0].1)
+            .map(|w| w[1].0.saturating_sub(start_us) as f64 * 1e-6)
+            .collect();
+        Self {
+            count: times_s.len(),
+            times_s,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -226,6 +280,30 @@ mod tests {
         let d = Dropouts::of(&[0, 10, 20, 30, 100, 110], 2.5);
         assert_eq!(d.count, 1);
         assert!((d.longest_s - 70e-6).abs() < 1e-12);
+    }
+
+    #[test]
+    fn latency_and_resets_on_known_inputs() {
+        let l = Latency::of(&(1..=100).map(|v| f64::from(v) * 1000.0).collect::<Vec<_>>()).unwrap();
+        assert_eq!(
+            (l.n, l.p50_ms, l.p99_ms, l.max_ms),
+            (100, 50.0, 99.0, 100.0)
+        );
+        assert!((l.mean_ms - 50.5).abs() < 1e-12);
+        assert!(Latency::of(&[]).is_none());
+        // The counter wraps from 255 to 0: still one reset each time it changes.
+        let r = Resets::of(
+            &[
+                (1_000_000, 0),
+                (2_000_000, 0),
+                (3_000_000, 1),
+                (4_000_000, 255),
+                (5_000_000, 0),
+            ],
+            1_000_000,
+        );
+        assert_eq!(r.count, 3);
+        assert_eq!(r.times_s, vec![2.0, 3.0, 4.0]);
     }
 
     #[test]
