@@ -478,7 +478,7 @@ impl Config {
                         c.width,
                         c.height,
                         cam.lens.name(),
-                        field_of_view(cam),
+                        field_of_view(&cam.lens, cam.width, cam.height),
                         cam.pose.centre.0.x,
                         cam.pose.centre.0.y,
                         cam.pose.centre.0.z,
@@ -529,12 +529,12 @@ impl Config {
 
 /// Horizontal x vertical (diagonal) field of view seen by the sensor, from the rays through the
 /// middles of its edges and its corners.
-fn field_of_view(cam: &Camera) -> String {
+pub fn field_of_view(lens: &crate::camera::Lens, width: u32, height: u32) -> String {
     use crate::geometry::Pixel;
-    let (w, h) = (f64::from(cam.width) - 1.0, f64::from(cam.height) - 1.0);
+    let (w, h) = (f64::from(width) - 1.0, f64::from(height) - 1.0);
     let axis = crate::geometry::CamDir::new_normalize(Vector3::z());
     let ang = |u: f64, v: f64| -> Option<f64> {
-        let d = cam.lens.unproject(&Pixel::new(u, v))?;
+        let d = lens.unproject(&Pixel::new(u, v))?;
         axis.map(|a| a.angle_to(&d).to_degrees())
     };
     let (cx, cy) = (w / 2.0, h / 2.0);

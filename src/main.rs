@@ -96,6 +96,58 @@ enum CalibrateCommand {
         #[arg(long, short)]
         out: Option<PathBuf>,
     },
+    /// Bring a calibration made with OpenCV (FileStorage YAML) or Kalibr (camchain YAML) into
+    /// our calibration file, for a camera's `lens_file`.
+    Import {
+        /// The OpenCV or Kalibr YAML file.
+        file: PathBuf,
+        /// opencv or kalibr (default: detected from the content).
+        #[arg(long, value_parser = parse_import_format)]
+        format: Option<fisheye_mocap::calib::import::Format>,
+        /// The Kalibr camera (cam0, cam1, ...) when the chain has several.
+        #[arg(long)]
+        camera: Option<String>,
+        /// Output calibration file (TOML).
+        #[arg(long, short)]
+        out: PathBuf,
+    },
+}
+
+fn parse_import_format(s: &str) -> Result<fisheye_mocap::calib::import::Format, String> {
+    use fisheye_mocap::calib::import::Format;
+    match s.to_ascii_lowercase().as_str() {
+        "opencv" => Ok(Format::OpenCv),
+        "kalibr" => Ok(Format::Kalibr),
+        _ => Err(format!("`{s}`: expected opencv or kalibr")),
+    }
+}
+
+fn calibrate_import(
+    file: &std::path::Path,
+    format: Option<fisheye_mocap::calib::import::Format>,
+    camera: Option<&str>,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
+    use fisheye_mocap::camera::LensModel;
+    let f = fisheye_mocap::calib::import::import(file, format, camera)?;
+    f.write(out)?;
+    let fov = fisheye_mocap::config::field_of_view(&f.lens, f.width, f.height);
+    println!(
+        "{}: {} at {} x {} px, focal {:.3} px, field of view {fov}{}",
+        file.display(),
+        f.lens.name(),
+        f.width,
+        f.height,
+        f.lens.intrinsics().fx,
+        f.rms_px
+            .map(|r| format!(", RMS {r:.3} px"))
+            .unwrap_or_default()
+    );
+    println!(
+        "written to {} (use it as lens_file = \"...\")",
+        out.display()
+    );
+    Ok(())
 }
 
 fn parse_xyz(s: &str) -> Result<[f64; 3], String> {
@@ -762,6 +814,12 @@ fn main() -> ExitCode {
             out.as_deref(),
         )
         .map(|()| true),
+        Command::Calibrate(CalibrateCommand::Import {
+            file,
+            format,
+            camera,
+            out,
+        }) => calibrate_import(file, *format, camera.as_deref(), out).map(|()| true),
         Command::Check { config } => match load_config(config) {
             Ok(c) => {
                 print!("{}", c.describe());

@@ -36,7 +36,7 @@ fn calibrates_the_known_lens_and_the_daemon_reads_the_file() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let cal = CalibrationFile::read(&out).unwrap();
     assert_eq!((cal.width, cal.height), (800, 800));
-    assert!(cal.rms_px < 0.15, "rms {}", cal.rms_px);
+    assert!(cal.rms_px.unwrap() < 0.15, "rms {:?}", cal.rms_px);
     let i = cal.lens.intrinsics();
     assert!((i.fx / 247.667 - 1.0).abs() < 2e-3, "fx {}", i.fx);
     assert!(

@@ -19,7 +19,9 @@ pub struct CalibrationFile {
     pub width: u32,
     pub height: u32,
     pub lens: Lens,
-    pub rms_px: f64,
+    /// RMS reprojection error of the calibration, when known (an imported file may not say).
+    #[serde(default)]
+    pub rms_px: Option<f64>,
     #[serde(default)]
     pub board: Option<BoardSpec>,
     #[serde(default)]
@@ -56,7 +58,7 @@ impl CalibrationFile {
             width: c.width,
             height: c.height,
             lens: c.lens.clone(),
-            rms_px: c.rms_px,
+            rms_px: Some(c.rms_px),
             board: Some(board),
             parameters: c.parameters.clone(),
             images: c.images.clone(),

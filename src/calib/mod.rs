@@ -1,5 +1,8 @@
-//! Camera pose from a known pattern of lights.
+//! Calibration: intrinsics from chessboards, camera pose from a known pattern of lights, and
+//! the files that carry them.
 //!
+//! * [`intrinsics`], [`file`], [`import`] (OpenCV and Kalibr files);
+//! * [`extrinsics`]: the `calibrate extrinsics` command's work;
 //! * [`p3p`]: the minimal solver, after Ding, Yang, Larsson, Olsson and Åström, "Revisiting the
 //!   P3P Problem", CVPR 2023;
 //! * [`pattern`]: the 5-light floor pattern and the identification of its lights in an image;
@@ -8,6 +11,7 @@
 
 pub mod extrinsics;
 pub mod file;
+pub mod import;
 pub mod intrinsics;
 pub mod p3p;
 pub mod pattern;
