@@ -96,6 +96,25 @@ enum CalibrateCommand {
         #[arg(long, short)]
         out: Option<PathBuf>,
     },
+    /// Refine every camera pose together from a recorded flight (bundle adjustment), with the
+    /// floor pattern (lit during the flight) fixing the room frame.
+    Refine {
+        /// The daemon config the flight was recorded with (lenses, starting poses, static lights).
+        #[arg(long)]
+        config: PathBuf,
+        /// The recording: a directory with index.csv and the frames.
+        #[arg(long)]
+        data: PathBuf,
+        /// TOML file with `lights_m = [[x, y, z], ...]` (as for `calibrate extrinsics`).
+        #[arg(long)]
+        pattern: PathBuf,
+        /// Centroid noise of the drone's light, pixels.
+        #[arg(long, default_value_t = 0.05)]
+        sigma_px: f64,
+        /// Write a copy of the config with the refined poses (comments kept).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+    },
     /// Bring a calibration made with OpenCV (FileStorage YAML) or Kalibr (camchain YAML) into
     /// our calibration file, for a camera's `lens_file`.
     Import {
@@ -111,6 +130,119 @@ enum CalibrateCommand {
         #[arg(long, short)]
         out: PathBuf,
     },
+}
+
+fn calibrate_refine(
+    config: &std::path::Path,
+    data: &std::path::Path,
+    pattern: &std::path::Path,
+    sigma_px: f64,
+    out: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
+    use fisheye_mocap::calib::{flight, refine};
+    anyhow::ensure!(
+        sigma_px.is_finite() && sigma_px > 0.0,
+        "--sigma-px must be a positive number of pixels"
+    );
+    let cfg = fisheye_mocap::config::Config::load(config)?;
+    let pat = fisheye_mocap::calib::LightPattern::read(pattern)?;
+    let obs = flight::observe(&cfg, data, &pat)?;
+    let r = refine::refine(
+        &obs.cameras,
+        &obs.anchors,
+        &obs.sightings,
+        &refine::RefineParams {
+            sigma_px,
+            ..Default::default()
+        },
+    )
+    .map_err(|e| anyhow::anyhow!("{}: {e}", data.display()))?;
+    println!(
+        "{} frames ({} unreadable), {} instants seen by two cameras or more, {} rays, {} pattern lights; {} iterations",
+        obs.frames, obs.unreadable, r.points, r.rays, obs.anchors.len(), r.iterations
+    );
+    println!(
+        "flight ray residual RMS: {:.4} mrad before, {:.4} mrad after ({} beyond the Huber threshold)",
+        r.flight_rms_before_rad * 1e3,
+        r.flight_rms_after_rad * 1e3,
+        r.outliers
+    );
+    println!(
+        "pattern residual RMS: {:.4} mrad before, {:.4} mrad after",
+        r.anchor_rms_before_rad * 1e3,
+        r.anchor_rms_after_rad * 1e3
+    );
+    for (name, c) in obs.names.iter().zip(&r.cameras) {
+        println!(
+            "  {name}: moved {:.2} mm, turned {:.4} deg; 1 sigma {:.2} / {:.2} / {:.2} mm, {:.4} deg",
+            c.moved_m * 1e3,
+            c.turned_deg,
+            c.sigma_position_m[0] * 1e3,
+            c.sigma_position_m[1] * 1e3,
+            c.sigma_position_m[2] * 1e3,
+            c.sigma_rotation_deg
+        );
+    }
+    if let Some(out) = out {
+        write_poses(config, out, &obs.names, &r.poses)?;
+        println!("refined config written to {}", out.display());
+    }
+    Ok(())
+}
+
+/// A copy of the config at `path` with the cameras' poses replaced, comments kept.
+fn write_poses(
+    path: &std::path::Path,
+    out: &std::path::Path,
+    names: &[String],
+    poses: &[fisheye_mocap::geometry::CameraPose],
+) -> anyhow::Result<()> {
+    let original = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read", path.display()))?;
+    let mut doc: toml_edit::DocumentMut = original
+        .parse()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let cams = doc
+        .get_mut("cameras")
+        .and_then(|c| c.as_array_of_tables_mut())
+        .ok_or_else(|| anyhow::anyhow!("{}: no [[cameras]] tables", path.display()))?;
+    for t in cams.iter_mut() {
+        let Some(k) = t
+            .get("name")
+            .and_then(|v| v.as_str())
+            .and_then(|n| names.iter().position(|m| m == n))
+        else {
+            continue;
+        };
+        let p = &poses[k];
+        let q = nalgebra::UnitQuaternion::from_rotation_matrix(&p.rot_cam_to_room);
+        let q = if q.w < 0.0 {
+            -q.into_inner()
+        } else {
+            q.into_inner()
+        };
+        let r = |v: f64| (v * 1e7).round() / 1e7;
+        let mut c = toml_edit::Array::new();
+        for v in [p.centre.0.x, p.centre.0.y, p.centre.0.z] {
+            c.push((v * 1e6).round() / 1e6);
+        }
+        let mut w = toml_edit::Array::new();
+        for v in [q.w, q.i, q.j, q.k] {
+            w.push(r(v));
+        }
+        let mut pose = toml_edit::InlineTable::new();
+        pose.insert("centre_m", c.into());
+        pose.insert("rotation_wxyz", w.into());
+        t["pose"] = toml_edit::value(pose);
+        if let Some(mut k) = t.key_mut("pose") {
+            k.leaf_decor_mut().set_suffix(" ");
+        }
+    }
+    let text = doc.to_string();
+    fisheye_mocap::config::Config::parse(&text, out)
+        .map_err(|e| anyhow::anyhow!("the refined config would be invalid, not written: {e}"))?;
+    std::fs::write(out, text).with_context(|| format!("{}: cannot write", out.display()))?;
+    Ok(())
 }
 
 fn parse_import_format(s: &str) -> Result<fisheye_mocap::calib::import::Format, String> {
@@ -160,12 +292,6 @@ fn parse_xyz(s: &str) -> Result<[f64; 3], String> {
         [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
         _ => Err(format!("expected 3 numbers x,y,z, got `{s}`")),
     }
-}
-
-#[derive(serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-struct PatternFile {
-    lights_m: Vec<[f64; 3]>,
 }
 
 fn parse_board(s: &str) -> Result<(u32, u32), String> {
@@ -609,30 +735,7 @@ fn calibrate_extrinsics(
         "--sigma-px must be positive"
     );
     let cal = CalibrationFile::read(intrinsics)?;
-    let text = std::fs::read_to_string(pattern)
-        .with_context(|| format!("{}: cannot read", pattern.display()))?;
-    let pf: PatternFile = toml::from_str(&text).map_err(|e| {
-        anyhow::anyhow!(
-            "{}: {}",
-            pattern.display(),
-            e.to_string().replace('\n', " ")
-        )
-    })?;
-    let lights: [RoomPoint; 5] = pf
-        .lights_m
-        .iter()
-        .map(|p| RoomPoint::new(p[0], p[1], p[2]))
-        .collect::<Vec<_>>()
-        .try_into()
-        .map_err(|v: Vec<RoomPoint>| {
-            anyhow::anyhow!(
-                "{}: lights_m: the pattern has 5 lights, found {}",
-                pattern.display(),
-                v.len()
-            )
-        })?;
-    let pat = LightPattern::new(lights)
-        .map_err(|e| anyhow::anyhow!("{}: lights_m: {e}", pattern.display()))?;
+    let pat = LightPattern::read(pattern)?;
     let mut det = extrinsics::pattern_detector();
     let mut frame = fisheye_mocap::detect::Frame::new();
     let mut obs = Vec::new();
@@ -814,6 +917,13 @@ fn main() -> ExitCode {
             out.as_deref(),
         )
         .map(|()| true),
+        Command::Calibrate(CalibrateCommand::Refine {
+            config,
+            data,
+            pattern,
+            sigma_px,
+            out,
+        }) => calibrate_refine(config, data, pattern, *sigma_px, out.as_deref()).map(|()| true),
         Command::Calibrate(CalibrateCommand::Import {
             file,
             format,

@@ -11,7 +11,7 @@ use crate::camera::{Camera, LensModel};
 use crate::config::Config;
 use crate::detect::{Frame, TrackOutcome, Tracker};
 use crate::fusion::{Associator, Fix, Observation, PositionFilter, Ray, Update};
-use crate::geometry::{CamPoint, Pixel};
+use crate::geometry::Pixel;
 use crate::link::OutgoingEstimate;
 
 /// Per-camera counters.
@@ -67,16 +67,7 @@ impl CameraStage {
     /// The ray through a pixel, with its angular sigma.
     pub fn ray(&self, px: Pixel) -> Option<Ray> {
         let d = self.camera.lens.unproject(&px)?;
-        // Pixels per radian across the ray: the Jacobian on the tangent plane.
-        let b = *d.as_vector();
-        let (_, j) = self.camera.lens.project_with_jacobian(&CamPoint(b))?;
-        let (e1, e2) = crate::geometry::math::tangent_basis(&b);
-        let a = j * e1;
-        let c = j * e2;
-        let px_per_rad = (a.x * c.y - a.y * c.x).abs().sqrt();
-        if !(px_per_rad.is_finite() && px_per_rad > 0.0) {
-            return None;
-        }
+        let px_per_rad = crate::camera::pixels_per_radian(&self.camera.lens, &d)?;
         Some(Ray {
             origin: self.camera.pose.centre,
             dir: self.camera.pose.dir_to_room(&d),

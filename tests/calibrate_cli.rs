@@ -182,3 +182,59 @@ fn extrinsics_from_pattern_images_land_near_the_true_pose() {
         "{e}"
     );
 }
+
+#[test]
+fn refine_finds_the_pattern_in_a_recording_and_says_when_the_flight_is_too_short() {
+    // The checked-in replay dataset: 6 instants of the paper scenario, pattern lit.
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/replay-paper");
+    let tmp = tempfile::tempdir().unwrap();
+    let pattern = tmp.path().join("pattern.toml");
+    std::fs::write(
+        &pattern,
+        "lights_m = [[0.05, -0.3, 0], [0.4, -0.3, 0], [0.3, 0.35, 0], [-0.25, 0.3, 0], [-0.4, -0.3, 0]]\n",
+    )
+    .unwrap();
+    let run = |pattern: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
+            .args(["calibrate", "refine", "--config"])
+            .arg(data.join("daemon.toml"))
+            .arg("--data")
+            .arg(&data)
+            .arg("--pattern")
+            .arg(pattern)
+            .output()
+            .unwrap()
+    };
+    let o = run(&pattern);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    // The pattern was found in both cameras; only the flight is too short.
+    assert!(
+        err.contains("replay-paper") && err.contains("only 6 sightings"),
+        "{err}"
+    );
+    // A pattern of another shape is not found, and the camera is named.
+    std::fs::write(
+        &pattern,
+        "lights_m = [[0.0, -0.3, 0], [0.4, -0.3, 0], [0.3, 0.45, 0], [-0.35, 0.3, 0], [-0.4, -0.3, 0]]\n",
+    )
+    .unwrap();
+    let o = run(&pattern);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("camera cam1: the pattern is not in its frames")
+            && err.contains("fit the pattern"),
+        "{err}"
+    );
+    // And a pattern file of 4 lights is refused by name.
+    std::fs::write(
+        &pattern,
+        "lights_m = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]\n",
+    )
+    .unwrap();
+    let err = String::from_utf8_lossy(&run(&pattern).stderr).into_owned();
+    assert!(
+        err.contains("pattern.toml") && err.contains("lights_m: the pattern has 5 lights, found 4"),
+        "{err}"
+    );
+}

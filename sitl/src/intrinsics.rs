@@ -8,11 +8,12 @@ use fisheye_mocap::calib::intrinsics::{self, BoardSpec, Calibration, ModelKind, 
 use fisheye_mocap::camera::{Lens, LensModel};
 use fisheye_mocap::detect::Frame;
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::render::chessboard::{render_board, Board, RayTable};
-use crate::scenario::CameraSpec;
+use crate::scenario::{CameraSpec, Scenario};
 
 /// The board the harness holds up: 9 x 6 inner corners of 60 mm.
 pub const BOARD: Board = Board {
@@ -85,6 +86,19 @@ pub fn board_frames(
         out.push((format!("{}-board{k:02}", spec.name), f));
     }
     out
+}
+
+/// Calibrates every camera of `sc` as the main run does: 10 rendered boards each at the
+/// scenario's lens resolution, with the scenario's seed.
+pub fn calibrate_all(sc: &Scenario) -> anyhow::Result<(Vec<Lens>, Vec<IntrinsicsCheck>)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0xb0a4d);
+    let (mut lenses, mut checks) = (Vec::new(), Vec::new());
+    for c in &sc.cameras {
+        let (cal, check) = calibrate_camera(c, c.lens_resolution, 10, &mut rng)?;
+        lenses.push(cal.lens);
+        checks.push(check);
+    }
+    Ok((lenses, checks))
 }
 
 /// Calibrates one camera from `n` rendered boards at `side` pixels.

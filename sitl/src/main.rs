@@ -96,7 +96,6 @@ fn lenses_for(
     String,
     Vec<fisheye_mocap_sitl::intrinsics::IntrinsicsCheck>,
 )> {
-    use rand::SeedableRng;
     if true_intrinsics {
         return Ok((
             measure::true_lenses(sc),
@@ -105,14 +104,7 @@ fn lenses_for(
             Vec::new(),
         ));
     }
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(sc.seed ^ 0xb0a4d);
-    let (mut lenses, mut checks) = (Vec::new(), Vec::new());
-    for c in &sc.cameras {
-        let (cal, check) =
-            fisheye_mocap_sitl::intrinsics::calibrate_camera(c, c.lens_resolution, 10, &mut rng)?;
-        lenses.push(cal.lens);
-        checks.push(check);
-    }
+    let (lenses, checks) = fisheye_mocap_sitl::intrinsics::calibrate_all(sc)?;
     let worst = |f: fn(&fisheye_mocap_sitl::intrinsics::IntrinsicsCheck) -> f64| {
         checks.iter().map(f).fold(0.0, f64::max)
     };

@@ -393,13 +393,15 @@ fn kalibr(doc: &Yaml, path: &Path, camera: Option<&str>) -> Result<CalibrationFi
                 DoubleSphere::new(i, intr[0], intr[1]).map_err(|e| lens_err(path, e))?,
             )
         }
-        other => return Err(parse_err(
-            path,
-            format!(
+        other => {
+            return Err(parse_err(
+                path,
+                format!(
                 "`{}`: `{other}` is not supported (pinhole with equidistant/radtan/none, or ds)",
                 field("camera_model")
             ),
-        )),
+            ))
+        }
     };
     let res = numbers(&cam["resolution"], path, &field("resolution"))?;
     let (width, height) = match res.as_slice() {

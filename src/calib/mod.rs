@@ -3,6 +3,8 @@
 //!
 //! * [`intrinsics`], [`file`], [`import`] (OpenCV and Kalibr files);
 //! * [`extrinsics`]: the `calibrate extrinsics` command's work;
+//! * [`refine`]: every camera pose refined together from a flight (bundle adjustment), with
+//!   [`flight`] reading the sightings and the pattern out of a recording;
 //! * [`p3p`]: the minimal solver, after Ding, Yang, Larsson, Olsson and Åström, "Revisiting the
 //!   P3P Problem", CVPR 2023;
 //! * [`pattern`]: the 5-light floor pattern and the identification of its lights in an image;
@@ -11,11 +13,13 @@
 
 pub mod extrinsics;
 pub mod file;
+pub mod flight;
 pub mod import;
 pub mod intrinsics;
 pub mod p3p;
 pub mod pattern;
 pub mod pose;
+pub mod refine;
 
 pub use p3p::p3p;
 pub use pattern::{IdentifyParams, LightPattern, PatternError};

@@ -209,6 +209,56 @@ impl LightPattern {
     }
 }
 
+/// Why a pattern file could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum PatternFileError {
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: String, message: String },
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PatternFile {
+    lights_m: Vec<[f64; 3]>,
+}
+
+impl LightPattern {
+    /// Reads a pattern file: `lights_m = [[x, y, z], ...]`, the index light first, then
+    /// counter-clockwise seen from above, room frame, metres.
+    pub fn read(path: &std::path::Path) -> Result<Self, PatternFileError> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| PatternFileError::Read {
+            path: p.clone(),
+            source,
+        })?;
+        let parse = |message: String| PatternFileError::Parse {
+            path: p.clone(),
+            message,
+        };
+        let pf: PatternFile =
+            toml::from_str(&text).map_err(|e| parse(e.to_string().replace('\n', " ")))?;
+        let lights: [RoomPoint; PATTERN_LIGHTS] = pf
+            .lights_m
+            .iter()
+            .map(|v| RoomPoint::new(v[0], v[1], v[2]))
+            .collect::<Vec<_>>()
+            .try_into()
+            .map_err(|v: Vec<RoomPoint>| {
+                parse(format!(
+                    "lights_m: the pattern has {PATTERN_LIGHTS} lights, found {}",
+                    v.len()
+                ))
+            })?;
+        LightPattern::new(lights).map_err(|e| parse(format!("lights_m: {e}")))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

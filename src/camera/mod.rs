@@ -178,3 +178,15 @@ impl Camera {
         self.lens.project_with_jacobian(p)
     }
 }
+
+/// Pixels per radian across the ray through `d`: the square root of the area scale of the
+/// lens' Jacobian on the ray's tangent plane (what turns a centroid sigma into an angle).
+pub fn pixels_per_radian(lens: &impl LensModel, d: &crate::geometry::CamDir) -> Option<f64> {
+    let b = *d.as_vector();
+    let (_, j) = lens.project_with_jacobian(&crate::geometry::CamPoint(b))?;
+    let (e1, e2) = crate::geometry::math::tangent_basis(&b);
+    let a = j * e1;
+    let c = j * e2;
+    let s = (a.x * c.y - a.y * c.x).abs().sqrt();
+    (s.is_finite() && s > 0.0).then_some(s)
+}
