@@ -124,7 +124,8 @@ fn default_lever_arm() -> LeverArm {
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct StreamConfig {
-    /// Listening address; loopback unless you name another.
+    /// Listening address: `host:port` (TCP; loopback unless you name another) or
+    /// `unix:PATH` (a Unix socket, mode 0660).
     #[serde(default = "default_stream_listen")]
     pub listen: String,
     /// Acknowledge each processed frame (the SITL's lockstep clock uses this).
@@ -419,11 +420,24 @@ impl Config {
                 "group_window_us, accel_noise and gate_sigma must be positive".into(),
             ));
         }
-        if self.stream.listen.parse::<std::net::SocketAddr>().is_err() {
-            return Err(bad(
-                "stream.listen".into(),
-                format!("`{}` is not an address:port", self.stream.listen),
-            ));
+        match self.stream.listen.strip_prefix("unix:") {
+            Some("") => {
+                return Err(bad(
+                    "stream.listen".into(),
+                    "`unix:` needs a socket path, e.g. unix:/run/fisheye-mocap/frames.sock".into(),
+                ))
+            }
+            Some(_) => {}
+            None if self.stream.listen.parse::<std::net::SocketAddr>().is_err() => {
+                return Err(bad(
+                    "stream.listen".into(),
+                    format!(
+                        "`{}` is not an address:port or unix:PATH",
+                        self.stream.listen
+                    ),
+                ))
+            }
+            None => {}
         }
         Ok(())
     }

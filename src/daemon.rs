@@ -1,6 +1,7 @@
 //! The live daemon: frame stream in, MAVLink out.
 //!
-//! * the frame-stream listener (tokio) reads frames and hands each to its camera's worker
+//! * the frame-stream listener (tokio; TCP, or a Unix socket with `listen = "unix:PATH"`)
+//!   reads frames and hands each to its camera's worker
 //!   through a bounded queue of two (a full queue drops the frame and counts it: a slow camera
 //!   never stalls the others);
 //! * one detection thread per camera ([`CameraStage`]): CPU work off the async reactor;
@@ -16,7 +17,8 @@ use std::sync::mpsc::{sync_channel, Receiver, Sender, SyncSender, TryRecvError, 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use tokio::net::TcpListener;
+use tokio::io::{AsyncRead, AsyncWrite};
+use tokio::net::{TcpListener, UnixListener};
 use tokio::sync::{mpsc, watch};
 
 use crate::clock;
@@ -61,11 +63,74 @@ pub struct DaemonStats {
     pub bad_connections: AtomicU64,
 }
 
+/// Where the frame stream listens.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Listening {
+    Tcp(std::net::SocketAddr),
+    Unix(std::path::PathBuf),
+}
+
+impl Listening {
+    /// The TCP address, for a TCP listener.
+    pub fn tcp(&self) -> Option<std::net::SocketAddr> {
+        match self {
+            Listening::Tcp(a) => Some(*a),
+            Listening::Unix(_) => None,
+        }
+    }
+}
+
+impl std::fmt::Display for Listening {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Listening::Tcp(a) => write!(f, "{a}"),
+            Listening::Unix(p) => write!(f, "unix:{}", p.display()),
+        }
+    }
+}
+
+/// Binds a Unix socket at `path`: a stale socket file (nobody answers on it) is replaced; a
+/// live one, or any other file, is an error. The socket is made readable and writable by the
+/// owner and group only.
+fn bind_unix(path: &std::path::Path) -> anyhow::Result<UnixListener> {
+    use std::os::unix::fs::{FileTypeExt, PermissionsExt};
+    if let Ok(meta) = std::fs::symlink_metadata(path) {
+        if !meta.file_type().is_socket() {
+            anyhow::bail!(
+                "stream.listen unix:{}: exists and is not a socket",
+                path.display()
+            );
+        }
+        if std::os::unix::net::UnixStream::connect(path).is_ok() {
+            anyhow::bail!(
+                "stream.listen unix:{}: another process is listening there",
+                path.display()
+            );
+        }
+        std::fs::remove_file(path).map_err(|e| {
+            anyhow::anyhow!(
+                "stream.listen unix:{}: cannot replace the stale socket: {e}",
+                path.display()
+            )
+        })?;
+    }
+    let l = UnixListener::bind(path).map_err(|e| {
+        anyhow::anyhow!("stream.listen unix:{}: cannot listen: {e}", path.display())
+    })?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660)).map_err(|e| {
+        anyhow::anyhow!(
+            "stream.listen unix:{}: cannot set permissions: {e}",
+            path.display()
+        )
+    })?;
+    Ok(l)
+}
+
 /// A running daemon.
 pub struct Daemon {
     pub stats: Arc<DaemonStats>,
     pub link: Arc<LinkStats>,
-    pub listen_addr: std::net::SocketAddr,
+    pub listening: Listening,
     shutdown: watch::Sender<bool>,
     tasks: Vec<tokio::task::JoinHandle<()>>,
     threads: Vec<std::thread::JoinHandle<()>>,
@@ -123,33 +188,62 @@ impl Daemon {
         drop(obs_tx);
 
         // Frame stream.
-        let listener = TcpListener::bind(&cfg.stream.listen).await.map_err(|e| {
-            anyhow::anyhow!("stream.listen {}: cannot listen: {e}", cfg.stream.listen)
-        })?;
-        let listen_addr = listener.local_addr()?;
-        tracing::info!(address = %listen_addr, "frame stream listening");
         let mut tasks = Vec::new();
         let ack = cfg.stream.ack;
         let qs = Arc::new(queues);
         let sst = stats.clone();
         let mut sd = shutdown_rx.clone();
-        tasks.push(tokio::spawn(async move {
-            loop {
-                tokio::select! {
-                    r = listener.accept() => match r {
-                        Ok((sock, peer)) => {
-                            let _ = sock.set_nodelay(true);
-                            tokio::spawn(serve_connection(sock, peer, qs.clone(), ack, sst.clone()));
+        let listening = if let Some(path) = cfg.stream.listen.strip_prefix("unix:") {
+            let path = std::path::PathBuf::from(path);
+            let listener = bind_unix(&path)?;
+            let cleanup = path.clone();
+            tasks.push(tokio::spawn(async move {
+                loop {
+                    tokio::select! {
+                        r = listener.accept() => match r {
+                            Ok((sock, _)) => {
+                                let (rd, wr) = sock.into_split();
+                                tokio::spawn(serve_connection(rd, wr, format!("unix:{}", cleanup.display()), qs.clone(), ack, sst.clone()));
+                            }
+                            Err(e) => {
+                                tracing::warn!(error = %e, "accept failed");
+                                tokio::time::sleep(Duration::from_millis(50)).await;
+                            }
+                        },
+                        _ = sd.changed() => {
+                            let _ = std::fs::remove_file(&cleanup);
+                            return;
                         }
-                        Err(e) => {
-                            tracing::warn!(error = %e, "accept failed");
-                            tokio::time::sleep(Duration::from_millis(50)).await;
-                        }
-                    },
-                    _ = sd.changed() => return,
+                    }
                 }
-            }
-        }));
+            }));
+            Listening::Unix(path)
+        } else {
+            let listener = TcpListener::bind(&cfg.stream.listen).await.map_err(|e| {
+                anyhow::anyhow!("stream.listen {}: cannot listen: {e}", cfg.stream.listen)
+            })?;
+            let addr = listener.local_addr()?;
+            tasks.push(tokio::spawn(async move {
+                loop {
+                    tokio::select! {
+                        r = listener.accept() => match r {
+                            Ok((sock, peer)) => {
+                                let _ = sock.set_nodelay(true);
+                                let (rd, wr) = sock.into_split();
+                                tokio::spawn(serve_connection(rd, wr, peer.to_string(), qs.clone(), ack, sst.clone()));
+                            }
+                            Err(e) => {
+                                tracing::warn!(error = %e, "accept failed");
+                                tokio::time::sleep(Duration::from_millis(50)).await;
+                            }
+                        },
+                        _ = sd.changed() => return,
+                    }
+                }
+            }));
+            Listening::Tcp(addr)
+        };
+        tracing::info!(address = %listening, "frame stream listening");
 
         // Link.
         let link = LinkTask::from_config(cfg, opts.dry_run)?;
@@ -177,7 +271,7 @@ impl Daemon {
         Ok(Daemon {
             stats,
             link: link_stats,
-            listen_addr,
+            listening,
             shutdown,
             tasks,
             threads,
@@ -220,15 +314,18 @@ fn camera_worker(
     }
 }
 
-async fn serve_connection(
-    sock: tokio::net::TcpStream,
-    peer: std::net::SocketAddr,
+async fn serve_connection<R, W>(
+    mut rd: R,
+    mut wr: W,
+    peer: String,
     queues: Arc<HashMap<u32, SyncSender<Job>>>,
     ack: bool,
     stats: Arc<DaemonStats>,
-) {
+) where
+    R: AsyncRead + Unpin + Send + 'static,
+    W: AsyncWrite + Unpin + Send + 'static,
+{
     tracing::info!(%peer, "frame source connected");
-    let (mut rd, mut wr) = sock.into_split();
     let (ack_tx, mut ack_rx) = mpsc::unbounded_channel::<(u32, u64)>();
     let writer = tokio::spawn(async move {
         while let Some((c, s)) = ack_rx.recv().await {

@@ -33,7 +33,9 @@ async fn frames_in_vision_position_estimates_out_to_a_fake_autopilot() {
         .await
         .unwrap();
 
-    let mut sock = tokio::net::TcpStream::connect(d.listen_addr).await.unwrap();
+    let mut sock = tokio::net::TcpStream::connect(d.listening.tcp().unwrap())
+        .await
+        .unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut sent = Vec::new();
     for k in 0..40u64 {
@@ -114,7 +116,9 @@ async fn garbage_on_the_frame_stream_drops_that_connection_only() {
     )
     .await
     .unwrap();
-    let mut bad = tokio::net::TcpStream::connect(d.listen_addr).await.unwrap();
+    let mut bad = tokio::net::TcpStream::connect(d.listening.tcp().unwrap())
+        .await
+        .unwrap();
     bad.write_all(&[0x55u8; 200]).await.unwrap();
     // The daemon closes the bad connection...
     let mut b = [0u8; 16];
@@ -128,7 +132,9 @@ async fn garbage_on_the_frame_stream_drops_that_connection_only() {
     assert_eq!(n, 0, "connection should be closed");
     // ...and still serves a new one.
     let cams = cfg.cameras().unwrap();
-    let mut good = tokio::net::TcpStream::connect(d.listen_addr).await.unwrap();
+    let mut good = tokio::net::TcpStream::connect(d.listening.tcp().unwrap())
+        .await
+        .unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let f = common::daemon::frame_of(&cams[0], &Vector3::new(0.0, 0.0, 1.0), 7, 5, &mut rng);
     stream::write_grey_frame(&mut good, 0, &f).await.unwrap();

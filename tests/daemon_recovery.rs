@@ -7,7 +7,7 @@ use std::net::UdpSocket;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use fisheye_mocap::daemon::{Daemon, DaemonOptions};
+use fisheye_mocap::daemon::{Daemon, DaemonOptions, Listening};
 use mavlink::dialects::common::{MavAutopilot, MavMessage};
 
 fn heartbeat() -> Vec<u8> {
@@ -89,7 +89,7 @@ async fn output_stops_when_tracking_is_lost_and_resumes_with_reset_counter_incre
     let d = Daemon::start(&cfg, &DaemonOptions::default())
         .await
         .unwrap();
-    let first = common::daemon::feed(d.listen_addr, &cams, 0, 10, 4).await;
+    let first = common::daemon::feed(d.listening.tcp().unwrap(), &cams, 0, 10, 4).await;
     let ap2 = ap.try_clone().unwrap();
     let before = tokio::task::spawn_blocking(move || pump(&ap2, Duration::from_millis(600), true))
         .await
@@ -98,7 +98,7 @@ async fn output_stops_when_tracking_is_lost_and_resumes_with_reset_counter_incre
     assert!(
         d.link.withheld.load(Ordering::Relaxed) >= 1 || d.link.sent.load(Ordering::Relaxed) >= 1
     );
-    let second = common::daemon::feed(d.listen_addr, &cams, 10, 10, 5).await;
+    let second = common::daemon::feed(d.listening.tcp().unwrap(), &cams, 10, 10, 5).await;
     let ap3 = ap.try_clone().unwrap();
     let after = tokio::task::spawn_blocking(move || pump(&ap3, Duration::from_millis(600), true))
         .await
@@ -125,4 +125,46 @@ async fn output_stops_when_tracking_is_lost_and_resumes_with_reset_counter_incre
     assert_eq!(times.len(), n, "an estimate was sent twice");
     assert!(first.iter().any(|(t, _)| b.iter().any(|(u, _)| u == t)));
     assert!(second.iter().any(|(t, _)| a.iter().any(|(u, _)| u == t)));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn frames_over_a_unix_socket_and_a_stale_socket_file_is_replaced() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("frames.sock");
+    // A stale socket left by a daemon that died: bound, then its listener dropped.
+    drop(std::os::unix::net::UnixListener::bind(&path).unwrap());
+    assert!(path.exists());
+    let ap = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = ap.local_addr().unwrap().port();
+    let cfg = common::daemon::config(
+        &format!("unix:{}", path.display()),
+        &format!("udpout:127.0.0.1:{port}"),
+        "",
+    );
+    let cams = cfg.cameras().unwrap();
+    let d = Daemon::start(&cfg, &DaemonOptions::default())
+        .await
+        .unwrap();
+    assert_eq!(d.listening, Listening::Unix(path.clone()));
+    use std::os::unix::fs::PermissionsExt;
+    let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o660);
+    // A second daemon on the same live socket is refused.
+    let err = Daemon::start(&cfg, &DaemonOptions::default())
+        .await
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("another process is listening"), "{err}");
+    let mut sock = tokio::net::UnixStream::connect(&path).await.unwrap();
+    let sent = common::daemon::feed_stream(&mut sock, &cams, 0, 10, 9).await;
+    assert_eq!(sent.len(), 10);
+    // Every frame was processed (the acknowledgements came back) and fused.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(3);
+    while d.stats.fusion.lock().unwrap().fixes < 10 && std::time::Instant::now() < deadline {
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+    assert!(d.stats.fusion.lock().unwrap().fixes >= 10);
+    d.stop().await;
+    assert!(!path.exists(), "the socket file is removed at shutdown");
 }

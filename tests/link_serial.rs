@@ -50,7 +50,7 @@ async fn heartbeat_and_vision_over_a_serial_line() {
     let d = Daemon::start(&cfg, &DaemonOptions::default())
         .await
         .unwrap();
-    let sent = common::daemon::feed(d.listen_addr, &cams, 0, 20, 3).await;
+    let sent = common::daemon::feed(d.listening.tcp().unwrap(), &cams, 0, 20, 3).await;
 
     let reader = std::thread::spawn(move || {
         let mut bytes = Vec::new();

@@ -1,8 +1,9 @@
 //! The closed loop: the simulated quadrotor flies the scenario's trajectory on the built-in
 //! autopilot, whose only position source is the daemon's VISION_POSITION_ESTIMATE.
 //!
-//! The run calibrates the camera poses from rendered pattern images (as a user would), writes
-//! the daemon config that calibration gives (`daemon.toml` in the run directory) and starts the
+//! The run takes the camera poses calibrated from rendered pattern images and the learned
+//! static lights ([`Setup`], made once per run, as a user would), writes the daemon config they
+//! give (`daemon.toml` in the run directory) and starts the
 //! daemon's own pipeline inside this process; the harness talks to it only through its two
 //! sockets, the frame stream and MAVLink, exactly as to a separate daemon. Clock: lockstep.
 //! Physics runs at 600 Hz; at each camera frame the harness renders every camera, streams the
@@ -36,7 +37,7 @@ use crate::autopilot::ahrs::Ahrs;
 use crate::autopilot::control::Controller;
 use crate::autopilot::endpoint::Endpoint;
 use crate::autopilot::estimator::Estimator;
-use crate::measure::{calibrate, flight_pattern_lights, learn_static_lights};
+use crate::measure::{flight_pattern_lights, Setup};
 use crate::render::{LightInstance, Renderer};
 use crate::scenario::Scenario;
 use crate::trajectory::frd_to_flu;
@@ -166,24 +167,29 @@ pub fn run(
     sc: &Scenario,
     opts: &ClosedLoopOptions,
     lenses: &[Lens],
+    setup: &Setup,
 ) -> anyhow::Result<ClosedLoopSummary> {
     let wall = Instant::now();
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("{}: cannot create", opts.out.display()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x5eed_c105);
     let mut renderer = Renderer::new(sc.sensor, &mut rng);
-    let cal = calibrate(sc, &mut renderer, &mut rng, lenses)?;
     let track_cams: Vec<_> = sc
         .cameras
         .iter()
         .map(|c| c.camera_at(c.resolution))
         .collect();
     let pattern_lights = flight_pattern_lights(sc);
-    let statics = learn_static_lights(&track_cams, &pattern_lights, &mut renderer, &mut rng);
 
     let room = RoomToNed::new(0.0);
     let mut endpoint = Endpoint::bind(room).context("autopilot UDP socket")?;
-    let cfg = daemon_config(sc, lenses, &cal.ours, &statics, endpoint.port()?);
+    let cfg = daemon_config(
+        sc,
+        lenses,
+        &setup.calibrated.ours,
+        &setup.statics,
+        endpoint.port()?,
+    );
     std::fs::write(opts.out.join("daemon.toml"), toml::to_string(&cfg)?).context("daemon.toml")?;
 
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -197,7 +203,13 @@ pub fn run(
             status_interval: Duration::from_secs(3600),
         },
     ))?;
-    let mut sock = TcpStream::connect(daemon.listen_addr).context("daemon frame stream")?;
+    let mut sock = TcpStream::connect(
+        daemon
+            .listening
+            .tcp()
+            .context("the SITL streams frames over TCP")?,
+    )
+    .context("daemon frame stream")?;
     sock.set_nodelay(true)?;
     sock.set_read_timeout(Some(Duration::from_secs(5)))?;
 

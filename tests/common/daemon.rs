@@ -102,10 +102,25 @@ pub async fn feed(
     n: u64,
     seed: u64,
 ) -> Vec<(u64, Vector3<f64>)> {
+    let mut sock = tokio::net::TcpStream::connect(addr).await.unwrap();
+    sock.set_nodelay(true).unwrap();
+    feed_stream(&mut sock, cams, first, n, seed).await
+}
+
+/// [`feed`] over any connected stream (TCP, Unix socket).
+pub async fn feed_stream<S>(
+    sock: &mut S,
+    cams: &[Camera],
+    first: u64,
+    n: u64,
+    seed: u64,
+) -> Vec<(u64, Vector3<f64>)>
+where
+    S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
+{
     use fisheye_mocap::source::stream;
     use rand::SeedableRng;
     use tokio::io::AsyncWriteExt;
-    let mut sock = tokio::net::TcpStream::connect(addr).await.unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut sent = Vec::new();
     for k in first..first + n {
@@ -113,14 +128,11 @@ pub async fn feed(
         let p = Vector3::new(0.2 + 0.01 * k as f64, -0.3, 1.1);
         for (i, cam) in cams.iter().enumerate() {
             let f = frame_of(cam, &p, k, t, &mut rng);
-            stream::write_grey_frame(&mut sock, i as u32, &f)
-                .await
-                .unwrap();
+            stream::write_grey_frame(sock, i as u32, &f).await.unwrap();
         }
         sock.flush().await.unwrap();
-        let (mut rd, _) = sock.split();
         for _ in 0..cams.len() {
-            tokio::time::timeout(std::time::Duration::from_secs(5), stream::read_ack(&mut rd))
+            tokio::time::timeout(std::time::Duration::from_secs(5), stream::read_ack(sock))
                 .await
                 .unwrap()
                 .unwrap();
