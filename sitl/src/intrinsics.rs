@@ -88,13 +88,35 @@ pub fn board_frames(
     out
 }
 
-/// Calibrates every camera of `sc` as the main run does: 10 rendered boards each at the
-/// scenario's lens resolution, with the scenario's seed.
+/// Calibrates every camera of `sc` as the main run does: the scenario's
+/// `calibration.chessboards` rendered boards each, at its lens resolution, deterministic for
+/// its seed.
 pub fn calibrate_all(sc: &Scenario) -> anyhow::Result<(Vec<Lens>, Vec<IntrinsicsCheck>)> {
-    let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0xb0a4d);
+    // One thread per camera (each with its own seeded generator, so the result does not
+    // depend on the scheduling): the boards are the slowest part of a run.
+    let results: Vec<anyhow::Result<(Calibration, IntrinsicsCheck)>> = std::thread::scope(|s| {
+        let handles: Vec<_> = sc
+            .cameras
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                s.spawn(move || {
+                    let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0xb0a4d ^ ((i as u64) << 32));
+                    calibrate_camera(c, c.lens_resolution, sc.calibration.chessboards, &mut rng)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a calibration thread panicked")))
+            })
+            .collect()
+    });
     let (mut lenses, mut checks) = (Vec::new(), Vec::new());
-    for c in &sc.cameras {
-        let (cal, check) = calibrate_camera(c, c.lens_resolution, 10, &mut rng)?;
+    for r in results {
+        let (cal, check) = r?;
         lenses.push(cal.lens);
         checks.push(check);
     }

@@ -109,7 +109,8 @@ fn lenses_for(
         checks.iter().map(f).fold(0.0, f64::max)
     };
     let note = format!(
-        "Intrinsics: calibrated from 10 rendered chessboards per camera at {} px (RMS up to {:.3} px, focal error up to {:.4}%, principal point up to {:.2} px, rays within {:.4} deg of the truth); no true lens parameter reaches the pipeline.",
+        "Intrinsics: calibrated from {} rendered chessboards per camera at {} px (RMS up to {:.3} px, focal error up to {:.4}%, principal point up to {:.2} px, rays within {:.4} deg of the truth); no true lens parameter reaches the pipeline.",
+        sc.calibration.chessboards,
         sc.cameras[0].lens_resolution,
         worst(|c| c.rms_px),
         worst(|c| c.focal_error_rel) * 100.0,
@@ -246,7 +247,8 @@ fn real_main() -> anyhow::Result<()> {
             let sc = Scenario::load(&scenario)?;
             let (lenses, note, _) = lenses_for(&sc, true_intrinsics)?;
             eprintln!("{note}");
-            let r = fisheye_mocap_sitl::record::record(&sc, &out, duration, &lenses)?;
+            let setup = measure::prepare(&sc, &lenses)?;
+            let r = fisheye_mocap_sitl::record::record(&sc, &out, duration, &lenses, &setup)?;
             println!("{} frames written to {}", r.frames, r.dir.display());
             Ok(())
         }
@@ -276,6 +278,8 @@ fn real_main() -> anyhow::Result<()> {
             if !quiet {
                 eprintln!("{note}");
             }
+            let setup = measure::prepare(&sc, &lenses)
+                .with_context(|| format!("scenario {}: calibration", scenario.display()))?;
             let summary = measure::run(
                 &sc,
                 &RunOptions {
@@ -284,6 +288,7 @@ fn real_main() -> anyhow::Result<()> {
                     progress: !quiet,
                 },
                 &lenses,
+                &setup,
                 &note,
             )
             .with_context(|| format!("scenario {}", scenario.display()))?;
@@ -312,6 +317,7 @@ fn real_main() -> anyhow::Result<()> {
                         progress: !quiet,
                     },
                     &lenses,
+                    &setup,
                 )
                 .with_context(|| format!("scenario {}: closed loop", scenario.display()))?;
                 md.push('\n');

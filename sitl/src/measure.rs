@@ -90,6 +90,7 @@ pub struct RunSummary {
 
 /// Calibration errors and the three estimated pose sets: seed's P3P averaging, Kabsch with the
 /// position known, ours.
+#[derive(Debug, Clone)]
 pub struct Calibrated {
     pub report: Vec<CameraCalibration>,
     pub seed: Vec<CameraPose>,
@@ -222,11 +223,44 @@ pub fn learn_static_lights(
         .collect()
 }
 
+/// What a run does once before it flies, as a user would, and what the open-loop pass, the
+/// closed loop and `record` then share: the camera poses from rendered pattern images, and
+/// each camera's static lights learned from frames with the drone's light off.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    pub calibrated: Calibrated,
+    pub statics: Vec<Vec<fisheye_mocap::detect::StaticLight>>,
+}
+
+/// Calibrates the camera poses and learns the static lights (deterministic for the scenario's
+/// seed).
+pub fn prepare(sc: &Scenario, lenses: &[Lens]) -> anyhow::Result<Setup> {
+    let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x005e_700b);
+    let mut renderer = Renderer::new(sc.sensor, &mut rng);
+    let calibrated = calibrate(sc, &mut renderer, &mut rng, lenses)?;
+    let track_cams: Vec<Camera> = sc
+        .cameras
+        .iter()
+        .map(|c| c.camera_at(c.resolution))
+        .collect();
+    let statics = learn_static_lights(
+        &track_cams,
+        &flight_pattern_lights(sc),
+        &mut renderer,
+        &mut rng,
+    );
+    Ok(Setup {
+        calibrated,
+        statics,
+    })
+}
+
 /// Runs the scenario and writes the run directory.
 pub fn run(
     sc: &Scenario,
     opts: &RunOptions,
     lenses: &[Lens],
+    setup: &Setup,
     intrinsics_note: &str,
 ) -> anyhow::Result<RunSummary> {
     let wall = Instant::now();
@@ -240,7 +274,7 @@ pub fn run(
         seed: seed_poses,
         kabsch: kabsch_poses,
         ours: ours_poses,
-    } = calibrate(sc, &mut renderer, &mut rng, lenses)?;
+    } = setup.calibrated.clone();
     let truth_poses: Vec<CameraPose> = sc.cameras.iter().map(|c| c.pose()).collect();
     let cases = [
         CasePoses {
@@ -287,14 +321,13 @@ pub fn run(
     let n_frames = (duration * rate).floor() as usize;
 
     let pattern_lights = flight_pattern_lights(sc);
-    // Learn the static lights with the drone's light off, as a user would at start-up.
+    // The static lights learned with the drone's light off, as a user would at start-up.
     let det_params = DetectorParams::default();
     let mut frame = Frame::new();
-    let trackers_statics =
-        learn_static_lights(&track_cams, &pattern_lights, &mut renderer, &mut rng);
-    let mut trackers: Vec<Tracker> = trackers_statics
-        .into_iter()
-        .map(|learned| Tracker::new(TrackerParams::default(), det_params, learned))
+    let mut trackers: Vec<Tracker> = setup
+        .statics
+        .iter()
+        .map(|learned| Tracker::new(TrackerParams::default(), det_params, learned.clone()))
         .collect();
 
     let offset_flu = frd_to_flu(&Vector3::from(sc.vehicle.light_offset_frd_m));

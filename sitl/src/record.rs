@@ -1,6 +1,6 @@
 //! `fisheye-mocap-sitl record`: the offline dataset that `fisheye-mocap replay` reads.
 //!
-//! Calibrates the cameras as the run does, then renders every camera's frames along the
+//! Takes the calibration of [`Setup`] (as the run does), then renders every camera's frames along the
 //! reference trajectory and writes `DIR/index.csv` (camera, seq, timestamp_us, file),
 //! `DIR/cam<N>/<seq>.png`, `DIR/truth.csv` (capture time, centre of gravity, light) and
 //! `DIR/daemon.toml` (the config the calibration gives, stream and link on loopback).
@@ -16,7 +16,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::closed_loop::daemon_config;
-use crate::measure::{calibrate, flight_pattern_lights, learn_static_lights};
+use crate::measure::{flight_pattern_lights, Setup};
 use crate::render::{LightInstance, Renderer};
 use crate::scenario::Scenario;
 use crate::trajectory::frd_to_flu;
@@ -34,19 +34,18 @@ pub fn record(
     dir: &Path,
     duration: Option<f64>,
     lenses: &[fisheye_mocap::camera::Lens],
+    setup: &Setup,
 ) -> anyhow::Result<Recorded> {
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x0000_7ec0);
     let mut renderer = Renderer::new(sc.sensor, &mut rng);
-    let cal = calibrate(sc, &mut renderer, &mut rng, lenses)?;
     let cams: Vec<_> = sc
         .cameras
         .iter()
         .map(|c| c.camera_at(c.resolution))
         .collect();
     let pattern = flight_pattern_lights(sc);
-    let statics = learn_static_lights(&cams, &pattern, &mut renderer, &mut rng);
-    let mut cfg = daemon_config(sc, lenses, &cal.ours, &statics, 14550);
+    let mut cfg = daemon_config(sc, lenses, &setup.calibrated.ours, &setup.statics, 14550);
     cfg.stream.ack = false;
     cfg.stream.listen = "127.0.0.1:5600".into();
     std::fs::write(dir.join("daemon.toml"), toml::to_string(&cfg)?).context("daemon.toml")?;

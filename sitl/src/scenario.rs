@@ -123,6 +123,20 @@ pub struct EvaluationSpec {
     pub centroid_sigma_px: f64,
 }
 
+/// How the run calibrates before it flies.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationSpec {
+    /// Chessboard views rendered per camera for the intrinsic calibration.
+    pub chessboards: usize,
+}
+
+impl Default for CalibrationSpec {
+    fn default() -> Self {
+        Self { chessboards: 10 }
+    }
+}
+
 /// A whole scenario.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -136,6 +150,8 @@ pub struct Scenario {
     pub vehicle: VehicleSpec,
     pub trajectory: TrajectorySpec,
     pub evaluation: EvaluationSpec,
+    #[serde(default)]
+    pub calibration: CalibrationSpec,
 }
 
 /// The conversion of the module doc: 3ds Max Euler angles to our camera -> room rotation.

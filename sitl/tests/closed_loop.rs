@@ -23,6 +23,11 @@ fn three_seconds_of_closed_loop_flight_meet_loose_bounds() {
             progress: false,
         },
         &fisheye_mocap_sitl::measure::true_lenses(&paper()),
+        &fisheye_mocap_sitl::measure::prepare(
+            &paper(),
+            &fisheye_mocap_sitl::measure::true_lenses(&paper()),
+        )
+        .unwrap(),
     )
     .unwrap();
     assert_eq!(s.frames, 90);

@@ -17,6 +17,7 @@ fn paper_scenario_two_seconds_meets_loose_bounds() {
             progress: false,
         },
         &measure::true_lenses(&sc),
+        &measure::prepare(&sc, &measure::true_lenses(&sc)).unwrap(),
         "Intrinsics: true (test).",
     )
     .unwrap();
@@ -101,6 +102,7 @@ fn four_camera_scenario_one_second() {
             progress: false,
         },
         &measure::true_lenses(&sc),
+        &measure::prepare(&sc, &measure::true_lenses(&sc)).unwrap(),
         "Intrinsics: true (test).",
     )
     .unwrap();

@@ -37,7 +37,8 @@ fn perturbed_poses_come_back_within_0_02_deg_and_3_mm() {
         fisheye_mocap_sitl::measure::true_lenses(&sc)
     };
     let dir = tempfile::tempdir().unwrap();
-    fisheye_mocap_sitl::record::record(&sc, dir.path(), Some(seconds), &lenses).unwrap();
+    let setup = fisheye_mocap_sitl::measure::prepare(&sc, &lenses).unwrap();
+    fisheye_mocap_sitl::record::record(&sc, dir.path(), Some(seconds), &lenses, &setup).unwrap();
     let mut cfg = Config::load(&dir.path().join("daemon.toml")).unwrap();
     // Perturb: 1 degree about a different axis for each camera, 2 cm along another.
     let axes = [Vector3::new(0.3, -0.8, 0.5), Vector3::new(-0.7, 0.2, 0.68)];
