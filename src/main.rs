@@ -363,6 +363,13 @@ enum Command {
         /// Output CSV of estimates.
         #[arg(long)]
         out: PathBuf,
+        /// Play the frames at their recorded pace instead of as fast as possible.
+        #[arg(long)]
+        realtime: bool,
+        /// Also send the estimates as MAVLink to this address (e.g. udpout:127.0.0.1:14540,
+        /// tcpout:127.0.0.1:5762), through the config's link settings; needs --realtime.
+        #[arg(long, requires = "realtime")]
+        link: Option<String>,
     },
     /// Print every light the detector finds in each image.
     Detect {
@@ -983,13 +990,28 @@ fn main() -> ExitCode {
             out.as_deref(),
         )
         .map(|()| true),
-        Command::Replay { config, data, out } => {
+        Command::Replay {
+            config,
+            data,
+            out,
+            realtime,
+            link,
+        } => {
             init_logging();
             let cfg = match load_config(config) {
                 Ok(c) => c,
                 Err(code) => return code,
             };
-            fisheye_mocap::replay::replay(&cfg, data, out).map(|s| {
+            fisheye_mocap::replay::replay_with(
+                &cfg,
+                data,
+                out,
+                &fisheye_mocap::replay::ReplayOptions {
+                    realtime: *realtime,
+                    link: link.clone(),
+                },
+            )
+            .map(|s| {
                 eprintln!(
                     "{} frames, {} estimates written to {}{}{}",
                     s.frames,

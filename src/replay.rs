@@ -1,5 +1,8 @@
 //! Offline replay: a recorded image sequence through the same stages as the live daemon, as
-//! fast as it goes, one CSV row per estimate.
+//! fast as it goes, one CSV row per estimate; or, with [`ReplayOptions::realtime`], at the
+//! recorded pace, and with [`ReplayOptions::link`] also into an autopilot through the daemon's
+//! own MAVLink link (heartbeat, TIMESYNC, ATTITUDE request, VISION_POSITION_ESTIMATE at the
+//! configured rate), so that a recorded flight can be played into PX4 or ArduPilot.
 //!
 //! Output columns: `capture_us` (frames' capture time), `light_x_m, light_y_m, light_z_m` (the filtered light
 //! position in the room frame; the lever arm needs the autopilot's attitude and is not removed
@@ -12,8 +15,11 @@
 
 use std::fmt::Write as _;
 use std::path::Path;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
+use tokio::sync::watch;
+
+use crate::clock;
 use crate::config::Config;
 use crate::detect::Frame;
 use crate::pipeline::{CameraStage, Fuser};
@@ -28,9 +34,51 @@ pub struct ReplaySummary {
     pub estimates: usize,
 }
 
-/// Replays `data` (a directory with `index.csv`) and writes the estimates to `out`.
+/// How to replay.
+#[derive(Debug, Clone, Default)]
+pub struct ReplayOptions {
+    /// Play the frames at their recorded pace (capture-time differences, wall clock).
+    pub realtime: bool,
+    /// Also send the estimates to this MAVLink address (the config's `[link]` otherwise).
+    pub link: Option<String>,
+}
+
+/// Replays `data` (a directory with `index.csv`) as fast as it goes and writes the estimates
+/// to `out`.
 pub fn replay(cfg: &Config, data: &Path, out: &Path) -> anyhow::Result<ReplaySummary> {
+    replay_with(cfg, data, out, &ReplayOptions::default())
+}
+
+/// [`replay`] with options.
+pub fn replay_with(
+    cfg: &Config,
+    data: &Path,
+    out: &Path,
+    opts: &ReplayOptions,
+) -> anyhow::Result<ReplaySummary> {
     let index = sequence::read_index(data)?;
+    // The link, on its own runtime, fed the newest estimate as the daemon's is.
+    let link = match &opts.link {
+        Some(address) => {
+            let mut c = cfg.clone();
+            c.link.address = address.clone();
+            crate::link::address::validate(address)
+                .map_err(|e| anyhow::anyhow!("--link {address}: {e}"))?;
+            let task = crate::link::LinkTask::from_config(&c, false)?;
+            let rt = tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(1)
+                .enable_all()
+                .build()?;
+            let (est_tx, est_rx) = watch::channel::<Option<crate::link::OutgoingEstimate>>(None);
+            let (stop_tx, stop_rx) = watch::channel(false);
+            let handle = rt.spawn(task.run(est_rx, stop_rx));
+            Some((rt, est_tx, stop_tx, handle))
+        }
+        None => None,
+    };
+    let live = opts.realtime || link.is_some();
+    let wall0 = Instant::now();
+    let t0 = index.iter().map(|e| e.timestamp_us).min().unwrap_or(0);
     let mut stages = CameraStage::from_config(cfg).map_err(anyhow::Error::msg)?;
     let mut fuser = Fuser::from_config(cfg);
     let mut frame = Frame::new();
@@ -52,9 +100,24 @@ pub fn replay(cfg: &Config, data: &Path, out: &Path) -> anyhow::Result<ReplaySum
         frame.seq = e.seq;
         frame.timestamp_us = e.timestamp_us;
         s.frames += 1;
+        if opts.realtime {
+            let due = wall0 + Duration::from_micros(e.timestamp_us.saturating_sub(t0));
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        }
+        // Live, the link judges staleness on the local clock, as the daemon's does.
+        let now = if live {
+            clock::now_us()
+        } else {
+            e.timestamp_us
+        };
         let in_memory = Instant::now();
-        let o = stage.process(&frame, e.timestamp_us);
-        for f in fuser.push(o, e.timestamp_us) {
+        let o = stage.process(&frame, now);
+        for f in fuser.push(o, now) {
+            if let Some((_, tx, _, _)) = &link {
+                tx.send_replace(Some(f.estimate));
+            }
             let latency_us = in_memory.elapsed().as_secs_f64() * 1e6;
             let est = f.estimate;
             let reset = resets.next(est.capture_us, est.reset_epoch, lost_timeout_us);
@@ -80,6 +143,13 @@ pub fn replay(cfg: &Config, data: &Path, out: &Path) -> anyhow::Result<ReplaySum
             );
             s.estimates += 1;
         }
+    }
+    if let Some((rt, _tx, stop, handle)) = link {
+        // Let the last estimate go out, then stop the link cleanly.
+        std::thread::sleep(Duration::from_millis(100));
+        let _ = stop.send(true);
+        let _ = rt.block_on(async { tokio::time::timeout(Duration::from_secs(2), handle).await });
+        rt.shutdown_timeout(Duration::from_secs(1));
     }
     std::fs::write(out, csv)
         .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", out.display()))?;

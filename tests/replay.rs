@@ -142,3 +142,80 @@ fn a_gap_longer_than_the_lost_timeout_increments_the_reset_counter() {
         "no estimate after the gap"
     );
 }
+
+#[test]
+fn a_realtime_replay_plays_the_flight_into_an_autopilot_at_the_recorded_pace() {
+    use mavlink::dialects::common::MavMessage;
+    let dir = fixture();
+    let cfg = Config::load(&dir.join("daemon.toml")).unwrap();
+    let ap = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    ap.set_read_timeout(Some(std::time::Duration::from_millis(50)))
+        .unwrap();
+    let port = ap.local_addr().unwrap().port();
+    let out = tempfile::tempdir().unwrap();
+    let csv = out.path().join("estimates.csv");
+    let (c, d, p) = (cfg.clone(), dir.clone(), csv.clone());
+    let started = std::time::Instant::now();
+    let player = std::thread::spawn(move || {
+        fisheye_mocap::replay::replay_with(
+            &c,
+            &d,
+            &p,
+            &fisheye_mocap::replay::ReplayOptions {
+                realtime: true,
+                link: Some(format!("udpout:127.0.0.1:{port}")),
+            },
+        )
+        .unwrap()
+    });
+    let mut got = Vec::new();
+    let mut buf = [0u8; 2048];
+    while started.elapsed() < std::time::Duration::from_secs(2) {
+        if let Ok(n) = ap.recv(&mut buf) {
+            let mut r = mavlink::MavlinkReader::new(&buf[..n]);
+            while let Ok((_, m)) = r.read_message::<MavMessage>(mavlink::MavlinkVersion::V2) {
+                if let MavMessage::VISION_POSITION_ESTIMATE(v) = m {
+                    got.push((started.elapsed(), v));
+                }
+            }
+        }
+        if player.is_finished() && got.len() >= 5 {
+            break;
+        }
+    }
+    let s = player.join().unwrap();
+    let played = started.elapsed();
+    let est = estimates(&csv);
+    assert_eq!(s.estimates, est.len());
+    assert!(
+        got.len() >= est.len() - 1,
+        "{} of {} estimates sent",
+        got.len(),
+        est.len()
+    );
+    // The recording spans 5 frame intervals of 33.3 ms: played at that pace, not at once.
+    assert!(
+        played >= std::time::Duration::from_millis(160),
+        "played in {played:?}"
+    );
+    let spread = got.last().unwrap().0 - got.first().unwrap().0;
+    assert!(
+        spread >= std::time::Duration::from_millis(100),
+        "sent within {spread:?}"
+    );
+    // Each message is its estimate in NED (heading 0: north = room x, east = -room y), the
+    // light's 3 cm lever arm removed with a level attitude (no ATTITUDE from this autopilot).
+    for (_, v) in &got {
+        let (t, p, _) = est
+            .iter()
+            .find(|(t, _, _)| *t == v.usec)
+            .expect("a message for a recorded capture time");
+        let ned = [p.x, -p.y, -p.z + 0.03];
+        for (a, b) in [v.x, v.y, v.z].iter().zip(ned) {
+            assert!(
+                (f64::from(*a) - b).abs() < 1e-5,
+                "at {t} us: {a} against {b}"
+            );
+        }
+    }
+}
