@@ -37,8 +37,8 @@ use crate::autopilot::ahrs::Ahrs;
 use crate::autopilot::control::Controller;
 use crate::autopilot::endpoint::Endpoint;
 use crate::autopilot::estimator::Estimator;
-use crate::measure::{flight_pattern_lights, Setup};
-use crate::render::{LightInstance, Renderer};
+use crate::measure::{flight_pattern_lights, scene_lights, seen_by, Setup};
+use crate::render::Renderer;
 use crate::scenario::Scenario;
 use crate::trajectory::frd_to_flu;
 use crate::vehicle::{imu_sample, ImuParams, Quad, QuadParams};
@@ -286,15 +286,9 @@ pub fn run(
             // The cameras expose around t; the light moves with the vehicle.
             let light = quad.s.pos + quad.s.att * offset_flu;
             let half = quad.s.vel * (exposure / 2.0);
-            let mut lights = pattern_lights.clone();
-            lights.push(LightInstance {
-                start: light - half,
-                end: light + half,
-                radius: sc.vehicle.light_radius_m,
-                flux_e_at_1m: sc.vehicle.light_flux_e_at_1m,
-            });
+            let lights = scene_lights(sc, &pattern_lights, light - half, light + half);
             for (i, cam) in track_cams.iter().enumerate() {
-                renderer.render(cam, &lights, &mut rng, &mut frame);
+                renderer.render(cam, seen_by(sc, i, t, &lights), &mut rng, &mut frame);
                 frame.seq = frames;
                 frame.timestamp_us = t_us;
                 send_frame(&mut sock, i as u32, &frame, &mut wire)

@@ -189,15 +189,66 @@ pub fn calibrate(
     })
 }
 
-/// The pattern's lights as the flight sees them (lit, or none).
+/// The fixed lights of the flight: the pattern when it stays lit, and the scenario's extra
+/// static lights.
 pub fn flight_pattern_lights(sc: &Scenario) -> Vec<LightInstance> {
-    if sc.pattern.lit_during_flight {
+    let mut v: Vec<LightInstance> = if sc.pattern.lit_during_flight {
         sc.pattern_points()
             .iter()
             .map(|p| LightInstance::still(p.0, sc.pattern.radius_m, sc.pattern.flux_e_at_1m))
             .collect()
     } else {
         Vec::new()
+    };
+    v.extend(
+        sc.disturbances
+            .static_lights
+            .iter()
+            .map(|l| LightInstance::still(Vector3::from(l.position_m), l.radius_m, l.flux_e_at_1m)),
+    );
+    v
+}
+
+/// Every light of one exposure: the fixed ones, the drone's, and the drone's reflection in
+/// the floor when the scenario has one.
+pub fn scene_lights(
+    sc: &Scenario,
+    fixed: &[LightInstance],
+    drone_start: Vector3<f64>,
+    drone_end: Vector3<f64>,
+) -> Vec<LightInstance> {
+    let mut v = fixed.to_vec();
+    let drone = LightInstance {
+        start: drone_start,
+        end: drone_end,
+        radius: sc.vehicle.light_radius_m,
+        flux_e_at_1m: sc.vehicle.light_flux_e_at_1m,
+    };
+    let r = sc.disturbances.floor_reflectance;
+    if r > 0.0 {
+        let mirror = |p: Vector3<f64>| Vector3::new(p.x, p.y, -p.z);
+        v.push(LightInstance {
+            start: mirror(drone.start),
+            end: mirror(drone.end),
+            radius: drone.radius,
+            flux_e_at_1m: drone.flux_e_at_1m * r,
+        });
+    }
+    v.push(drone);
+    v
+}
+
+/// What camera `i` sees of `lights` at `t`: all of them, or nothing while it is blacked out.
+pub fn seen_by<'a>(
+    sc: &Scenario,
+    i: usize,
+    t: f64,
+    lights: &'a [LightInstance],
+) -> &'a [LightInstance] {
+    if sc.blacked_out(i, t) {
+        &[]
+    } else {
+        lights
     }
 }
 
@@ -348,12 +399,6 @@ pub fn run(
         let s0 = sc.trajectory.state(t - exposure / 2.0);
         let s1 = sc.trajectory.state(t + exposure / 2.0);
         let light_at = |s: &crate::trajectory::State| s.pos + s.att * offset_flu;
-        let drone = LightInstance {
-            start: light_at(&s0),
-            end: light_at(&s1),
-            radius: sc.vehicle.light_radius_m,
-            flux_e_at_1m: sc.vehicle.light_flux_e_at_1m,
-        };
         let (roll, pitch, yaw) = st.att.euler_angles();
         let lp = light_at(&st);
         let _ = writeln!(
@@ -369,11 +414,10 @@ pub fn run(
             pitch.to_degrees(),
             yaw.to_degrees()
         );
-        let mut lights = pattern_lights.clone();
-        lights.push(drone);
+        let lights = scene_lights(sc, &pattern_lights, light_at(&s0), light_at(&s1));
         let mut seen: Vec<Option<CamDir>> = Vec::with_capacity(track_cams.len());
-        for (cam, tracker) in track_cams.iter().zip(trackers.iter_mut()) {
-            renderer.render(cam, &lights, &mut rng, &mut frame);
+        for (ci, (cam, tracker)) in track_cams.iter().zip(trackers.iter_mut()).enumerate() {
+            renderer.render(cam, seen_by(sc, ci, t, &lights), &mut rng, &mut frame);
             frame.seq = k as u64;
             frame.timestamp_us = (t * 1e6).round() as u64;
             seen.push(match tracker.update(&frame) {

@@ -16,8 +16,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::closed_loop::daemon_config;
-use crate::measure::{flight_pattern_lights, Setup};
-use crate::render::{LightInstance, Renderer};
+use crate::measure::{flight_pattern_lights, scene_lights, seen_by, Setup};
+use crate::render::Renderer;
 use crate::scenario::Scenario;
 use crate::trajectory::frd_to_flu;
 
@@ -68,13 +68,12 @@ pub fn record(
         let t_us = (t * 1e6).round() as u64;
         let st = sc.trajectory.state(t);
         let at = |s: &crate::trajectory::State| s.pos + s.att * offset;
-        let mut lights = pattern.clone();
-        lights.push(LightInstance {
-            start: at(&sc.trajectory.state(t - exposure / 2.0)),
-            end: at(&sc.trajectory.state(t + exposure / 2.0)),
-            radius: sc.vehicle.light_radius_m,
-            flux_e_at_1m: sc.vehicle.light_flux_e_at_1m,
-        });
+        let lights = scene_lights(
+            sc,
+            &pattern,
+            at(&sc.trajectory.state(t - exposure / 2.0)),
+            at(&sc.trajectory.state(t + exposure / 2.0)),
+        );
         let lp = at(&st);
         let _ = writeln!(
             truth,
@@ -82,7 +81,7 @@ pub fn record(
             st.pos.x, st.pos.y, st.pos.z, lp.x, lp.y, lp.z
         );
         for (i, cam) in cams.iter().enumerate() {
-            renderer.render(cam, &lights, &mut rng, &mut frame);
+            renderer.render(cam, seen_by(sc, i, t, &lights), &mut rng, &mut frame);
             let file = dir.join(format!("cam{i}/{k:06}.png"));
             fisheye_mocap::source::save_frame(&file, &frame)?;
             index.push(IndexEntry {

@@ -123,6 +123,36 @@ pub struct EvaluationSpec {
     pub centroid_sigma_px: f64,
 }
 
+/// What makes a flight hard (the stress scenario); none by default.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Disturbances {
+    /// The drone's light mirrored in a glossy floor (z = 0), as this fraction of its flux.
+    pub floor_reflectance: f64,
+    /// Fixed bright spots in the room (lamps, reflections of the room's lights); they are on
+    /// during the flight and when the static lights are learned.
+    pub static_lights: Vec<ExtraLight>,
+    /// Spans in which a camera sees nothing but its own noise (covered, blinded).
+    pub blackouts: Vec<Blackout>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExtraLight {
+    pub position_m: [f64; 3],
+    pub radius_m: f64,
+    pub flux_e_at_1m: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Blackout {
+    /// The camera's name.
+    pub camera: String,
+    pub start_s: f64,
+    pub end_s: f64,
+}
+
 /// How the run calibrates before it flies.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -152,6 +182,8 @@ pub struct Scenario {
     pub evaluation: EvaluationSpec,
     #[serde(default)]
     pub calibration: CalibrationSpec,
+    #[serde(default)]
+    pub disturbances: Disturbances,
 }
 
 /// The conversion of the module doc: 3ds Max Euler angles to our camera -> room rotation.
@@ -250,6 +282,38 @@ impl Scenario {
                 "gain, psf_sigma_px must be positive; supersample, time_samples at least 1",
             ));
         }
+        let d = &self.disturbances;
+        if !(0.0..=1.0).contains(&d.floor_reflectance) {
+            return Err(bad(
+                "disturbances.floor_reflectance".into(),
+                "must be between 0 and 1",
+            ));
+        }
+        for (i, b) in d.blackouts.iter().enumerate() {
+            if !self.cameras.iter().any(|c| c.name == b.camera) {
+                return Err(bad(
+                    format!("disturbances.blackouts[{i}].camera"),
+                    "names no camera of the scenario",
+                ));
+            }
+            if !(b.start_s.is_finite() && b.end_s.is_finite() && b.start_s < b.end_s) {
+                return Err(bad(
+                    format!("disturbances.blackouts[{i}]"),
+                    "start_s must be before end_s",
+                ));
+            }
+        }
+        for (i, l) in d.static_lights.iter().enumerate() {
+            if !(l.radius_m > 0.0
+                && l.flux_e_at_1m > 0.0
+                && l.position_m.iter().all(|v| v.is_finite()))
+            {
+                return Err(bad(
+                    format!("disturbances.static_lights[{i}]"),
+                    "needs a finite position and a positive radius and flux",
+                ));
+            }
+        }
         let TrajectorySpec::Spiral {
             period_s,
             duration_s,
@@ -262,6 +326,17 @@ impl Scenario {
             ));
         }
         Ok(())
+    }
+
+    /// Whether camera `i` is blacked out at `t` seconds.
+    pub fn blacked_out(&self, i: usize, t: f64) -> bool {
+        let Some(name) = self.cameras.get(i).map(|c| c.name.as_str()) else {
+            return false;
+        };
+        self.disturbances
+            .blackouts
+            .iter()
+            .any(|b| b.camera == name && t >= b.start_s && t < b.end_s)
     }
 
     pub fn pattern_points(&self) -> Vec<RoomPoint> {

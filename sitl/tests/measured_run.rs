@@ -117,3 +117,72 @@ fn four_camera_scenario_one_second() {
         assert!(c.ours.0 < 3e-3, "{}: {} m", c.camera, c.ours.0);
     }
 }
+
+#[test]
+fn stress_scenario_survives_a_blackout_reflections_and_a_near_miss_with_a_static_light() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/stress.toml");
+    let mut sc = Scenario::load(std::path::Path::new(path)).unwrap();
+    // As CI can afford: the first 8.5 s, with the south-east camera blacked out from 6.5 s (the
+    // drone passes 6 px from a pattern light in one camera's image at 7.8 s).
+    sc.disturbances.blackouts[0].start_s = 6.5;
+    sc.disturbances.blackouts[0].end_s = 8.5;
+    let dir = tempfile::tempdir().unwrap();
+    let lenses = measure::true_lenses(&sc);
+    let s = measure::run(
+        &sc,
+        &RunOptions {
+            duration: Some(8.5),
+            out: dir.path().to_owned(),
+            progress: false,
+        },
+        &lenses,
+        &measure::prepare(&sc, &lenses).unwrap(),
+        "Intrinsics: true (test).",
+    )
+    .unwrap();
+    let ours = s.cases.iter().find(|c| c.name == "pose from P3P").unwrap();
+    assert_eq!(ours.missing, 0, "a fix at every frame");
+    assert!(
+        ours.flight.total.rms < 1.5e-3,
+        "total RMS {} m",
+        ours.flight.total.rms
+    );
+    // No frame far off: the ray pulled by the nearby light is dropped, the reflection never
+    // taken for the drone.
+    let truth: std::collections::HashMap<String, [f64; 3]> =
+        std::fs::read_to_string(dir.path().join("truth.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                let v = |i: usize| f[i].parse::<f64>().unwrap();
+                (f[0].to_string(), [v(1), v(2), v(3)])
+            })
+            .collect();
+    let (mut worst, mut during) = (0.0f64, 0usize);
+    for l in std::fs::read_to_string(dir.path().join("estimates.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .filter(|l| l.contains(",pose from P3P,"))
+    {
+        let f: Vec<&str> = l.split(',').collect();
+        let t = truth[f[0]];
+        let e: f64 = (2..5)
+            .map(|i| (f[i].parse::<f64>().unwrap() - t[i - 2]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        worst = worst.max(e);
+        let time: f64 = f[0].parse().unwrap();
+        if (6.6..8.4).contains(&time) {
+            assert!(
+                f[8].parse::<u32>().unwrap() <= 3,
+                "a blacked-out camera's ray at {time}"
+            );
+            during += 1;
+        }
+    }
+    assert!(during > 50, "{during} estimates during the blackout");
+    assert!(worst < 5e-3, "worst error {:.1} mm", worst * 1e3);
+}

@@ -120,8 +120,9 @@ impl Associator {
     }
 }
 
-/// Triangulates `(camera, ray)` pairs; while the rays miss each other beyond the gate and three
-/// or more remain, drops the ray whose removal leaves the smallest chi-square. Returns the fix,
+/// Triangulates `(camera, ray)` pairs; while the rays miss each other beyond the gate, or one
+/// ray's residual exceeds `outlier_sigma` of its own sigmas, and three or more remain, drops
+/// the ray whose removal leaves the smallest chi-square. Returns the fix,
 /// the cameras used and the number of rays dropped.
 pub fn triangulate_rejecting(
     mut rays: Vec<(usize, Ray)>,
@@ -131,7 +132,17 @@ pub fn triangulate_rejecting(
     loop {
         let just: Vec<Ray> = rays.iter().map(|(_, r)| *r).collect();
         let fix = triangulate(&just, params);
-        let retry = matches!(fix, Err(TriangulationError::RaysMiss { .. })) && rays.len() >= 3;
+        // A fix of three rays or more with one far beyond its own noise is not trusted either.
+        let outlier = match &fix {
+            Ok(f) => f
+                .residuals
+                .iter()
+                .zip(&just)
+                .any(|(r, ray)| ray.sigma > 0.0 && *r > params.outlier_sigma * ray.sigma),
+            Err(_) => false,
+        };
+        let retry =
+            (outlier || matches!(fix, Err(TriangulationError::RaysMiss { .. }))) && rays.len() >= 3;
         if !retry {
             return (fix, rays.iter().map(|(c, _)| *c).collect(), rejected);
         }
@@ -183,6 +194,39 @@ mod tests {
             arrival_us: t + 100,
             ray: r,
         }
+    }
+
+    #[test]
+    fn a_ray_far_beyond_its_noise_is_dropped_when_three_remain() {
+        let p = Vector3::new(0.2, 0.1, 1.0);
+        let origins = [
+            [-3.0, 0.0, 1.0],
+            [0.0, -3.0, 1.0],
+            [3.0, 0.5, 2.5],
+            [-2.0, 2.0, 2.5],
+        ];
+        let mut rays: Vec<(usize, Ray)> = origins
+            .iter()
+            .enumerate()
+            .map(|(i, o)| (i, ray(*o, p.into())))
+            .collect();
+        // Camera 2 sees the light 3 mm off at 3 m: 1 mrad, 20 sigmas at 0.05 mrad, far inside
+        // the 0.5 degree gate.
+        for r in rays.iter_mut() {
+            r.1.sigma = 5e-5;
+        }
+        rays[2].1 = Ray {
+            sigma: 5e-5,
+            ..ray(origins[2], (p + Vector3::new(0.0, 0.003, 0.0)).into())
+        };
+        let params = TriangulationParams::default();
+        let (fix, cams, rejected) = triangulate_rejecting(rays.clone(), &params);
+        assert_eq!((cams, rejected), (vec![0, 1, 3], 1));
+        assert!((fix.unwrap().position.0 - p).norm() < 1e-9);
+        // With two rays left nothing can be dropped: the biased pair still gives a fix.
+        let (fix, cams, rejected) = triangulate_rejecting(rays[1..3].to_vec(), &params);
+        assert_eq!((cams, rejected), (vec![1, 2], 0));
+        assert!(fix.is_ok());
     }
 
     #[test]

@@ -32,6 +32,10 @@ pub struct TriangulationParams {
     pub min_parallax_deg: f64,
     /// Largest angular residual of any ray, degrees (the rays must meet).
     pub max_residual_deg: f64,
+    /// With three rays or more, a ray whose residual exceeds this many of its own sigmas is an
+    /// outlier (a centroid pulled by a nearby light, a reflection) and is dropped, as long as
+    /// two rays remain ([`crate::fusion::triangulate_rejecting`]).
+    pub outlier_sigma: f64,
 }
 
 impl Default for TriangulationParams {
@@ -39,6 +43,7 @@ impl Default for TriangulationParams {
         Self {
             min_parallax_deg: 2.0,
             max_residual_deg: 0.5,
+            outlier_sigma: 8.0,
         }
     }
 }
