@@ -366,7 +366,7 @@ enum Command {
         /// Play the frames at their recorded pace instead of as fast as possible.
         #[arg(long)]
         realtime: bool,
-        /// Also send the estimates as MAVLink to this address (e.g. udpout:127.0.0.1:14540,
+        /// Also send the estimates as MAVLink to this address (e.g. udpin:127.0.0.1:14540 for PX4 SITL,
         /// tcpout:127.0.0.1:5762), through the config's link settings; needs --realtime.
         #[arg(long, requires = "realtime")]
         link: Option<String>,

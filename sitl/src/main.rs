@@ -19,6 +19,30 @@ struct Cli {
     command: Command,
 }
 
+fn parse_simulator(s: &str) -> Result<fisheye_mocap_sitl::external::Simulator, String> {
+    match s.to_ascii_lowercase().as_str() {
+        "px4" => Ok(fisheye_mocap_sitl::external::Simulator::Px4),
+        "ardupilot" => Ok(fisheye_mocap_sitl::external::Simulator::ArduPilot),
+        _ => Err(format!("`{s}`: expected px4 or ardupilot")),
+    }
+}
+
+fn parse_origin(s: &str) -> Result<(f64, f64, f64), String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("expected lat,lon,alt, got `{s}`"))?;
+    match v.as_slice() {
+        [lat, lon, alt] if lat.abs() <= 90.0 && lon.abs() <= 180.0 && alt.is_finite() => {
+            Ok((*lat, *lon, *alt))
+        }
+        _ => Err(format!(
+            "expected lat,lon,alt in degrees and metres, got `{s}`"
+        )),
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Write rendered images of the 5-light pattern seen by one camera, and pattern.toml, for
@@ -49,6 +73,37 @@ enum Command {
         count: usize,
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Run alongside a real PX4 or ArduPilot SITL: render frames of its simulated vehicle (truth
+    /// read over MAVLink) and let the daemon feed that autopilot. See the README for how to start
+    /// each side.
+    External {
+        scenario: PathBuf,
+        /// px4 (truth from HIL_STATE_QUATERNION) or ardupilot (truth from SIM_STATE).
+        #[arg(long, value_parser = parse_simulator)]
+        sim: fisheye_mocap_sitl::external::Simulator,
+        /// The simulator's MAVLink for the harness (PX4: udpin:0.0.0.0:14550; ArduPilot:
+        /// tcpout:127.0.0.1:5760).
+        #[arg(long)]
+        truth: String,
+        /// The autopilot's port for the daemon (PX4: udpout:127.0.0.1:14540; ArduPilot:
+        /// tcpout:127.0.0.1:5762).
+        #[arg(long)]
+        link: String,
+        /// The origin, lat,lon,alt (default: where the simulated vehicle is when the run starts).
+        #[arg(long, value_parser = parse_origin)]
+        origin: Option<(f64, f64, f64)>,
+        /// Heading of the room's +X axis, degrees clockwise from north.
+        #[arg(long, default_value_t = 0.0)]
+        heading: f64,
+        /// Seconds to run.
+        #[arg(long, default_value_t = 60.0)]
+        duration: f64,
+        #[arg(long)]
+        out: PathBuf,
+        /// Give the pipeline the true lens parameters instead of calibrating them.
+        #[arg(long)]
+        true_intrinsics: bool,
     },
     /// Write the offline dataset (frames, index.csv, truth.csv, daemon.toml) that
     /// `fisheye-mocap replay` reads.
@@ -228,6 +283,51 @@ fn real_main() -> anyhow::Result<()> {
             println!(
                 "{count} board images of {} at {side} px written to {}",
                 spec.name,
+                out.display()
+            );
+            Ok(())
+        }
+        Command::External {
+            scenario,
+            sim,
+            truth,
+            link,
+            origin,
+            heading,
+            duration,
+            out,
+            true_intrinsics,
+        } => {
+            anyhow::ensure!(
+                duration.is_finite() && duration > 0.0,
+                "--duration must be a positive number of seconds, got {duration}"
+            );
+            let sc = Scenario::load(&scenario)?;
+            let (lenses, note, _) = lenses_for(&sc, true_intrinsics)?;
+            eprintln!("{note}");
+            let setup = measure::prepare(&sc, &lenses)?;
+            let s = fisheye_mocap_sitl::external::run(
+                &sc,
+                &fisheye_mocap_sitl::external::ExternalOptions {
+                    simulator: sim,
+                    truth_address: truth,
+                    link_address: link,
+                    origin,
+                    heading_deg: heading,
+                    duration,
+                    truth_rate_hz: 100.0,
+                    out: out.clone(),
+                },
+                &lenses,
+                &setup,
+            )?;
+            println!(
+                "{} frames per camera from {} truth samples; origin {:.7}, {:.7}, {:.2} m; truth.csv and daemon.toml in {}",
+                s.frames,
+                s.truth_samples,
+                s.origin.0,
+                s.origin.1,
+                s.origin.2,
                 out.display()
             );
             Ok(())
