@@ -55,13 +55,101 @@ pub struct OriginConfig {
 }
 
 /// A camera's pose in the room.
-#[derive(Debug, Clone, Deserialize, Serialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PoseConfig {
     /// Camera centre in the room, metres.
     pub centre_m: [f64; 3],
     /// Rotation camera -> room as a unit quaternion `[w, x, y, z]`.
     pub rotation_wxyz: [f64; 4],
+}
+
+/// Where a camera's pose comes from: given (`pose = { centre_m, rotation_wxyz }`), or
+/// `pose = "from pattern"`: solved when the daemon starts, from its first frames that show
+/// exactly the five lights of the config's `[pattern]` (the drone's light off).
+#[derive(Debug, Clone, PartialEq)]
+pub enum PoseSource {
+    Known(PoseConfig),
+    FromPattern,
+}
+
+impl PoseSource {
+    pub fn known(&self) -> Option<&PoseConfig> {
+        match self {
+            PoseSource::Known(p) => Some(p),
+            PoseSource::FromPattern => None,
+        }
+    }
+
+    pub fn known_mut(&mut self) -> Option<&mut PoseConfig> {
+        match self {
+            PoseSource::Known(p) => Some(p),
+            PoseSource::FromPattern => None,
+        }
+    }
+}
+
+const FROM_PATTERN: &str = "from pattern";
+
+impl Serialize for PoseSource {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            PoseSource::Known(p) => p.serialize(s),
+            PoseSource::FromPattern => s.serialize_str(FROM_PATTERN),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for PoseSource {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = PoseSource;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a table { centre_m = [x, y, z], rotation_wxyz = [w, x, y, z] } or \"from pattern\"")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<PoseSource, E> {
+                if v == FROM_PATTERN {
+                    Ok(PoseSource::FromPattern)
+                } else {
+                    Err(E::invalid_value(serde::de::Unexpected::Str(v), &self))
+                }
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, m: A) -> Result<PoseSource, A::Error> {
+                PoseConfig::deserialize(serde::de::value::MapAccessDeserializer::new(m))
+                    .map(PoseSource::Known)
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// The floor pattern, for cameras whose pose comes from it.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PatternConfig {
+    /// Index light first, then counter-clockwise seen from above; room frame, metres.
+    pub lights_m: Vec<[f64; 3]>,
+    /// Frames showing exactly the pattern's five lights that are averaged.
+    #[serde(default = "default_pattern_frames")]
+    pub frames: usize,
+}
+
+fn default_pattern_frames() -> usize {
+    30
+}
+
+impl PatternConfig {
+    pub fn pattern(&self) -> Result<crate::calib::LightPattern, String> {
+        let lights: [RoomPoint; 5] = self
+            .lights_m
+            .iter()
+            .map(|v| RoomPoint::new(v[0], v[1], v[2]))
+            .collect::<Vec<_>>()
+            .try_into()
+            .map_err(|v: Vec<RoomPoint>| format!("the pattern has 5 lights, found {}", v.len()))?;
+        crate::calib::LightPattern::new(lights).map_err(|e| e.to_string())
+    }
 }
 
 /// One camera.
@@ -84,7 +172,7 @@ pub struct CameraConfig {
     /// Image size the lens parameters refer to (scaled to `width x height`); default: the
     /// tracking size.
     pub lens_resolution: Option<[u32; 2]>,
-    pub pose: PoseConfig,
+    pub pose: PoseSource,
     /// Centroid noise assumed for this camera, pixels (one sigma per axis).
     #[serde(default = "default_centroid_sigma")]
     pub centroid_sigma_px: f64,
@@ -257,6 +345,9 @@ pub struct Config {
     #[serde(default)]
     pub fusion: FusionConfig,
     pub link: LinkConfig,
+    /// The floor pattern, needed by cameras with `pose = "from pattern"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pattern: Option<PatternConfig>,
 }
 
 impl Config {
@@ -372,16 +463,34 @@ impl Config {
                     return Err(bad(f("lens_resolution"), "must be positive".into()));
                 }
             }
-            if !c.pose.centre_m.iter().all(|v| v.is_finite()) {
-                return Err(bad(f("pose.centre_m"), "must be finite".into()));
-            }
-            let q = c.pose.rotation_wxyz;
-            let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-            if !(n.is_finite() && (n - 1.0).abs() < 1e-3) {
-                return Err(bad(
-                    f("pose.rotation_wxyz"),
-                    format!("must be a unit quaternion [w, x, y, z], its norm is {n}"),
-                ));
+            match &c.pose {
+                PoseSource::Known(p) => {
+                    if !p.centre_m.iter().all(|v| v.is_finite()) {
+                        return Err(bad(f("pose.centre_m"), "must be finite".into()));
+                    }
+                    let q = p.rotation_wxyz;
+                    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    if !(n.is_finite() && (n - 1.0).abs() < 1e-3) {
+                        return Err(bad(
+                            f("pose.rotation_wxyz"),
+                            format!("must be a unit quaternion [w, x, y, z], its norm is {n}"),
+                        ));
+                    }
+                }
+                PoseSource::FromPattern => match &self.pattern {
+                    None => {
+                        return Err(bad(
+                            f("pose"),
+                            "\"from pattern\" needs a [pattern] section with lights_m".into(),
+                        ))
+                    }
+                    Some(p) => {
+                        p.pattern().map_err(|m| bad("pattern.lights_m".into(), m))?;
+                        if p.frames == 0 {
+                            return Err(bad("pattern.frames".into(), "must be at least 1".into()));
+                        }
+                    }
+                },
             }
             if !(c.centroid_sigma_px.is_finite() && c.centroid_sigma_px > 0.0) {
                 return Err(bad(f("centroid_sigma_px"), "must be positive".into()));
@@ -442,28 +551,59 @@ impl Config {
         Ok(())
     }
 
-    /// The calibrated cameras at their tracking resolution.
+    /// The calibrated cameras at their tracking resolution; an error while a camera's pose is
+    /// still to come from the pattern.
     pub fn cameras(&self) -> Result<Vec<Camera>, String> {
-        self.cameras
-            .iter()
-            .map(|c| {
-                let q = c.pose.rotation_wxyz;
-                let rot = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
-                let pose = CameraPose::new(
-                    rot.to_rotation_matrix(),
-                    RoomPoint(Vector3::from(c.pose.centre_m)),
-                );
-                let [lw, lh] = c.lens_resolution.unwrap_or([c.width, c.height]);
-                let lens = c
-                    .lens
-                    .clone()
-                    .ok_or_else(|| format!("camera {}: no lens", c.name))?;
-                let base = Camera::new(lens, lw, lh, pose)
-                    .map_err(|e| format!("camera {}: {e}", c.name))?;
-                base.at_resolution(c.width, c.height)
-                    .map_err(|e| format!("camera {}: {e}", c.name))
+        (0..self.cameras.len())
+            .map(|i| {
+                let (cam, known) = self.camera_at_start(i)?;
+                if known {
+                    Ok(cam)
+                } else {
+                    Err(format!(
+                        "camera {}: its pose comes from the pattern when the daemon starts",
+                        self.cameras[i].name
+                    ))
+                }
             })
             .collect()
+    }
+
+    /// Camera `i` at its tracking resolution, and whether its pose is known: a camera whose
+    /// pose comes from the pattern has the identity pose at the origin until it is solved.
+    pub fn camera_at_start(&self, i: usize) -> Result<(Camera, bool), String> {
+        let c = self
+            .cameras
+            .get(i)
+            .ok_or_else(|| format!("no camera {i}"))?;
+        let (pose, known) = match &c.pose {
+            PoseSource::Known(p) => {
+                let q = p.rotation_wxyz;
+                let rot = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+                (
+                    CameraPose::new(
+                        rot.to_rotation_matrix(),
+                        RoomPoint(Vector3::from(p.centre_m)),
+                    ),
+                    true,
+                )
+            }
+            PoseSource::FromPattern => (
+                CameraPose::new(nalgebra::Rotation3::identity(), RoomPoint(Vector3::zeros())),
+                false,
+            ),
+        };
+        let [lw, lh] = c.lens_resolution.unwrap_or([c.width, c.height]);
+        let lens = c
+            .lens
+            .clone()
+            .ok_or_else(|| format!("camera {}: no lens", c.name))?;
+        let base =
+            Camera::new(lens, lw, lh, pose).map_err(|e| format!("camera {}: {e}", c.name))?;
+        let cam = base
+            .at_resolution(c.width, c.height)
+            .map_err(|e| format!("camera {}: {e}", c.name))?;
+        Ok((cam, known))
     }
 
     /// A human-readable account of what was understood (`fisheye-mocap check`).
@@ -480,30 +620,39 @@ impl Config {
             )),
             None => s.push_str(", no EKF origin (ArduPilot needs one)\n"),
         }
-        match self.cameras() {
-            Ok(cams) => {
-                for (c, cam) in self.cameras.iter().zip(&cams) {
-                    let axis = cam.pose.optical_axis();
-                    let a = axis.as_vector();
+        for (i, c) in self.cameras.iter().enumerate() {
+            match self.camera_at_start(i) {
+                Ok((cam, known)) => {
+                    let pose = if known {
+                        let a = *cam.pose.optical_axis().as_vector();
+                        format!(
+                            "centre ({:.3}, {:.3}, {:.3}) m, looking ({:.3}, {:.3}, {:.3})",
+                            cam.pose.centre.0.x,
+                            cam.pose.centre.0.y,
+                            cam.pose.centre.0.z,
+                            a.x,
+                            a.y,
+                            a.z
+                        )
+                    } else {
+                        format!(
+                            "pose from the pattern at start-up (its first {} frames showing exactly the 5 pattern lights)",
+                            self.pattern.as_ref().map(|p| p.frames).unwrap_or(0)
+                        )
+                    };
                     s.push_str(&format!(
-                        "camera {} (id {}): {}x{} {}, field of view {}, centre ({:.3}, {:.3}, {:.3}) m, looking ({:.3}, {:.3}, {:.3}), {} static lights\n",
+                        "camera {} (id {}): {}x{} {}, field of view {}, {pose}, {} static lights\n",
                         c.name,
                         c.id,
                         c.width,
                         c.height,
                         cam.lens.name(),
                         field_of_view(&cam.lens, cam.width, cam.height),
-                        cam.pose.centre.0.x,
-                        cam.pose.centre.0.y,
-                        cam.pose.centre.0.z,
-                        a.x,
-                        a.y,
-                        a.z,
                         c.static_lights.len()
                     ));
                 }
+                Err(e) => s.push_str(&format!("cameras: {e}\n")),
             }
-            Err(e) => s.push_str(&format!("cameras: {e}\n")),
         }
         s.push_str(&format!(
             "vehicle: light at ({:.3}, {:.3}, {:.3}) m FRD from the centre of gravity, lever arm removed by the {}\n",

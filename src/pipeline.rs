@@ -7,9 +7,12 @@
 
 use std::time::Instant;
 
+use crate::calib::{extrinsics, LightPattern};
 use crate::camera::{Camera, LensModel};
 use crate::config::Config;
-use crate::detect::{Frame, TrackOutcome, Tracker};
+use crate::detect::{
+    static_lights, BlobDetector, DetectorParams, Frame, TrackOutcome, Tracker, TrackerParams,
+};
 use crate::fusion::{Associator, Fix, Observation, PositionFilter, Ray, Update};
 use crate::geometry::Pixel;
 use crate::link::OutgoingEstimate;
@@ -33,31 +36,143 @@ pub struct CameraStage {
     pub id: u32,
     camera: Camera,
     tracker: Tracker,
+    tracker_params: TrackerParams,
+    detector_params: DetectorParams,
     centroid_sigma_px: f64,
+    /// Solving the camera's pose from the pattern (`pose = "from pattern"`); no rays until done.
+    pending: Option<PatternFix>,
     pub stats: CameraStats,
     pub last_outcome: Option<TrackOutcome>,
 }
 
+/// The pose being solved from the first frames that show exactly the pattern's five lights.
+struct PatternFix {
+    pattern: LightPattern,
+    detector: BlobDetector,
+    observations: Vec<extrinsics::Observation>,
+    /// A few of those frames, to learn the pattern's lights as static lights.
+    frames: Vec<Frame>,
+    needed: usize,
+    seen: u64,
+}
+
+/// Frames kept to learn the pattern lights as static lights.
+const PATTERN_FRAMES_KEPT: usize = 5;
+
 impl CameraStage {
     /// The stages of every camera of a config.
     pub fn from_config(cfg: &Config) -> Result<Vec<CameraStage>, String> {
-        let cams = cfg.cameras()?;
-        Ok(cfg
-            .cameras
+        let pattern = match &cfg.pattern {
+            Some(p) => Some(p.pattern()?),
+            None => None,
+        };
+        let needed = cfg.pattern.as_ref().map(|p| p.frames).unwrap_or(1);
+        cfg.cameras
             .iter()
-            .zip(cams)
             .enumerate()
-            .map(|(index, (c, camera))| CameraStage {
-                index,
-                name: c.name.clone(),
-                id: c.id,
-                camera,
-                tracker: Tracker::new(cfg.tracker, cfg.detector, c.static_lights.clone()),
-                centroid_sigma_px: c.centroid_sigma_px,
-                stats: CameraStats::default(),
-                last_outcome: None,
+            .map(|(index, c)| {
+                let (camera, known) = cfg.camera_at_start(index)?;
+                let pending = match (known, &pattern) {
+                    (true, _) => None,
+                    (false, Some(p)) => Some(PatternFix {
+                        pattern: p.clone(),
+                        detector: extrinsics::pattern_detector(),
+                        observations: Vec::new(),
+                        frames: Vec::new(),
+                        needed,
+                        seen: 0,
+                    }),
+                    (false, None) => {
+                        return Err(format!(
+                            "camera {}: pose \"from pattern\" needs a [pattern] section",
+                            c.name
+                        ))
+                    }
+                };
+                Ok(CameraStage {
+                    index,
+                    name: c.name.clone(),
+                    id: c.id,
+                    camera,
+                    tracker: Tracker::new(cfg.tracker, cfg.detector, c.static_lights.clone()),
+                    tracker_params: cfg.tracker,
+                    detector_params: cfg.detector,
+                    centroid_sigma_px: c.centroid_sigma_px,
+                    pending,
+                    stats: CameraStats::default(),
+                    last_outcome: None,
+                })
             })
-            .collect())
+            .collect()
+    }
+
+    /// Whether the camera's pose is known (it is not while it is being solved from the
+    /// pattern).
+    pub fn pose_known(&self) -> bool {
+        self.pending.is_none()
+    }
+
+    /// One frame towards the pose from the pattern; true once it is solved.
+    fn pattern_frame(&mut self, frame: &Frame) -> bool {
+        let Some(p) = self.pending.as_mut() else {
+            return true;
+        };
+        p.seen += 1;
+        let name = format!("camera {} frame {}", self.name, frame.seq);
+        match extrinsics::observe(&name, frame, &self.camera.lens, &p.pattern, &mut p.detector) {
+            Ok(o) => {
+                p.observations.push(o);
+                if p.frames.len() < PATTERN_FRAMES_KEPT {
+                    p.frames.push(frame.clone());
+                }
+            }
+            Err(e) => {
+                if p.seen % 300 == 1 {
+                    tracing::info!(camera = %self.name, "waiting for the pattern (the drone's light off): {e}");
+                }
+            }
+        }
+        if p.observations.len() < p.needed {
+            return false;
+        }
+        let sigma = self.centroid_sigma_px / self.camera.lens.intrinsics().fx;
+        match extrinsics::solve(&p.observations, &p.pattern, None, sigma) {
+            Ok((_, ours)) => {
+                self.camera.pose = ours.pose;
+                let c = ours.pose.centre.0;
+                tracing::info!(
+                    camera = %self.name,
+                    "pose from the pattern ({} frames): centre ({:.4}, {:.4}, {:.4}) m, 1 sigma {:.2} mm, {:.4} deg, RMS residual {:.4} deg",
+                    p.observations.len(),
+                    c.x,
+                    c.y,
+                    c.z,
+                    ours.position_sigma().max() * 1e3,
+                    ours.rotation_sigma().to_degrees(),
+                    ours.rms.to_degrees()
+                );
+                // The pattern's lights stay lit: the tracker must know them.
+                let mut det = BlobDetector::new(self.detector_params);
+                let mut statics = self.tracker.static_lights().to_vec();
+                for l in static_lights::learn(&p.frames, &mut det, None, 2.0) {
+                    if !statics
+                        .iter()
+                        .any(|s| s.position().distance(&l.position()) < s.radius)
+                    {
+                        statics.push(l);
+                    }
+                }
+                self.tracker = Tracker::new(self.tracker_params, self.detector_params, statics);
+                self.pending = None;
+                true
+            }
+            Err(e) => {
+                tracing::warn!(camera = %self.name, "pose from the pattern failed, starting again: {e}");
+                p.observations.clear();
+                p.frames.clear();
+                false
+            }
+        }
     }
 
     pub fn camera(&self) -> &Camera {
@@ -75,8 +190,20 @@ impl CameraStage {
         })
     }
 
-    /// Tracks the light in a frame and reports it.
+    /// Tracks the light in a frame and reports it (no ray while the pose is being solved from
+    /// the pattern).
     pub fn process(&mut self, frame: &Frame, arrival_us: u64) -> Observation {
+        if self.pending.is_some() {
+            self.stats.frames += 1;
+            self.pattern_frame(frame);
+            self.last_outcome = None;
+            return Observation {
+                camera: self.index,
+                capture_us: frame.timestamp_us,
+                arrival_us,
+                ray: None,
+            };
+        }
         let t0 = Instant::now();
         let outcome = self.tracker.update(frame);
         let us = t0.elapsed().as_micros() as u64;

@@ -217,4 +217,54 @@ fn check_command_prints_what_it_understood_and_exits_2_on_bad_config() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("lab.toml"));
+
+    // `pose = "from pattern"` without a [pattern], and a pose that is neither form.
+    let good = common::daemon::config_text("127.0.0.1:5600", "udpout:127.0.0.1:14550", "");
+    let first_pose = good.find("pose = {").unwrap();
+    let end = first_pose + good[first_pose..].find('\n').unwrap();
+    let check = |text: String| {
+        std::fs::write(&p, text).unwrap();
+        std::process::Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
+            .args(["check", "--config"])
+            .arg(&p)
+            .output()
+            .unwrap()
+    };
+    let from_pattern = format!(
+        "{}pose = \"from pattern\"{}",
+        &good[..first_pose],
+        &good[end..]
+    );
+    let out = check(from_pattern.clone());
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("cameras[0].pose") && err.contains("[pattern]"),
+        "{err}"
+    );
+    let out = check(format!(
+        "{from_pattern}\n[pattern]\nlights_m = [[0.05, -0.3, 0], [0.4, -0.3, 0], [0.3, 0.35, 0], [-0.25, 0.3, 0], [-0.4, -0.3, 0]]\n"
+    ));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("camera west (id 0): 800x800 kannala_brandt")
+            && text.contains("pose from the pattern at start-up (its first 30 frames"),
+        "{text}"
+    );
+    let out = check(format!(
+        "{}pose = \"somewhere\"{}",
+        &good[..first_pose],
+        &good[end..]
+    ));
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("from pattern") && err.contains("centre_m"),
+        "{err}"
+    );
 }

@@ -20,8 +20,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use fisheye_mocap::camera::Lens;
 use fisheye_mocap::config::{
-    CameraConfig, Config, FusionConfig, LeverArm, LinkConfig, PoseConfig, RoomConfig, StreamConfig,
-    TimestampSource, VehicleConfig,
+    CameraConfig, Config, FusionConfig, LeverArm, LinkConfig, PoseConfig, PoseSource, RoomConfig,
+    StreamConfig, TimestampSource, VehicleConfig,
 };
 use fisheye_mocap::daemon::{Daemon, DaemonOptions};
 use fisheye_mocap::detect::{DetectorParams, Frame, StaticLight, TrackerParams};
@@ -101,10 +101,10 @@ pub fn daemon_config(
                 lens: Some(lenses[i].clone()),
                 lens_file: None,
                 lens_resolution: Some([c.lens_resolution, c.lens_resolution]),
-                pose: PoseConfig {
+                pose: PoseSource::Known(PoseConfig {
                     centre_m: [pose.centre.0.x, pose.centre.0.y, pose.centre.0.z],
                     rotation_wxyz: [q.w, q.i, q.j, q.k],
-                },
+                }),
                 centroid_sigma_px: sc.evaluation.centroid_sigma_px,
                 static_lights: st.clone(),
             }
@@ -142,6 +142,7 @@ pub fn daemon_config(
             attitude_rate_hz: 50.0,
             signing_key: None,
         },
+        pattern: None,
     }
 }
 

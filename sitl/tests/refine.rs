@@ -44,14 +44,15 @@ fn perturbed_poses_come_back_within_0_02_deg_and_3_mm() {
     let axes = [Vector3::new(0.3, -0.8, 0.5), Vector3::new(-0.7, 0.2, 0.68)];
     let shifts = [Vector3::new(0.6, 0.6, -0.5), Vector3::new(-0.2, 0.9, 0.4)];
     for (i, c) in cfg.cameras.iter_mut().enumerate() {
-        let q = c.pose.rotation_wxyz;
+        let pose = c.pose.known_mut().unwrap();
+        let q = pose.rotation_wxyz;
         let r = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
         let turned = UnitQuaternion::from_rotation_matrix(&exp_so3(
             &(axes[i].normalize() * 1f64.to_radians()),
         )) * r;
-        c.pose.rotation_wxyz = [turned.w, turned.i, turned.j, turned.k];
-        let m = Vector3::from(c.pose.centre_m) + shifts[i].normalize() * 0.02;
-        c.pose.centre_m = [m.x, m.y, m.z];
+        pose.rotation_wxyz = [turned.w, turned.i, turned.j, turned.k];
+        let m = Vector3::from(pose.centre_m) + shifts[i].normalize() * 0.02;
+        pose.centre_m = [m.x, m.y, m.z];
     }
     let lights: [RoomPoint; 5] = sc.pattern_points().try_into().unwrap();
     let pattern = LightPattern::new(lights).unwrap();
