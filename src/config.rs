@@ -179,6 +179,13 @@ pub struct CameraConfig {
     /// Static lights to ignore, as written by `fisheye-mocap learn-static`.
     #[serde(default)]
     pub static_lights: Vec<StaticLight>,
+    /// A V4L2 device to capture from (e.g. "/dev/video0"; needs a build with the `v4l2`
+    /// feature); without it the camera's frames come over the frame stream.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device: Option<PathBuf>,
+    /// The device's pixel format: GREY (default), YUYV or MJPG.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pixel_format: Option<String>,
 }
 
 fn default_centroid_sigma() -> f64 {
@@ -492,6 +499,20 @@ impl Config {
                     }
                 },
             }
+            if let Some(pf) = &c.pixel_format {
+                if crate::source::v4l2::PixelFormat::parse(pf).is_none() {
+                    return Err(bad(
+                        f("pixel_format"),
+                        format!("`{pf}`: expected GREY, YUYV or MJPG"),
+                    ));
+                }
+                if c.device.is_none() {
+                    return Err(bad(
+                        f("pixel_format"),
+                        "only applies to a camera with a `device`".into(),
+                    ));
+                }
+            }
             if !(c.centroid_sigma_px.is_finite() && c.centroid_sigma_px > 0.0) {
                 return Err(bad(f("centroid_sigma_px"), "must be positive".into()));
             }
@@ -640,8 +661,21 @@ impl Config {
                             self.pattern.as_ref().map(|p| p.frames).unwrap_or(0)
                         )
                     };
+                    let source = match &c.device {
+                        Some(d) => format!(
+                            "V4L2 {} ({}){}",
+                            d.display(),
+                            c.pixel_format.as_deref().unwrap_or("GREY"),
+                            if cfg!(feature = "v4l2") {
+                                ""
+                            } else {
+                                ", NOT in this build (rebuild with --features v4l2)"
+                            }
+                        ),
+                        None => "frame stream".into(),
+                    };
                     s.push_str(&format!(
-                        "camera {} (id {}): {}x{} {}, field of view {}, {pose}, {} static lights\n",
+                        "camera {} (id {}): {}x{} {}, field of view {}, {pose}, {} static lights, frames from {source}\n",
                         c.name,
                         c.id,
                         c.width,

@@ -132,6 +132,7 @@ pub struct Daemon {
     pub link: Arc<LinkStats>,
     pub listening: Listening,
     shutdown: watch::Sender<bool>,
+    capture_stop: Arc<std::sync::atomic::AtomicBool>,
     tasks: Vec<tokio::task::JoinHandle<()>>,
     threads: Vec<std::thread::JoinHandle<()>>,
 }
@@ -171,6 +172,7 @@ impl Daemon {
         );
 
         // Camera threads.
+        let capture_stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let mut queues: HashMap<u32, SyncSender<Job>> = HashMap::new();
         for mut stage in stages {
             let (tx, rx) = sync_channel::<Job>(2);
@@ -186,6 +188,17 @@ impl Daemon {
             );
         }
         drop(obs_tx);
+
+        // V4L2 cameras feed their queues directly.
+        for c in cfg.cameras.iter().filter(|c| c.device.is_some()) {
+            let Some(q) = queues.get(&c.id) else { continue };
+            threads.push(spawn_device(
+                c,
+                q.clone(),
+                stats.clone(),
+                capture_stop.clone(),
+            )?);
+        }
 
         // Frame stream.
         let mut tasks = Vec::new();
@@ -273,6 +286,7 @@ impl Daemon {
             link: link_stats,
             listening,
             shutdown,
+            capture_stop,
             tasks,
             threads,
         })
@@ -281,12 +295,63 @@ impl Daemon {
     /// Stops every stage and waits for them.
     pub async fn stop(self) {
         let _ = self.shutdown.send(true);
+        self.capture_stop.store(true, Ordering::Relaxed);
         for t in self.tasks {
             let _ = tokio::time::timeout(Duration::from_secs(2), t).await;
         }
         // The camera and fusion threads end when their queues close.
         drop(self.threads);
     }
+}
+
+/// A V4L2 camera's capture thread, feeding its camera's queue (a full queue drops the frame).
+#[cfg(feature = "v4l2")]
+fn spawn_device(
+    c: &crate::config::CameraConfig,
+    queue: SyncSender<Job>,
+    stats: Arc<DaemonStats>,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+) -> anyhow::Result<std::thread::JoinHandle<()>> {
+    use crate::source::v4l2::{capture, PixelFormat};
+    let format = PixelFormat::parse(c.pixel_format.as_deref().unwrap_or("GREY"))
+        .ok_or_else(|| anyhow::anyhow!("camera {}: unknown pixel_format", c.name))?;
+    let spec = capture::DeviceSpec {
+        path: c.device.clone().unwrap_or_default(),
+        width: c.width,
+        height: c.height,
+        format,
+        camera: c.id,
+    };
+    let (recycle_tx, recycle_rx) = std::sync::mpsc::channel::<Frame>();
+    Ok(capture::spawn(spec, stop, move |frame| {
+        let job = Job {
+            frame,
+            arrival_us: clock::now_us(),
+            ack: None,
+            recycle: recycle_tx.clone(),
+        };
+        match queue.try_send(job) {
+            Ok(()) => recycle_rx.try_recv().ok(),
+            Err(TrySendError::Full(job)) | Err(TrySendError::Disconnected(job)) => {
+                stats.frames_dropped.fetch_add(1, Ordering::Relaxed);
+                Some(job.frame)
+            }
+        }
+    })?)
+}
+
+#[cfg(not(feature = "v4l2"))]
+fn spawn_device(
+    c: &crate::config::CameraConfig,
+    _queue: SyncSender<Job>,
+    _stats: Arc<DaemonStats>,
+    _stop: Arc<std::sync::atomic::AtomicBool>,
+) -> anyhow::Result<std::thread::JoinHandle<()>> {
+    anyhow::bail!(
+        "camera {}: device = {:?} needs a build with V4L2 support: cargo build --release --features v4l2",
+        c.name,
+        c.device.as_deref().unwrap_or(std::path::Path::new(""))
+    )
 }
 
 fn camera_worker(

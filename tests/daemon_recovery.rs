@@ -168,3 +168,37 @@ async fn frames_over_a_unix_socket_and_a_stale_socket_file_is_replaced() {
     d.stop().await;
     assert!(!path.exists(), "the socket file is removed at shutdown");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_v4l2_camera_needs_the_feature_and_a_missing_device_does_not_stop_the_daemon() {
+    let mut cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:9", "");
+    cfg.cameras[0].device = Some("/dev/video-fisheye-mocap-test".into());
+    cfg.cameras[0].pixel_format = Some("YUYV".into());
+    let text = cfg.describe();
+    assert!(
+        text.contains("V4L2 /dev/video-fisheye-mocap-test (YUYV)"),
+        "{text}"
+    );
+    let started = Daemon::start(&cfg, &DaemonOptions::default()).await;
+    #[cfg(not(feature = "v4l2"))]
+    {
+        let err = started.err().unwrap().to_string();
+        assert!(
+            err.contains("camera west") && err.contains("--features v4l2"),
+            "{err}"
+        );
+    }
+    #[cfg(feature = "v4l2")]
+    {
+        // The device is missing: the capture thread retries; the other camera's frames still
+        // come over the stream.
+        let d = started.unwrap();
+        let cams = cfg.cameras().unwrap();
+        let mut sock = tokio::net::TcpStream::connect(d.listening.tcp().unwrap())
+            .await
+            .unwrap();
+        let sent = common::daemon::feed_stream(&mut sock, &cams, 0, 5, 3).await;
+        assert_eq!(sent.len(), 5);
+        d.stop().await;
+    }
+}

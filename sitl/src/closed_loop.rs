@@ -107,6 +107,8 @@ pub fn daemon_config(
                 }),
                 centroid_sigma_px: sc.evaluation.centroid_sigma_px,
                 static_lights: st.clone(),
+                device: None,
+                pixel_format: None,
             }
         })
         .collect();
