@@ -23,6 +23,7 @@ use crate::clock;
 use crate::config::Config;
 use crate::detect::Frame;
 use crate::pipeline::{CameraStage, Fuser};
+use crate::report::inputs::cov_upper_csv;
 use crate::source::{load_frame, sequence};
 
 /// What a replay did.
@@ -124,7 +125,7 @@ pub fn replay_with(
             let (p, v, c) = (est.position, est.velocity, est.covariance);
             let _ = writeln!(
                 csv,
-                "{},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{},{:.5},{reset},{latency_us:.1}",
+                "{},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{},{},{:.5},{reset},{latency_us:.1}",
                 est.capture_us,
                 p.x,
                 p.y,
@@ -132,14 +133,12 @@ pub fn replay_with(
                 v.x,
                 v.y,
                 v.z,
-                c[(0, 0)],
-                c[(0, 1)],
-                c[(0, 2)],
-                c[(1, 1)],
-                c[(1, 2)],
-                c[(2, 2)],
+                cov_upper_csv(&c),
                 est.cameras,
-                f.fix.as_ref().map(|x| x.rms_residual().to_degrees()).unwrap_or(f64::NAN)
+                f.fix
+                    .as_ref()
+                    .map(|x| x.rms_residual().to_degrees())
+                    .unwrap_or(f64::NAN)
             );
             s.estimates += 1;
         }

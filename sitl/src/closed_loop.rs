@@ -42,6 +42,7 @@ use crate::render::Renderer;
 use crate::scenario::Scenario;
 use crate::trajectory::frd_to_flu;
 use crate::vehicle::{imu_sample, ImuParams, Quad, QuadParams};
+use fisheye_mocap::report::inputs::cov_upper_csv;
 use fisheye_mocap::report::metrics::ErrorTable;
 
 /// Physics rate, Hz.
@@ -177,11 +178,7 @@ pub fn run(
         .with_context(|| format!("{}: cannot create", opts.out.display()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x5eed_c105);
     let mut renderer = Renderer::new(sc.sensor, &mut rng);
-    let track_cams: Vec<_> = sc
-        .cameras
-        .iter()
-        .map(|c| c.camera_at(c.resolution))
-        .collect();
+    let track_cams: Vec<_> = sc.tracking_cameras();
     let pattern_lights = flight_pattern_lights(sc);
 
     let room = RoomToNed::new(0.0);
@@ -251,24 +248,19 @@ pub fn run(
             };
             let (p, c) = (v.pos_room, v.cov_room);
             let _ = writeln!(
-            vision_csv,
-            "{},{:.6},{:.6},{:.6},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{},{:.1},{:.6},{:.6},{:.6}",
-            v.usec,
-            p.x,
-            p.y,
-            p.z,
-            c[(0, 0)],
-            c[(0, 1)],
-            c[(0, 2)],
-            c[(1, 1)],
-            c[(1, 2)],
-            c[(2, 2)],
-            v.reset_counter,
-            at.elapsed().as_secs_f64() * 1e6,
-            truth.x,
-            truth.y,
-            truth.z
-        );
+                vision_csv,
+                "{},{:.6},{:.6},{:.6},{},{},{:.1},{:.6},{:.6},{:.6}",
+                v.usec,
+                p.x,
+                p.y,
+                p.z,
+                cov_upper_csv(&c),
+                v.reset_counter,
+                at.elapsed().as_secs_f64() * 1e6,
+                truth.x,
+                truth.y,
+                truth.z
+            );
         };
     let mut csv = String::from("t_s,true_x,true_y,true_z,ref_x,ref_y,ref_z,est_x,est_y,est_z,vision_x,vision_y,vision_z,failsafe\n");
     let (mut track_err, mut est_err, mut vis_err) = (Vec::new(), Vec::new(), Vec::new());

@@ -5,7 +5,8 @@
 //!
 //! * PX4 (v1.16, SIH): ground truth in HIL_STATE_QUATERNION (id 115), requested with
 //!   MAV_CMD_SET_MESSAGE_INTERVAL; its lat/lon/alt are turned into north/east/down as PX4's
-//!   map projection does (azimuthal equidistant about the origin, earth radius 6 371 000 m).
+//!   map projection does (azimuthal equidistant about the origin, earth radius 6 371 000 m;
+//!   [`fisheye_mocap::geometry::geodetic`]).
 //! * ArduPilot: SIM_STATE (id 108), requested the same way; lat_int/lon_int in degE7 (the
 //!   float fields hold degE7 in some versions), turned into north/east as ArduPilot's
 //!   `Location::get_distance_NE` does (0.011131884502145034 m per 1e-7 degree, longitude scaled
@@ -27,6 +28,7 @@ use fisheye_mocap::camera::Lens;
 use fisheye_mocap::config::{OriginConfig, TimestampSource};
 use fisheye_mocap::daemon::{Daemon, DaemonOptions};
 use fisheye_mocap::detect::Frame;
+use fisheye_mocap::geometry::geodetic::{self, Projection};
 use fisheye_mocap::geometry::RoomToNed;
 use fisheye_mocap::source::stream;
 use mavlink::dialects::common::{
@@ -133,18 +135,9 @@ pub fn truth_of(msg: &MavMessage) -> Option<Geodetic> {
                 vd,
                 ..
             } = *s;
-            let deg = |int: i32, f: f32| {
-                if int != 0 {
-                    f64::from(int) * 1e-7
-                } else if f64::from(f).abs() > 360.0 {
-                    f64::from(f) * 1e-7
-                } else {
-                    f64::from(f)
-                }
-            };
             Geodetic {
-                lat_deg: deg(s.lat_int, s.lat),
-                lon_deg: deg(s.lon_int, s.lon),
+                lat_deg: geodetic::sim_state_degrees(s.lat_int, s.lat),
+                lon_deg: geodetic::sim_state_degrees(s.lon_int, s.lon),
                 alt_m: f64::from(alt),
                 vel_ned: Vector3::new(f64::from(vn), f64::from(ve), f64::from(vd)),
                 att: quat(q1, q2, q3, q4)?,
@@ -167,37 +160,16 @@ pub fn to_ned(
     alt: f64,
     origin: (f64, f64, f64),
 ) -> Vector3<f64> {
-    let (lat0, lon0, alt0) = origin;
-    let down = -(alt - alt0);
-    match sim {
-        Simulator::Px4 => {
-            const R: f64 = 6_371_000.0;
-            let (la, lo, la0, lo0) = (
-                lat.to_radians(),
-                lon.to_radians(),
-                lat0.to_radians(),
-                lon0.to_radians(),
-            );
-            let cos_d_lon = (lo - lo0).cos();
-            let arg = (la0.sin() * la.sin() + la0.cos() * la.cos() * cos_d_lon).clamp(-1.0, 1.0);
-            let c = arg.acos();
-            let k = if c.abs() > 0.0 { c / c.sin() } else { 1.0 };
-            Vector3::new(
-                k * (la0.cos() * la.sin() - la0.sin() * la.cos() * cos_d_lon) * R,
-                k * la.cos() * (lo - lo0).sin() * R,
-                down,
-            )
-        }
-        Simulator::ArduPilot => {
-            const SCALE: f64 = 0.011_131_884_502_145_034;
-            let mean_lat = (lat + lat0) / 2.0;
-            Vector3::new(
-                (lat - lat0) * 1e7 * SCALE,
-                (lon - lon0) * 1e7 * SCALE * mean_lat.to_radians().cos(),
-                down,
-            )
-        }
-    }
+    let projection = match sim {
+        Simulator::Px4 => Projection::Px4,
+        Simulator::ArduPilot => Projection::ArduPilot,
+    };
+    let g = |(lat_deg, lon_deg, alt_m)| geodetic::Geodetic {
+        lat_deg,
+        lon_deg,
+        alt_m,
+    };
+    geodetic::to_ned(projection, &g((lat, lon, alt)), &g(origin))
 }
 
 /// The latest truth, with when it arrived.
@@ -318,11 +290,7 @@ pub fn run(
 
     let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0xe7e4);
     let mut renderer = Renderer::new(sc.sensor, &mut rng);
-    let cams: Vec<_> = sc
-        .cameras
-        .iter()
-        .map(|c| c.camera_at(c.resolution))
-        .collect();
+    let cams: Vec<_> = sc.tracking_cameras();
     let fixed = flight_pattern_lights(sc);
     let offset_flu = frd_to_flu(&Vector3::from(sc.vehicle.light_offset_frd_m));
     let flip = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
@@ -386,26 +354,4 @@ pub fn run(
         origin,
         wall_s: wall.elapsed().as_secs_f64(),
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn both_projections_agree_near_the_origin_and_px4_matches_a_known_distance() {
-        let o = (47.397742, 8.545594, 488.0);
-        // 10 m north, 5 m east, 2 m up, in degrees of the PX4 sphere.
-        let lat = o.0 + (10.0 / 6_371_000.0f64).to_degrees();
-        let lon = o.1 + (5.0 / (6_371_000.0 * o.0.to_radians().cos())).to_degrees();
-        let p = to_ned(Simulator::Px4, lat, lon, o.2 + 2.0, o);
-        assert!((p - Vector3::new(10.0, 5.0, -2.0)).norm() < 1e-3, "{p}");
-        let a = to_ned(Simulator::ArduPilot, lat, lon, o.2 + 2.0, o);
-        // ArduPilot's scale is for a 6 378 100 m sphere: 0.11 % longer.
-        assert!(
-            (a.x / p.x - 6_378_100.0 / 6_371_000.0).abs() < 1e-5,
-            "{a} {p}"
-        );
-        assert!((a.z - p.z).abs() < 1e-12);
-    }
 }

@@ -289,11 +289,7 @@ pub fn prepare(sc: &Scenario, lenses: &[Lens]) -> anyhow::Result<Setup> {
     let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x005e_700b);
     let mut renderer = Renderer::new(sc.sensor, &mut rng);
     let calibrated = calibrate(sc, &mut renderer, &mut rng, lenses)?;
-    let track_cams: Vec<Camera> = sc
-        .cameras
-        .iter()
-        .map(|c| c.camera_at(c.resolution))
-        .collect();
+    let track_cams: Vec<Camera> = sc.tracking_cameras();
     let statics = learn_static_lights(
         &track_cams,
         &flight_pattern_lights(sc),
@@ -355,11 +351,7 @@ pub fn run(
     ];
 
     // The cameras as the pipeline sees them at the tracking resolution.
-    let track_cams: Vec<Camera> = sc
-        .cameras
-        .iter()
-        .map(|c| c.camera_at(c.resolution))
-        .collect();
+    let track_cams: Vec<Camera> = sc.tracking_cameras();
     let pipe_lenses: Vec<Lens> = (0..sc.cameras.len())
         .map(|i| pipeline_lens(sc, lenses, i, sc.cameras[i].resolution))
         .collect();

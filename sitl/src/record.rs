@@ -39,11 +39,7 @@ pub fn record(
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(sc.seed ^ 0x0000_7ec0);
     let mut renderer = Renderer::new(sc.sensor, &mut rng);
-    let cams: Vec<_> = sc
-        .cameras
-        .iter()
-        .map(|c| c.camera_at(c.resolution))
-        .collect();
+    let cams: Vec<_> = sc.tracking_cameras();
     let pattern = flight_pattern_lights(sc);
     let mut cfg = daemon_config(sc, lenses, &setup.calibrated.ours, &setup.statics, 14550);
     cfg.stream.ack = false;

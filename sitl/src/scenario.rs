@@ -328,6 +328,14 @@ impl Scenario {
         Ok(())
     }
 
+    /// Every camera as it takes its tracking frames (true lens and pose).
+    pub fn tracking_cameras(&self) -> Vec<Camera> {
+        self.cameras
+            .iter()
+            .map(|c| c.camera_at(c.resolution))
+            .collect()
+    }
+
     /// Whether camera `i` is blacked out at `t` seconds.
     pub fn blacked_out(&self, i: usize, t: f64) -> bool {
         let Some(name) = self.cameras.get(i).map(|c| c.name.as_str()) else {

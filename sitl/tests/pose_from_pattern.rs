@@ -46,11 +46,7 @@ fn poses_solved_from_the_pattern_at_start_then_the_drone_is_tracked() {
     let dir = tempfile::tempdir().unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let mut renderer = Renderer::new(sc.sensor, &mut rng);
-    let cams: Vec<_> = sc
-        .cameras
-        .iter()
-        .map(|c| c.camera_at(c.resolution))
-        .collect();
+    let cams: Vec<_> = sc.tracking_cameras();
     let fixed = flight_pattern_lights(&sc);
     let offset = Vector3::new(0.0, 0.0, 0.03);
     let mut index = Vec::new();

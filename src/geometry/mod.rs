@@ -6,6 +6,7 @@
 //! expected (the idea of strawlab's cam-geom).
 
 pub mod frames;
+pub mod geodetic;
 pub mod math;
 pub mod ned;
 pub mod rotation;

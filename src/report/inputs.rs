@@ -13,7 +13,8 @@
 //! Telemetry logs (`.tlog`, as MAVProxy and QGroundControl write them: an 8-byte big-endian
 //! microsecond timestamp before each MAVLink packet) give estimates from our
 //! VISION_POSITION_ESTIMATE and truth from the simulator's SIM_STATE (lat_int/lon_int in degE7,
-//! falling back to lat/lon), mapped to NED about an origin and into the room through its heading;
+//! falling back to lat/lon), mapped to NED about an origin as ArduPilot does
+//! ([`crate::geometry::geodetic`]) and into the room through its heading;
 //! both are timed by the log's receive timestamps, so the link's latency is part of the error,
 //! and degE7 latitudes quantise the truth to about 1.1 cm (3.2 mm RMS).
 
@@ -24,6 +25,7 @@ use mavlink::dialects::common::MavMessage;
 use mavlink::MavlinkVersion;
 use nalgebra::{Matrix3, Vector3};
 
+use crate::geometry::geodetic::{self, Geodetic, Projection};
 use crate::geometry::RoomToNed;
 use crate::link::messages;
 
@@ -202,6 +204,19 @@ pub fn read_truth_columns(path: &Path, cols: [&str; 3]) -> Result<Vec<Vector3<f6
     Ok(out)
 }
 
+/// A covariance as the six CSV cells `cxx,cxy,cxz,cyy,cyz,czz` that [`read_estimates`] reads.
+pub fn cov_upper_csv(c: &Matrix3<f64>) -> String {
+    format!(
+        "{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e}",
+        c[(0, 0)],
+        c[(0, 1)],
+        c[(0, 2)],
+        c[(1, 1)],
+        c[(1, 2)],
+        c[(2, 2)]
+    )
+}
+
 /// Reads an estimates CSV; `default_method` names rows without a `method` column.
 pub fn read_estimates(path: &Path, default_method: &str) -> Result<Vec<Estimate>, InputError> {
     let csv = Csv::read(path)?;
@@ -297,7 +312,6 @@ pub fn read_tlog(
     heading_deg: f64,
     origin: Option<(f64, f64, f64)>,
 ) -> Result<(Vec<Truth>, Vec<Estimate>), InputError> {
-    const EARTH_RADIUS_M: f64 = 6_378_137.0;
     let bytes = std::fs::read(path).map_err(|source| InputError::Read {
         path: path.to_owned(),
         source,
@@ -362,26 +376,18 @@ pub fn read_tlog(
                     }
                 }
                 MavMessage::SIM_STATE(s) => {
-                    let deg = |int: i32, f: f32| {
-                        if int != 0 {
-                            f64::from(int) * 1e-7
-                        } else if f64::from(f).abs() > 360.0 {
-                            f64::from(f) * 1e-7
-                        } else {
-                            f64::from(f)
-                        }
+                    let p = Geodetic {
+                        lat_deg: geodetic::sim_state_degrees(s.lat_int, s.lat),
+                        lon_deg: geodetic::sim_state_degrees(s.lon_int, s.lon),
+                        alt_m: f64::from(s.alt),
                     };
-                    let (lat, lon, alt) = (
-                        deg(s.lat_int, s.lat),
-                        deg(s.lon_int, s.lon),
-                        f64::from(s.alt),
-                    );
-                    let (lat0, lon0, alt0) = *origin.get_or_insert((lat, lon, alt));
-                    let ned = Vector3::new(
-                        (lat - lat0).to_radians() * EARTH_RADIUS_M,
-                        (lon - lon0).to_radians() * EARTH_RADIUS_M * lat0.to_radians().cos(),
-                        -(alt - alt0),
-                    );
+                    let o = *origin.get_or_insert((p.lat_deg, p.lon_deg, p.alt_m));
+                    let o = Geodetic {
+                        lat_deg: o.0,
+                        lon_deg: o.1,
+                        alt_m: o.2,
+                    };
+                    let ned = geodetic::to_ned(Projection::ArduPilot, &p, &o);
                     truth.push(Truth {
                         t_us: t_rel,
                         cog: room.vector_from_ned(&ned),
