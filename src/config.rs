@@ -141,14 +141,8 @@ fn default_pattern_frames() -> usize {
 
 impl PatternConfig {
     pub fn pattern(&self) -> Result<crate::calib::LightPattern, String> {
-        let lights: [RoomPoint; 5] = self
-            .lights_m
-            .iter()
-            .map(|v| RoomPoint::new(v[0], v[1], v[2]))
-            .collect::<Vec<_>>()
-            .try_into()
-            .map_err(|v: Vec<RoomPoint>| format!("the pattern has 5 lights, found {}", v.len()))?;
-        crate::calib::LightPattern::new(lights).map_err(|e| e.to_string())
+        use crate::calib::LightPattern;
+        LightPattern::from_lights_m(&self.lights_m).map_err(|e| LightPattern::lights_m_message(&e))
     }
 }
 

@@ -185,6 +185,30 @@ fn main() -> ExitCode {
     }
 }
 
+/// The camera `--camera` names and the image side (`--resolution`, or `default` of the
+/// camera), checked, with the output directory created: what `pattern` and `boards` share.
+fn image_camera<'a>(
+    sc: &'a Scenario,
+    camera: usize,
+    resolution: Option<u32>,
+    default: fn(&fisheye_mocap_sitl::scenario::CameraSpec) -> u32,
+    out: &std::path::Path,
+) -> anyhow::Result<(&'a fisheye_mocap_sitl::scenario::CameraSpec, u32)> {
+    let spec = sc.cameras.get(camera).ok_or_else(|| {
+        anyhow::anyhow!(
+            "--camera {camera}: the scenario has {} cameras",
+            sc.cameras.len()
+        )
+    })?;
+    let side = resolution.unwrap_or(default(spec));
+    anyhow::ensure!(
+        (16..=8192).contains(&side),
+        "--resolution must be 16 to 8192 pixels"
+    );
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    Ok((spec, side))
+}
+
 fn real_main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Pattern {
@@ -196,33 +220,12 @@ fn real_main() -> anyhow::Result<()> {
         } => {
             use rand::SeedableRng;
             let sc = Scenario::load(&scenario)?;
-            let spec = sc.cameras.get(camera).ok_or_else(|| {
-                anyhow::anyhow!(
-                    "--camera {camera}: the scenario has {} cameras",
-                    sc.cameras.len()
-                )
-            })?;
-            let side = resolution.unwrap_or(spec.pattern_resolution);
-            anyhow::ensure!(
-                (16..=8192).contains(&side),
-                "--resolution must be 16 to 8192 pixels"
-            );
-            std::fs::create_dir_all(&out)
-                .with_context(|| format!("{}: cannot create", out.display()))?;
+            let (spec, side) =
+                image_camera(&sc, camera, resolution, |c| c.pattern_resolution, &out)?;
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(sc.seed ^ 0x9a77 ^ camera as u64);
             let mut renderer = fisheye_mocap_sitl::render::Renderer::new(sc.sensor, &mut rng);
             let cam = spec.camera_at(side);
-            let lights: Vec<_> = sc
-                .pattern_points()
-                .iter()
-                .map(|p| {
-                    fisheye_mocap_sitl::render::LightInstance::still(
-                        p.0,
-                        sc.pattern.radius_m,
-                        sc.pattern.flux_e_at_1m,
-                    )
-                })
-                .collect();
+            let lights = measure::pattern_lights(&sc);
             let mut f = fisheye_mocap::detect::Frame::new();
             for k in 0..count {
                 renderer.render(&cam, &lights, &mut rng, &mut f);
@@ -260,19 +263,7 @@ fn real_main() -> anyhow::Result<()> {
         } => {
             use rand::SeedableRng;
             let sc = Scenario::load(&scenario)?;
-            let spec = sc.cameras.get(camera).ok_or_else(|| {
-                anyhow::anyhow!(
-                    "--camera {camera}: the scenario has {} cameras",
-                    sc.cameras.len()
-                )
-            })?;
-            let side = resolution.unwrap_or(spec.lens_resolution);
-            anyhow::ensure!(
-                (16..=8192).contains(&side),
-                "--resolution must be 16 to 8192 pixels"
-            );
-            std::fs::create_dir_all(&out)
-                .with_context(|| format!("{}: cannot create", out.display()))?;
+            let (spec, side) = image_camera(&sc, camera, resolution, |c| c.lens_resolution, &out)?;
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(sc.seed ^ 0xb0a4d ^ camera as u64);
             for (name, f) in
                 fisheye_mocap_sitl::intrinsics::board_frames(spec, side, count, &mut rng)

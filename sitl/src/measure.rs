@@ -124,18 +124,8 @@ pub fn calibrate(
     lenses: &[Lens],
 ) -> anyhow::Result<Calibrated> {
     use fisheye_mocap::calib::extrinsics;
-    let points = sc.pattern_points();
-    let pattern = LightPattern::new(
-        points
-            .clone()
-            .try_into()
-            .map_err(|_| anyhow::anyhow!("pattern.lights_m: need 5 lights"))?,
-    )
-    .context("pattern.lights_m")?;
-    let lights: Vec<LightInstance> = points
-        .iter()
-        .map(|p| LightInstance::still(p.0, sc.pattern.radius_m, sc.pattern.flux_e_at_1m))
-        .collect();
+    let pattern = LightPattern::from_lights_m(&sc.pattern.lights_m).context("pattern.lights_m")?;
+    let lights = pattern_lights(sc);
     let mut det = extrinsics::pattern_detector();
     let (mut out, mut seed_poses, mut kabsch_poses, mut ours_poses) =
         (vec![], vec![], vec![], vec![]);
@@ -189,14 +179,19 @@ pub fn calibrate(
     })
 }
 
+/// The pattern's five lights, lit.
+pub fn pattern_lights(sc: &Scenario) -> Vec<LightInstance> {
+    sc.pattern_points()
+        .iter()
+        .map(|p| LightInstance::still(p.0, sc.pattern.radius_m, sc.pattern.flux_e_at_1m))
+        .collect()
+}
+
 /// The fixed lights of the flight: the pattern when it stays lit, and the scenario's extra
 /// static lights.
 pub fn flight_pattern_lights(sc: &Scenario) -> Vec<LightInstance> {
     let mut v: Vec<LightInstance> = if sc.pattern.lit_during_flight {
-        sc.pattern_points()
-            .iter()
-            .map(|p| LightInstance::still(p.0, sc.pattern.radius_m, sc.pattern.flux_e_at_1m))
-            .collect()
+        pattern_lights(sc)
     } else {
         Vec::new()
     };

@@ -97,6 +97,31 @@ fn ccw_order(p: &[Vector2<f64>]) -> Vec<usize> {
 }
 
 impl LightPattern {
+    /// From room coordinates as config and pattern files give them (`lights_m`), checking
+    /// that there are five.
+    pub fn from_lights_m(lights_m: &[[f64; 3]]) -> Result<Self, PatternError> {
+        let lights: [RoomPoint; PATTERN_LIGHTS] = lights_m
+            .iter()
+            .map(|v| RoomPoint::new(v[0], v[1], v[2]))
+            .collect::<Vec<_>>()
+            .try_into()
+            .map_err(|v: Vec<RoomPoint>| PatternError::WrongLightCount {
+                expected: PATTERN_LIGHTS,
+                found: v.len(),
+            })?;
+        Self::new(lights)
+    }
+
+    /// The message for `lights_m` in a config or pattern file.
+    pub fn lights_m_message(e: &PatternError) -> String {
+        match e {
+            PatternError::WrongLightCount { expected, found } => {
+                format!("the pattern has {expected} lights, found {found}")
+            }
+            e => e.to_string(),
+        }
+    }
+
     /// Validates the pattern: index light first and on its neighbours' edge, the rest
     /// counter-clockwise seen from above, no other vertex near 180 degrees.
     pub fn new(lights: [RoomPoint; PATTERN_LIGHTS]) -> Result<Self, PatternError> {
@@ -243,19 +268,8 @@ impl LightPattern {
         };
         let pf: PatternFile =
             toml::from_str(&text).map_err(|e| parse(e.to_string().replace('\n', " ")))?;
-        let lights: [RoomPoint; PATTERN_LIGHTS] = pf
-            .lights_m
-            .iter()
-            .map(|v| RoomPoint::new(v[0], v[1], v[2]))
-            .collect::<Vec<_>>()
-            .try_into()
-            .map_err(|v: Vec<RoomPoint>| {
-                parse(format!(
-                    "lights_m: the pattern has {PATTERN_LIGHTS} lights, found {}",
-                    v.len()
-                ))
-            })?;
-        LightPattern::new(lights).map_err(|e| parse(format!("lights_m: {e}")))
+        LightPattern::from_lights_m(&pf.lights_m)
+            .map_err(|e| parse(format!("lights_m: {}", LightPattern::lights_m_message(&e))))
     }
 }
 
