@@ -149,7 +149,8 @@ pub fn daemon_config(
     }
 }
 
-fn send_frame(
+/// Writes one frame to the daemon's frame stream.
+pub(crate) fn send_frame(
     sock: &mut TcpStream,
     camera: u32,
     f: &Frame,
@@ -160,7 +161,8 @@ fn send_frame(
     sock.write_all(buf)
 }
 
-fn read_ack(sock: &mut TcpStream) -> std::io::Result<(u32, u64)> {
+/// Reads one acknowledgement from the daemon's frame stream.
+pub(crate) fn read_ack(sock: &mut TcpStream) -> std::io::Result<(u32, u64)> {
     let mut b = [0u8; 16];
     sock.read_exact(&mut b)?;
     stream::decode_ack(&b)

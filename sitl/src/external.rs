@@ -17,7 +17,6 @@
 //! heading maps NED into the room frame as everywhere else (docs/conventions.md).
 
 use std::fmt::Write as _;
-use std::io::{Read, Write};
 use std::net::TcpStream;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -30,7 +29,6 @@ use fisheye_mocap::daemon::{Daemon, DaemonOptions};
 use fisheye_mocap::detect::Frame;
 use fisheye_mocap::geometry::geodetic::{self, Projection};
 use fisheye_mocap::geometry::RoomToNed;
-use fisheye_mocap::source::stream;
 use mavlink::dialects::common::{
     MavCmd, MavMessage, COMMAND_LONG_DATA, HIL_STATE_QUATERNION_DATA, SIM_STATE_DATA,
 };
@@ -40,7 +38,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::closed_loop::daemon_config;
+use crate::closed_loop::{daemon_config, read_ack, send_frame};
 use crate::measure::{flight_pattern_lights, scene_lights, seen_by, Setup};
 use crate::render::Renderer;
 use crate::scenario::Scenario;
@@ -91,7 +89,7 @@ pub struct ExternalSummary {
 
 /// One truth sample as the simulator gives it.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Geodetic {
+pub struct SimTruth {
     pub lat_deg: f64,
     pub lon_deg: f64,
     pub alt_m: f64,
@@ -101,7 +99,7 @@ pub struct Geodetic {
 }
 
 /// The simulator's truth in one message, if it is one.
-pub fn truth_of(msg: &MavMessage) -> Option<Geodetic> {
+pub fn truth_of(msg: &MavMessage) -> Option<SimTruth> {
     let quat = |w: f32, x: f32, y: f32, z: f32| {
         let q = Quaternion::new(f64::from(w), f64::from(x), f64::from(y), f64::from(z));
         (q.norm() > 0.5).then(|| UnitQuaternion::from_quaternion(q))
@@ -116,7 +114,7 @@ pub fn truth_of(msg: &MavMessage) -> Option<Geodetic> {
             vy,
             vz,
             ..
-        }) => Geodetic {
+        }) => SimTruth {
             lat_deg: f64::from(*lat) * 1e-7,
             lon_deg: f64::from(*lon) * 1e-7,
             alt_m: f64::from(*alt) * 1e-3,
@@ -135,7 +133,7 @@ pub fn truth_of(msg: &MavMessage) -> Option<Geodetic> {
                 vd,
                 ..
             } = *s;
-            Geodetic {
+            SimTruth {
                 lat_deg: geodetic::sim_state_degrees(s.lat_int, s.lat),
                 lon_deg: geodetic::sim_state_degrees(s.lon_int, s.lon),
                 alt_m: f64::from(alt),
@@ -173,7 +171,7 @@ pub fn to_ned(
 }
 
 /// The latest truth, with when it arrived.
-type Latest = Arc<Mutex<Option<(Geodetic, Instant, u64)>>>;
+type Latest = Arc<Mutex<Option<(SimTruth, Instant, u64)>>>;
 
 fn request_truth(
     conn: &(dyn mavlink::MavConnection<MavMessage> + Send + Sync),
@@ -299,7 +297,6 @@ pub fn run(
     let start = Instant::now();
     let mut frame = Frame::new();
     let mut wire = Vec::new();
-    let mut ack = [0u8; 16];
     let mut truth_csv = String::from("t_s,x_m,y_m,z_m,light_x_m,light_y_m,light_z_m\n");
     let mut frames = 0u64;
     let mut samples = 0u64;
@@ -328,14 +325,11 @@ pub fn run(
             renderer.render(cam, seen_by(sc, i, t, &lights), &mut rng, &mut frame);
             frame.seq = frames;
             frame.timestamp_us = t_us;
-            wire.clear();
-            stream::encode_grey_frame(i as u32, &frame, &mut wire);
-            sock.write_all(&wire)
+            send_frame(&mut sock, i as u32, &frame, &mut wire)
                 .context("sending a frame to the daemon")?;
         }
         for _ in 0..cams.len() {
-            sock.read_exact(&mut ack)
-                .context("waiting for the daemon's acknowledgement")?;
+            read_ack(&mut sock).context("waiting for the daemon's acknowledgement")?;
         }
         let _ = writeln!(
             truth_csv,
