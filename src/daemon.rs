@@ -89,6 +89,51 @@ impl std::fmt::Display for Listening {
     }
 }
 
+/// The frame stream's listening socket.
+enum Listener {
+    Tcp(TcpListener),
+    Unix(UnixListener, std::path::PathBuf),
+}
+
+/// One accepted connection's halves and a name for the logs.
+type Connection = (
+    Box<dyn AsyncRead + Unpin + Send>,
+    Box<dyn AsyncWrite + Unpin + Send>,
+    String,
+);
+
+impl Listener {
+    fn listening(&self) -> std::io::Result<Listening> {
+        Ok(match self {
+            Listener::Tcp(l) => Listening::Tcp(l.local_addr()?),
+            Listener::Unix(_, p) => Listening::Unix(p.clone()),
+        })
+    }
+
+    async fn accept(&self) -> std::io::Result<Connection> {
+        Ok(match self {
+            Listener::Tcp(l) => {
+                let (sock, peer) = l.accept().await?;
+                let _ = sock.set_nodelay(true);
+                let (rd, wr) = sock.into_split();
+                (Box::new(rd), Box::new(wr), peer.to_string())
+            }
+            Listener::Unix(l, p) => {
+                let (sock, _) = l.accept().await?;
+                let (rd, wr) = sock.into_split();
+                (Box::new(rd), Box::new(wr), format!("unix:{}", p.display()))
+            }
+        })
+    }
+
+    /// At shutdown: a Unix socket's file is removed.
+    fn close(&self) {
+        if let Listener::Unix(_, p) = self {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
 /// Binds a Unix socket at `path`: a stale socket file (nobody answers on it) is replaced; a
 /// live one, or any other file, is an error. The socket is made readable and writable by the
 /// owner and group only.
@@ -206,56 +251,34 @@ impl Daemon {
         let qs = Arc::new(queues);
         let sst = stats.clone();
         let mut sd = shutdown_rx.clone();
-        let listening = if let Some(path) = cfg.stream.listen.strip_prefix("unix:") {
+        let listener = if let Some(path) = cfg.stream.listen.strip_prefix("unix:") {
             let path = std::path::PathBuf::from(path);
-            let listener = bind_unix(&path)?;
-            let cleanup = path.clone();
-            tasks.push(tokio::spawn(async move {
-                loop {
-                    tokio::select! {
-                        r = listener.accept() => match r {
-                            Ok((sock, _)) => {
-                                let (rd, wr) = sock.into_split();
-                                tokio::spawn(serve_connection(rd, wr, format!("unix:{}", cleanup.display()), qs.clone(), ack, sst.clone()));
-                            }
-                            Err(e) => {
-                                tracing::warn!(error = %e, "accept failed");
-                                tokio::time::sleep(Duration::from_millis(50)).await;
-                            }
-                        },
-                        _ = sd.changed() => {
-                            let _ = std::fs::remove_file(&cleanup);
-                            return;
-                        }
-                    }
-                }
-            }));
-            Listening::Unix(path)
+            Listener::Unix(bind_unix(&path)?, path)
         } else {
-            let listener = TcpListener::bind(&cfg.stream.listen).await.map_err(|e| {
+            Listener::Tcp(TcpListener::bind(&cfg.stream.listen).await.map_err(|e| {
                 anyhow::anyhow!("stream.listen {}: cannot listen: {e}", cfg.stream.listen)
-            })?;
-            let addr = listener.local_addr()?;
-            tasks.push(tokio::spawn(async move {
-                loop {
-                    tokio::select! {
-                        r = listener.accept() => match r {
-                            Ok((sock, peer)) => {
-                                let _ = sock.set_nodelay(true);
-                                let (rd, wr) = sock.into_split();
-                                tokio::spawn(serve_connection(rd, wr, peer.to_string(), qs.clone(), ack, sst.clone()));
-                            }
-                            Err(e) => {
-                                tracing::warn!(error = %e, "accept failed");
-                                tokio::time::sleep(Duration::from_millis(50)).await;
-                            }
-                        },
-                        _ = sd.changed() => return,
+            })?)
+        };
+        let listening = listener.listening()?;
+        tasks.push(tokio::spawn(async move {
+            loop {
+                tokio::select! {
+                    r = listener.accept() => match r {
+                        Ok((rd, wr, peer)) => {
+                            tokio::spawn(serve_connection(rd, wr, peer, qs.clone(), ack, sst.clone()));
+                        }
+                        Err(e) => {
+                            tracing::warn!(error = %e, "accept failed");
+                            tokio::time::sleep(Duration::from_millis(50)).await;
+                        }
+                    },
+                    _ = sd.changed() => {
+                        listener.close();
+                        return;
                     }
                 }
-            }));
-            Listening::Tcp(addr)
-        };
+            }
+        }));
         tracing::info!(address = %listening, "frame stream listening");
 
         // Link.
