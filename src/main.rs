@@ -197,52 +197,46 @@ fn write_poses(
     names: &[String],
     poses: &[fisheye_mocap::geometry::CameraPose],
 ) -> anyhow::Result<()> {
-    let original = std::fs::read_to_string(path)
-        .with_context(|| format!("{}: cannot read", path.display()))?;
-    let mut doc: toml_edit::DocumentMut = original
-        .parse()
-        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    let cams = doc
-        .get_mut("cameras")
-        .and_then(|c| c.as_array_of_tables_mut())
-        .ok_or_else(|| anyhow::anyhow!("{}: no [[cameras]] tables", path.display()))?;
-    for t in cams.iter_mut() {
-        let Some(k) = t
-            .get("name")
-            .and_then(|v| v.as_str())
-            .and_then(|n| names.iter().position(|m| m == n))
-        else {
-            continue;
-        };
-        let p = &poses[k];
-        let q = nalgebra::UnitQuaternion::from_rotation_matrix(&p.rot_cam_to_room);
-        let q = if q.w < 0.0 {
-            -q.into_inner()
-        } else {
-            q.into_inner()
-        };
-        let r = |v: f64| (v * 1e7).round() / 1e7;
-        let mut c = toml_edit::Array::new();
-        for v in [p.centre.0.x, p.centre.0.y, p.centre.0.z] {
-            c.push((v * 1e6).round() / 1e6);
-        }
-        let mut w = toml_edit::Array::new();
-        for v in [q.w, q.i, q.j, q.k] {
-            w.push(r(v));
-        }
-        let mut pose = toml_edit::InlineTable::new();
-        pose.insert("centre_m", c.into());
-        pose.insert("rotation_wxyz", w.into());
-        t["pose"] = toml_edit::value(pose);
-        if let Some(mut k) = t.key_mut("pose") {
-            k.leaf_decor_mut().set_suffix(" ");
-        }
-    }
-    let text = doc.to_string();
-    fisheye_mocap::config::Config::parse(&text, out)
-        .map_err(|e| anyhow::anyhow!("the refined config would be invalid, not written: {e}"))?;
-    std::fs::write(out, text).with_context(|| format!("{}: cannot write", out.display()))?;
-    Ok(())
+    edit_config_cameras(
+        path,
+        out,
+        "the refined config would be invalid, not written",
+        |cams| {
+            for t in cams.iter_mut() {
+                let Some(k) = t
+                    .get("name")
+                    .and_then(|v| v.as_str())
+                    .and_then(|n| names.iter().position(|m| m == n))
+                else {
+                    continue;
+                };
+                let p = &poses[k];
+                let q = nalgebra::UnitQuaternion::from_rotation_matrix(&p.rot_cam_to_room);
+                let q = if q.w < 0.0 {
+                    -q.into_inner()
+                } else {
+                    q.into_inner()
+                };
+                let r = |v: f64| (v * 1e7).round() / 1e7;
+                let mut c = toml_edit::Array::new();
+                for v in [p.centre.0.x, p.centre.0.y, p.centre.0.z] {
+                    c.push((v * 1e6).round() / 1e6);
+                }
+                let mut w = toml_edit::Array::new();
+                for v in [q.w, q.i, q.j, q.k] {
+                    w.push(r(v));
+                }
+                let mut pose = toml_edit::InlineTable::new();
+                pose.insert("centre_m", c.into());
+                pose.insert("rotation_wxyz", w.into());
+                t["pose"] = toml_edit::value(pose);
+                if let Some(mut k) = t.key_mut("pose") {
+                    k.leaf_decor_mut().set_suffix(" ");
+                }
+            }
+            Ok(())
+        },
+    )
 }
 
 fn parse_import_format(s: &str) -> Result<fisheye_mocap::calib::import::Format, String> {
@@ -494,6 +488,55 @@ fn write_static_into_config(
     camera: &str,
     lights: &[StaticLight],
 ) -> anyhow::Result<()> {
+    edit_config_cameras(
+        path,
+        path,
+        "the updated config would be invalid, left unchanged",
+        |cams| {
+            let names: Vec<String> = cams
+                .iter()
+                .filter_map(|t| t.get("name").and_then(|v| v.as_str()).map(String::from))
+                .collect();
+            let cam = cams
+                .iter_mut()
+                .find(|t| t.get("name").and_then(|v| v.as_str()) == Some(camera))
+                .ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "{}: no camera named `{camera}` (cameras: {})",
+                        path.display(),
+                        names.join(", ")
+                    )
+                })?;
+            let mut arr = toml_edit::Array::new();
+            let r = |v: f64, d: f64| (v * d).round() / d;
+            for l in lights {
+                let mut t = toml_edit::InlineTable::new();
+                t.insert("u", r(l.u, 1e3).into());
+                t.insert("v", r(l.v, 1e3).into());
+                t.insert("radius", r(l.radius, 1e2).into());
+                t.insert("flux", r(l.flux, 10.0).into());
+                t.insert("area", r(l.area, 10.0).into());
+                arr.push(t);
+            }
+            for v in arr.iter_mut() {
+                v.decor_mut().set_prefix("\n  ");
+            }
+            arr.set_trailing("\n");
+            arr.set_trailing_comma(true);
+            cam["static_lights"] = toml_edit::value(arr);
+            Ok(())
+        },
+    )
+}
+
+/// Edits the `[[cameras]]` of the config at `path` (comments kept) and writes the result to
+/// `out` only if it is still a valid config; `invalid` starts the message when it is not.
+fn edit_config_cameras(
+    path: &std::path::Path,
+    out: &std::path::Path,
+    invalid: &str,
+    edit: impl FnOnce(&mut toml_edit::ArrayOfTables) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     let original = std::fs::read_to_string(path)
         .with_context(|| format!("{}: cannot read", path.display()))?;
     let mut doc: toml_edit::DocumentMut = original
@@ -503,42 +546,11 @@ fn write_static_into_config(
         .get_mut("cameras")
         .and_then(|c| c.as_array_of_tables_mut())
         .ok_or_else(|| anyhow::anyhow!("{}: no [[cameras]] tables", path.display()))?;
-    let names: Vec<String> = cams
-        .iter()
-        .filter_map(|t| t.get("name").and_then(|v| v.as_str()).map(String::from))
-        .collect();
-    let cam = cams
-        .iter_mut()
-        .find(|t| t.get("name").and_then(|v| v.as_str()) == Some(camera))
-        .ok_or_else(|| {
-            anyhow::anyhow!(
-                "{}: no camera named `{camera}` (cameras: {})",
-                path.display(),
-                names.join(", ")
-            )
-        })?;
-    let mut arr = toml_edit::Array::new();
-    let r = |v: f64, d: f64| (v * d).round() / d;
-    for l in lights {
-        let mut t = toml_edit::InlineTable::new();
-        t.insert("u", r(l.u, 1e3).into());
-        t.insert("v", r(l.v, 1e3).into());
-        t.insert("radius", r(l.radius, 1e2).into());
-        t.insert("flux", r(l.flux, 10.0).into());
-        t.insert("area", r(l.area, 10.0).into());
-        arr.push(t);
-    }
-    for v in arr.iter_mut() {
-        v.decor_mut().set_prefix("\n  ");
-    }
-    arr.set_trailing("\n");
-    arr.set_trailing_comma(true);
-    cam["static_lights"] = toml_edit::value(arr);
+    edit(cams)?;
     let text = doc.to_string();
-    // Keep the change only if the config is still valid.
-    fisheye_mocap::config::Config::parse(&text, path)
-        .map_err(|e| anyhow::anyhow!("the updated config would be invalid, left unchanged: {e}"))?;
-    std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))?;
+    fisheye_mocap::config::Config::parse(&text, out)
+        .map_err(|e| anyhow::anyhow!("{invalid}: {e}"))?;
+    std::fs::write(out, text).with_context(|| format!("{}: cannot write", out.display()))?;
     Ok(())
 }
 
