@@ -170,6 +170,13 @@ pub fn to_ned(
     geodetic::to_ned(projection, &g((lat, lon, alt)), &g(origin))
 }
 
+/// The body (front-left-up) -> room rotation of a body FRD -> NED attitude, as the harness's
+/// own vehicle keeps it.
+pub fn body_flu_to_room(room: &RoomToNed, att_frd_to_ned: &UnitQuaternion<f64>) -> Matrix3<f64> {
+    let flip = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
+    room.rotation().matrix().transpose() * att_frd_to_ned.to_rotation_matrix().matrix() * flip
+}
+
 /// The latest truth, with when it arrived.
 type Latest = Arc<Mutex<Option<(SimTruth, Instant, u64)>>>;
 
@@ -291,7 +298,6 @@ pub fn run(
     let cams: Vec<_> = sc.tracking_cameras();
     let fixed = flight_pattern_lights(sc);
     let offset_flu = frd_to_flu(&Vector3::from(sc.vehicle.light_offset_frd_m));
-    let flip = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
     let period = Duration::from_secs_f64(1.0 / sc.cameras[0].rate_hz);
     let exposure = sc.cameras[0].exposure_ms * 1e-3;
     let start = Instant::now();
@@ -315,7 +321,7 @@ pub fn run(
         let pos = room.vector_from_ned(&ned);
         let vel = room.vector_from_ned(&g.vel_ned);
         // Body FLU -> room, from body FRD -> NED.
-        let r = room.rotation().matrix().transpose() * g.att.to_rotation_matrix().matrix() * flip;
+        let r = body_flu_to_room(&room, &g.att);
         let light = pos + r * offset_flu;
         let half = vel * (exposure / 2.0);
         let lights = scene_lights(sc, &fixed, light - half, light + half);
@@ -348,4 +354,38 @@ pub fn run(
         origin,
         wall_s: wall.elapsed().as_secs_f64(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn body_axes_land_where_the_ned_attitude_puts_them() {
+        // A room turned 30 degrees from north; a vehicle yawed 40, pitched 10, rolled -5.
+        let room = RoomToNed::new(30.0);
+        let att = UnitQuaternion::from_euler_angles(
+            (-5f64).to_radians(),
+            10f64.to_radians(),
+            40f64.to_radians(),
+        );
+        let r = body_flu_to_room(&room, &att);
+        // Forward is FRD x; up is FRD -z; left is FRD -y.
+        let cases = [
+            (Vector3::x(), Vector3::x()),
+            (Vector3::z(), -Vector3::z()),
+            (Vector3::y(), -Vector3::y()),
+        ];
+        for (flu, frd) in cases {
+            let want = room.vector_from_ned(&(att * frd));
+            assert!(
+                (r * flu - want).norm() < 1e-12,
+                "{flu}: {} against {want}",
+                r * flu
+            );
+        }
+        // Level and pointing north in a north-aligned room: the identity.
+        let level = body_flu_to_room(&RoomToNed::new(0.0), &UnitQuaternion::identity());
+        assert!((level - Matrix3::identity()).norm() < 1e-12);
+    }
 }
