@@ -38,6 +38,10 @@ pub enum Separation {
     Merged { centroid: Pixel, flux: f64 },
 }
 
+/// How far outside a blob's box of pixels a static light's centre may lie and still be part of
+/// it, pixels (centroid noise of the learned position).
+const CONTAIN_MARGIN_PX: f64 = 0.5;
+
 /// Flux ratio to the learned flux above which a blob on a static light holds another light too.
 const MERGE_FLUX_RATIO: f64 = 1.4;
 
@@ -47,14 +51,19 @@ impl StaticLight {
     }
 
     /// Whether the blob is this light, contains it together with another light, or neither.
+    ///
+    /// A blob holds this light only when the light's centre lies within the blob's own box of
+    /// pixels: a separate blob a few pixels away (the drone standing next to a pattern light)
+    /// is unrelated to it, however bright either is.
     pub fn separate(&self, b: &Blob) -> Separation {
         let p = self.position();
         let [x0, y0, x1, y1] = b.bbox;
-        let covers = p.u >= f64::from(x0) - self.radius
-            && p.u <= f64::from(x1) + self.radius
-            && p.v >= f64::from(y0) - self.radius
-            && p.v <= f64::from(y1) + self.radius;
-        if !covers {
+        let m = CONTAIN_MARGIN_PX;
+        let contains = p.u >= f64::from(x0) - m
+            && p.u <= f64::from(x1) + m
+            && p.v >= f64::from(y0) - m
+            && p.v <= f64::from(y1) + m;
+        if !contains {
             return Separation::Unrelated;
         }
         if b.weighted_centroid.distance(&p) <= self.radius && b.flux < MERGE_FLUX_RATIO * self.flux
@@ -135,4 +144,64 @@ pub fn learn(
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn blob(u: f64, v: f64, half: u32, flux: f64) -> Blob {
+        let (x, y) = (u.round() as u32, v.round() as u32);
+        Blob {
+            centroid: Pixel::new(u, v),
+            weighted_centroid: Pixel::new(u, v),
+            fitted: false,
+            area: (2 * half + 1).pow(2),
+            bbox: [x - half, y - half, x + half, y + half],
+            peak: 200,
+            saturated: 0,
+            flux,
+            elongation: 1.0,
+            at_edge: false,
+        }
+    }
+
+    const LAMP: StaticLight = StaticLight {
+        u: 397.16,
+        v: 474.42,
+        radius: 4.11,
+        flux: 434.0,
+        area: 14.0,
+    };
+
+    #[test]
+    fn a_dimmer_light_beside_a_static_one_is_not_taken_for_it() {
+        // The paper room's cam2 with the drone standing at the origin: its light 5.2 px from
+        // a brighter pattern light, in a blob of its own (it was dropped as static before).
+        let drone = blob(395.19, 469.59, 2, 375.0);
+        assert_eq!(LAMP.separate(&drone), Separation::Unrelated);
+    }
+
+    #[test]
+    fn the_static_light_alone_and_merged_are_still_told_apart() {
+        assert_eq!(
+            LAMP.separate(&blob(397.2, 474.4, 2, 440.0)),
+            Separation::IsStatic
+        );
+        // The drone's light (flux 400) merged 2 px above the lamp.
+        let f = 434.0 + 400.0;
+        let c = Pixel::new(
+            (434.0 * 397.16 + 400.0 * 397.16) / f,
+            (434.0 * 474.42 + 400.0 * 472.42) / f,
+        );
+        let mut b = blob(c.u, c.v, 3, f);
+        b.weighted_centroid = c;
+        match LAMP.separate(&b) {
+            Separation::Merged { centroid, flux } => {
+                assert!((flux - 400.0).abs() < 1e-9);
+                assert!(centroid.distance(&Pixel::new(397.16, 472.42)) < 1e-9);
+            }
+            other => panic!("{other:?}"),
+        }
+    }
 }
