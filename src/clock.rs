@@ -1,19 +1,55 @@
-//! The daemon's monotonic clock: microseconds and nanoseconds since the process started.
+//! The daemon's clock: the system's CLOCK_MONOTONIC, in microseconds and nanoseconds.
+//!
+//! One clock for everything the daemon stamps: frame capture times (V4L2 buffers carry
+//! CLOCK_MONOTONIC stamps, and a frame-stream source on the same host stamps with it too), the
+//! `usec` of the vision messages, and our TIMESYNC answers, so that an autopilot mapping our
+//! `usec` through those answers lands on the right instant (MAVLink TIMESYNC protocol).
 
-use std::sync::OnceLock;
-use std::time::Instant;
-
-fn epoch() -> Instant {
-    static EPOCH: OnceLock<Instant> = OnceLock::new();
-    *EPOCH.get_or_init(Instant::now)
-}
-
-/// Microseconds since the first call in this process.
-pub fn now_us() -> u64 {
-    epoch().elapsed().as_micros() as u64
-}
-
-/// Nanoseconds since the first call in this process.
+/// CLOCK_MONOTONIC, nanoseconds.
 pub fn now_ns() -> i64 {
-    epoch().elapsed().as_nanos() as i64
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    if rc != 0 {
+        return fallback_ns();
+    }
+    (ts.tv_sec as i64)
+        .saturating_mul(1_000_000_000)
+        .saturating_add(ts.tv_nsec as i64)
+}
+
+/// CLOCK_MONOTONIC, microseconds.
+pub fn now_us() -> u64 {
+    (now_ns() / 1000).max(0) as u64
+}
+
+/// Where clock_gettime fails (it does not on Linux): a process-local monotonic clock.
+fn fallback_ns() -> i64 {
+    use std::sync::OnceLock;
+    use std::time::Instant;
+    static EPOCH: OnceLock<Instant> = OnceLock::new();
+    EPOCH.get_or_init(Instant::now).elapsed().as_nanos() as i64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn is_the_system_monotonic_clock_and_never_goes_back() {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        let a = now_us();
+        // SAFETY: as above.
+        unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+        let sys = ts.tv_sec as u64 * 1_000_000 + ts.tv_nsec as u64 / 1000;
+        let b = now_us();
+        assert!(a <= sys && sys <= b, "{a} {sys} {b}");
+        assert!(now_ns() >= b as i64 * 1000);
+    }
 }

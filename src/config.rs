@@ -266,8 +266,9 @@ impl Default for FusionConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TimestampSource {
-    /// Frame capture time mapped to the autopilot's clock through TIMESYNC (falls back to our
-    /// clock when the autopilot does not answer).
+    /// Frame capture time on the daemon's clock (CLOCK_MONOTONIC), the clock our TIMESYNC
+    /// answers describe: PX4 maps it into its own clock with those answers, ArduPilot learns the
+    /// offset from the arrival times. A capture time in our future is never sent.
     Timesync,
     /// Frame capture time as the source stamped it (when the source shares the autopilot's
     /// clock, as the SITL does).
@@ -301,6 +302,10 @@ pub struct LinkConfig {
     pub lost_timeout_ms: u64,
     #[serde(default = "default_ts")]
     pub timestamps: TimestampSource,
+    /// An estimate whose largest position standard deviation exceeds this is not sent,
+    /// metres: a fix that uncertain would only pull the autopilot's estimator.
+    #[serde(default = "default_max_sigma")]
+    pub max_sigma_m: f64,
     /// Rate at which to ask the autopilot for ATTITUDE, Hz.
     #[serde(default = "default_attitude_rate")]
     pub attitude_rate_hz: f64,
@@ -322,6 +327,9 @@ fn default_true() -> bool {
 }
 fn default_lost() -> u64 {
     200
+}
+fn default_max_sigma() -> f64 {
+    0.01
 }
 fn default_ts() -> TimestampSource {
     TimestampSource::Timesync
@@ -525,6 +533,12 @@ impl Config {
         let l = &self.link;
         if !(l.rate_hz.is_finite() && l.rate_hz > 0.0 && l.rate_hz <= 1000.0) {
             return Err(bad("link.rate_hz".into(), "must be in (0, 1000] Hz".into()));
+        }
+        if !(l.max_sigma_m.is_finite() && l.max_sigma_m > 0.0 && l.max_sigma_m <= 10.0) {
+            return Err(bad(
+                "link.max_sigma_m".into(),
+                "must be in (0, 10] metres".into(),
+            ));
         }
         if !(l.attitude_rate_hz.is_finite() && l.attitude_rate_hz > 0.0) {
             return Err(bad(

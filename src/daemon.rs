@@ -35,6 +35,8 @@ pub struct DaemonOptions {
     /// Print the messages instead of sending them.
     pub dry_run: bool,
     pub status_interval: Duration,
+    /// Every vision message the link writes, as written (the SITL harness records them).
+    pub sent_tap: Option<std::sync::mpsc::Sender<crate::link::SentVision>>,
 }
 
 impl Default for DaemonOptions {
@@ -42,6 +44,7 @@ impl Default for DaemonOptions {
         Self {
             dry_run: false,
             status_interval: Duration::from_secs(5),
+            sent_tap: None,
         }
     }
 }
@@ -282,7 +285,10 @@ impl Daemon {
         tracing::info!(address = %listening, "frame stream listening");
 
         // Link.
-        let link = LinkTask::from_config(cfg, opts.dry_run)?;
+        let mut link = LinkTask::from_config(cfg, opts.dry_run)?;
+        if let Some(tap) = &opts.sent_tap {
+            link = link.with_tap(tap.clone());
+        }
         let link_stats = link.stats.clone();
         tasks.push(tokio::spawn(link.run(est_rx, shutdown_rx.clone())));
 
@@ -521,13 +527,16 @@ fn status_line(
         .unwrap_or_default();
     let (p50, p99) = (percentile(&mut lat, 0.5), percentile(&mut lat, 0.99));
     tracing::info!(
-        "{} | fixes {fps:.1}/s ({rejected} outliers so far) | link {} autopilot {} | sent {} dropped {} withheld {} | latency p50 {p50} us p99 {p99} us | frames dropped {}",
+        "{} | fixes {fps:.1}/s ({rejected} outliers so far) | link {} autopilot {} | sent {} dropped {} withheld {} (lost), {} (sigma over max_sigma_m), {} (capture time in the future) | origin sent {} | latency p50 {p50} us p99 {p99} us | frames dropped {}",
         parts.join("; "),
         if ls.connected.load(Ordering::Relaxed) { "open" } else { "closed" },
         if ls.autopilot_up.load(Ordering::Relaxed) { "up" } else { "down" },
         ls.sent.load(Ordering::Relaxed),
         ls.dropped.load(Ordering::Relaxed),
         ls.withheld.load(Ordering::Relaxed),
+        ls.withheld_uncertain.load(Ordering::Relaxed),
+        ls.withheld_future.load(Ordering::Relaxed),
+        ls.origins_sent.load(Ordering::Relaxed),
         st.frames_dropped.load(Ordering::Relaxed),
     );
 }

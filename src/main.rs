@@ -973,6 +973,7 @@ fn main() -> ExitCode {
             let opts = fisheye_mocap::daemon::DaemonOptions {
                 dry_run: *dry_run,
                 status_interval: std::time::Duration::from_secs_f64(*status_every),
+                sent_tap: None,
             };
             match tokio::runtime::Builder::new_multi_thread()
                 .enable_all()

@@ -142,6 +142,7 @@ pub fn daemon_config(
             send_odometry: false,
             lost_timeout_ms: 200,
             timestamps: TimestampSource::Source,
+            max_sigma_m: 0.01,
             attitude_rate_hz: 50.0,
             signing_key: None,
         },
@@ -203,6 +204,7 @@ pub fn run(
         &DaemonOptions {
             dry_run: false,
             status_interval: Duration::from_secs(3600),
+            sent_tap: None,
         },
     ))?;
     let mut sock = TcpStream::connect(

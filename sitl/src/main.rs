@@ -74,31 +74,48 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Run alongside a real PX4 or ArduPilot SITL: render frames of its simulated vehicle (truth
-    /// read over MAVLink) and let the daemon feed that autopilot. See the README for how to start
-    /// each side.
+    /// Fly a scripted mission on a real PX4 or ArduPilot SITL: the harness renders the frames of
+    /// its simulated vehicle (truth read over MAVLink), the daemon feeds that autopilot, our
+    /// pilot flies it, and the run is recorded, reported and judged. See the README.
     External {
         scenario: PathBuf,
         /// px4 (truth from HIL_STATE_QUATERNION) or ardupilot (truth from SIM_STATE).
         #[arg(long, value_parser = parse_simulator)]
         sim: fisheye_mocap_sitl::external::Simulator,
-        /// The simulator's MAVLink for the harness (PX4: udpin:0.0.0.0:14550; ArduPilot:
-        /// tcpout:127.0.0.1:5760).
+        /// Start the SITL from this archive or unpacked folder (../shared/sitl/*.tar.gz), in a
+        /// network namespace of its own when run as root, and stop it at the end.
         #[arg(long)]
-        truth: String,
-        /// The autopilot's port for the daemon (PX4: udpout:127.0.0.1:14540; ArduPilot:
-        /// tcpout:127.0.0.1:5762).
+        autopilot: Option<PathBuf>,
+        /// The simulator's truth (default PX4: udpin:127.0.0.1:14550, the GCS link;
+        /// ArduPilot: tcpout:127.0.0.1:5760).
         #[arg(long)]
-        link: String,
+        truth: Option<String>,
+        /// The autopilot's port for the daemon (default PX4: udpin:127.0.0.1:14540, where PX4's
+        /// offboard link sends; ArduPilot: tcpout:127.0.0.1:5762).
+        #[arg(long)]
+        link: Option<String>,
+        /// The pilot's own connection (default PX4: udpin:127.0.0.1:14030, the payload link;
+        /// ArduPilot: tcpout:127.0.0.1:5763).
+        #[arg(long)]
+        pilot: Option<String>,
+        /// hover, square (the default: take off to 1 m, hold 30 s, a 1 m square at 0.5 m/s with
+        /// 5 s at each corner, land), a mission TOML file, or none (no pilot).
+        #[arg(long, default_value = "square")]
+        mission: String,
+        /// Where the vision messages come from: ours (the daemon), truth (made from the
+        /// simulator's truth: the baseline), or both (two flights, needs --autopilot).
+        #[arg(long, default_value = "ours")]
+        feed: String,
         /// The origin, lat,lon,alt (default: where the simulated vehicle is when the run starts).
         #[arg(long, value_parser = parse_origin)]
         origin: Option<(f64, f64, f64)>,
         /// Heading of the room's +X axis, degrees clockwise from north.
         #[arg(long, default_value_t = 0.0)]
         heading: f64,
-        /// Seconds to run.
-        #[arg(long, default_value_t = 60.0)]
-        duration: f64,
+        /// Seconds to run at most (default: the mission's length and its timeouts; 60 s
+        /// without a mission).
+        #[arg(long)]
+        duration: Option<f64>,
         #[arg(long)]
         out: PathBuf,
         /// Give the pipeline the true lens parameters instead of calibrating them.
@@ -177,7 +194,7 @@ fn lenses_for(
 
 fn main() -> ExitCode {
     match real_main() {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(2)
@@ -209,7 +226,14 @@ fn image_camera<'a>(
     Ok((spec, side))
 }
 
-fn real_main() -> anyhow::Result<()> {
+fn real_main() -> anyhow::Result<ExitCode> {
+    // The daemon's log (its status line, the link's events), as `fisheye-mocap run` prints it.
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
     match Cli::parse().command {
         Command::Pattern {
             scenario,
@@ -252,7 +276,7 @@ fn real_main() -> anyhow::Result<()> {
                 spec.name,
                 out.display()
             );
-            Ok(())
+            Ok(ExitCode::SUCCESS)
         }
         Command::Boards {
             scenario,
@@ -276,52 +300,152 @@ fn real_main() -> anyhow::Result<()> {
                 spec.name,
                 out.display()
             );
-            Ok(())
+            Ok(ExitCode::SUCCESS)
         }
         Command::External {
             scenario,
             sim,
+            autopilot,
             truth,
             link,
+            pilot,
+            mission,
+            feed,
             origin,
             heading,
             duration,
             out,
             true_intrinsics,
         } => {
+            use fisheye_mocap_sitl::external::{analysis, flight, launch, pilot::Mission, Feed};
+            let feeds = match feed.as_str() {
+                "ours" => vec![Feed::Ours],
+                "truth" => vec![Feed::Truth],
+                "both" => vec![Feed::Ours, Feed::Truth],
+                other => anyhow::bail!("--feed {other}: expected ours, truth or both"),
+            };
+            anyhow::ensure!(
+                feeds.len() == 1 || autopilot.is_some(),
+                "--feed both flies twice from a fresh start: it needs --autopilot"
+            );
+            let mission = match mission.as_str() {
+                "none" => None,
+                m => Some(Mission::parse(m).map_err(anyhow::Error::msg)?),
+            };
+            let duration = duration.unwrap_or_else(|| {
+                mission
+                    .as_ref()
+                    .map(|m| m.ground_s + m.flight_s() + m.after_s + 150.0)
+                    .unwrap_or(60.0)
+            });
             anyhow::ensure!(
                 duration.is_finite() && duration > 0.0,
                 "--duration must be a positive number of seconds, got {duration}"
             );
+            // Into a network namespace of our own before any socket or SITL exists.
+            let isolated = match &autopilot {
+                Some(_) => launch::isolate_network()?,
+                None => false,
+            };
+            if autopilot.is_some() && !isolated {
+                eprintln!("not root: the SITL runs in this network namespace, on its default ports");
+            }
             let sc = Scenario::load(&scenario)?;
-            let (lenses, note, _) = lenses_for(&sc, true_intrinsics)?;
-            eprintln!("{note}");
-            let setup = measure::prepare(&sc, &lenses)?;
-            let s = fisheye_mocap_sitl::external::run(
-                &sc,
-                &fisheye_mocap_sitl::external::ExternalOptions {
+            let (lenses, setup) = if feeds.contains(&Feed::Ours) {
+                let (lenses, note, _) = lenses_for(&sc, true_intrinsics)?;
+                eprintln!("{note}");
+                let setup = measure::prepare(&sc, &lenses)?;
+                (lenses, setup)
+            } else {
+                // The truth feed renders nothing; the true lenses fill the daemon config.
+                let lenses = measure::true_lenses(&sc);
+                let setup = measure::prepare(&sc, &lenses)?;
+                (lenses, setup)
+            };
+            std::fs::create_dir_all(&out)
+                .with_context(|| format!("{}: cannot create", out.display()))?;
+            let dir = match &autopilot {
+                Some(p) => Some(launch::unpack(p, &out.join("autopilot"))?),
+                None => None,
+            };
+            let (d_truth, d_link, d_pilot) = launch::addresses(sim);
+            let mut flights = Vec::new();
+            let mut records = Vec::new();
+            for f in &feeds {
+                let fdir = flight::flight_dir(&out, sim, *f);
+                let ap = match &dir {
+                    Some(d) => Some(launch::start(sim, d, &fdir.join("autopilot"))?),
+                    None => None,
+                };
+                if let Some(a) = &ap {
+                    eprintln!("{sim:?} SITL started (pid {}), log {}", a.pid(), a.log.display());
+                }
+                let opts = flight::ExternalOptions {
                     simulator: sim,
-                    truth_address: truth,
-                    link_address: link,
+                    truth_address: truth.clone().unwrap_or_else(|| d_truth.into()),
+                    link_address: link.clone().unwrap_or_else(|| d_link.into()),
+                    pilot_address: mission
+                        .as_ref()
+                        .map(|_| pilot.clone().unwrap_or_else(|| d_pilot.into())),
                     origin,
                     heading_deg: heading,
                     duration,
                     truth_rate_hz: 100.0,
-                    out: out.clone(),
-                },
-                &lenses,
-                &setup,
-            )?;
-            println!(
-                "{} frames per camera from {} truth samples; origin {:.7}, {:.7}, {:.2} m; truth.csv and daemon.toml in {}",
-                s.frames,
-                s.truth_samples,
-                s.origin.0,
-                s.origin.1,
-                s.origin.2,
-                out.display()
-            );
-            Ok(())
+                    mission: mission.clone(),
+                    feed: *f,
+                    out: fdir.clone(),
+                };
+                let r = flight::run(&sc, &opts, &lenses, &setup);
+                if let Some(a) = ap {
+                    a.stop();
+                }
+                let r = r.with_context(|| format!("{} flight", f.name()))?;
+                let s = analysis::summarize(&r);
+                std::fs::write(fdir.join("summary.json"), serde_json::to_string_pretty(&s)?)?;
+                flights.push((format!("{sim:?}, feed {}", f.name()), s));
+                records.push(r);
+            }
+            let baseline = flights
+                .iter()
+                .find(|(_, s)| s.feed == Some(Feed::Truth))
+                .map(|(_, s)| s.clone());
+            let checks: Vec<(String, Vec<analysis::Check>)> = flights
+                .iter()
+                .map(|(n, s)| {
+                    let b = if s.feed == Some(Feed::Ours) { baseline.as_ref() } else { None };
+                    (n.clone(), analysis::verdict(s, b))
+                })
+                .collect();
+            let md = analysis::markdown(&flights, &checks);
+            std::fs::write(out.join("summary.md"), &md)?;
+            let json = serde_json::json!({
+                "flights": flights.iter().map(|(_, s)| s).collect::<Vec<_>>(),
+                "verdict": checks,
+            });
+            std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&json)?)?;
+            let plots: Vec<(String, String)> = flights
+                .iter()
+                .zip(&records)
+                .filter_map(|((n, _), r)| analysis::height_plot(r).ok().map(|svg| (format!("{n}: height"), svg)))
+                .collect();
+            std::fs::create_dir_all(out.join("report"))?;
+            std::fs::write(out.join("report").join("index.html"), analysis::html(&md, &plots))?;
+            print!("{md}");
+            // Only our flights are judged; the baseline is a reference.
+            let ours: Vec<&analysis::Check> = checks
+                .iter()
+                .zip(&flights)
+                .filter(|(_, (_, s))| s.feed == Some(Feed::Ours) || feeds == [Feed::Truth])
+                .flat_map(|((_, c), _)| c)
+                .collect();
+            let failed: Vec<String> = ours.iter().filter(|c| !c.pass).map(|c| format!("{} ({})", c.what, c.measured)).collect();
+            if failed.is_empty() {
+                println!("\nverdict: PASS ({} checks); {} written to {}", ours.len(), "summary.md, summary.json, report/index.html", out.display());
+                Ok(ExitCode::SUCCESS)
+            } else {
+                println!("\nverdict: FAIL: {}", failed.join("; "));
+                Ok(ExitCode::from(1))
+            }
         }
         Command::Record {
             scenario,
@@ -341,7 +465,7 @@ fn real_main() -> anyhow::Result<()> {
             let setup = measure::prepare(&sc, &lenses)?;
             let r = fisheye_mocap_sitl::record::record(&sc, &out, duration, &lenses, &setup)?;
             println!("{} frames written to {}", r.frames, r.dir.display());
-            Ok(())
+            Ok(ExitCode::SUCCESS)
         }
         Command::Run {
             scenario,
@@ -432,7 +556,7 @@ fn real_main() -> anyhow::Result<()> {
                 out.display(),
                 report_dir.join("index.html").display()
             );
-            Ok(())
+            Ok(ExitCode::SUCCESS)
         }
     }
 }

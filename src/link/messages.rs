@@ -118,6 +118,16 @@ pub fn vision_sample(
     finite.then_some(s)
 }
 
+/// The largest standard deviation of a position covariance (the square root of its largest
+/// eigenvalue), metres; NaN when the matrix is not finite.
+pub fn largest_sigma(cov: &Matrix3<f64>) -> f64 {
+    if !cov.iter().all(|v| v.is_finite()) {
+        return f64::NAN;
+    }
+    let sym = (cov + cov.transpose()) * 0.5;
+    sym.symmetric_eigenvalues().max().max(0.0).sqrt()
+}
+
 /// Index of `(i, j)`, `i <= j`, in a row-major upper triangle of a 6x6 matrix.
 pub const fn upper_index(i: usize, j: usize) -> usize {
     i * 6 - i * (i.saturating_sub(1)) / 2 + (j - i)

@@ -16,5 +16,5 @@ pub mod messages;
 pub mod task;
 pub mod timesync;
 
-pub use messages::{Attitude, OutgoingEstimate};
-pub use task::{LinkStats, LinkTask};
+pub use messages::{Attitude, OutgoingEstimate, VisionSample};
+pub use task::{LinkStats, LinkTask, SentVision};

@@ -37,6 +37,16 @@ pub struct LinkStats {
     pub dropped: AtomicU64,
     /// Estimates withheld because tracking was lost.
     pub withheld: AtomicU64,
+    /// Estimates withheld because their position sigma exceeded `link.max_sigma_m`.
+    pub withheld_uncertain: AtomicU64,
+    /// Estimates withheld because their capture time lay in our future (a source clock that
+    /// is not ours): sent, such a `usec` would map into the autopilot's future.
+    pub withheld_future: AtomicU64,
+    /// SET_GPS_GLOBAL_ORIGIN messages sent.
+    pub origins_sent: AtomicU64,
+    /// The autopilot (re)appeared: first heartbeat on a connection, a heartbeat after more than
+    /// 3 s of silence, or its clock restarted (TIMESYNC). The origin is sent again then.
+    pub origin_due: AtomicBool,
     pub reconnects: AtomicU64,
     /// Frame-arrival-to-write latency of the last message, microseconds.
     pub last_latency_us: AtomicU64,
@@ -57,6 +67,7 @@ pub struct LinkTask {
     send_vpe: bool,
     send_odometry: bool,
     lost_timeout_us: u64,
+    max_sigma_m: f64,
     timestamps: TimestampSource,
     attitude_rate_hz: f64,
     origin: Option<OriginConfig>,
@@ -66,6 +77,19 @@ pub struct LinkTask {
     signing_key: Option<[u8; 32]>,
     dry_run: bool,
     pub stats: Arc<LinkStats>,
+    tap: Option<std::sync::mpsc::Sender<SentVision>>,
+}
+
+/// A vision message as written to the link, for recorders.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SentVision {
+    /// Our clock when it was written, microseconds.
+    pub written_us: u64,
+    /// The capture time of its frames, on the estimate's clock, microseconds.
+    pub capture_us: u64,
+    /// The sample as sent: NED position of the centre of gravity, its covariance, `usec`,
+    /// reset counter.
+    pub sample: super::messages::VisionSample,
 }
 
 /// Why a signing key was refused.
@@ -137,7 +161,8 @@ impl LinkTask {
             period: Duration::from_secs_f64(1.0 / l.rate_hz),
             send_vpe: l.send_vision_position_estimate,
             send_odometry: l.send_odometry,
-            lost_timeout_us: l.lost_timeout_ms * 1000,
+            lost_timeout_us: l.lost_timeout_ms.saturating_mul(1000),
+            max_sigma_m: l.max_sigma_m,
             timestamps: l.timestamps,
             attitude_rate_hz: l.attitude_rate_hz,
             origin: cfg.room.origin,
@@ -147,7 +172,14 @@ impl LinkTask {
             signing_key,
             dry_run,
             stats: Arc::new(LinkStats::default()),
+            tap: None,
         })
+    }
+
+    /// Hands every vision message written to `tap` as well (never blocking the link).
+    pub fn with_tap(mut self, tap: std::sync::mpsc::Sender<SentVision>) -> Self {
+        self.tap = Some(tap);
+        self
     }
 
     fn header(&self, seq: &mut u8) -> MavHeader {
@@ -228,7 +260,7 @@ impl LinkTask {
             tokio::select! {
                 _ = tick.tick() => {
                     let est = *estimates.borrow_and_update();
-                    for m in self.prepare(est, &mut out) {
+                    for m in self.prepare(est, &mut out).0 {
                         println!("{}", serde_json::to_string(&DryRun::from(&m)).unwrap_or_default());
                     }
                 }
@@ -239,9 +271,13 @@ impl LinkTask {
 
     /// The messages to send for the newest estimate now (none if it was sent already, is
     /// stale, or cannot be built).
-    fn prepare(&self, est: Option<OutgoingEstimate>, out: &mut Output) -> Vec<MavMessage> {
+    fn prepare(
+        &self,
+        est: Option<OutgoingEstimate>,
+        out: &mut Output,
+    ) -> (Vec<MavMessage>, Option<SentVision>) {
         let Some(est) = est else {
-            return Vec::new();
+            return (Vec::new(), None);
         };
         // Staleness first: a silence after the last sent estimate is a loss too.
         let now = clock::now_us();
@@ -250,19 +286,40 @@ impl LinkTask {
                 self.stats.withheld.fetch_add(1, Ordering::Relaxed);
             }
             out.gap = true;
-            return Vec::new();
+            return (Vec::new(), None);
         }
         if out.last_seq == Some(est.seq) {
-            return Vec::new();
+            return (Vec::new(), None);
         }
+        // Each estimate is judged once, sent or not.
+        out.last_seq = Some(est.seq);
+        // A fix that uncertain is not sent at all: an estimator fuses whatever it gets, and
+        // metres of doubt on the ground pulled both autopilots' heights off.
+        let sigma = messages::largest_sigma(&est.covariance);
+        if !(sigma <= self.max_sigma_m) {
+            self.stats
+                .withheld_uncertain
+                .fetch_add(1, Ordering::Relaxed);
+            return (Vec::new(), None);
+        }
+        let usec = match self.timestamps {
+            TimestampSource::Source => est.capture_us,
+            TimestampSource::Timesync => {
+                // Our clock, the one our TIMESYNC answers describe; never a future instant.
+                if est.capture_us > now.saturating_add(FUTURE_SLACK_US) {
+                    self.stats.withheld_future.fetch_add(1, Ordering::Relaxed);
+                    return (Vec::new(), None);
+                }
+                est.capture_us
+            }
+        };
         if out.gap || out.epoch.is_some_and(|e| e != est.reset_epoch) {
-            if out.last_seq.is_some() {
+            if out.sent_any {
                 out.reset_counter = out.reset_counter.wrapping_add(1);
             }
             out.gap = false;
         }
         out.epoch = Some(est.reset_epoch);
-        out.last_seq = Some(est.seq);
         let attitude = self
             .stats
             .attitude
@@ -271,18 +328,6 @@ impl LinkTask {
             .and_then(|a| *a)
             .filter(|(_, t)| now.saturating_sub(*t) < 1_000_000)
             .map(|(a, _)| a);
-        let usec = match self.timestamps {
-            TimestampSource::Source => est.capture_us,
-            TimestampSource::Timesync => {
-                let local = est.made_us;
-                self.stats
-                    .timesync
-                    .lock()
-                    .ok()
-                    .and_then(|t| t.to_autopilot_us(local))
-                    .unwrap_or(local)
-            }
-        };
         let Some(sample) = messages::vision_sample(
             &est,
             &self.room,
@@ -293,7 +338,12 @@ impl LinkTask {
             out.reset_counter,
         ) else {
             self.stats.dropped.fetch_add(1, Ordering::Relaxed);
-            return Vec::new();
+            return (Vec::new(), None);
+        };
+        let sent = SentVision {
+            written_us: now,
+            capture_us: est.capture_us,
+            sample,
         };
         let mut v = Vec::with_capacity(2);
         if self.send_vpe {
@@ -310,6 +360,7 @@ impl LinkTask {
             }
         }
         if !v.is_empty() {
+            out.sent_any = true;
             // Frame arrival to message written.
             let lat = now.saturating_sub(est.arrival_us);
             self.stats.last_latency_us.store(lat, Ordering::Relaxed);
@@ -319,7 +370,8 @@ impl LinkTask {
                 }
             }
         }
-        v
+        let sent = (!v.is_empty()).then_some(sent);
+        (v, sent)
     }
 
     async fn write_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
@@ -335,13 +387,19 @@ impl LinkTask {
         let mut requests = tokio::time::interval(Duration::from_secs(5));
         let mut tick = tokio::time::interval(Duration::from_millis(50));
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-        let mut last_hb_seen = 0u64;
         let mut last_send = std::time::Instant::now() - self.period;
         let mut deadline: Option<std::time::Instant> = None;
         loop {
             tokio::select! {
                 _ = heartbeat.tick() => {
                     conn.send(&self.header(&mut seq), &messages::heartbeat()).await?;
+                    if let Some(o) = &self.origin {
+                        if self.stats.origin_due.swap(false, Ordering::Relaxed) {
+                            conn.send(&self.header(&mut seq), &messages::set_gps_global_origin(self.target_system, o)).await?;
+                            self.stats.origins_sent.fetch_add(1, Ordering::Relaxed);
+                            tracing::info!(lat = o.lat_deg, lon = o.lon_deg, alt = o.alt_m, "sent SET_GPS_GLOBAL_ORIGIN");
+                        }
+                    }
                     let hb = self.stats.last_heartbeat_us.load(Ordering::Relaxed);
                     let up = hb > 0 && clock::now_us().saturating_sub(hb) < 3_000_000;
                     let was = self.stats.autopilot_up.swap(up, Ordering::Relaxed);
@@ -353,20 +411,11 @@ impl LinkTask {
                     conn.send(&self.header(&mut seq), &messages::timesync_request(clock::now_ns(), self.target_system)).await?;
                 }
                 _ = requests.tick() => {
-                    // Ask for ATTITUDE until it streams; re-send the origin when the autopilot
-                    // (re)appears.
+                    // Ask for ATTITUDE until it streams.
                     let att_fresh = self.stats.attitude.lock().ok().and_then(|a| *a).is_some_and(|(_, t)| clock::now_us().saturating_sub(t) < 1_000_000);
                     if !att_fresh {
                         conn.send(&self.header(&mut seq), &messages::set_message_interval(self.target_system, ATTITUDE_ID, self.attitude_rate_hz)).await?;
                     }
-                    let hb = self.stats.last_heartbeat_us.load(Ordering::Relaxed);
-                    if let Some(o) = &self.origin {
-                        if hb != 0 && (last_hb_seen == 0 || hb.saturating_sub(last_hb_seen) > 3_000_000) {
-                            conn.send(&self.header(&mut seq), &messages::set_gps_global_origin(self.target_system, o)).await?;
-                            tracing::info!(lat = o.lat_deg, lon = o.lon_deg, alt = o.alt_m, "sent SET_GPS_GLOBAL_ORIGIN");
-                        }
-                    }
-                    last_hb_seen = hb;
                 }
                 // A new estimate goes out at once unless the rate limit says wait; then it goes
                 // out exactly when the limit allows (the newest one at that moment).
@@ -412,7 +461,8 @@ impl LinkTask {
     ) -> Result<(), mavlink::error::MessageWriteError> {
         // Marks the value seen, so that `changed()` waits for the next one.
         let est = *estimates.borrow_and_update();
-        for m in self.prepare(est, out) {
+        let (msgs, sent) = self.prepare(est, out);
+        for m in msgs {
             match conn.send(&self.header(seq), &m).await {
                 Ok(_) => {
                     self.stats.sent.fetch_add(1, Ordering::Relaxed);
@@ -423,14 +473,26 @@ impl LinkTask {
                 }
             }
         }
+        if let (Some(tap), Some(mut sent)) = (&self.tap, sent) {
+            sent.written_us = clock::now_us();
+            let _ = tap.send(sent);
+        }
         Ok(())
     }
 }
+
+/// A capture time at most this far in our future is taken as now's (clock granularity between
+/// threads), microseconds; beyond it the estimate is withheld.
+const FUTURE_SLACK_US: u64 = 1_000;
+/// Heartbeat silence after which the autopilot counts as gone, microseconds.
+const AUTOPILOT_GONE_US: u64 = 3_000_000;
 
 /// Output bookkeeping: what was sent last, the reset counter.
 #[derive(Debug, Default)]
 struct Output {
     last_seq: Option<u64>,
+    /// Something was sent on this connection (a reset needs a before).
+    sent_any: bool,
     epoch: Option<u32>,
     gap: bool,
     reset_counter: u8,
@@ -444,6 +506,8 @@ async fn read_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
     our_comp: u8,
 ) {
     let mut seq = 100u8;
+    // This connection's last heartbeat: the first one on a connection counts as (re)appearing.
+    let mut last_heartbeat: Option<u64> = None;
     loop {
         match conn.recv().await {
             Ok((hdr, msg)) => {
@@ -455,9 +519,13 @@ async fn read_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
                         if h.autopilot
                             != mavlink::dialects::common::MavAutopilot::MAV_AUTOPILOT_INVALID =>
                     {
-                        stats
-                            .last_heartbeat_us
-                            .store(clock::now_us(), Ordering::Relaxed);
+                        let now = clock::now_us();
+                        stats.last_heartbeat_us.store(now, Ordering::Relaxed);
+                        if last_heartbeat.is_none_or(|t| now.saturating_sub(t) > AUTOPILOT_GONE_US)
+                        {
+                            stats.origin_due.store(true, Ordering::Relaxed);
+                        }
+                        last_heartbeat = Some(now);
                     }
                     MavMessage::ATTITUDE(a) => {
                         let att = Attitude {
@@ -490,7 +558,12 @@ async fn read_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
                                 return;
                             }
                         } else if let Ok(mut ts) = stats.timesync.lock() {
-                            ts.on_response(now, t.tc1, t.ts1);
+                            if ts.on_response(now, t.tc1, t.ts1) {
+                                tracing::warn!(
+                                    "the autopilot's clock restarted (TIMESYNC): it rebooted"
+                                );
+                                stats.origin_due.store(true, Ordering::Relaxed);
+                            }
                         }
                     }
                     _ => {}

@@ -8,6 +8,8 @@
 
 /// Round trips longer than this are not used, nanoseconds.
 const MAX_RTT_NS: i64 = 10_000_000;
+/// The autopilot's clock going back by more than this means it rebooted, nanoseconds.
+const CLOCK_BACK_NS: i64 = 500_000_000;
 /// Samples before the offset is trusted.
 const MIN_SAMPLES: u32 = 5;
 
@@ -17,6 +19,8 @@ pub struct TimeSync {
     offset_ns: f64,
     samples: u32,
     last_rtt_ns: i64,
+    /// The autopilot's time in its last answer, nanoseconds.
+    last_tc1: Option<i64>,
 }
 
 impl TimeSync {
@@ -24,11 +28,12 @@ impl TimeSync {
         Self::default()
     }
 
-    /// Handles the autopilot's answer to one of our requests, received at `now_ns`.
-    pub fn on_response(&mut self, now_ns: i64, tc1: i64, ts1: i64) {
+    /// Handles the autopilot's answer to one of our requests, received at `now_ns`; true when
+    /// the autopilot's clock restarted (it rebooted) and the estimate started again.
+    pub fn on_response(&mut self, now_ns: i64, tc1: i64, ts1: i64) -> bool {
         let rtt = now_ns - ts1;
         if !(0..=MAX_RTT_NS).contains(&rtt) || tc1 <= 0 {
-            return;
+            return false;
         }
         self.last_rtt_ns = rtt;
         let sample = tc1 as f64 - (ts1 as f64 + now_ns as f64) / 2.0;
@@ -39,13 +44,18 @@ impl TimeSync {
             0.05
         };
         // A jump of more than 10 ms means the autopilot rebooted or its clock jumped: restart.
-        if self.samples >= MIN_SAMPLES && (sample - self.offset_ns).abs() > 1e7 {
+        // A reboot sets the autopilot's clock back; a jump alone (jitter while it starts, a
+        // clock step) only restarts the estimate.
+        let restarted = self.last_tc1.is_some_and(|t| tc1 < t - CLOCK_BACK_NS);
+        self.last_tc1 = Some(tc1);
+        if restarted || (self.samples >= MIN_SAMPLES && (sample - self.offset_ns).abs() > 1e7) {
             self.samples = 0;
             self.offset_ns = sample;
         } else {
             self.offset_ns += alpha * (sample - self.offset_ns);
         }
         self.samples += 1;
+        restarted
     }
 
     /// Whether the offset has converged enough to use.
@@ -96,5 +106,10 @@ mod tests {
         assert_eq!(ts.offset_ns(), before);
         assert_eq!(ts.to_autopilot_us(1_000_000), Some(1_000_000 + 5_000_000));
         assert_eq!(TimeSync::new().to_autopilot_us(5), None);
+        // Its clock back to zero: a reboot, told once; a 50 ms step forward is not one.
+        let t = 40_000_000_000i64;
+        assert!(!ts.on_response(t + 200_000, t + 100_000 + offset + 50_000_000, t));
+        assert!(ts.on_response(t + 1_200_000, 1_000_000, t + 1_000_000));
+        assert!(!ts.on_response(t + 2_200_000, 2_000_000, t + 2_000_000));
     }
 }

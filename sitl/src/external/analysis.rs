@@ -1,0 +1,595 @@
+//! What a flight beside a real autopilot recorded, and how it measured up: the daemon's
+//! messages and the autopilot's own estimate against the simulator's truth, per axis and per
+//! mission phase, the covariance's consistency (NEES), the events, and the verdict against the
+//! acceptance bounds of the real-autopilot issue.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::Context;
+use fisheye_mocap::link::SentVision;
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use super::flight::Feed;
+use super::pilot::{Event, MissionOutcome, Phase};
+use super::Simulator;
+
+/// One truth sample, NED about the origin, stamped on our clock at arrival.
+#[derive(Debug, Clone, Copy)]
+pub struct TruthSample {
+    pub t_us: u64,
+    pub cog_ned: Vector3<f64>,
+    pub light_ned: Vector3<f64>,
+    pub vel_ned: Vector3<f64>,
+}
+
+/// Everything one flight recorded.
+#[derive(Debug, Default)]
+pub struct FlightRecord {
+    pub simulator: Option<Simulator>,
+    pub feed: Option<Feed>,
+    pub start_us: u64,
+    pub origin: (f64, f64, f64),
+    pub frames: u64,
+    pub wall_s: f64,
+    pub truth: Vec<TruthSample>,
+    /// The state each frame was rendered at, keyed by its capture time (our feed only).
+    pub rendered: Vec<TruthSample>,
+    pub sent: Vec<(SentVision, Phase)>,
+    pub autopilot: Vec<(u64, Vector3<f64>, Vector3<f64>, Phase)>,
+    pub estimator: Vec<(u64, u16, f32, f32)>,
+    pub events: Vec<Event>,
+    pub outcome: Option<MissionOutcome>,
+    pub origins_sent: u64,
+    pub withheld_uncertain: u64,
+    pub withheld_future: u64,
+}
+
+/// The truth (centre of gravity, NED) at `t_us`, linearly between the samples around it;
+/// `None` outside the recorded span or across a gap of more than 0.2 s.
+pub fn truth_at(truth: &[TruthSample], t_us: u64) -> Option<Vector3<f64>> {
+    let i = truth.partition_point(|s| s.t_us <= t_us);
+    if i == 0 || i >= truth.len() {
+        return None;
+    }
+    let (a, b) = (&truth[i - 1], &truth[i]);
+    if b.t_us - a.t_us > 200_000 {
+        return None;
+    }
+    let f = (t_us - a.t_us) as f64 / (b.t_us - a.t_us).max(1) as f64;
+    Some(a.cog_ned + (b.cog_ned - a.cog_ned) * f)
+}
+
+/// Error statistics of one axis, metres.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct AxisStats {
+    pub rms: f64,
+    pub p95: f64,
+    pub max: f64,
+}
+
+fn axis_stats(v: &mut [f64]) -> AxisStats {
+    if v.is_empty() {
+        return AxisStats::default();
+    }
+    let rms = (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    for x in v.iter_mut() {
+        *x = x.abs();
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let rank = ((0.95 * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
+    AxisStats {
+        rms,
+        p95: v[rank],
+        max: v[v.len() - 1],
+    }
+}
+
+/// North, east, down, horizontal and vertical errors of a set of samples.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ErrorStats {
+    pub n: usize,
+    pub north: AxisStats,
+    pub east: AxisStats,
+    pub down: AxisStats,
+    pub horizontal: AxisStats,
+    pub total: AxisStats,
+}
+
+impl ErrorStats {
+    pub fn of(errors: &[Vector3<f64>]) -> ErrorStats {
+        let col = |f: &dyn Fn(&Vector3<f64>) -> f64| -> Vec<f64> { errors.iter().map(f).collect() };
+        ErrorStats {
+            n: errors.len(),
+            north: axis_stats(&mut col(&|e| e.x)),
+            east: axis_stats(&mut col(&|e| e.y)),
+            down: axis_stats(&mut col(&|e| e.z)),
+            horizontal: axis_stats(&mut col(&|e| e.x.hypot(e.y))),
+            total: axis_stats(&mut col(&|e| e.norm())),
+        }
+    }
+}
+
+/// A message sent, with its error.
+#[derive(Debug, Clone, Serialize)]
+pub struct WorstMessage {
+    pub t_s: f64,
+    pub phase: Phase,
+    pub error_m: f64,
+    pub sigma_m: f64,
+    pub ned: [f64; 3],
+    pub truth_ned: [f64; 3],
+}
+
+/// The measured figures of a flight.
+#[derive(Debug, Clone, Serialize)]
+pub struct FlightSummary {
+    pub simulator: Option<Simulator>,
+    pub feed: Option<Feed>,
+    pub mission_completed: bool,
+    pub mission_failure: Option<String>,
+    pub frames: u64,
+    pub messages_sent: usize,
+    pub withheld_uncertain: u64,
+    pub withheld_future: u64,
+    pub origins_sent: u64,
+    /// Daemon (vision messages) against the truth, per phase and in flight (hold + square).
+    pub daemon: Vec<(String, ErrorStats)>,
+    /// The autopilot's LOCAL_POSITION_NED against the truth.
+    pub autopilot: Vec<(String, ErrorStats)>,
+    /// Mean NEES of the sent covariance in flight and over every message (3 is consistent).
+    pub nees_flight: f64,
+    pub nees_all: f64,
+    pub worst: Vec<WorstMessage>,
+    pub failsafes: Vec<String>,
+    pub reset_counters: Vec<u8>,
+    pub wall_s: f64,
+}
+
+fn by_phase(rows: &[(Phase, Vector3<f64>)]) -> Vec<(String, ErrorStats)> {
+    let mut v = Vec::new();
+    for p in Phase::ALL {
+        let e: Vec<_> = rows.iter().filter(|r| r.0 == p).map(|r| r.1).collect();
+        v.push((p.name().to_string(), ErrorStats::of(&e)));
+    }
+    let e: Vec<_> = rows.iter().filter(|r| r.0.is_cruise()).map(|r| r.1).collect();
+    v.push(("flight (hold + square)".to_string(), ErrorStats::of(&e)));
+    let e: Vec<_> = rows.iter().map(|r| r.1).collect();
+    v.push(("all".to_string(), ErrorStats::of(&e)));
+    v
+}
+
+/// The truth a message is judged against: the state its frames were rendered at (what the
+/// cameras saw) when there are rendered frames, else the truth at its capture time.
+fn message_truth(r: &FlightRecord, capture_us: u64) -> Option<Vector3<f64>> {
+    if r.rendered.is_empty() {
+        return truth_at(&r.truth, capture_us);
+    }
+    let i = r.rendered.partition_point(|s| s.t_us < capture_us);
+    r.rendered.get(i).filter(|s| s.t_us == capture_us).map(|s| s.cog_ned)
+}
+
+/// The errors of every sent message: (phase, error NED, NEES, sigma, message, truth).
+fn message_errors(r: &FlightRecord) -> Vec<(Phase, Vector3<f64>, f64, f64, &SentVision, Vector3<f64>)> {
+    r.sent
+        .iter()
+        .filter_map(|(m, phase)| {
+            let t = message_truth(r, m.capture_us)?;
+            let e = m.sample.position_ned - t;
+            let c = m.sample.covariance_ned;
+            let nees = c.try_inverse().map(|ci| (e.transpose() * ci * e)[(0, 0)]).unwrap_or(f64::NAN);
+            let sigma = fisheye_mocap::link::messages::largest_sigma(&c);
+            Some((*phase, e, nees, sigma, m, t))
+        })
+        .collect()
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v.filter(|x| x.is_finite()).fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 {
+        f64::NAN
+    } else {
+        s / n as f64
+    }
+}
+
+pub fn summarize(r: &FlightRecord) -> FlightSummary {
+    let msgs = message_errors(r);
+    let daemon_rows: Vec<(Phase, Vector3<f64>)> = msgs.iter().map(|m| (m.0, m.1)).collect();
+    let ap_rows: Vec<(Phase, Vector3<f64>)> = r
+        .autopilot
+        .iter()
+        .filter_map(|(t, p, _, phase)| truth_at(&r.truth, *t).map(|tr| (*phase, p - tr)))
+        .collect();
+    let mut worst: Vec<WorstMessage> = msgs
+        .iter()
+        .map(|(phase, e, _, sigma, m, t)| WorstMessage {
+            t_s: m.capture_us.saturating_sub(r.start_us) as f64 * 1e-6,
+            phase: *phase,
+            error_m: e.norm(),
+            sigma_m: *sigma,
+            ned: [m.sample.position_ned.x, m.sample.position_ned.y, m.sample.position_ned.z],
+            truth_ned: [t.x, t.y, t.z],
+        })
+        .collect();
+    worst.sort_by(|a, b| b.error_m.total_cmp(&a.error_m));
+    worst.truncate(5);
+    let mut resets: Vec<u8> = r.sent.iter().map(|(m, _)| m.sample.reset_counter).collect();
+    resets.dedup();
+    let failsafes = r
+        .events
+        .iter()
+        .filter(|e| e.text.to_ascii_lowercase().contains("failsafe"))
+        .map(|e| e.text.clone())
+        .collect();
+    FlightSummary {
+        simulator: r.simulator,
+        feed: r.feed,
+        mission_completed: r.outcome.as_ref().is_some_and(|o| o.completed),
+        mission_failure: r.outcome.as_ref().and_then(|o| o.failure.clone()),
+        frames: r.frames,
+        messages_sent: r.sent.len(),
+        withheld_uncertain: r.withheld_uncertain,
+        withheld_future: r.withheld_future,
+        origins_sent: r.origins_sent,
+        daemon: by_phase(&daemon_rows),
+        autopilot: by_phase(&ap_rows),
+        nees_flight: mean(msgs.iter().filter(|m| m.0.is_cruise()).map(|m| m.2)),
+        nees_all: mean(msgs.iter().map(|m| m.2)),
+        worst,
+        failsafes,
+        reset_counters: resets,
+        wall_s: r.wall_s,
+    }
+}
+
+impl FlightSummary {
+    fn get<'a>(v: &'a [(String, ErrorStats)], name: &str) -> Option<&'a ErrorStats> {
+        v.iter().find(|(n, _)| n == name).map(|(_, s)| s)
+    }
+    pub fn daemon_in(&self, name: &str) -> Option<&ErrorStats> {
+        Self::get(&self.daemon, name)
+    }
+    pub fn autopilot_in(&self, name: &str) -> Option<&ErrorStats> {
+        Self::get(&self.autopilot, name)
+    }
+}
+
+/// The acceptance bounds (the real-autopilot issue's targets).
+pub mod bounds {
+    /// Autopilot vs truth in hold and square, horizontal and vertical RMS, metres.
+    pub const AUTOPILOT_RMS_M: f64 = 0.02;
+    /// ... and at most this times the truth-fed baseline of the same autopilot.
+    pub const BASELINE_RATIO: f64 = 1.5;
+    /// Every message the daemon sends within this of the truth, metres.
+    pub const MESSAGE_MAX_M: f64 = 0.02;
+    /// RMS of the messages in flight, metres.
+    pub const MESSAGE_RMS_M: f64 = 0.002;
+    /// Mean NEES of the sent covariance.
+    pub const NEES: (f64, f64) = (1.0, 5.0);
+}
+
+/// One checked bound.
+#[derive(Debug, Clone, Serialize)]
+pub struct Check {
+    pub what: String,
+    pub measured: String,
+    pub pass: bool,
+}
+
+/// Checks a flight of ours (and its truth-fed baseline when there is one) against the bounds.
+pub fn verdict(ours: &FlightSummary, baseline: Option<&FlightSummary>) -> Vec<Check> {
+    let mut c = Vec::new();
+    let mut add = |what: String, measured: String, pass: bool| c.push(Check { what, measured, pass });
+    add(
+        "mission completed, no failsafe".into(),
+        match (&ours.mission_failure, ours.failsafes.first()) {
+            (Some(f), _) => f.clone(),
+            (None, Some(f)) => format!("failsafe: {f}"),
+            (None, None) if ours.mission_completed => "completed".into(),
+            (None, None) => "no mission flown".into(),
+        },
+        ours.mission_completed && ours.failsafes.is_empty(),
+    );
+    let flight = "flight (hold + square)";
+    if let Some(a) = ours.autopilot_in(flight) {
+        let ok = a.n > 0 && a.horizontal.rms <= bounds::AUTOPILOT_RMS_M && a.down.rms <= bounds::AUTOPILOT_RMS_M;
+        add(
+            format!("autopilot vs truth in flight, horizontal and vertical RMS <= {} mm", bounds::AUTOPILOT_RMS_M * 1e3),
+            format!("{:.1} / {:.1} mm ({} samples)", a.horizontal.rms * 1e3, a.down.rms * 1e3, a.n),
+            ok,
+        );
+        if let Some(b) = baseline.and_then(|b| b.autopilot_in(flight)) {
+            // A ratio of millimetres: a floor of 1 mm keeps a perfect baseline from making any
+            // error a failure.
+            let ratio = |x: f64, y: f64| x / y.max(0.001);
+            let (rh, rv) = (ratio(a.horizontal.rms, b.horizontal.rms), ratio(a.down.rms, b.down.rms));
+            add(
+                format!("... within {}x of the truth-fed baseline", bounds::BASELINE_RATIO),
+                format!(
+                    "baseline {:.1} / {:.1} mm: {rh:.2}x / {rv:.2}x",
+                    b.horizontal.rms * 1e3,
+                    b.down.rms * 1e3
+                ),
+                b.n > 0 && rh <= bounds::BASELINE_RATIO && rv <= bounds::BASELINE_RATIO,
+            );
+        }
+    }
+    if ours.feed == Some(Feed::Ours) {
+        let all = ours.daemon_in("all").cloned().unwrap_or_default();
+        add(
+            format!("every message within {} mm of the truth", bounds::MESSAGE_MAX_M * 1e3),
+            format!("max {:.2} mm over {} messages", all.total.max * 1e3, all.n),
+            all.n > 0 && all.total.max <= bounds::MESSAGE_MAX_M,
+        );
+        let fl = ours.daemon_in(flight).cloned().unwrap_or_default();
+        add(
+            format!("messages in flight RMS <= {} mm", bounds::MESSAGE_RMS_M * 1e3),
+            format!("{:.2} mm", fl.total.rms * 1e3),
+            fl.n > 0 && fl.total.rms <= bounds::MESSAGE_RMS_M,
+        );
+        add(
+            format!("mean NEES of the sent covariance in [{}, {}]", bounds::NEES.0, bounds::NEES.1),
+            format!("{:.2} (flight), {:.2} (all)", ours.nees_flight, ours.nees_all),
+            ours.nees_all >= bounds::NEES.0 && ours.nees_all <= bounds::NEES.1,
+        );
+    }
+    add(
+        "SET_GPS_GLOBAL_ORIGIN sent once".into(),
+        format!("{} times", ours.origins_sent),
+        ours.origins_sent == 1,
+    );
+    c
+}
+
+fn ned_csv(v: &Vector3<f64>) -> String {
+    format!("{:.6},{:.6},{:.6}", v.x, v.y, v.z)
+}
+
+/// `truth.csv`, `vision.csv`, `autopilot.csv`, `estimator.csv`, `events.csv` in `dir`.
+pub fn write_csvs(r: &FlightRecord, dir: &Path) -> anyhow::Result<()> {
+    let t = |us: u64| us.saturating_sub(r.start_us) as f64 * 1e-6;
+    let mut s = String::from("t_s,north_m,east_m,down_m,light_north_m,light_east_m,light_down_m,vn_mps,ve_mps,vd_mps\n");
+    for x in &r.truth {
+        let _ = writeln!(s, "{:.6},{},{},{}", t(x.t_us), ned_csv(&x.cog_ned), ned_csv(&x.light_ned), ned_csv(&x.vel_ned));
+    }
+    std::fs::write(dir.join("truth.csv"), s).context("truth.csv")?;
+    let mut s = String::from("t_s,written_s,phase,usec,north_m,east_m,down_m,cnn,cne,cnd,cee,ced,cdd,reset_counter,truth_north_m,truth_east_m,truth_down_m,error_m\n");
+    for (m, phase) in &r.sent {
+        let c = m.sample.covariance_ned;
+        let tr = message_truth(r, m.capture_us);
+        let (trs, err) = match tr {
+            Some(tr) => (ned_csv(&tr), format!("{:.6}", (m.sample.position_ned - tr).norm())),
+            None => (",,".into(), String::new()),
+        };
+        let _ = writeln!(
+            s,
+            "{:.6},{:.6},{},{},{},{:e},{:e},{:e},{:e},{:e},{:e},{},{trs},{err}",
+            t(m.capture_us),
+            t(m.written_us),
+            phase.name(),
+            m.sample.usec,
+            ned_csv(&m.sample.position_ned),
+            c[(0, 0)],
+            c[(0, 1)],
+            c[(0, 2)],
+            c[(1, 1)],
+            c[(1, 2)],
+            c[(2, 2)],
+            m.sample.reset_counter
+        );
+    }
+    std::fs::write(dir.join("vision.csv"), s).context("vision.csv")?;
+    let mut s = String::from("t_s,phase,north_m,east_m,down_m,vn_mps,ve_mps,vd_mps,truth_north_m,truth_east_m,truth_down_m\n");
+    for (us, p, v, phase) in &r.autopilot {
+        let trs = truth_at(&r.truth, *us).map(|x| ned_csv(&x)).unwrap_or_else(|| ",,".into());
+        let _ = writeln!(s, "{:.6},{},{},{},{trs}", t(*us), phase.name(), ned_csv(p), ned_csv(v));
+    }
+    std::fs::write(dir.join("autopilot.csv"), s).context("autopilot.csv")?;
+    let mut s = String::from("t_s,flags,pos_horiz_ratio,pos_vert_ratio\n");
+    for (us, f, h, v) in &r.estimator {
+        let _ = writeln!(s, "{:.6},{f},{h},{v}", t(*us));
+    }
+    std::fs::write(dir.join("estimator.csv"), s).context("estimator.csv")?;
+    let mut s = String::from("t_s,source,text\n");
+    for e in &r.events {
+        let _ = writeln!(s, "{:.3},{},\"{}\"", t(e.t_us), e.source, e.text.replace('"', "'"));
+    }
+    std::fs::write(dir.join("events.csv"), s).context("events.csv")?;
+    Ok(())
+}
+
+fn mm(x: f64) -> String {
+    format!("{:.2}", x * 1e3)
+}
+
+/// The markdown of a run: each flight's tables, then the verdict.
+pub fn markdown(flights: &[(String, FlightSummary)], checks: &[(String, Vec<Check>)]) -> String {
+    let mut s = String::from("# Real-autopilot flight\n\n");
+    for (name, f) in flights {
+        let _ = writeln!(
+            s,
+            "## {name}\n\nmission: {}; {} frames per camera, {} messages sent, {} withheld for their sigma, {} for a future capture time; origin sent {} times; reset counters {:?}; mean NEES {:.2} in flight, {:.2} overall; {:.0} s wall clock\n",
+            if f.mission_completed { "completed".to_string() } else { f.mission_failure.clone().unwrap_or_else(|| "none".into()) },
+            f.frames,
+            f.messages_sent,
+            f.withheld_uncertain,
+            f.withheld_future,
+            f.origins_sent,
+            f.reset_counters,
+            f.nees_flight,
+            f.nees_all,
+            f.wall_s
+        );
+        for (title, rows) in [("vision messages vs truth", &f.daemon), ("autopilot estimate (LOCAL_POSITION_NED) vs truth", &f.autopilot)] {
+            let _ = writeln!(s, "### {title} (mm: RMS / p95 / max)\n\n| phase | n | north | east | down | horizontal | total |\n|---|---|---|---|---|---|---|");
+            for (p, e) in rows.iter() {
+                if e.n == 0 {
+                    continue;
+                }
+                let a = |x: &AxisStats| format!("{} / {} / {}", mm(x.rms), mm(x.p95), mm(x.max));
+                let _ = writeln!(s, "| {p} | {} | {} | {} | {} | {} | {} |", e.n, a(&e.north), a(&e.east), a(&e.down), a(&e.horizontal), a(&e.total));
+            }
+            s.push('\n');
+        }
+        if !f.worst.is_empty() {
+            let _ = writeln!(s, "worst messages: {}\n", f.worst.iter().map(|w| format!("{:.2} s ({}) {} mm, sigma {} mm", w.t_s, w.phase.name(), mm(w.error_m), mm(w.sigma_m))).collect::<Vec<_>>().join("; "));
+        }
+        if !f.failsafes.is_empty() {
+            let _ = writeln!(s, "failsafes: {}\n", f.failsafes.join("; "));
+        }
+    }
+    s.push_str("## Verdict\n\n| flight | bound | measured | pass |\n|---|---|---|---|\n");
+    for (name, cs) in checks {
+        for c in cs {
+            let _ = writeln!(s, "| {name} | {} | {} | {} |", c.what, c.measured, if c.pass { "yes" } else { "NO" });
+        }
+    }
+    s
+}
+
+/// A self-contained page of the markdown's tables, with the height over time.
+pub fn html(markdown: &str, plots: &[(String, String)]) -> String {
+    let mut body = String::new();
+    let mut in_table = false;
+    for line in markdown.lines() {
+        let esc = line.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;");
+        if let Some(t) = esc.strip_prefix("### ") {
+            let _ = writeln!(body, "<h3>{t}</h3>");
+        } else if let Some(t) = esc.strip_prefix("## ") {
+            let _ = writeln!(body, "<h2>{t}</h2>");
+        } else if let Some(t) = esc.strip_prefix("# ") {
+            let _ = writeln!(body, "<h1>{t}</h1>");
+        } else if esc.starts_with('|') {
+            if esc.starts_with("|---") {
+                continue;
+            }
+            if !in_table {
+                body.push_str("<table>\n");
+                in_table = true;
+            }
+            let cells: Vec<&str> = esc.trim_matches('|').split('|').map(str::trim).collect();
+            let _ = writeln!(body, "<tr>{}</tr>", cells.iter().map(|c| format!("<td>{c}</td>")).collect::<String>());
+            continue;
+        } else if !esc.is_empty() {
+            let _ = writeln!(body, "<p>{esc}</p>");
+        }
+        if in_table {
+            body.push_str("</table>\n");
+            in_table = false;
+        }
+    }
+    if in_table {
+        body.push_str("</table>\n");
+    }
+    for (title, svg) in plots {
+        let _ = writeln!(body, "<h2>{title}</h2>\n{svg}");
+    }
+    format!("<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>fisheye-mocap: real-autopilot flight</title><style>body{{font-family:sans-serif;margin:2em}}table{{border-collapse:collapse}}td{{border:1px solid #ccc;padding:2px 6px}}</style></head><body>\n{body}</body></html>\n")
+}
+
+/// The height of the truth, the messages and the autopilot's estimate over the flight (SVG).
+pub fn height_plot(r: &FlightRecord) -> anyhow::Result<String> {
+    use plotters::prelude::*;
+    let t = |us: u64| us.saturating_sub(r.start_us) as f64 * 1e-6;
+    let truth: Vec<(f64, f64)> = r.truth.iter().map(|x| (t(x.t_us), -x.cog_ned.z)).collect();
+    let sent: Vec<(f64, f64)> = r.sent.iter().map(|(m, _)| (t(m.capture_us), -m.sample.position_ned.z)).collect();
+    let ap: Vec<(f64, f64)> = r.autopilot.iter().map(|(us, p, _, _)| (t(*us), -p.z)).collect();
+    let t_max = truth.iter().chain(&ap).map(|p| p.0).fold(1.0, f64::max);
+    let (lo, hi) = truth.iter().chain(&sent).chain(&ap).fold((-0.1f64, 1.2f64), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 320)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut chart = ChartBuilder::on(&root)
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..t_max, lo..hi)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        chart
+            .configure_mesh()
+            .x_desc("time, s")
+            .y_desc("height, m")
+            .draw()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let series = [(&truth, BLACK, "truth (centre of gravity)"), (&sent, BLUE, "vision messages"), (&ap, RED, "autopilot estimate")];
+        for (pts, colour, label) in series {
+            chart
+                .draw_series(LineSeries::new(pts.iter().copied(), colour))
+                .map_err(|e| anyhow::anyhow!("{e}"))?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+        }
+        chart
+            .configure_series_labels()
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    Ok(svg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn truth_is_interpolated_and_not_extrapolated() {
+        let s = |t_us, z| TruthSample {
+            t_us,
+            cog_ned: Vector3::new(0.0, 0.0, z),
+            light_ned: Vector3::zeros(),
+            vel_ned: Vector3::zeros(),
+        };
+        let truth = [s(1_000, 0.0), s(2_000, -1.0), s(500_000, -2.0)];
+        assert!((truth_at(&truth, 1_500).unwrap().z + 0.5).abs() < 1e-12);
+        assert!(truth_at(&truth, 500).is_none());
+        assert!(truth_at(&truth, 600_000).is_none());
+        // A gap of half a second: no truth inside it.
+        assert!(truth_at(&truth, 100_000).is_none());
+    }
+
+    #[test]
+    fn statistics_and_the_verdict_follow_the_bounds() {
+        let e = [Vector3::new(0.003, 0.004, 0.0), Vector3::new(-0.003, -0.004, 0.012)];
+        let st = ErrorStats::of(&e);
+        assert!((st.horizontal.rms - 0.005).abs() < 1e-12);
+        assert!((st.down.max - 0.012).abs() < 1e-12);
+        assert!((st.down.rms - (0.012f64.powi(2) / 2.0).sqrt()).abs() < 1e-12);
+        let flight = |h: f64| FlightSummary {
+            simulator: Some(Simulator::ArduPilot),
+            feed: Some(Feed::Truth),
+            mission_completed: true,
+            mission_failure: None,
+            frames: 0,
+            messages_sent: 10,
+            withheld_uncertain: 0,
+            withheld_future: 0,
+            origins_sent: 1,
+            daemon: Vec::new(),
+            autopilot: vec![(
+                "flight (hold + square)".into(),
+                ErrorStats::of(&[Vector3::new(h, 0.0, 0.001)]),
+            )],
+            nees_flight: f64::NAN,
+            nees_all: f64::NAN,
+            worst: Vec::new(),
+            failsafes: Vec::new(),
+            reset_counters: vec![0],
+            wall_s: 1.0,
+        };
+        let base = flight(0.008);
+        assert!(verdict(&flight(0.010), Some(&base)).iter().all(|c| c.pass));
+        // 1.9x the baseline's horizontal RMS, under 2 cm: the ratio fails.
+        let v = verdict(&flight(0.015), Some(&base));
+        assert!(!v.iter().find(|c| c.what.contains("baseline")).unwrap().pass);
+        let v = verdict(&flight(0.025), None);
+        assert!(!v.iter().find(|c| c.what.contains("autopilot vs truth")).unwrap().pass);
+        let mut twice = flight(0.01);
+        twice.origins_sent = 2;
+        assert!(!verdict(&twice, None).iter().find(|c| c.what.contains("ORIGIN")).unwrap().pass);
+    }
+}

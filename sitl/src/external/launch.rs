@@ -1,0 +1,222 @@
+//! Starting a real autopilot SITL for one flight, and stopping it by its PID.
+//!
+//! The autopilot comes as an archive (`ardupilot-copter-sitl.tar.gz`, `px4-sih-sitl.tar.gz`,
+//! unpacked once next to the run) or as an unpacked folder. Run as root, the whole harness
+//! moves into a network namespace of its own first ([`isolate_network`]), so the SITL's fixed
+//! ports collide with nothing and every socket stays on that namespace's loopback. Each flight
+//! starts from the defaults (a fresh working folder) with the vision parameters below.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+use anyhow::Context;
+
+use super::Simulator;
+
+/// The parameters that make each autopilot use our vision messages, and fuse them as precise
+/// as they are (README, "Real autopilots").
+pub fn vision_parameters(sim: Simulator) -> &'static [(&'static str, &'static str)] {
+    match sim {
+        Simulator::ArduPilot => &[
+            ("VISO_TYPE", "1"),
+            ("GPS1_TYPE", "0"),
+            ("EK3_SRC1_POSXY", "6"),
+            ("EK3_SRC1_POSZ", "6"),
+            ("EK3_SRC1_VELXY", "0"),
+            ("EK3_SRC1_VELZ", "0"),
+            ("EK3_SRC1_YAW", "1"),
+            // AP_VisualOdom floors the error it passes to EKF3 at this (0.2 m by default).
+            ("VISO_POS_M_NSE", "0.01"),
+            // Capture to arrival: the usec is the capture time, the frames arrive within 2 ms.
+            ("VISO_DELAY_MS", "2"),
+        ],
+        Simulator::Px4 => &[
+            ("EKF2_EV_CTRL", "3"),
+            ("EKF2_HGT_REF", "3"),
+            ("EKF2_GPS_CTRL", "0"),
+            ("EKF2_BARO_CTRL", "0"),
+            ("SYS_HAS_GPS", "0"),
+            ("EKF2_EV_NOISE_MD", "0"),
+        ],
+    }
+}
+
+/// A running SITL.
+pub struct Autopilot {
+    child: Child,
+    pub log: PathBuf,
+}
+
+impl Autopilot {
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Whether it is still running.
+    pub fn running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+
+    /// SIGTERM, then SIGKILL after 5 s.
+    pub fn stop(mut self) {
+        let pid = self.child.id() as libc::pid_t;
+        // SAFETY: signalling our own child by its PID.
+        unsafe {
+            libc::kill(pid, libc::SIGTERM);
+        }
+        for _ in 0..50 {
+            if !self.running() {
+                return;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Autopilot {
+    fn drop(&mut self) {
+        if self.running() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Moves this thread (and every thread and process it starts from now on) into a new network
+/// namespace with only its loopback up. Needs root; `Ok(false)` when not root.
+pub fn isolate_network() -> anyhow::Result<bool> {
+    // SAFETY: plain syscalls without pointers.
+    if unsafe { libc::geteuid() } != 0 {
+        return Ok(false);
+    }
+    // SAFETY: as above; affects the calling thread, which is what we want.
+    if unsafe { libc::unshare(libc::CLONE_NEWNET) } != 0 {
+        anyhow::bail!(
+            "cannot create a network namespace: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+    let st = Command::new("ip")
+        .args(["link", "set", "lo", "up"])
+        .status()
+        .context("running `ip link set lo up` in the new network namespace (iproute2)")?;
+    anyhow::ensure!(st.success(), "`ip link set lo up` failed in the new namespace");
+    Ok(true)
+}
+
+/// The folder holding the autopilot: `path` itself, or the archive unpacked into `scratch`.
+pub fn unpack(path: &Path, scratch: &Path) -> anyhow::Result<PathBuf> {
+    if path.is_dir() {
+        return Ok(path.to_path_buf());
+    }
+    anyhow::ensure!(
+        path.is_file(),
+        "--autopilot {}: no such file or folder",
+        path.display()
+    );
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let dir = scratch.join(name.trim_end_matches(".tar.gz").trim_end_matches(".tgz"));
+    if !dir.join(".unpacked").exists() {
+        std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+        let st = Command::new("tar")
+            .arg("xzf")
+            .arg(path)
+            .arg("-C")
+            .arg(&dir)
+            .status()
+            .context("running tar")?;
+        anyhow::ensure!(st.success(), "{}: tar could not unpack it", path.display());
+        std::fs::write(dir.join(".unpacked"), "")?;
+    }
+    Ok(dir)
+}
+
+fn find(dir: &Path, candidates: &[&str]) -> Option<PathBuf> {
+    candidates.iter().map(|c| dir.join(c)).find(|p| p.is_file())
+}
+
+/// Starts the autopilot found in `dir` with its working files in `work` (emptied first).
+pub fn start(sim: Simulator, dir: &Path, work: &Path) -> anyhow::Result<Autopilot> {
+    if work.exists() {
+        std::fs::remove_dir_all(work).with_context(|| format!("{}: cannot empty", work.display()))?;
+    }
+    std::fs::create_dir_all(work).with_context(|| format!("{}: cannot create", work.display()))?;
+    let log = work.join("autopilot.log");
+    let out = std::fs::File::create(&log).with_context(|| format!("{}", log.display()))?;
+    let err = out.try_clone()?;
+    let child = match sim {
+        Simulator::ArduPilot => {
+            let bin = find(dir, &["ardupilot-sitl/arducopter", "arducopter"]).with_context(|| {
+                format!("{}: no ardupilot-sitl/arducopter in it", dir.display())
+            })?;
+            let parm = bin.with_file_name("copter.parm");
+            let vision = work.join("vision.parm");
+            let text: String = vision_parameters(sim)
+                .iter()
+                .map(|(k, v)| format!("{k} {v}\n"))
+                .collect();
+            std::fs::write(&vision, text)?;
+            let mut defaults = vision.display().to_string();
+            if parm.is_file() {
+                defaults = format!("{},{defaults}", parm.display());
+            }
+            Command::new(&bin)
+                .args(["--model", "+", "--speedup", "1", "-I0"])
+                .args(["--home", ARDUPILOT_HOME])
+                .arg("--defaults")
+                .arg(defaults)
+                .current_dir(work)
+                .stdin(Stdio::null())
+                .stdout(out)
+                .stderr(err)
+                .spawn()
+                .with_context(|| format!("starting {}", bin.display()))?
+        }
+        Simulator::Px4 => {
+            let run = find(dir, &["px4-sitl/run.sh", "run.sh"])
+                .with_context(|| format!("{}: no px4-sitl/run.sh in it", dir.display()))?;
+            let rootfs = work.join("rootfs");
+            std::fs::create_dir_all(&rootfs)?;
+            let mut c = Command::new("sh");
+            c.arg(&run)
+                .env("PX4_ROOTFS", &rootfs)
+                .current_dir(work)
+                .stdin(Stdio::null())
+                .stdout(out)
+                .stderr(err);
+            for (k, v) in vision_parameters(sim) {
+                c.env(format!("PX4_PARAM_{k}"), v);
+            }
+            c.spawn().with_context(|| format!("starting {}", run.display()))?
+        }
+    };
+    Ok(Autopilot { child, log })
+}
+
+/// ArduPilot SITL's home: the README's (Canberra model field).
+pub const ARDUPILOT_HOME: &str = "-35.363261,149.165230,584,0";
+
+/// The connections of a flight for each autopilot: (truth, daemon link, pilot).
+pub fn addresses(sim: Simulator) -> (&'static str, &'static str, &'static str) {
+    match sim {
+        // 5760 first: the simulation starts when its first client connects.
+        Simulator::ArduPilot => (
+            "tcpout:127.0.0.1:5760",
+            "tcpout:127.0.0.1:5762",
+            "tcpout:127.0.0.1:5763",
+        ),
+        // The GCS link (18570 -> 14550) for truth (the SIH display link's HIL_STATE_QUATERNION
+        // holds a position that never moves), the offboard link (14580 -> 14540) for the
+        // daemon, the payload link (14280 -> 14030, 4000 bytes/s from PX4) for the pilot.
+        Simulator::Px4 => (
+            "udpin:127.0.0.1:14550",
+            "udpin:127.0.0.1:14540",
+            "udpin:127.0.0.1:14030",
+        ),
+    }
+}
