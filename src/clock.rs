@@ -16,9 +16,8 @@ pub fn now_ns() -> i64 {
     if rc != 0 {
         return fallback_ns();
     }
-    (ts.tv_sec as i64)
-        .saturating_mul(1_000_000_000)
-        .saturating_add(ts.tv_nsec as i64)
+    // time_t and c_long are 64 bits on the Linux targets this runs on.
+    ts.tv_sec.saturating_mul(1_000_000_000).saturating_add(ts.tv_nsec)
 }
 
 /// CLOCK_MONOTONIC, microseconds.

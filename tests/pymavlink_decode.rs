@@ -131,7 +131,7 @@ fn pymavlink_decodes_our_messages() {
     assert!((cov[6] - s.covariance_ned[(1, 1)]).abs() < 1e-12);
     assert!((cov[11] - s.covariance_ned[(2, 2)]).abs() < 1e-12);
     assert!((cov[1] - s.covariance_ned[(0, 1)]).abs() < 1e-12);
-    assert_eq!(cov[15], f64::from(messages::UNOBSERVED_ANGLE_VAR));
+    assert_eq!(cov[15], f64::from(messages::ECHOED_ANGLE_VAR));
     assert_eq!(v["reset_counter"], 4);
     let o = &decoded[2];
     assert_eq!(o["frame_id"], 20); // MAV_FRAME_LOCAL_FRD

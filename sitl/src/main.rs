@@ -348,7 +348,9 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 None => false,
             };
             if autopilot.is_some() && !isolated {
-                eprintln!("not root: the SITL runs in this network namespace, on its default ports");
+                eprintln!(
+                    "not root: the SITL runs in this network namespace, on its default ports"
+                );
             }
             let sc = Scenario::load(&scenario)?;
             let (lenses, setup) = if feeds.contains(&Feed::Ours) {
@@ -378,7 +380,11 @@ fn real_main() -> anyhow::Result<ExitCode> {
                     None => None,
                 };
                 if let Some(a) = &ap {
-                    eprintln!("{sim:?} SITL started (pid {}), log {}", a.pid(), a.log.display());
+                    eprintln!(
+                        "{sim:?} SITL started (pid {}), log {}",
+                        a.pid(),
+                        a.log.display()
+                    );
                 }
                 let opts = flight::ExternalOptions {
                     simulator: sim,
@@ -412,7 +418,11 @@ fn real_main() -> anyhow::Result<ExitCode> {
             let checks: Vec<(String, Vec<analysis::Check>)> = flights
                 .iter()
                 .map(|(n, s)| {
-                    let b = if s.feed == Some(Feed::Ours) { baseline.as_ref() } else { None };
+                    let b = if s.feed == Some(Feed::Ours) {
+                        baseline.as_ref()
+                    } else {
+                        None
+                    };
                     (n.clone(), analysis::verdict(s, b))
                 })
                 .collect();
@@ -422,14 +432,24 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 "flights": flights.iter().map(|(_, s)| s).collect::<Vec<_>>(),
                 "verdict": checks,
             });
-            std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&json)?)?;
+            std::fs::write(
+                out.join("summary.json"),
+                serde_json::to_string_pretty(&json)?,
+            )?;
             let plots: Vec<(String, String)> = flights
                 .iter()
                 .zip(&records)
-                .filter_map(|((n, _), r)| analysis::height_plot(r).ok().map(|svg| (format!("{n}: height"), svg)))
+                .filter_map(|((n, _), r)| {
+                    analysis::height_plot(r)
+                        .ok()
+                        .map(|svg| (format!("{n}: height"), svg))
+                })
                 .collect();
             std::fs::create_dir_all(out.join("report"))?;
-            std::fs::write(out.join("report").join("index.html"), analysis::html(&md, &plots))?;
+            std::fs::write(
+                out.join("report").join("index.html"),
+                analysis::html(&md, &plots),
+            )?;
             print!("{md}");
             // Only our flights are judged; the baseline is a reference.
             let ours: Vec<&analysis::Check> = checks
@@ -438,9 +458,18 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 .filter(|(_, (_, s))| s.feed == Some(Feed::Ours) || feeds == [Feed::Truth])
                 .flat_map(|((_, c), _)| c)
                 .collect();
-            let failed: Vec<String> = ours.iter().filter(|c| !c.pass).map(|c| format!("{} ({})", c.what, c.measured)).collect();
+            let failed: Vec<String> = ours
+                .iter()
+                .filter(|c| !c.pass)
+                .map(|c| format!("{} ({})", c.what, c.measured))
+                .collect();
             if failed.is_empty() {
-                println!("\nverdict: PASS ({} checks); {} written to {}", ours.len(), "summary.md, summary.json, report/index.html", out.display());
+                println!(
+                    "\nverdict: PASS ({} checks); {} written to {}",
+                    ours.len(),
+                    "summary.md, summary.json, report/index.html",
+                    out.display()
+                );
                 Ok(ExitCode::SUCCESS)
             } else {
                 println!("\nverdict: FAIL: {}", failed.join("; "));

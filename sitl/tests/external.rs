@@ -124,6 +124,9 @@ fn the_daemon_reports_the_simulated_vehicle_to_the_autopilot() {
             heading_deg: 0.0,
             duration: 3.0,
             truth_rate_hz: 100.0,
+            pilot_address: None,
+            mission: None,
+            feed: external::Feed::Ours,
             out: dir.path().to_owned(),
         },
         &lenses,
@@ -139,7 +142,14 @@ fn the_daemon_reports_the_simulated_vehicle_to_the_autopilot() {
     );
     let vpe = autopilot.join().unwrap();
     assert!(s.frames >= 80, "{} frames in 3 s at 30 Hz", s.frames);
-    assert!(s.truth_samples >= 200, "{} truth samples", s.truth_samples);
+    assert!(s.truth.len() >= 200, "{} truth samples", s.truth.len());
+    // The recorder saw what the autopilot received.
+    assert!(
+        s.sent.len() + 5 >= vpe.len(),
+        "{} recorded, {} received",
+        s.sent.len(),
+        vpe.len()
+    );
     assert!(
         vpe.len() >= 60,
         "{} estimates reached the autopilot",

@@ -6,8 +6,8 @@
 //! fields echo the autopilot's ATTITUDE (a single light observes none, and both ArduPilot and
 //! PX4 misbehave when the sent attitude disagrees with theirs). The covariance is the 6x6
 //! upper triangle (row-major): position variances at indices 0, 6 and 11 with their cross
-//! terms, and the angle variances at 15, 18 and 20 set to [`UNOBSERVED_ANGLE_VAR`] so that the
-//! autopilot does not fuse them. Every builder returns `None` rather than put a non-finite
+//! terms, and the angle variances at 15, 18 and 20 set to [`ECHOED_ANGLE_VAR`] (see there why
+//! it is not larger). Every builder returns `None` rather than put a non-finite
 //! number on the wire.
 
 use mavlink::dialects::common::{
@@ -19,8 +19,14 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 use crate::config::{LeverArm, OriginConfig};
 use crate::geometry::RoomToNed;
 
-/// Variance (rad^2) sent for the attitude we do not observe.
-pub const UNOBSERVED_ANGLE_VAR: f32 = 1.0e4;
+/// Variance (rad^2) sent for the attitude fields, which echo the autopilot's own attitude
+/// (a single light observes none): (0.01 rad)^2. Not larger: PX4's EKF2 floors the vision
+/// position variance at the largest orientation variance (ev_height_control.cpp: a 1e4 sent
+/// here made it fuse our heights with a variance of 1e4 m^2, so its height drifted off by
+/// metres and it could not take off). 1e-4 equals PX4's own floor of 1 cm^2, so it inflates
+/// nothing; neither autopilot fuses these angles with the README's settings (EKF2_EV_CTRL 3,
+/// EK3_SRC1_YAW 1).
+pub const ECHOED_ANGLE_VAR: f32 = 1.0e-4;
 /// MAVLink message id of ATTITUDE.
 pub const ATTITUDE_ID: u32 = 30;
 
@@ -141,7 +147,7 @@ fn pose_covariance(pos: &Matrix3<f64>) -> Option<[f32; 21]> {
         }
     }
     for k in 3..6 {
-        c[upper_index(k, k)] = UNOBSERVED_ANGLE_VAR;
+        c[upper_index(k, k)] = ECHOED_ANGLE_VAR;
     }
     c.iter().all(|v| v.is_finite()).then_some(c)
 }
@@ -191,7 +197,7 @@ pub fn odometry(s: &VisionSample) -> Option<MavMessage> {
         }
     }
     for k in 3..6 {
-        velocity_covariance[upper_index(k, k)] = UNOBSERVED_ANGLE_VAR;
+        velocity_covariance[upper_index(k, k)] = ECHOED_ANGLE_VAR;
     }
     let q = nalgebra::UnitQuaternion::from_rotation_matrix(&rb);
     let d = ODOMETRY_DATA {
@@ -287,6 +293,14 @@ pub fn set_gps_global_origin(target_system: u8, o: &OriginConfig) -> MavMessage 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn largest_sigma_is_that_of_the_longest_axis() {
+        // Variances 1e-6 and 4e-6 on x and y, fully correlated: 5e-6 along the diagonal.
+        let c = Matrix3::new(1e-6, 2e-6, 0.0, 2e-6, 4e-6, 0.0, 0.0, 0.0, 1e-6);
+        assert!((largest_sigma(&c) - 5e-6f64.sqrt()).abs() < 1e-12);
+        assert!(largest_sigma(&Matrix3::from_element(f64::NAN)).is_nan());
+    }
 
     fn est(p: Vector3<f64>) -> OutgoingEstimate {
         OutgoingEstimate {
@@ -393,7 +407,7 @@ mod tests {
         assert!((v.covariance[0] - 1e-6).abs() < 1e-12);
         assert!((v.covariance[6] - 4e-6).abs() < 1e-12);
         assert!((v.covariance[11] - 9e-6).abs() < 1e-12);
-        assert_eq!(v.covariance[15], UNOBSERVED_ANGLE_VAR);
+        assert_eq!(v.covariance[15], ECHOED_ANGLE_VAR);
         let (ned, cov) = decode_vision_position(&v).unwrap();
         assert!((ned - s.position_ned).norm() < 1e-6);
         assert!((cov - s.covariance_ned).norm() < 1e-12);

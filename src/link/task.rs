@@ -44,9 +44,10 @@ pub struct LinkStats {
     pub withheld_future: AtomicU64,
     /// SET_GPS_GLOBAL_ORIGIN messages sent.
     pub origins_sent: AtomicU64,
-    /// The autopilot (re)appeared: first heartbeat on a connection, a heartbeat after more than
-    /// 3 s of silence, or its clock restarted (TIMESYNC). The origin is sent again then.
-    pub origin_due: AtomicBool,
+    /// When the origin is due (our clock, us; 0: not due): the autopilot (re)appeared (first
+    /// heartbeat on a connection, a heartbeat after more than 3 s of silence, or its clock
+    /// restarted in TIMESYNC), plus [`ORIGIN_SETTLE_US`] for its estimator to start.
+    pub origin_due_us: AtomicU64,
     pub reconnects: AtomicU64,
     /// Frame-arrival-to-write latency of the last message, microseconds.
     pub last_latency_us: AtomicU64,
@@ -296,7 +297,7 @@ impl LinkTask {
         // A fix that uncertain is not sent at all: an estimator fuses whatever it gets, and
         // metres of doubt on the ground pulled both autopilots' heights off.
         let sigma = messages::largest_sigma(&est.covariance);
-        if !(sigma <= self.max_sigma_m) {
+        if sigma.is_nan() || sigma > self.max_sigma_m {
             self.stats
                 .withheld_uncertain
                 .fetch_add(1, Ordering::Relaxed);
@@ -394,7 +395,12 @@ impl LinkTask {
                 _ = heartbeat.tick() => {
                     conn.send(&self.header(&mut seq), &messages::heartbeat()).await?;
                     if let Some(o) = &self.origin {
-                        if self.stats.origin_due.swap(false, Ordering::Relaxed) {
+                        let due = self.stats.origin_due_us.load(Ordering::Relaxed);
+                        let now = clock::now_us();
+                        if due != 0
+                            && now >= due
+                            && self.stats.origin_due_us.compare_exchange(due, 0, Ordering::Relaxed, Ordering::Relaxed).is_ok()
+                        {
                             conn.send(&self.header(&mut seq), &messages::set_gps_global_origin(self.target_system, o)).await?;
                             self.stats.origins_sent.fetch_add(1, Ordering::Relaxed);
                             tracing::info!(lat = o.lat_deg, lon = o.lon_deg, alt = o.alt_m, "sent SET_GPS_GLOBAL_ORIGIN");
@@ -484,6 +490,10 @@ impl LinkTask {
 /// A capture time at most this far in our future is taken as now's (clock granularity between
 /// threads), microseconds; beyond it the estimate is withheld.
 const FUTURE_SLACK_US: u64 = 1_000;
+/// How long after the autopilot appears the origin is sent, microseconds: ArduPilot sets no
+/// home from an origin that reaches it before its EKF runs (then it refuses to arm, "AHRS:
+/// waiting for home"), and both estimators start within the first seconds after boot.
+pub const ORIGIN_SETTLE_US: u64 = 3_000_000;
 /// Heartbeat silence after which the autopilot counts as gone, microseconds.
 const AUTOPILOT_GONE_US: u64 = 3_000_000;
 
@@ -523,7 +533,9 @@ async fn read_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
                         stats.last_heartbeat_us.store(now, Ordering::Relaxed);
                         if last_heartbeat.is_none_or(|t| now.saturating_sub(t) > AUTOPILOT_GONE_US)
                         {
-                            stats.origin_due.store(true, Ordering::Relaxed);
+                            stats
+                                .origin_due_us
+                                .store(now.saturating_add(ORIGIN_SETTLE_US), Ordering::Relaxed);
                         }
                         last_heartbeat = Some(now);
                     }
@@ -562,7 +574,10 @@ async fn read_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
                                 tracing::warn!(
                                     "the autopilot's clock restarted (TIMESYNC): it rebooted"
                                 );
-                                stats.origin_due.store(true, Ordering::Relaxed);
+                                stats.origin_due_us.store(
+                                    clock::now_us().saturating_add(ORIGIN_SETTLE_US),
+                                    Ordering::Relaxed,
+                                );
                             }
                         }
                     }
@@ -655,6 +670,91 @@ impl From<&MavMessage> for DryRun {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn task(timestamps: &str) -> LinkTask {
+        let text = format!(
+            r#"
+[room]
+heading_deg = 0.0
+[[cameras]]
+name = "c"
+id = 0
+width = 800
+height = 800
+lens = {{ model = "kannala_brandt", fx = 254.6, fy = 254.1, cx = 399.7, cy = 400.4, k = [0.0, 0.0, 0.0, 0.0] }}
+pose = {{ centre_m = [-3.0, 0.2, 1.0], rotation_wxyz = [1.0, 0.0, 0.0, 0.0] }}
+[vehicle]
+light_offset_frd_m = [0.0, 0.0, 0.0]
+[stream]
+listen = "127.0.0.1:0"
+[link]
+address = "udpout:127.0.0.1:9"
+timestamps = "{timestamps}"
+"#
+        );
+        let cfg = Config::parse(&text, Path::new("t.toml")).unwrap();
+        LinkTask::from_config(&cfg, false).unwrap()
+    }
+
+    fn estimate(seq: u64, capture_us: u64, sigma_m: f64) -> OutgoingEstimate {
+        let now = clock::now_us();
+        OutgoingEstimate {
+            seq,
+            capture_us,
+            made_us: now,
+            arrival_us: now,
+            position: Vector3::new(1.0, 2.0, 1.0),
+            covariance: nalgebra::Matrix3::identity() * sigma_m * sigma_m,
+            velocity: Vector3::zeros(),
+            velocity_covariance: nalgebra::Matrix3::identity(),
+            reset_epoch: 0,
+            cameras: 2,
+        }
+    }
+
+    fn usec_of(msgs: &[MavMessage]) -> Option<u64> {
+        msgs.iter().find_map(|m| match m {
+            MavMessage::VISION_POSITION_ESTIMATE(v) => Some(v.usec),
+            _ => None,
+        })
+    }
+
+    #[test]
+    fn usec_is_the_capture_time_on_our_clock_and_never_in_the_future() {
+        let t = task("timesync");
+        let mut out = Output::default();
+        let capture = clock::now_us().saturating_sub(3_000);
+        let (m, sent) = t.prepare(Some(estimate(1, capture, 0.001)), &mut out);
+        assert_eq!(usec_of(&m), Some(capture));
+        assert!(sent.is_some());
+        // 50 ms in our future: a source on another clock; withheld, counted.
+        let (m, sent) = t.prepare(Some(estimate(2, clock::now_us() + 50_000, 0.001)), &mut out);
+        assert!(m.is_empty() && sent.is_none());
+        assert_eq!(t.stats.withheld_future.load(Ordering::Relaxed), 1);
+        // The same estimate is judged once.
+        assert!(t
+            .prepare(Some(estimate(2, capture, 0.001)), &mut out)
+            .0
+            .is_empty());
+    }
+
+    #[test]
+    fn a_fix_beyond_max_sigma_is_not_sent() {
+        let t = task("source");
+        let mut out = Output::default();
+        // The default bound is 1 cm: 2 m of doubt on one axis (a single ray) stays home.
+        let mut e = estimate(1, 10, 0.001);
+        e.covariance[(0, 0)] = 4.0;
+        assert!(t.prepare(Some(e), &mut out).0.is_empty());
+        assert_eq!(t.stats.withheld_uncertain.load(Ordering::Relaxed), 1);
+        let mut e = estimate(2, 10, 0.001);
+        e.covariance[(1, 1)] = f64::NAN;
+        assert!(t.prepare(Some(e), &mut out).0.is_empty());
+        assert_eq!(t.stats.withheld_uncertain.load(Ordering::Relaxed), 2);
+        // 5 mm goes out, with "source" timestamps as stamped.
+        let (m, _) = t.prepare(Some(estimate(3, 10, 0.005)), &mut out);
+        assert_eq!(usec_of(&m), Some(10));
+    }
 
     #[cfg(unix)]
     #[test]

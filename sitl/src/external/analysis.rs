@@ -153,7 +153,11 @@ fn by_phase(rows: &[(Phase, Vector3<f64>)]) -> Vec<(String, ErrorStats)> {
         let e: Vec<_> = rows.iter().filter(|r| r.0 == p).map(|r| r.1).collect();
         v.push((p.name().to_string(), ErrorStats::of(&e)));
     }
-    let e: Vec<_> = rows.iter().filter(|r| r.0.is_cruise()).map(|r| r.1).collect();
+    let e: Vec<_> = rows
+        .iter()
+        .filter(|r| r.0.is_cruise())
+        .map(|r| r.1)
+        .collect();
     v.push(("flight (hold + square)".to_string(), ErrorStats::of(&e)));
     let e: Vec<_> = rows.iter().map(|r| r.1).collect();
     v.push(("all".to_string(), ErrorStats::of(&e)));
@@ -167,18 +171,26 @@ fn message_truth(r: &FlightRecord, capture_us: u64) -> Option<Vector3<f64>> {
         return truth_at(&r.truth, capture_us);
     }
     let i = r.rendered.partition_point(|s| s.t_us < capture_us);
-    r.rendered.get(i).filter(|s| s.t_us == capture_us).map(|s| s.cog_ned)
+    r.rendered
+        .get(i)
+        .filter(|s| s.t_us == capture_us)
+        .map(|s| s.cog_ned)
 }
 
 /// The errors of every sent message: (phase, error NED, NEES, sigma, message, truth).
-fn message_errors(r: &FlightRecord) -> Vec<(Phase, Vector3<f64>, f64, f64, &SentVision, Vector3<f64>)> {
+fn message_errors(
+    r: &FlightRecord,
+) -> Vec<(Phase, Vector3<f64>, f64, f64, &SentVision, Vector3<f64>)> {
     r.sent
         .iter()
         .filter_map(|(m, phase)| {
             let t = message_truth(r, m.capture_us)?;
             let e = m.sample.position_ned - t;
             let c = m.sample.covariance_ned;
-            let nees = c.try_inverse().map(|ci| (e.transpose() * ci * e)[(0, 0)]).unwrap_or(f64::NAN);
+            let nees = c
+                .try_inverse()
+                .map(|ci| (e.transpose() * ci * e)[(0, 0)])
+                .unwrap_or(f64::NAN);
             let sigma = fisheye_mocap::link::messages::largest_sigma(&c);
             Some((*phase, e, nees, sigma, m, t))
         })
@@ -186,7 +198,9 @@ fn message_errors(r: &FlightRecord) -> Vec<(Phase, Vector3<f64>, f64, f64, &Sent
 }
 
 fn mean(v: impl Iterator<Item = f64>) -> f64 {
-    let (s, n) = v.filter(|x| x.is_finite()).fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    let (s, n) = v
+        .filter(|x| x.is_finite())
+        .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
     if n == 0 {
         f64::NAN
     } else {
@@ -209,7 +223,11 @@ pub fn summarize(r: &FlightRecord) -> FlightSummary {
             phase: *phase,
             error_m: e.norm(),
             sigma_m: *sigma,
-            ned: [m.sample.position_ned.x, m.sample.position_ned.y, m.sample.position_ned.z],
+            ned: [
+                m.sample.position_ned.x,
+                m.sample.position_ned.y,
+                m.sample.position_ned.z,
+            ],
             truth_ned: [t.x, t.y, t.z],
         })
         .collect();
@@ -281,7 +299,13 @@ pub struct Check {
 /// Checks a flight of ours (and its truth-fed baseline when there is one) against the bounds.
 pub fn verdict(ours: &FlightSummary, baseline: Option<&FlightSummary>) -> Vec<Check> {
     let mut c = Vec::new();
-    let mut add = |what: String, measured: String, pass: bool| c.push(Check { what, measured, pass });
+    let mut add = |what: String, measured: String, pass: bool| {
+        c.push(Check {
+            what,
+            measured,
+            pass,
+        })
+    };
     add(
         "mission completed, no failsafe".into(),
         match (&ours.mission_failure, ours.failsafes.first()) {
@@ -294,19 +318,35 @@ pub fn verdict(ours: &FlightSummary, baseline: Option<&FlightSummary>) -> Vec<Ch
     );
     let flight = "flight (hold + square)";
     if let Some(a) = ours.autopilot_in(flight) {
-        let ok = a.n > 0 && a.horizontal.rms <= bounds::AUTOPILOT_RMS_M && a.down.rms <= bounds::AUTOPILOT_RMS_M;
+        let ok = a.n > 0
+            && a.horizontal.rms <= bounds::AUTOPILOT_RMS_M
+            && a.down.rms <= bounds::AUTOPILOT_RMS_M;
         add(
-            format!("autopilot vs truth in flight, horizontal and vertical RMS <= {} mm", bounds::AUTOPILOT_RMS_M * 1e3),
-            format!("{:.1} / {:.1} mm ({} samples)", a.horizontal.rms * 1e3, a.down.rms * 1e3, a.n),
+            format!(
+                "autopilot vs truth in flight, horizontal and vertical RMS <= {} mm",
+                bounds::AUTOPILOT_RMS_M * 1e3
+            ),
+            format!(
+                "{:.1} / {:.1} mm ({} samples)",
+                a.horizontal.rms * 1e3,
+                a.down.rms * 1e3,
+                a.n
+            ),
             ok,
         );
         if let Some(b) = baseline.and_then(|b| b.autopilot_in(flight)) {
             // A ratio of millimetres: a floor of 1 mm keeps a perfect baseline from making any
             // error a failure.
             let ratio = |x: f64, y: f64| x / y.max(0.001);
-            let (rh, rv) = (ratio(a.horizontal.rms, b.horizontal.rms), ratio(a.down.rms, b.down.rms));
+            let (rh, rv) = (
+                ratio(a.horizontal.rms, b.horizontal.rms),
+                ratio(a.down.rms, b.down.rms),
+            );
             add(
-                format!("... within {}x of the truth-fed baseline", bounds::BASELINE_RATIO),
+                format!(
+                    "... within {}x of the truth-fed baseline",
+                    bounds::BASELINE_RATIO
+                ),
                 format!(
                     "baseline {:.1} / {:.1} mm: {rh:.2}x / {rv:.2}x",
                     b.horizontal.rms * 1e3,
@@ -319,19 +359,32 @@ pub fn verdict(ours: &FlightSummary, baseline: Option<&FlightSummary>) -> Vec<Ch
     if ours.feed == Some(Feed::Ours) {
         let all = ours.daemon_in("all").cloned().unwrap_or_default();
         add(
-            format!("every message within {} mm of the truth", bounds::MESSAGE_MAX_M * 1e3),
+            format!(
+                "every message within {} mm of the truth",
+                bounds::MESSAGE_MAX_M * 1e3
+            ),
             format!("max {:.2} mm over {} messages", all.total.max * 1e3, all.n),
             all.n > 0 && all.total.max <= bounds::MESSAGE_MAX_M,
         );
         let fl = ours.daemon_in(flight).cloned().unwrap_or_default();
         add(
-            format!("messages in flight RMS <= {} mm", bounds::MESSAGE_RMS_M * 1e3),
+            format!(
+                "messages in flight RMS <= {} mm",
+                bounds::MESSAGE_RMS_M * 1e3
+            ),
             format!("{:.2} mm", fl.total.rms * 1e3),
             fl.n > 0 && fl.total.rms <= bounds::MESSAGE_RMS_M,
         );
         add(
-            format!("mean NEES of the sent covariance in [{}, {}]", bounds::NEES.0, bounds::NEES.1),
-            format!("{:.2} (flight), {:.2} (all)", ours.nees_flight, ours.nees_all),
+            format!(
+                "mean NEES of the sent covariance in [{}, {}]",
+                bounds::NEES.0,
+                bounds::NEES.1
+            ),
+            format!(
+                "{:.2} (flight), {:.2} (all)",
+                ours.nees_flight, ours.nees_all
+            ),
             ours.nees_all >= bounds::NEES.0 && ours.nees_all <= bounds::NEES.1,
         );
     }
@@ -350,9 +403,18 @@ fn ned_csv(v: &Vector3<f64>) -> String {
 /// `truth.csv`, `vision.csv`, `autopilot.csv`, `estimator.csv`, `events.csv` in `dir`.
 pub fn write_csvs(r: &FlightRecord, dir: &Path) -> anyhow::Result<()> {
     let t = |us: u64| us.saturating_sub(r.start_us) as f64 * 1e-6;
-    let mut s = String::from("t_s,north_m,east_m,down_m,light_north_m,light_east_m,light_down_m,vn_mps,ve_mps,vd_mps\n");
+    let mut s = String::from(
+        "t_s,north_m,east_m,down_m,light_north_m,light_east_m,light_down_m,vn_mps,ve_mps,vd_mps\n",
+    );
     for x in &r.truth {
-        let _ = writeln!(s, "{:.6},{},{},{}", t(x.t_us), ned_csv(&x.cog_ned), ned_csv(&x.light_ned), ned_csv(&x.vel_ned));
+        let _ = writeln!(
+            s,
+            "{:.6},{},{},{}",
+            t(x.t_us),
+            ned_csv(&x.cog_ned),
+            ned_csv(&x.light_ned),
+            ned_csv(&x.vel_ned)
+        );
     }
     std::fs::write(dir.join("truth.csv"), s).context("truth.csv")?;
     let mut s = String::from("t_s,written_s,phase,usec,north_m,east_m,down_m,cnn,cne,cnd,cee,ced,cdd,reset_counter,truth_north_m,truth_east_m,truth_down_m,error_m\n");
@@ -360,7 +422,10 @@ pub fn write_csvs(r: &FlightRecord, dir: &Path) -> anyhow::Result<()> {
         let c = m.sample.covariance_ned;
         let tr = message_truth(r, m.capture_us);
         let (trs, err) = match tr {
-            Some(tr) => (ned_csv(&tr), format!("{:.6}", (m.sample.position_ned - tr).norm())),
+            Some(tr) => (
+                ned_csv(&tr),
+                format!("{:.6}", (m.sample.position_ned - tr).norm()),
+            ),
             None => (",,".into(), String::new()),
         };
         let _ = writeln!(
@@ -383,8 +448,17 @@ pub fn write_csvs(r: &FlightRecord, dir: &Path) -> anyhow::Result<()> {
     std::fs::write(dir.join("vision.csv"), s).context("vision.csv")?;
     let mut s = String::from("t_s,phase,north_m,east_m,down_m,vn_mps,ve_mps,vd_mps,truth_north_m,truth_east_m,truth_down_m\n");
     for (us, p, v, phase) in &r.autopilot {
-        let trs = truth_at(&r.truth, *us).map(|x| ned_csv(&x)).unwrap_or_else(|| ",,".into());
-        let _ = writeln!(s, "{:.6},{},{},{},{trs}", t(*us), phase.name(), ned_csv(p), ned_csv(v));
+        let trs = truth_at(&r.truth, *us)
+            .map(|x| ned_csv(&x))
+            .unwrap_or_else(|| ",,".into());
+        let _ = writeln!(
+            s,
+            "{:.6},{},{},{},{trs}",
+            t(*us),
+            phase.name(),
+            ned_csv(p),
+            ned_csv(v)
+        );
     }
     std::fs::write(dir.join("autopilot.csv"), s).context("autopilot.csv")?;
     let mut s = String::from("t_s,flags,pos_horiz_ratio,pos_vert_ratio\n");
@@ -394,7 +468,13 @@ pub fn write_csvs(r: &FlightRecord, dir: &Path) -> anyhow::Result<()> {
     std::fs::write(dir.join("estimator.csv"), s).context("estimator.csv")?;
     let mut s = String::from("t_s,source,text\n");
     for e in &r.events {
-        let _ = writeln!(s, "{:.3},{},\"{}\"", t(e.t_us), e.source, e.text.replace('"', "'"));
+        let _ = writeln!(
+            s,
+            "{:.3},{},\"{}\"",
+            t(e.t_us),
+            e.source,
+            e.text.replace('"', "'")
+        );
     }
     std::fs::write(dir.join("events.csv"), s).context("events.csv")?;
     Ok(())
@@ -422,19 +502,48 @@ pub fn markdown(flights: &[(String, FlightSummary)], checks: &[(String, Vec<Chec
             f.nees_all,
             f.wall_s
         );
-        for (title, rows) in [("vision messages vs truth", &f.daemon), ("autopilot estimate (LOCAL_POSITION_NED) vs truth", &f.autopilot)] {
+        for (title, rows) in [
+            ("vision messages vs truth", &f.daemon),
+            (
+                "autopilot estimate (LOCAL_POSITION_NED) vs truth",
+                &f.autopilot,
+            ),
+        ] {
             let _ = writeln!(s, "### {title} (mm: RMS / p95 / max)\n\n| phase | n | north | east | down | horizontal | total |\n|---|---|---|---|---|---|---|");
             for (p, e) in rows.iter() {
                 if e.n == 0 {
                     continue;
                 }
                 let a = |x: &AxisStats| format!("{} / {} / {}", mm(x.rms), mm(x.p95), mm(x.max));
-                let _ = writeln!(s, "| {p} | {} | {} | {} | {} | {} | {} |", e.n, a(&e.north), a(&e.east), a(&e.down), a(&e.horizontal), a(&e.total));
+                let _ = writeln!(
+                    s,
+                    "| {p} | {} | {} | {} | {} | {} | {} |",
+                    e.n,
+                    a(&e.north),
+                    a(&e.east),
+                    a(&e.down),
+                    a(&e.horizontal),
+                    a(&e.total)
+                );
             }
             s.push('\n');
         }
         if !f.worst.is_empty() {
-            let _ = writeln!(s, "worst messages: {}\n", f.worst.iter().map(|w| format!("{:.2} s ({}) {} mm, sigma {} mm", w.t_s, w.phase.name(), mm(w.error_m), mm(w.sigma_m))).collect::<Vec<_>>().join("; "));
+            let _ = writeln!(
+                s,
+                "worst messages: {}\n",
+                f.worst
+                    .iter()
+                    .map(|w| format!(
+                        "{:.2} s ({}) {} mm, sigma {} mm",
+                        w.t_s,
+                        w.phase.name(),
+                        mm(w.error_m),
+                        mm(w.sigma_m)
+                    ))
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            );
         }
         if !f.failsafes.is_empty() {
             let _ = writeln!(s, "failsafes: {}\n", f.failsafes.join("; "));
@@ -443,7 +552,13 @@ pub fn markdown(flights: &[(String, FlightSummary)], checks: &[(String, Vec<Chec
     s.push_str("## Verdict\n\n| flight | bound | measured | pass |\n|---|---|---|---|\n");
     for (name, cs) in checks {
         for c in cs {
-            let _ = writeln!(s, "| {name} | {} | {} | {} |", c.what, c.measured, if c.pass { "yes" } else { "NO" });
+            let _ = writeln!(
+                s,
+                "| {name} | {} | {} | {} |",
+                c.what,
+                c.measured,
+                if c.pass { "yes" } else { "NO" }
+            );
         }
     }
     s
@@ -454,7 +569,10 @@ pub fn html(markdown: &str, plots: &[(String, String)]) -> String {
     let mut body = String::new();
     let mut in_table = false;
     for line in markdown.lines() {
-        let esc = line.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;");
+        let esc = line
+            .replace('&', "&amp;")
+            .replace('<', "&lt;")
+            .replace('>', "&gt;");
         if let Some(t) = esc.strip_prefix("### ") {
             let _ = writeln!(body, "<h3>{t}</h3>");
         } else if let Some(t) = esc.strip_prefix("## ") {
@@ -470,7 +588,14 @@ pub fn html(markdown: &str, plots: &[(String, String)]) -> String {
                 in_table = true;
             }
             let cells: Vec<&str> = esc.trim_matches('|').split('|').map(str::trim).collect();
-            let _ = writeln!(body, "<tr>{}</tr>", cells.iter().map(|c| format!("<td>{c}</td>")).collect::<String>());
+            let _ = writeln!(
+                body,
+                "<tr>{}</tr>",
+                cells
+                    .iter()
+                    .map(|c| format!("<td>{c}</td>"))
+                    .collect::<String>()
+            );
             continue;
         } else if !esc.is_empty() {
             let _ = writeln!(body, "<p>{esc}</p>");
@@ -494,10 +619,22 @@ pub fn height_plot(r: &FlightRecord) -> anyhow::Result<String> {
     use plotters::prelude::*;
     let t = |us: u64| us.saturating_sub(r.start_us) as f64 * 1e-6;
     let truth: Vec<(f64, f64)> = r.truth.iter().map(|x| (t(x.t_us), -x.cog_ned.z)).collect();
-    let sent: Vec<(f64, f64)> = r.sent.iter().map(|(m, _)| (t(m.capture_us), -m.sample.position_ned.z)).collect();
-    let ap: Vec<(f64, f64)> = r.autopilot.iter().map(|(us, p, _, _)| (t(*us), -p.z)).collect();
+    let sent: Vec<(f64, f64)> = r
+        .sent
+        .iter()
+        .map(|(m, _)| (t(m.capture_us), -m.sample.position_ned.z))
+        .collect();
+    let ap: Vec<(f64, f64)> = r
+        .autopilot
+        .iter()
+        .map(|(us, p, _, _)| (t(*us), -p.z))
+        .collect();
     let t_max = truth.iter().chain(&ap).map(|p| p.0).fold(1.0, f64::max);
-    let (lo, hi) = truth.iter().chain(&sent).chain(&ap).fold((-0.1f64, 1.2f64), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
+    let (lo, hi) = truth
+        .iter()
+        .chain(&sent)
+        .chain(&ap)
+        .fold((-0.1f64, 1.2f64), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (900, 320)).into_drawing_area();
@@ -514,7 +651,11 @@ pub fn height_plot(r: &FlightRecord) -> anyhow::Result<String> {
             .y_desc("height, m")
             .draw()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let series = [(&truth, BLACK, "truth (centre of gravity)"), (&sent, BLUE, "vision messages"), (&ap, RED, "autopilot estimate")];
+        let series = [
+            (&truth, BLACK, "truth (centre of gravity)"),
+            (&sent, BLUE, "vision messages"),
+            (&ap, RED, "autopilot estimate"),
+        ];
         for (pts, colour, label) in series {
             chart
                 .draw_series(LineSeries::new(pts.iter().copied(), colour))
@@ -554,7 +695,10 @@ mod tests {
 
     #[test]
     fn statistics_and_the_verdict_follow_the_bounds() {
-        let e = [Vector3::new(0.003, 0.004, 0.0), Vector3::new(-0.003, -0.004, 0.012)];
+        let e = [
+            Vector3::new(0.003, 0.004, 0.0),
+            Vector3::new(-0.003, -0.004, 0.012),
+        ];
         let st = ErrorStats::of(&e);
         assert!((st.horizontal.rms - 0.005).abs() < 1e-12);
         assert!((st.down.max - 0.012).abs() < 1e-12);
@@ -587,9 +731,20 @@ mod tests {
         let v = verdict(&flight(0.015), Some(&base));
         assert!(!v.iter().find(|c| c.what.contains("baseline")).unwrap().pass);
         let v = verdict(&flight(0.025), None);
-        assert!(!v.iter().find(|c| c.what.contains("autopilot vs truth")).unwrap().pass);
+        assert!(
+            !v.iter()
+                .find(|c| c.what.contains("autopilot vs truth"))
+                .unwrap()
+                .pass
+        );
         let mut twice = flight(0.01);
         twice.origins_sent = 2;
-        assert!(!verdict(&twice, None).iter().find(|c| c.what.contains("ORIGIN")).unwrap().pass);
+        assert!(
+            !verdict(&twice, None)
+                .iter()
+                .find(|c| c.what.contains("ORIGIN"))
+                .unwrap()
+                .pass
+        );
     }
 }

@@ -112,7 +112,11 @@ pub fn run(
     let offset_frd = Vector3::from(sc.vehicle.light_offset_frd_m);
 
     // Truth.
-    let conn = connect_retrying(&opts.truth_address, "the simulator", Duration::from_secs(30))?;
+    let conn = connect_retrying(
+        &opts.truth_address,
+        "the simulator",
+        Duration::from_secs(30),
+    )?;
     let truth: Arc<Mutex<TruthState>> = Arc::new(Mutex::new(TruthState {
         origin: opts.origin,
         ..TruthState::default()
@@ -151,7 +155,12 @@ pub fn run(
     }
     let asked = Instant::now();
     let origin = loop {
-        if let Some(o) = truth.lock().ok().filter(|t| t.latest.is_some()).and_then(|t| t.origin) {
+        if let Some(o) = truth
+            .lock()
+            .ok()
+            .filter(|t| t.latest.is_some())
+            .and_then(|t| t.origin)
+        {
             break o;
         }
         anyhow::ensure!(
@@ -230,7 +239,9 @@ pub fn run(
             let mission = mission.clone();
             let h = std::thread::Builder::new()
                 .name("pilot".into())
-                .spawn(move || pilot.fly(&mission))?;
+                // Home where the vehicle stands, at the altitude of the origin the daemon
+                // sends (0: the EKF's heights are the room's).
+                .spawn(move || pilot.fly(&mission, Some((origin.0, origin.1, 0.0))))?;
             Some((h, observed))
         }
         _ => None,
@@ -321,7 +332,10 @@ pub fn run(
     let observed;
     match pilot_thread {
         Some((h, obs)) => {
-            outcome = Some(h.join().map_err(|_| anyhow::anyhow!("the pilot thread panicked"))?);
+            outcome = Some(
+                h.join()
+                    .map_err(|_| anyhow::anyhow!("the pilot thread panicked"))?,
+            );
             observed = Some(obs);
         }
         None => {

@@ -37,6 +37,8 @@ pub fn vision_parameters(sim: Simulator) -> &'static [(&'static str, &'static st
             ("EKF2_BARO_CTRL", "0"),
             ("SYS_HAS_GPS", "0"),
             ("EKF2_EV_NOISE_MD", "0"),
+            // EKF2 fuses max(ours, EKF2_EVP_NOISE^2, 1 cm^2): 0.01 lets it use what we measure.
+            ("EKF2_EVP_NOISE", "0.01"),
         ],
     }
 }
@@ -102,7 +104,10 @@ pub fn isolate_network() -> anyhow::Result<bool> {
         .args(["link", "set", "lo", "up"])
         .status()
         .context("running `ip link set lo up` in the new network namespace (iproute2)")?;
-    anyhow::ensure!(st.success(), "`ip link set lo up` failed in the new namespace");
+    anyhow::ensure!(
+        st.success(),
+        "`ip link set lo up` failed in the new namespace"
+    );
     Ok(true)
 }
 
@@ -122,7 +127,8 @@ pub fn unpack(path: &Path, scratch: &Path) -> anyhow::Result<PathBuf> {
         .unwrap_or_default();
     let dir = scratch.join(name.trim_end_matches(".tar.gz").trim_end_matches(".tgz"));
     if !dir.join(".unpacked").exists() {
-        std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
         let st = Command::new("tar")
             .arg("xzf")
             .arg(path)
@@ -143,7 +149,8 @@ fn find(dir: &Path, candidates: &[&str]) -> Option<PathBuf> {
 /// Starts the autopilot found in `dir` with its working files in `work` (emptied first).
 pub fn start(sim: Simulator, dir: &Path, work: &Path) -> anyhow::Result<Autopilot> {
     if work.exists() {
-        std::fs::remove_dir_all(work).with_context(|| format!("{}: cannot empty", work.display()))?;
+        std::fs::remove_dir_all(work)
+            .with_context(|| format!("{}: cannot empty", work.display()))?;
     }
     std::fs::create_dir_all(work).with_context(|| format!("{}: cannot create", work.display()))?;
     let log = work.join("autopilot.log");
@@ -151,9 +158,10 @@ pub fn start(sim: Simulator, dir: &Path, work: &Path) -> anyhow::Result<Autopilo
     let err = out.try_clone()?;
     let child = match sim {
         Simulator::ArduPilot => {
-            let bin = find(dir, &["ardupilot-sitl/arducopter", "arducopter"]).with_context(|| {
-                format!("{}: no ardupilot-sitl/arducopter in it", dir.display())
-            })?;
+            let bin =
+                find(dir, &["ardupilot-sitl/arducopter", "arducopter"]).with_context(|| {
+                    format!("{}: no ardupilot-sitl/arducopter in it", dir.display())
+                })?;
             let parm = bin.with_file_name("copter.parm");
             let vision = work.join("vision.parm");
             let text: String = vision_parameters(sim)
@@ -192,7 +200,8 @@ pub fn start(sim: Simulator, dir: &Path, work: &Path) -> anyhow::Result<Autopilo
             for (k, v) in vision_parameters(sim) {
                 c.env(format!("PX4_PARAM_{k}"), v);
             }
-            c.spawn().with_context(|| format!("starting {}", run.display()))?
+            c.spawn()
+                .with_context(|| format!("starting {}", run.display()))?
         }
     };
     Ok(Autopilot { child, log })

@@ -57,7 +57,10 @@ impl Phase {
     }
 
     fn from_u8(v: u8) -> Phase {
-        Phase::ALL.get(usize::from(v)).copied().unwrap_or(Phase::Ground)
+        Phase::ALL
+            .get(usize::from(v))
+            .copied()
+            .unwrap_or(Phase::Ground)
     }
 
     /// Airborne and flying the mission's pattern (the phases the accuracy bounds cover).
@@ -179,7 +182,10 @@ impl Mission {
             len += ((w[0] - at[0]).powi(2) + (w[1] - at[1]).powi(2)).sqrt();
             at = *w;
         }
-        TAKEOFF_TIMEOUT_S + self.hold_s + len / self.speed_mps + self.dwell_s * self.waypoints.len() as f64
+        TAKEOFF_TIMEOUT_S
+            + self.hold_s
+            + len / self.speed_mps
+            + self.dwell_s * self.waypoints.len() as f64
     }
 }
 
@@ -386,16 +392,22 @@ impl Pilot {
         );
     }
 
-    /// Flies `mission`; the phases are published as it goes.
-    pub fn fly(&self, mission: &Mission) -> MissionOutcome {
+    /// Flies `mission`; the phases are published as it goes. `home_llh` (lat, lon degrees,
+    /// altitude metres) is set as home on ArduPilot before arming.
+    pub fn fly(&self, mission: &Mission, home_llh: Option<(f64, f64, f64)>) -> MissionOutcome {
         let mut home = Vector3::zeros();
-        let r = self.fly_steps(mission, &mut home);
+        let r = self.fly_steps(mission, &mut home, home_llh);
         if let Err(e) = &r {
             self.event(format!("mission failed: {e}"));
             // Whatever happened, bring it down.
             if self.view().armed {
                 self.land_command();
-                let _ = self.wait("landing after the failure", LAND_TIMEOUT_S, |_, _| {}, |v, _| !v.armed);
+                let _ = self.wait(
+                    "landing after the failure",
+                    LAND_TIMEOUT_S,
+                    |_, _| {},
+                    |v, _| !v.armed,
+                );
             }
         }
         self.phase.set(Phase::Ground);
@@ -409,13 +421,26 @@ impl Pilot {
     fn land_command(&self) {
         match self.sim {
             Simulator::ArduPilot => self.set_mode(ARDUPILOT_LAND),
-            Simulator::Px4 => self.command(MavCmd::MAV_CMD_NAV_LAND, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN]),
+            Simulator::Px4 => self.command(
+                MavCmd::MAV_CMD_NAV_LAND,
+                [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN],
+            ),
         }
     }
 
-    fn fly_steps(&self, m: &Mission, home: &mut Vector3<f64>) -> Result<(), String> {
+    fn fly_steps(
+        &self,
+        m: &Mission,
+        home: &mut Vector3<f64>,
+        home_llh: Option<(f64, f64, f64)>,
+    ) -> Result<(), String> {
         self.phase.set(Phase::Ground);
-        self.wait("heartbeat", 30.0, |_, _| {}, |v, _| v.heartbeat_at.is_some())?;
+        self.wait(
+            "heartbeat",
+            30.0,
+            |_, _| {},
+            |v, _| v.heartbeat_at.is_some(),
+        )?;
         // The autopilot's own estimate, streamed to us.
         for (id, hz) in [(32u32, 50.0f64), (230, 10.0), (245, 5.0)] {
             self.command(
@@ -423,7 +448,12 @@ impl Pilot {
                 [id as f32, (1e6 / hz) as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
             );
         }
-        self.wait("a local position estimate (LOCAL_POSITION_NED)", 60.0, |_, _| {}, |v, _| v.local.is_some())?;
+        self.wait(
+            "a local position estimate (LOCAL_POSITION_NED)",
+            60.0,
+            |_, _| {},
+            |v, _| v.local.is_some(),
+        )?;
         self.event("local position estimate available".into());
         let here = |v: &AutopilotView| v.local.map(|l| l.0).unwrap_or_default();
         *home = here(&self.view());
@@ -447,11 +477,22 @@ impl Pilot {
                 p.setpoint(&sp, &Vector3::zeros());
             }
             if last_try.is_none_or(|t| t.elapsed() > Duration::from_secs(2)) {
+                if let (Simulator::ArduPilot, Some((lat, lon, alt))) = (p.sim, home_llh) {
+                    // Without GPS, ArduPilot may set no home of its own ("AHRS: waiting for
+                    // home" refuses to arm): as a ground station would, set it at the origin.
+                    p.command(
+                        MavCmd::MAV_CMD_DO_SET_HOME,
+                        [0.0, 0.0, 0.0, 0.0, lat as f32, lon as f32, alt as f32],
+                    );
+                }
                 match p.sim {
                     Simulator::ArduPilot => p.set_mode(ARDUPILOT_GUIDED),
                     Simulator::Px4 => p.set_mode(PX4_OFFBOARD_MAIN),
                 }
-                p.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+                p.command(
+                    MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                    [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                );
                 last_try = Some(Instant::now());
             }
         };
@@ -499,7 +540,12 @@ impl Pilot {
         self.check_armed("take-off")?;
         self.event(format!("at {:.2} m", m.altitude_m));
         self.phase.set(Phase::Hold);
-        self.wait("hold", m.hold_s + 1.0, |p, _| p.setpoint(&sp, &Vector3::zeros()), |_, t| t >= m.hold_s)?;
+        self.wait(
+            "hold",
+            m.hold_s + 1.0,
+            |p, _| p.setpoint(&sp, &Vector3::zeros()),
+            |_, t| t >= m.hold_s,
+        )?;
         self.check_armed("hold")?;
         if !m.waypoints.is_empty() {
             self.phase.set(Phase::Square);
@@ -508,7 +554,11 @@ impl Pilot {
                 let to = Vector3::new(home.x + w[0], home.y + w[1], sp.z);
                 let d = to - from;
                 let leg_s = d.norm() / m.speed_mps;
-                let vel = if leg_s > 0.0 { d / leg_s } else { Vector3::zeros() };
+                let vel = if leg_s > 0.0 {
+                    d / leg_s
+                } else {
+                    Vector3::zeros()
+                };
                 let f = from;
                 self.wait(
                     &format!("leg {}", i + 1),
@@ -543,7 +593,12 @@ impl Pilot {
         )?;
         self.event("disarmed on the ground".into());
         self.phase.set(Phase::Ground);
-        self.wait("after landing", m.after_s + 1.0, |_, _| {}, |_, t| t >= m.after_s)?;
+        self.wait(
+            "after landing",
+            m.after_s + 1.0,
+            |_, _| {},
+            |_, t| t >= m.after_s,
+        )?;
         Ok(())
     }
 
@@ -566,7 +621,11 @@ const ARDUPILOT_LAND: u32 = 9;
 /// PX4's OFFBOARD main mode.
 const PX4_OFFBOARD_MAIN: u32 = 6;
 
-fn read_loop(conn: &(dyn mavlink::MavConnection<MavMessage> + Send + Sync), observed: &Shared, phase: &PhaseCell) {
+fn read_loop(
+    conn: &(dyn mavlink::MavConnection<MavMessage> + Send + Sync),
+    observed: &Shared,
+    phase: &PhaseCell,
+) {
     loop {
         let (h, msg) = match conn.recv() {
             Ok(x) => x,
@@ -587,14 +646,22 @@ fn read_loop(conn: &(dyn mavlink::MavConnection<MavMessage> + Send + Sync), obse
         let Ok(mut o) = observed.lock() else { return };
         match msg {
             MavMessage::HEARTBEAT(hb) if h.component_id == 1 => {
-                let armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
-                if o.view.heartbeat_at.is_some() && (armed != o.view.armed || hb.custom_mode != o.view.custom_mode) {
+                let armed = hb
+                    .base_mode
+                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                if o.view.heartbeat_at.is_some()
+                    && (armed != o.view.armed || hb.custom_mode != o.view.custom_mode)
+                {
                     let text = format!(
                         "{} , custom mode {:#x}",
                         if armed { "armed" } else { "disarmed" },
                         hb.custom_mode
                     );
-                    o.events.push(Event { t_us: now, source: "heartbeat", text });
+                    o.events.push(Event {
+                        t_us: now,
+                        source: "heartbeat",
+                        text,
+                    });
                 }
                 o.view.armed = armed;
                 o.view.custom_mode = hb.custom_mode;
@@ -619,15 +686,27 @@ fn read_loop(conn: &(dyn mavlink::MavConnection<MavMessage> + Send + Sync), obse
                         text: format!("ESTIMATOR_STATUS flags {flags:#06x}"),
                     });
                 }
-                o.estimator.push((now, flags, e.pos_horiz_ratio, e.pos_vert_ratio));
+                o.estimator
+                    .push((now, flags, e.pos_horiz_ratio, e.pos_vert_ratio));
             }
             MavMessage::STATUSTEXT(s) => {
-                let text = s.text.to_str().unwrap_or("(not UTF-8)").trim_end_matches('\0').to_string();
+                let text = s
+                    .text
+                    .to_str()
+                    .unwrap_or("(not UTF-8)")
+                    .trim_end_matches('\0')
+                    .to_string();
                 o.view.last_statustext = Some(text.clone());
-                o.events.push(Event { t_us: now, source: "statustext", text });
+                o.events.push(Event {
+                    t_us: now,
+                    source: "statustext",
+                    text,
+                });
             }
             MavMessage::COMMAND_ACK(a) => {
-                if a.result != MavResult::MAV_RESULT_ACCEPTED && a.result != MavResult::MAV_RESULT_IN_PROGRESS {
+                if a.result != MavResult::MAV_RESULT_ACCEPTED
+                    && a.result != MavResult::MAV_RESULT_IN_PROGRESS
+                {
                     o.events.push(Event {
                         t_us: now,
                         source: "command_ack",
@@ -652,7 +731,11 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("fm-mission-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("m.toml");
-        std::fs::write(&p, "altitude_m = 1.5\nhold_s = 10\nwaypoints = [[0.5, 0.0]]\n").unwrap();
+        std::fs::write(
+            &p,
+            "altitude_m = 1.5\nhold_s = 10\nwaypoints = [[0.5, 0.0]]\n",
+        )
+        .unwrap();
         let m = Mission::parse(p.to_str().unwrap()).unwrap();
         assert_eq!(m.altitude_m, 1.5);
         assert_eq!(m.speed_mps, 0.5);
