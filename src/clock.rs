@@ -17,7 +17,9 @@ pub fn now_ns() -> i64 {
         return fallback_ns();
     }
     // time_t and c_long are 64 bits on the Linux targets this runs on.
-    ts.tv_sec.saturating_mul(1_000_000_000).saturating_add(ts.tv_nsec)
+    ts.tv_sec
+        .saturating_mul(1_000_000_000)
+        .saturating_add(ts.tv_nsec)
 }
 
 /// CLOCK_MONOTONIC, microseconds.

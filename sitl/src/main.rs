@@ -373,8 +373,13 @@ fn real_main() -> anyhow::Result<ExitCode> {
             let (d_truth, d_link, d_pilot) = launch::addresses(sim);
             let mut flights = Vec::new();
             let mut records = Vec::new();
-            for f in &feeds {
+            for (k, f) in feeds.iter().enumerate() {
                 let fdir = flight::flight_dir(&out, sim, *f);
+                // Each later flight in a namespace of its own too: the last one's sockets (a
+                // blocked UDP reader holds PX4's fixed ports) stay behind in the old one.
+                if isolated && k > 0 {
+                    launch::isolate_network()?;
+                }
                 let ap = match &dir {
                     Some(d) => Some(launch::start(sim, d, &fdir.join("autopilot"))?),
                     None => None,
@@ -465,9 +470,8 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 .collect();
             if failed.is_empty() {
                 println!(
-                    "\nverdict: PASS ({} checks); {} written to {}",
+                    "\nverdict: PASS ({} checks); summary.md, summary.json, report/index.html written to {}",
                     ours.len(),
-                    "summary.md, summary.json, report/index.html",
                     out.display()
                 );
                 Ok(ExitCode::SUCCESS)

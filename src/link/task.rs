@@ -683,6 +683,13 @@ width = 800
 height = 800
 lens = {{ model = "kannala_brandt", fx = 254.6, fy = 254.1, cx = 399.7, cy = 400.4, k = [0.0, 0.0, 0.0, 0.0] }}
 pose = {{ centre_m = [-3.0, 0.2, 1.0], rotation_wxyz = [1.0, 0.0, 0.0, 0.0] }}
+[[cameras]]
+name = "d"
+id = 1
+width = 800
+height = 800
+lens = {{ model = "kannala_brandt", fx = 254.6, fy = 254.1, cx = 399.7, cy = 400.4, k = [0.0, 0.0, 0.0, 0.0] }}
+pose = {{ centre_m = [0.1, -3.5, 1.0], rotation_wxyz = [1.0, 0.0, 0.0, 0.0] }}
 [vehicle]
 light_offset_frd_m = [0.0, 0.0, 0.0]
 [stream]

@@ -177,10 +177,18 @@ fn message_truth(r: &FlightRecord, capture_us: u64) -> Option<Vector3<f64>> {
         .map(|s| s.cog_ned)
 }
 
-/// The errors of every sent message: (phase, error NED, NEES, sigma, message, truth).
-fn message_errors(
-    r: &FlightRecord,
-) -> Vec<(Phase, Vector3<f64>, f64, f64, &SentVision, Vector3<f64>)> {
+/// One sent message against its truth.
+struct MessageError<'a> {
+    phase: Phase,
+    error: Vector3<f64>,
+    nees: f64,
+    sigma: f64,
+    message: &'a SentVision,
+    truth: Vector3<f64>,
+}
+
+/// The errors of every sent message that has a truth.
+fn message_errors(r: &FlightRecord) -> Vec<MessageError<'_>> {
     r.sent
         .iter()
         .filter_map(|(m, phase)| {
@@ -192,7 +200,14 @@ fn message_errors(
                 .map(|ci| (e.transpose() * ci * e)[(0, 0)])
                 .unwrap_or(f64::NAN);
             let sigma = fisheye_mocap::link::messages::largest_sigma(&c);
-            Some((*phase, e, nees, sigma, m, t))
+            Some(MessageError {
+                phase: *phase,
+                error: e,
+                nees,
+                sigma,
+                message: m,
+                truth: t,
+            })
         })
         .collect()
 }
@@ -210,7 +225,7 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 
 pub fn summarize(r: &FlightRecord) -> FlightSummary {
     let msgs = message_errors(r);
-    let daemon_rows: Vec<(Phase, Vector3<f64>)> = msgs.iter().map(|m| (m.0, m.1)).collect();
+    let daemon_rows: Vec<(Phase, Vector3<f64>)> = msgs.iter().map(|m| (m.phase, m.error)).collect();
     let ap_rows: Vec<(Phase, Vector3<f64>)> = r
         .autopilot
         .iter()
@@ -218,17 +233,16 @@ pub fn summarize(r: &FlightRecord) -> FlightSummary {
         .collect();
     let mut worst: Vec<WorstMessage> = msgs
         .iter()
-        .map(|(phase, e, _, sigma, m, t)| WorstMessage {
-            t_s: m.capture_us.saturating_sub(r.start_us) as f64 * 1e-6,
-            phase: *phase,
-            error_m: e.norm(),
-            sigma_m: *sigma,
-            ned: [
-                m.sample.position_ned.x,
-                m.sample.position_ned.y,
-                m.sample.position_ned.z,
-            ],
-            truth_ned: [t.x, t.y, t.z],
+        .map(|x| {
+            let p = x.message.sample.position_ned;
+            WorstMessage {
+                t_s: x.message.capture_us.saturating_sub(r.start_us) as f64 * 1e-6,
+                phase: x.phase,
+                error_m: x.error.norm(),
+                sigma_m: x.sigma,
+                ned: [p.x, p.y, p.z],
+                truth_ned: [x.truth.x, x.truth.y, x.truth.z],
+            }
         })
         .collect();
     worst.sort_by(|a, b| b.error_m.total_cmp(&a.error_m));
@@ -253,8 +267,8 @@ pub fn summarize(r: &FlightRecord) -> FlightSummary {
         origins_sent: r.origins_sent,
         daemon: by_phase(&daemon_rows),
         autopilot: by_phase(&ap_rows),
-        nees_flight: mean(msgs.iter().filter(|m| m.0.is_cruise()).map(|m| m.2)),
-        nees_all: mean(msgs.iter().map(|m| m.2)),
+        nees_flight: mean(msgs.iter().filter(|m| m.phase.is_cruise()).map(|m| m.nees)),
+        nees_all: mean(msgs.iter().map(|m| m.nees)),
         worst,
         failsafes,
         reset_counters: resets,

@@ -39,6 +39,9 @@ pub fn vision_parameters(sim: Simulator) -> &'static [(&'static str, &'static st
             ("EKF2_EV_NOISE_MD", "0"),
             // EKF2 fuses max(ours, EKF2_EVP_NOISE^2, 1 cm^2): 0.01 lets it use what we measure.
             ("EKF2_EVP_NOISE", "0.01"),
+            // EKF2 also floors the vision height's variance at EKF2_EVA_NOISE^2 (0.1 m here, its
+            // ulog: estimator_aid_src_ev_hgt observation_variance 0.01). Lowering it to 0.01
+            // made SIH's heading-limited horizontal hold swing +-0.3 m, so it stays default.
         ],
     }
 }

@@ -190,6 +190,9 @@ impl Mission {
 }
 
 const TAKEOFF_TIMEOUT_S: f64 = 25.0;
+/// The take-off is done when the autopilot's estimate has stayed this close to the target (and
+/// slower than 0.2 m/s) for a second, metres.
+const TAKEOFF_TOLERANCE_M: f64 = 0.1;
 const ARM_TIMEOUT_S: f64 = 60.0;
 const LAND_TIMEOUT_S: f64 = 40.0;
 const SETPOINT_PERIOD: Duration = Duration::from_millis(50);
@@ -523,7 +526,7 @@ impl Pilot {
                 }
                 let near = v
                     .local
-                    .is_some_and(|l| (l.0 - sp).norm() < 0.05 && l.1.norm() < 0.1);
+                    .is_some_and(|l| (l.0 - sp).norm() < TAKEOFF_TOLERANCE_M && l.1.norm() < 0.2);
                 match (near, settled) {
                     (true, None) => {
                         settled = Some(t);
