@@ -361,11 +361,16 @@ pub fn verdict(ours: &FlightSummary, baseline: Option<&FlightSummary>) -> Vec<Ch
                     "... within {}x of the truth-fed baseline",
                     bounds::BASELINE_RATIO
                 ),
-                format!(
-                    "baseline {:.1} / {:.1} mm: {rh:.2}x / {rv:.2}x",
-                    b.horizontal.rms * 1e3,
-                    b.down.rms * 1e3
-                ),
+                if b.n == 0 {
+                    "the baseline has no samples in flight (its mission failed): no comparison"
+                        .to_string()
+                } else {
+                    format!(
+                        "baseline {:.1} / {:.1} mm: {rh:.2}x / {rv:.2}x",
+                        b.horizontal.rms * 1e3,
+                        b.down.rms * 1e3
+                    )
+                },
                 b.n > 0 && rh <= bounds::BASELINE_RATIO && rv <= bounds::BASELINE_RATIO,
             );
         }
