@@ -25,9 +25,7 @@ pub use flight::{run, ExternalOptions, Feed};
 
 use fisheye_mocap::geometry::geodetic::{self, Projection};
 use fisheye_mocap::geometry::RoomToNed;
-use mavlink::dialects::common::{
-    MavCmd, MavMessage, COMMAND_LONG_DATA, HIL_STATE_QUATERNION_DATA, SIM_STATE_DATA,
-};
+use mavlink::dialects::common::{MavMessage, HIL_STATE_QUATERNION_DATA, SIM_STATE_DATA};
 use mavlink::MavHeader;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
@@ -144,14 +142,8 @@ fn request_truth(
     sim: Simulator,
     rate_hz: f64,
 ) {
-    let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-        param1: sim.truth_message_id() as f32,
-        param2: (1e6 / rate_hz) as f32,
-        target_system: 1,
-        target_component: 1,
-        ..COMMAND_LONG_DATA::default()
-    });
+    let msg =
+        fisheye_mocap::link::messages::set_message_interval(1, sim.truth_message_id(), rate_hz);
     let h = MavHeader {
         system_id: 255,
         component_id: 191,

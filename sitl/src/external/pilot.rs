@@ -446,10 +446,9 @@ impl Pilot {
         )?;
         // The autopilot's own estimate, streamed to us.
         for (id, hz) in [(32u32, 50.0f64), (230, 10.0), (245, 5.0)] {
-            self.command(
-                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-                [id as f32, (1e6 / hz) as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
-            );
+            self.send(&fisheye_mocap::link::messages::set_message_interval(
+                1, id, hz,
+            ));
         }
         self.wait(
             "a local position estimate (LOCAL_POSITION_NED)",
