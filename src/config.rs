@@ -220,6 +220,27 @@ pub struct StreamConfig {
     /// Acknowledge each processed frame (the SITL's lockstep clock uses this).
     #[serde(default)]
     pub ack: bool,
+    /// Most frame sources connected at once; one more is accepted and closed at once, logged.
+    #[serde(default = "default_max_connections")]
+    pub max_connections: usize,
+    /// A frame must be complete this long after its first byte, or its connection is dropped.
+    #[serde(default = "default_frame_timeout_ms")]
+    pub frame_timeout_ms: u64,
+    /// A connection that starts no frame for this long is closed.
+    #[serde(default = "default_idle_timeout_s")]
+    pub idle_timeout_s: u64,
+}
+
+fn default_max_connections() -> usize {
+    16
+}
+
+fn default_frame_timeout_ms() -> u64 {
+    2000
+}
+
+fn default_idle_timeout_s() -> u64 {
+    60
 }
 
 fn default_stream_listen() -> String {
@@ -231,6 +252,9 @@ impl Default for StreamConfig {
         Self {
             listen: default_stream_listen(),
             ack: false,
+            max_connections: default_max_connections(),
+            frame_timeout_ms: default_frame_timeout_ms(),
+            idle_timeout_s: default_idle_timeout_s(),
         }
     }
 }
@@ -556,6 +580,25 @@ impl Config {
             return Err(bad(
                 "fusion".into(),
                 "group_window_us, accel_noise and gate_sigma must be positive".into(),
+            ));
+        }
+        let st = &self.stream;
+        if !(1..=1024).contains(&st.max_connections) {
+            return Err(bad(
+                "stream.max_connections".into(),
+                format!("{} must be in 1..=1024", st.max_connections),
+            ));
+        }
+        if !(1..=60_000).contains(&st.frame_timeout_ms) {
+            return Err(bad(
+                "stream.frame_timeout_ms".into(),
+                format!("{} must be in 1..=60000 ms", st.frame_timeout_ms),
+            ));
+        }
+        if !(1..=86_400).contains(&st.idle_timeout_s) {
+            return Err(bad(
+                "stream.idle_timeout_s".into(),
+                format!("{} must be in 1..=86400 s", st.idle_timeout_s),
             ));
         }
         match self.stream.listen.strip_prefix("unix:") {

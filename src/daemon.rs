@@ -52,8 +52,39 @@ impl Default for DaemonOptions {
 struct Job {
     frame: Frame,
     arrival_us: u64,
-    ack: Option<mpsc::UnboundedSender<(u32, u64)>>,
+    ack: Option<mpsc::Sender<(u32, u64)>>,
     recycle: Sender<Frame>,
+}
+
+/// Acknowledgements waiting to be written on one connection. A lockstep sender waits for each
+/// before it sends more, so it never has more than a few outstanding; a sender that does not
+/// read them loses the ones beyond this (counted), and memory stays bounded.
+const ACK_QUEUE: usize = 256;
+
+/// Sends an acknowledgement without blocking; a full queue drops it and counts it.
+fn send_ack(tx: &mpsc::Sender<(u32, u64)>, ack: (u32, u64), stats: &DaemonStats) {
+    if let Err(mpsc::error::TrySendError::Full(_)) = tx.try_send(ack) {
+        stats.acks_dropped.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// What a connection's reader checks each header against.
+struct StreamLimits {
+    sizes: HashMap<u32, (u32, u32)>,
+    frame_timeout: Duration,
+    idle_timeout: Duration,
+}
+
+impl stream::Receiver for StreamLimits {
+    fn size_of(&self, camera: u32) -> Option<(u32, u32)> {
+        self.sizes.get(&camera).copied()
+    }
+    fn frame_timeout(&self) -> Duration {
+        self.frame_timeout
+    }
+    fn idle_timeout(&self) -> Duration {
+        self.idle_timeout
+    }
 }
 
 /// Shared counters for the status line.
@@ -64,6 +95,12 @@ pub struct DaemonStats {
     pub frames_dropped: AtomicU64,
     pub observations_dropped: AtomicU64,
     pub bad_connections: AtomicU64,
+    /// Connections refused because `stream.max_connections` were open.
+    pub refused_connections: AtomicU64,
+    /// Frames of camera ids the config does not have (read and discarded).
+    pub frames_unknown_camera: AtomicU64,
+    /// Acknowledgements dropped because their sender did not read them.
+    pub acks_dropped: AtomicU64,
 }
 
 /// Where the frame stream listens.
@@ -251,6 +288,17 @@ impl Daemon {
         // Frame stream.
         let mut tasks = Vec::new();
         let ack = cfg.stream.ack;
+        let limits = Arc::new(StreamLimits {
+            sizes: cfg
+                .cameras
+                .iter()
+                .map(|c| (c.id, (c.width, c.height)))
+                .collect(),
+            frame_timeout: Duration::from_millis(cfg.stream.frame_timeout_ms),
+            idle_timeout: Duration::from_secs(cfg.stream.idle_timeout_s),
+        });
+        let slots = Arc::new(tokio::sync::Semaphore::new(cfg.stream.max_connections));
+        let max_connections = cfg.stream.max_connections;
         let qs = Arc::new(queues);
         let sst = stats.clone();
         let mut sd = shutdown_rx.clone();
@@ -267,9 +315,20 @@ impl Daemon {
             loop {
                 tokio::select! {
                     r = listener.accept() => match r {
-                        Ok((rd, wr, peer)) => {
-                            tokio::spawn(serve_connection(rd, wr, peer, qs.clone(), ack, sst.clone()));
-                        }
+                        Ok((rd, wr, peer)) => match slots.clone().try_acquire_owned() {
+                            Ok(slot) => {
+                                let conn = serve_connection(rd, wr, peer, qs.clone(), limits.clone(), ack, sst.clone());
+                                tokio::spawn(async move {
+                                    conn.await;
+                                    drop(slot);
+                                });
+                            }
+                            Err(_) => {
+                                // Dropping the halves closes the connection.
+                                sst.refused_connections.fetch_add(1, Ordering::Relaxed);
+                                tracing::warn!(%peer, max_connections, "frame source refused: stream.max_connections are open");
+                            }
+                        },
                         Err(e) => {
                             tracing::warn!(error = %e, "accept failed");
                             tokio::time::sleep(Duration::from_millis(50)).await;
@@ -395,7 +454,7 @@ fn camera_worker(
             stats.observations_dropped.fetch_add(1, Ordering::Relaxed);
         }
         if let Some(a) = &job.ack {
-            let _ = a.send((job.frame.camera, job.frame.seq));
+            send_ack(a, (job.frame.camera, job.frame.seq), &stats);
         }
         let tracked = o.ray.is_some();
         let _ = job.recycle.send(job.frame);
@@ -408,11 +467,13 @@ fn camera_worker(
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 async fn serve_connection<R, W>(
     mut rd: R,
     mut wr: W,
     peer: String,
     queues: Arc<HashMap<u32, SyncSender<Job>>>,
+    limits: Arc<StreamLimits>,
     ack: bool,
     stats: Arc<DaemonStats>,
 ) where
@@ -420,7 +481,7 @@ async fn serve_connection<R, W>(
     W: AsyncWrite + Unpin + Send + 'static,
 {
     tracing::info!(%peer, "frame source connected");
-    let (ack_tx, mut ack_rx) = mpsc::unbounded_channel::<(u32, u64)>();
+    let (ack_tx, mut ack_rx) = mpsc::channel::<(u32, u64)>(ACK_QUEUE);
     let writer = tokio::spawn(async move {
         while let Some((c, s)) = ack_rx.recv().await {
             if stream::write_ack(&mut wr, c, s).await.is_err() {
@@ -436,17 +497,10 @@ async fn serve_connection<R, W>(
             Ok(f) => f,
             Err(TryRecvError::Empty) | Err(TryRecvError::Disconnected) => Frame::new(),
         };
-        match stream::read_frame(&mut rd, &mut frame, &mut scratch).await {
-            Ok(Some(h)) => {
+        match stream::read_frame(&mut rd, &mut frame, &mut scratch, &*limits).await {
+            Ok(stream::Read::Frame(h)) => {
                 let arrival_us = clock::now_us();
                 let Some(q) = queues.get(&h.camera) else {
-                    if !warned_unknown {
-                        tracing::warn!(%peer, camera = h.camera, "frame from a camera id the config does not have; ignored");
-                        warned_unknown = true;
-                    }
-                    if ack {
-                        let _ = ack_tx.send((h.camera, h.seq));
-                    }
                     continue;
                 };
                 let job = Job {
@@ -460,18 +514,30 @@ async fn serve_connection<R, W>(
                     Err(TrySendError::Full(job)) | Err(TrySendError::Disconnected(job)) => {
                         stats.frames_dropped.fetch_add(1, Ordering::Relaxed);
                         if let Some(a) = &job.ack {
-                            let _ = a.send((h.camera, h.seq));
+                            send_ack(a, (h.camera, h.seq), &stats);
                         }
                     }
                 }
             }
-            Ok(None) => {
+            Ok(stream::Read::UnknownCamera(h)) => {
+                stats.frames_unknown_camera.fetch_add(1, Ordering::Relaxed);
+                if !warned_unknown {
+                    let mut ids: Vec<u32> = limits.sizes.keys().copied().collect();
+                    ids.sort_unstable();
+                    tracing::warn!(%peer, camera = h.camera, configured = ?ids, "frames from a camera id the config does not have are discarded");
+                    warned_unknown = true;
+                }
+                if ack {
+                    send_ack(&ack_tx, (h.camera, h.seq), &stats);
+                }
+            }
+            Ok(stream::Read::End) => {
                 tracing::info!(%peer, "frame source closed the connection");
                 break;
             }
             Err(e) => {
                 stats.bad_connections.fetch_add(1, Ordering::Relaxed);
-                tracing::warn!(%peer, error = %e, "bad frame; dropping the connection");
+                tracing::warn!(%peer, error = %e, "bad frame stream; dropping the connection");
                 break;
             }
         }

@@ -126,6 +126,7 @@ pub fn daemon_config(
         stream: StreamConfig {
             listen: "127.0.0.1:0".into(),
             ack: true,
+            ..StreamConfig::default()
         },
         detector: DetectorParams::default(),
         tracker: TrackerParams::default(),

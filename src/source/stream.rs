@@ -15,8 +15,15 @@
 //! | 36 | 4 | payload length in bytes (must equal width x height x bytes per pixel) |
 //!
 //! A receiver that acknowledges (the SITL's lockstep) answers each processed frame with 16
-//! bytes: magic `FMAK`, camera id (u32), sequence number (u64). A malformed or oversized header
-//! is rejected with a logged reason and the connection dropped; the listener stays up.
+//! bytes: magic `FMAK`, camera id (u32), sequence number (u64).
+//!
+//! The receiver trusts nothing in a header before checking it against its configuration
+//! ([`read_frame`] with a [`Receiver`]): a malformed header, a size other than the camera's
+//! configured width and height, a truncated header or payload, or a frame that does not complete
+//! within the frame timeout is an error (the daemon logs it and drops that connection; the
+//! listener stays up). No buffer is sized from a header before that check, so a header alone
+//! can make the receiver allocate at most one configured frame. A frame of a camera id the
+//! configuration does not have is read into a small fixed buffer and discarded.
 
 use std::io;
 
@@ -80,6 +87,24 @@ pub enum StreamError {
         height: u32,
         format: PixelFormat,
     },
+    #[error(
+        "camera id {camera}: frame is {width}x{height}, the config says {want_width}x{want_height}"
+    )]
+    WrongSize {
+        camera: u32,
+        width: u32,
+        height: u32,
+        want_width: u32,
+        want_height: u32,
+    },
+    #[error("connection closed {got} bytes into a {want}-byte header")]
+    TruncatedHeader { got: usize, want: usize },
+    #[error("connection closed inside the payload of camera {camera} frame {seq}")]
+    TruncatedPayload { camera: u32, seq: u64 },
+    #[error("frame not complete {0} ms after its first byte")]
+    FrameTimeout(u64),
+    #[error("no frame for {0} s")]
+    Idle(u64),
     #[error("pixels: {0}")]
     Frame(#[from] FrameError),
     #[error("{0}")]
@@ -179,22 +204,104 @@ pub async fn write_grey_frame<W: AsyncWrite + Unpin>(
     w.write_all(&buf).await
 }
 
-/// Reads one frame into `frame` (its buffer is reused; `scratch` holds colour payloads).
-/// `Ok(None)` at a clean end of stream.
+/// What a receiver expects: the configured size of each camera id and the timeouts.
+pub trait Receiver {
+    /// The configured `(width, height)` of camera `id`, or `None` for an id it does not have.
+    fn size_of(&self, camera: u32) -> Option<(u32, u32)>;
+    /// A frame must be complete this long after its first byte.
+    fn frame_timeout(&self) -> std::time::Duration;
+    /// A connection with no frame started for this long is closed.
+    fn idle_timeout(&self) -> std::time::Duration;
+}
+
+/// What [`read_frame`] read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Read {
+    /// A frame of a configured camera, now in `frame`.
+    Frame(Header),
+    /// A well-formed frame of a camera id the receiver does not have; its payload was discarded.
+    UnknownCamera(Header),
+    /// The sender closed the connection between frames.
+    End,
+}
+
+/// Reads one frame into `frame` (its buffer is reused; `scratch` holds colour payloads), after
+/// checking its header against `rx`.
 pub async fn read_frame<R: AsyncRead + Unpin>(
     r: &mut R,
     frame: &mut Frame,
     scratch: &mut Vec<u8>,
-) -> Result<Option<Header>, StreamError> {
+    rx: &impl Receiver,
+) -> Result<Read, StreamError> {
     let mut hb = [0u8; HEADER_LEN];
-    match r.read_exact(&mut hb).await {
-        Ok(_) => {}
-        Err(e) if e.kind() == io::ErrorKind::UnexpectedEof => return Ok(None),
-        Err(e) => return Err(e.into()),
+    // The first byte may take up to the idle timeout; the rest of the frame the frame timeout.
+    let idle = rx.idle_timeout();
+    let n = match tokio::time::timeout(idle, r.read(&mut hb[..1])).await {
+        Err(_) => return Err(StreamError::Idle(idle.as_secs())),
+        Ok(r) => r?,
+    };
+    if n == 0 {
+        return Ok(Read::End);
     }
-    let h = Header::decode(&hb)?;
+    let ft = rx.frame_timeout();
+    match tokio::time::timeout(ft, read_rest(r, &mut hb, frame, scratch, rx)).await {
+        Err(_) => Err(StreamError::FrameTimeout(ft.as_millis() as u64)),
+        Ok(r) => r,
+    }
+}
+
+async fn read_rest<R: AsyncRead + Unpin>(
+    r: &mut R,
+    hb: &mut [u8; HEADER_LEN],
+    frame: &mut Frame,
+    scratch: &mut Vec<u8>,
+    rx: &impl Receiver,
+) -> Result<Read, StreamError> {
+    let mut got = 1;
+    while got < HEADER_LEN {
+        match r.read(&mut hb[got..]).await? {
+            0 => {
+                return Err(StreamError::TruncatedHeader {
+                    got,
+                    want: HEADER_LEN,
+                })
+            }
+            n => got += n,
+        }
+    }
+    let h = Header::decode(hb)?;
+    let truncated = |e: io::Error| {
+        if e.kind() == io::ErrorKind::UnexpectedEof {
+            StreamError::TruncatedPayload {
+                camera: h.camera,
+                seq: h.seq,
+            }
+        } else {
+            StreamError::Io(e)
+        }
+    };
+    let Some((want_width, want_height)) = rx.size_of(h.camera) else {
+        // Discard through a fixed buffer: an unknown id costs no allocation.
+        let mut sink = [0u8; 16 * 1024];
+        let mut left = h.payload_len as usize;
+        while left > 0 {
+            let n = left.min(sink.len());
+            r.read_exact(&mut sink[..n]).await.map_err(truncated)?;
+            left -= n;
+        }
+        return Ok(Read::UnknownCamera(h));
+    };
+    if (h.width, h.height) != (want_width, want_height) {
+        return Err(StreamError::WrongSize {
+            camera: h.camera,
+            width: h.width,
+            height: h.height,
+            want_width,
+            want_height,
+        });
+    }
     scratch.resize(h.payload_len as usize, 0);
-    r.read_exact(scratch).await?;
+    r.read_exact(scratch).await.map_err(truncated)?;
     let w = h.width as usize;
     match h.format {
         PixelFormat::Grey8 => frame.set_grey(h.width, h.height, scratch, w)?,
@@ -204,7 +311,7 @@ pub async fn read_frame<R: AsyncRead + Unpin>(
     frame.camera = h.camera;
     frame.seq = h.seq;
     frame.timestamp_us = h.timestamp_us;
-    Ok(Some(h))
+    Ok(Read::Frame(h))
 }
 
 /// Writes an acknowledgement.
@@ -240,6 +347,28 @@ pub fn decode_ack(b: &[u8; 16]) -> io::Result<(u32, u64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::time::Duration;
+
+    /// Cameras 0..4 at 8x4, short timeouts.
+    struct Rx;
+    impl Receiver for Rx {
+        fn size_of(&self, camera: u32) -> Option<(u32, u32)> {
+            (camera < 4).then_some((8, 4))
+        }
+        fn frame_timeout(&self) -> Duration {
+            Duration::from_millis(200)
+        }
+        fn idle_timeout(&self) -> Duration {
+            Duration::from_millis(400)
+        }
+    }
+
+    fn test_frame(w: u32, h: u32) -> Frame {
+        let mut f = Frame::black(w, h).unwrap();
+        f.seq = 5;
+        f.timestamp_us = 999;
+        f
+    }
 
     #[test]
     fn header_round_trips_and_bad_headers_are_named() {
@@ -278,31 +407,135 @@ mod tests {
 
     #[tokio::test]
     async fn frames_round_trip_through_a_byte_stream() {
-        let mut f = Frame::black(8, 4).unwrap();
+        let mut f = test_frame(8, 4);
         for y in 0..4 {
             for (x, v) in f.row_mut(y).iter_mut().enumerate() {
                 *v = (x as u32 + 10 * y) as u8;
             }
         }
-        f.seq = 5;
-        f.timestamp_us = 999;
         let mut buf = Vec::new();
         write_grey_frame(&mut buf, 2, &f).await.unwrap();
         write_ack(&mut buf, 2, 5).await.unwrap();
         let mut r = buf.as_slice();
         let mut g = Frame::new();
         let mut scratch = Vec::new();
-        let h = read_frame(&mut r, &mut g, &mut scratch)
-            .await
-            .unwrap()
-            .unwrap();
+        let Read::Frame(h) = read_frame(&mut r, &mut g, &mut scratch, &Rx).await.unwrap() else {
+            panic!("expected a frame")
+        };
         assert_eq!(h.camera, 2);
         assert_eq!(g.row(3), f.row(3));
         assert_eq!((g.seq, g.timestamp_us, g.camera), (5, 999, 2));
         assert_eq!(read_ack(&mut r).await.unwrap(), (2, 5));
-        assert!(read_frame(&mut r, &mut g, &mut scratch)
+        assert_eq!(
+            read_frame(&mut r, &mut g, &mut scratch, &Rx).await.unwrap(),
+            Read::End
+        );
+    }
+
+    #[tokio::test]
+    async fn a_frame_of_another_size_than_configured_is_refused_before_any_allocation() {
+        // A header alone for 8192 x 8192 RGB (201 MB) on a camera configured 8 x 4.
+        let h = Header {
+            format: PixelFormat::Rgb8,
+            camera: 1,
+            width: 8192,
+            height: 8192,
+            seq: 0,
+            timestamp_us: 0,
+            payload_len: 8192 * 8192 * 3,
+        };
+        let b = h.encode();
+        let mut r = &b[..];
+        let (mut g, mut scratch) = (Frame::new(), Vec::new());
+        let e = read_frame(&mut r, &mut g, &mut scratch, &Rx)
             .await
-            .unwrap()
-            .is_none());
+            .unwrap_err();
+        assert!(matches!(e, StreamError::WrongSize { camera: 1, .. }), "{e}");
+        assert_eq!(
+            e.to_string(),
+            "camera id 1: frame is 8192x8192, the config says 8x4"
+        );
+        assert_eq!(scratch.capacity(), 0);
+    }
+
+    #[tokio::test]
+    async fn an_unknown_camera_is_skipped_and_the_next_frame_read() {
+        let mut buf = Vec::new();
+        write_grey_frame(&mut buf, 9, &test_frame(64, 64))
+            .await
+            .unwrap();
+        write_grey_frame(&mut buf, 3, &test_frame(8, 4))
+            .await
+            .unwrap();
+        let mut r = buf.as_slice();
+        let (mut g, mut scratch) = (Frame::new(), Vec::new());
+        let first = read_frame(&mut r, &mut g, &mut scratch, &Rx).await.unwrap();
+        assert!(matches!(
+            first,
+            Read::UnknownCamera(Header { camera: 9, .. })
+        ));
+        assert_eq!(
+            scratch.capacity(),
+            0,
+            "an unknown camera's payload is not buffered"
+        );
+        let second = read_frame(&mut r, &mut g, &mut scratch, &Rx).await.unwrap();
+        assert!(matches!(second, Read::Frame(Header { camera: 3, .. })));
+    }
+
+    #[tokio::test]
+    async fn truncation_is_an_error_not_a_clean_end() {
+        let mut buf = Vec::new();
+        write_grey_frame(&mut buf, 0, &test_frame(8, 4))
+            .await
+            .unwrap();
+        let (mut g, mut scratch) = (Frame::new(), Vec::new());
+        let mut r = &buf[..17];
+        let e = read_frame(&mut r, &mut g, &mut scratch, &Rx)
+            .await
+            .unwrap_err();
+        assert!(
+            matches!(e, StreamError::TruncatedHeader { got: 17, .. }),
+            "{e}"
+        );
+        let mut r = &buf[..HEADER_LEN + 3];
+        let e = read_frame(&mut r, &mut g, &mut scratch, &Rx)
+            .await
+            .unwrap_err();
+        assert!(
+            matches!(e, StreamError::TruncatedPayload { camera: 0, seq: 5 }),
+            "{e}"
+        );
+    }
+
+    #[tokio::test]
+    async fn a_slow_sender_times_out_and_a_silent_one_is_closed() {
+        let mut buf = Vec::new();
+        write_grey_frame(&mut buf, 0, &test_frame(8, 4))
+            .await
+            .unwrap();
+        // One byte every 100 ms: the frame cannot complete in 200 ms.
+        let (mut client, mut server) = tokio::io::duplex(64);
+        let bytes = buf.clone();
+        let slow = tokio::spawn(async move {
+            for b in bytes {
+                if client.write_all(&[b]).await.is_err() {
+                    return;
+                }
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        });
+        let (mut g, mut scratch) = (Frame::new(), Vec::new());
+        let e = read_frame(&mut server, &mut g, &mut scratch, &Rx)
+            .await
+            .unwrap_err();
+        assert!(matches!(e, StreamError::FrameTimeout(200)), "{e}");
+        drop(server);
+        let _ = slow.await;
+        let (_client, mut server) = tokio::io::duplex(64);
+        let e = read_frame(&mut server, &mut g, &mut scratch, &Rx)
+            .await
+            .unwrap_err();
+        assert!(matches!(e, StreamError::Idle(_)), "{e}");
     }
 }
