@@ -571,17 +571,13 @@ impl Config {
             ));
         }
         crate::link::address::validate(&l.address).map_err(|m| bad("link.address".into(), m))?;
-        if self.fusion.group_window_us == 0
-            || self.fusion.accel_noise.is_nan()
-            || self.fusion.accel_noise <= 0.0
-            || self.fusion.gate_sigma.is_nan()
-            || self.fusion.gate_sigma <= 0.0
-        {
+        if !(1..=60_000).contains(&l.lost_timeout_ms) {
             return Err(bad(
-                "fusion".into(),
-                "group_window_us, accel_noise and gate_sigma must be positive".into(),
+                "link.lost_timeout_ms".into(),
+                format!("{} must be in 1..=60000 ms", l.lost_timeout_ms),
             ));
         }
+        self.validate_parameters().map_err(|(f, m)| bad(f, m))?;
         let st = &self.stream;
         if !(1..=1024).contains(&st.max_connections) {
             return Err(bad(
@@ -620,6 +616,81 @@ impl Config {
             }
             None => {}
         }
+        Ok(())
+    }
+
+    /// The detector, tracker, triangulation and fusion parameters: `(field, reason)` for the
+    /// first out of range.
+    fn validate_parameters(&self) -> Result<(), (String, String)> {
+        fn range<T: PartialOrd + std::fmt::Display + Copy>(
+            field: &str,
+            v: T,
+            lo: T,
+            hi: T,
+            unit: &str,
+        ) -> Result<(), (String, String)> {
+            // `!(lo <= v && v <= hi)` is also true for NaN.
+            if !(lo <= v && v <= hi) {
+                return Err((field.into(), format!("{v} must be in [{lo}, {hi}]{unit}")));
+            }
+            Ok(())
+        }
+        let d = &self.detector;
+        if let crate::detect::Threshold::Auto { k, min_delta } = d.threshold {
+            range("detector.threshold.k", k, 0.5, 100.0, "")?;
+            range("detector.threshold.min_delta", min_delta, 1, 254, "")?;
+        }
+        range("detector.min_area", d.min_area, 1, 1 << 20, " pixels")?;
+        range(
+            "detector.max_area",
+            d.max_area,
+            d.min_area.max(1),
+            1 << 24,
+            " pixels (and >= min_area)",
+        )?;
+        range("detector.max_elongation", d.max_elongation, 1.0, 100.0, "")?;
+        let t = &self.tracker;
+        range("tracker.window_fraction", t.window_fraction, 0.01, 1.0, "")?;
+        range("tracker.coast_frames", t.coast_frames, 0, 1000, " frames")?;
+        let f = &self.fusion;
+        range(
+            "fusion.group_window_us",
+            f.group_window_us,
+            1,
+            1_000_000,
+            " us",
+        )?;
+        range(
+            "fusion.group_timeout_us",
+            f.group_timeout_us,
+            f.group_window_us,
+            10_000_000,
+            " us (and >= group_window_us)",
+        )?;
+        range("fusion.accel_noise", f.accel_noise, 1e-3, 1e3, " m/s^2")?;
+        range("fusion.gate_sigma", f.gate_sigma, 1.0, 1e3, " sigmas")?;
+        let tr = &f.triangulation;
+        range(
+            "fusion.triangulation.min_parallax_deg",
+            tr.min_parallax_deg,
+            0.0,
+            90.0,
+            " degrees",
+        )?;
+        range(
+            "fusion.triangulation.max_residual_deg",
+            tr.max_residual_deg,
+            1e-6,
+            45.0,
+            " degrees",
+        )?;
+        range(
+            "fusion.triangulation.outlier_sigma",
+            tr.outlier_sigma,
+            1.0,
+            1e3,
+            " sigmas",
+        )?;
         Ok(())
     }
 

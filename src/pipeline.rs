@@ -248,6 +248,11 @@ pub struct FusionStats {
     pub resets: u64,
     /// Single rays fused by the filter (cameras not triggered together).
     pub single_rays: u64,
+    /// Single rays not fused because no other camera had seen the light within
+    /// `lost_timeout_ms` (one camera alone cannot hold the position along its ray).
+    pub single_rays_refused: u64,
+    /// Fixes older than the filter's state, dropped.
+    pub out_of_order: u64,
 }
 
 /// One estimate with the raw fix it came from (`None` for a single ray fused by the filter).
@@ -270,6 +275,7 @@ pub struct Fuser {
     filter: PositionFilter,
     params: crate::fusion::TriangulationParams,
     latest: Vec<Option<(u64, Ray)>>,
+    max_gap_us: u64,
     seq: u64,
     pub stats: FusionStats,
 }
@@ -287,8 +293,9 @@ impl Fuser {
             filter: PositionFilter::new(
                 f.accel_noise,
                 f.gate_sigma,
-                cfg.link.lost_timeout_ms * 1000,
+                cfg.link.lost_timeout_ms.saturating_mul(1000),
             ),
+            max_gap_us: cfg.link.lost_timeout_ms.saturating_mul(1000),
             params: f.triangulation,
             latest: vec![None; cfg.cameras.len()],
             seq: 0,
@@ -320,6 +327,14 @@ impl Fuser {
                     // A camera not triggered with the others: fuse its ray alone when the
                     // filter has a state, else try to start it from every camera's latest ray.
                     let (c, r) = g.rays[0];
+                    let others_recent = self.latest.iter().enumerate().any(|(i, l)| {
+                        i != c
+                            && l.is_some_and(|(t, _)| g.capture_us.abs_diff(t) <= self.max_gap_us)
+                    });
+                    if self.filter.is_initialised() && !others_recent {
+                        self.stats.single_rays_refused += 1;
+                        continue;
+                    }
                     if self.filter.is_initialised() {
                         self.stats.single_rays += 1;
                         let u = self.filter.update_ray(
@@ -367,9 +382,16 @@ impl Fuser {
                     continue;
                 }
             };
-            if let Update::Rejected { .. } = update {
-                self.stats.filter_rejected += 1;
-                continue;
+            match update {
+                Update::Rejected { .. } => {
+                    self.stats.filter_rejected += 1;
+                    continue;
+                }
+                Update::OutOfOrder => {
+                    self.stats.out_of_order += 1;
+                    continue;
+                }
+                Update::Accepted | Update::Initialised => {}
             }
             if self.filter.epoch() != epoch_before {
                 self.stats.resets += 1;

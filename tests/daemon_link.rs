@@ -175,6 +175,30 @@ fn config_errors_name_the_file_and_field_and_unknown_fields_are_refused() {
             good.replace("heading_deg = 0.0", "heading_deg = \"north\""),
             "heading_deg",
         ),
+        (
+            good.replace("rate_hz = 50.0", "rate_hz = 50.0\nlost_timeout_ms = 0"),
+            "link.lost_timeout_ms",
+        ),
+        (
+            good.replace("ack = true", "ack = true\nmax_connections = 0"),
+            "stream.max_connections",
+        ),
+        (
+            format!("{good}\n[tracker]\nwindow_fraction = 0.0\n"),
+            "tracker.window_fraction",
+        ),
+        (
+            format!("{good}\n[detector]\nmin_area = 50\nmax_area = 10\n"),
+            "detector.max_area",
+        ),
+        (
+            format!("{good}\n[fusion]\ngate_sigma = nan\n"),
+            "fusion.gate_sigma",
+        ),
+        (
+            format!("{good}\n[fusion.triangulation]\nmin_parallax_deg = 120.0\n"),
+            "fusion.triangulation.min_parallax_deg",
+        ),
     ];
     for (text, field) in cases {
         let e = Config::parse(&text, path).unwrap_err().to_string();

@@ -56,3 +56,47 @@ fn alternating_cameras_give_an_estimate_per_ray() {
     assert!(worst < 3e-3, "worst error {worst} m once settled");
     assert!((estimates.last().unwrap().estimate.velocity - v).norm() < 0.05);
 }
+
+#[test]
+fn one_camera_alone_does_not_hold_the_position_beyond_the_lost_timeout() {
+    // Alternating cameras for 1 s, then camera 1 goes dark: camera 0's rays alone constrain
+    // only two axes, so after lost_timeout_ms they are no longer fused.
+    let mut cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:14550", "");
+    cfg.link.lost_timeout_ms = 200;
+    let cams: Vec<Vector3<f64>> = cfg
+        .cameras()
+        .unwrap()
+        .iter()
+        .map(|c| c.pose.centre.0)
+        .collect();
+    let mut fuser = Fuser::from_config(&cfg);
+    let p = Vector3::new(0.1, -0.2, 1.0);
+    let mut last_estimate_us = 0;
+    for k in 0..180u64 {
+        let t_us = k * 16_667;
+        let cam = if t_us < 1_000_000 {
+            (k % 2) as usize
+        } else {
+            0
+        };
+        let o = Observation {
+            camera: cam,
+            capture_us: t_us,
+            arrival_us: t_us,
+            ray: Some(Ray {
+                origin: RoomPoint(cams[cam]),
+                dir: RoomDir::new_normalize(p - cams[cam]).unwrap(),
+                sigma: 2e-4,
+            }),
+        };
+        for e in fuser.push(o, t_us) {
+            last_estimate_us = e.estimate.capture_us;
+        }
+    }
+    // Camera 1's last ray was at about 0.98 s.
+    assert!(
+        (1_000_000..=1_200_000).contains(&last_estimate_us),
+        "last estimate at {last_estimate_us} us"
+    );
+    assert!(fuser.stats.single_rays_refused > 50, "{:?}", fuser.stats);
+}

@@ -84,13 +84,14 @@ impl Associator {
                 obs: vec![o],
             }),
         }
-        // Close complete groups, and those the newest observation has left behind.
+        // Close complete groups, and those further than the timeout from the newest observation
+        // in either direction (a camera whose clock jumped ahead must not pile up open groups).
         let newest = o.capture_us;
         let mut i = 0;
         while i < self.open.len() {
             let g = &self.open[i];
             let complete = g.obs.len() >= self.cameras;
-            let stale = newest > g.capture_us + self.timeout_us;
+            let stale = newest.abs_diff(g.capture_us) > self.timeout_us;
             if complete || stale {
                 let g = self.open.remove(i);
                 out.push(self.close(g));
@@ -253,5 +254,30 @@ mod tests {
         let out = a.push(obs(2, 120_000, None));
         assert_eq!(out.len(), 1);
         assert!(out[0].fix.is_err());
+    }
+
+    #[test]
+    fn clocks_at_the_ends_of_the_range_and_jumps_do_not_pile_up_groups() {
+        let mut a = Associator::new(3, 2_000, 20_000, TriangulationParams::default());
+        let at = |camera, t| Observation {
+            camera,
+            capture_us: t,
+            arrival_us: t,
+            ray: None,
+        };
+        // Camera 2's clock is far ahead of the others (or at the end of the range).
+        for k in 0..100u64 {
+            let t = 1_000_000 + k * 33_333;
+            let _ = a.push(at(0, t));
+            let _ = a.push(at(1, t));
+            let _ = a.push(at(2, u64::MAX - 1_000_000 + k * 10_000));
+            assert!(
+                a.open.len() <= 3,
+                "{} open groups at frame {k}",
+                a.open.len()
+            );
+        }
+        let _ = a.push(at(0, u64::MAX));
+        let _ = a.push(at(1, 0));
     }
 }

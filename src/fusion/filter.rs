@@ -6,7 +6,9 @@
 //! measurement is the triangulated position with its covariance. A fix further than the gate
 //! (Mahalanobis distance) from the prediction is rejected; after several rejections in a row,
 //! or a gap longer than `max_gap_us`, the filter re-initialises on the next fix and its epoch
-//! (sent as MAVLink's reset_counter) increments.
+//! (sent as MAVLink's reset_counter) increments. A fix older than the state is dropped and
+//! reported as [`Update::OutOfOrder`]; one older by more than `max_gap_us` means the source's
+//! clock restarted, and the filter re-initialises on it rather than wait for the old time.
 
 use nalgebra::{Const, DimMin, Matrix3, Matrix3x6, Matrix6, SMatrix, SVector, Vector3, Vector6};
 
@@ -24,6 +26,8 @@ pub enum Update {
     Rejected {
         mahalanobis: f64,
     },
+    /// Older than the state (within `max_gap_us`): dropped, the state is not rewound.
+    OutOfOrder,
 }
 
 #[derive(Debug, Clone)]
@@ -103,10 +107,12 @@ impl PositionFilter {
             return Update::Initialised;
         };
         if t_us < t0 {
-            // Out of order: older than the state. Ignore rather than rewind.
-            return Update::Rejected {
-                mahalanobis: f64::NAN,
-            };
+            if t0 - t_us <= self.max_gap_us {
+                return Update::OutOfOrder;
+            }
+            // The clock went back further than any reordering: a restarted source.
+            self.initialise(t_us, z, r);
+            return Update::Initialised;
         }
         if t_us - t0 > self.max_gap_us || self.rejections >= MAX_REJECTIONS {
             self.initialise(t_us, z, r);
@@ -137,7 +143,10 @@ impl PositionFilter {
                 mahalanobis: f64::NAN,
             };
         };
-        if t_us < t0 || t_us - t0 > self.max_gap_us {
+        if t_us < t0 {
+            return Update::OutOfOrder;
+        }
+        if t_us - t0 > self.max_gap_us {
             return Update::Rejected {
                 mahalanobis: f64::NAN,
             };
@@ -276,5 +285,26 @@ mod tests {
         assert_eq!(f.epoch(), 1);
         let c = f.position_covariance();
         assert!((c - c.transpose()).norm() < 1e-18);
+    }
+
+    #[test]
+    fn a_source_clock_that_restarts_lower_restarts_the_filter() {
+        let mut f = PositionFilter::new(1.0, 5.0, 500_000);
+        let r = Matrix3::identity() * 1e-6;
+        let t0 = 10_000_000;
+        assert_eq!(f.update(t0, &Vector3::zeros(), &r), Update::Initialised);
+        assert_eq!(
+            f.update(t0 + 33_333, &Vector3::zeros(), &r),
+            Update::Accepted
+        );
+        // A little older: reordered, dropped, counted by the caller.
+        assert_eq!(
+            f.update(t0 + 10_000, &Vector3::zeros(), &r),
+            Update::OutOfOrder
+        );
+        // Far older: the clock restarted; the filter follows at once, with a new epoch.
+        assert_eq!(f.update(1_000, &Vector3::zeros(), &r), Update::Initialised);
+        assert_eq!(f.epoch(), 1);
+        assert_eq!(f.update(34_333, &Vector3::zeros(), &r), Update::Accepted);
     }
 }
