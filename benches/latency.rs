@@ -45,16 +45,20 @@ fn main() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(200.0);
     println!("link rate limit {limit} Hz");
-    let text = base.replace(
-        "address = \"udpout:127.0.0.1:14540\"",
-        &format!(
-            "address = \"udpout:127.0.0.1:{port}\"\nrate_hz = {limit}\ntimestamps = \"source\""
-        ),
-    ) + "\n[stream]\nlisten = \"127.0.0.1:5711\"\n";
+    // The shipped config with the bench's link and stream, edited as data (not as text), so
+    // that a change in the shipped file cannot silently leave the bench's autopilot unfed.
+    let mut cfg = Config::parse(&base, std::path::Path::new("config/four-camera.toml"))
+        .expect("config/four-camera.toml must load");
+    cfg.link.address = format!("udpout:127.0.0.1:{port}");
+    cfg.link.rate_hz = limit;
+    cfg.link.timestamps = fisheye_mocap::config::TimestampSource::Source;
+    cfg.stream.listen = "127.0.0.1:5711".into();
+    let text = toml::to_string(&cfg).expect("the config serialises");
     let dir = tempfile::tempdir().unwrap();
     let cfg_path = dir.path().join("four.toml");
     std::fs::write(&cfg_path, &text).unwrap();
     let cfg = Config::load(&cfg_path).unwrap();
+    assert_eq!(cfg.link.address, format!("udpout:127.0.0.1:{port}"));
     let cams = cfg.cameras().unwrap();
 
     // Pre-render the frames: the light on a small circle near the room centre.
@@ -170,7 +174,15 @@ fn main() {
     let _ = child.wait();
     let lines = log.join().unwrap();
     let status_lines: Vec<&String> = lines.iter().filter(|l| l.contains("latency p50")).collect();
-    e2e.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    assert!(
+        !e2e.is_empty(),
+        "the bench's autopilot on UDP {port} received no VISION_POSITION_ESTIMATE: the setup does not hold"
+    );
+    assert!(
+        !status_lines.is_empty(),
+        "no daemon status line with latencies: the daemon's log changed or it did not run"
+    );
+    e2e.sort_by(|a, b| a.total_cmp(b));
     let pct = |p: f64| {
         if e2e.is_empty() {
             f64::NAN

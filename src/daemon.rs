@@ -87,10 +87,24 @@ impl stream::Receiver for StreamLimits {
     }
 }
 
+/// One camera's state for the status line.
+#[derive(Debug, Clone, Default)]
+pub struct CameraStatus {
+    pub name: String,
+    pub stats: CameraStats,
+    /// The last frame gave a ray.
+    pub tracked: bool,
+    /// When its last frame was processed (our clock, us; 0: never).
+    pub last_frame_us: u64,
+}
+
+/// A camera whose last frame is older than this is reported as silent, microseconds.
+const CAMERA_SILENT_US: u64 = 1_000_000;
+
 /// Shared counters for the status line.
 #[derive(Default)]
 pub struct DaemonStats {
-    pub cameras: Mutex<Vec<(String, CameraStats, bool)>>,
+    pub cameras: Mutex<Vec<CameraStatus>>,
     pub fusion: Mutex<FusionStats>,
     pub frames_dropped: AtomicU64,
     pub observations_dropped: AtomicU64,
@@ -101,6 +115,10 @@ pub struct DaemonStats {
     pub frames_unknown_camera: AtomicU64,
     /// Acknowledgements dropped because their sender did not read them.
     pub acks_dropped: AtomicU64,
+    /// The fusion thread is running.
+    pub fusion_alive: std::sync::atomic::AtomicBool,
+    /// Times the fuser panicked and was started afresh.
+    pub fusion_restarts: AtomicU64,
 }
 
 /// Where the frame stream listens.
@@ -230,7 +248,10 @@ impl Daemon {
         if let Ok(mut c) = stats.cameras.lock() {
             *c = stages
                 .iter()
-                .map(|s| (s.name.clone(), CameraStats::default(), false))
+                .map(|s| CameraStatus {
+                    name: s.name.clone(),
+                    ..CameraStatus::default()
+                })
                 .collect();
         }
         let (shutdown, shutdown_rx) = watch::channel(false);
@@ -238,22 +259,14 @@ impl Daemon {
 
         // Fusion thread.
         let (obs_tx, obs_rx) = sync_channel::<Observation>(256);
-        let mut fuser = Fuser::from_config(cfg);
+        let fuser_cfg = cfg.clone();
         let fstats = stats.clone();
         let mut threads = Vec::new();
+        stats.fusion_alive.store(true, Ordering::Relaxed);
         threads.push(
             std::thread::Builder::new()
                 .name("fusion".into())
-                .spawn(move || {
-                    while let Ok(o) = obs_rx.recv() {
-                        for e in fuser.push(o, clock::now_us()) {
-                            est_tx.send_replace(Some(e.estimate));
-                        }
-                        if let Ok(mut s) = fstats.fusion.lock() {
-                            *s = fuser.stats.clone();
-                        }
-                    }
-                })?,
+                .spawn(move || fusion_worker(&fuser_cfg, obs_rx, est_tx, fstats))?,
         );
 
         // Camera threads.
@@ -317,7 +330,7 @@ impl Daemon {
                     r = listener.accept() => match r {
                         Ok((rd, wr, peer)) => match slots.clone().try_acquire_owned() {
                             Ok(slot) => {
-                                let conn = serve_connection(rd, wr, peer, qs.clone(), limits.clone(), ack, sst.clone());
+                                let conn = serve_connection(rd, wr, peer, qs.clone(), limits.clone(), ack, sst.clone(), sd.clone());
                                 tokio::spawn(async move {
                                     conn.await;
                                     drop(slot);
@@ -358,14 +371,13 @@ impl Daemon {
         tasks.push(tokio::spawn(async move {
             let mut tick = tokio::time::interval(every);
             tick.tick().await;
-            let mut prev: Vec<u64> = Vec::new();
-            let mut prev_fixes = 0u64;
+            let mut mem = StatusMemory::default();
             loop {
                 tokio::select! {
                     _ = tick.tick() => {}
                     _ = sd.changed() => return,
                 }
-                status_line(&st, &ls, every.as_secs_f64(), &mut prev, &mut prev_fixes);
+                status_line(&st, &ls, every.as_secs_f64(), &mut mem);
             }
         }));
 
@@ -380,15 +392,34 @@ impl Daemon {
         })
     }
 
-    /// Stops every stage and waits for them.
-    pub async fn stop(self) {
+    /// Stops every stage and waits for them (up to 3 s for the threads; one that does not end
+    /// is named in the log). Returns the number of threads still running (0 when clean).
+    pub async fn stop(self) -> usize {
         let _ = self.shutdown.send(true);
         self.capture_stop.store(true, Ordering::Relaxed);
         for t in self.tasks {
             let _ = tokio::time::timeout(Duration::from_secs(2), t).await;
         }
-        // The camera and fusion threads end when their queues close.
-        drop(self.threads);
+        // The camera and fusion threads end when their queues close: the listener and every
+        // connection have dropped theirs by now.
+        let deadline = std::time::Instant::now() + Duration::from_secs(3);
+        let mut threads = self.threads;
+        while !threads.iter().all(|t| t.is_finished()) && std::time::Instant::now() < deadline {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        let mut running = 0;
+        for t in threads.drain(..) {
+            if t.is_finished() {
+                let _ = t.join();
+            } else {
+                running += 1;
+                tracing::warn!(
+                    thread = t.thread().name().unwrap_or("?"),
+                    "did not stop within 3 s"
+                );
+            }
+        }
+        running
     }
 }
 
@@ -442,6 +473,58 @@ fn spawn_device(
     )
 }
 
+/// Clears `fusion_alive` however the fusion thread ends.
+struct AliveGuard(Arc<DaemonStats>);
+
+impl Drop for AliveGuard {
+    fn drop(&mut self) {
+        self.0.fusion_alive.store(false, Ordering::Relaxed);
+    }
+}
+
+/// The fusion thread: observations in, the newest estimate out. A panic in the fuser (a bug,
+/// never expected) is logged and the fuser started afresh, with a new filter epoch on the wire,
+/// rather than leave the daemon running with no output.
+fn fusion_worker(
+    cfg: &Config,
+    obs_rx: Receiver<Observation>,
+    est_tx: watch::Sender<Option<OutgoingEstimate>>,
+    stats: Arc<DaemonStats>,
+) {
+    let _alive = AliveGuard(stats.clone());
+    let mut fuser = Fuser::from_config(cfg);
+    let mut epoch_offset = 0u32;
+    while let Ok(o) = obs_rx.recv() {
+        let pushed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            fuser.push(o, clock::now_us())
+        }));
+        match pushed {
+            Ok(estimates) => {
+                for e in estimates {
+                    let mut est = e.estimate;
+                    est.reset_epoch = est.reset_epoch.wrapping_add(epoch_offset);
+                    est_tx.send_replace(Some(est));
+                }
+                if let Ok(mut s) = stats.fusion.lock() {
+                    *s = fuser.stats.clone();
+                }
+            }
+            Err(panic) => {
+                let what = panic
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| panic.downcast_ref::<String>().cloned())
+                    .unwrap_or_default();
+                stats.fusion_restarts.fetch_add(1, Ordering::Relaxed);
+                tracing::error!(panic = %what, "the fuser panicked; starting it afresh");
+                // The new fuser's epochs continue after the old one's, so the autopilot sees a reset.
+                epoch_offset = epoch_offset.wrapping_add(fuser.epoch()).wrapping_add(1);
+                fuser = Fuser::from_config(cfg);
+            }
+        }
+    }
+}
+
 fn camera_worker(
     stage: &mut CameraStage,
     rx: Receiver<Job>,
@@ -460,8 +543,9 @@ fn camera_worker(
         let _ = job.recycle.send(job.frame);
         if let Ok(mut c) = stats.cameras.lock() {
             if let Some(slot) = c.get_mut(stage.index) {
-                slot.1 = stage.stats.clone();
-                slot.2 = tracked;
+                slot.stats = stage.stats.clone();
+                slot.tracked = tracked;
+                slot.last_frame_us = clock::now_us();
             }
         }
     }
@@ -476,6 +560,7 @@ async fn serve_connection<R, W>(
     limits: Arc<StreamLimits>,
     ack: bool,
     stats: Arc<DaemonStats>,
+    mut shutdown: watch::Receiver<bool>,
 ) where
     R: AsyncRead + Unpin + Send + 'static,
     W: AsyncWrite + Unpin + Send + 'static,
@@ -497,7 +582,11 @@ async fn serve_connection<R, W>(
             Ok(f) => f,
             Err(TryRecvError::Empty) | Err(TryRecvError::Disconnected) => Frame::new(),
         };
-        match stream::read_frame(&mut rd, &mut frame, &mut scratch, &*limits).await {
+        let read = tokio::select! {
+            r = stream::read_frame(&mut rd, &mut frame, &mut scratch, &*limits) => r,
+            _ = shutdown.changed() => break,
+        };
+        match read {
             Ok(stream::Read::Frame(h)) => {
                 let arrival_us = clock::now_us();
                 let Some(q) = queues.get(&h.camera) else {
@@ -554,57 +643,96 @@ fn percentile(v: &mut [u64], p: f64) -> u64 {
     v[((v.len() - 1) as f64 * p).round() as usize]
 }
 
-fn status_line(
-    st: &DaemonStats,
-    ls: &LinkStats,
-    secs: f64,
-    prev: &mut Vec<u64>,
-    prev_fixes: &mut u64,
-) {
+/// What the status line compares with: the counters at the previous line.
+#[derive(Default)]
+struct StatusMemory {
+    cameras: Vec<CameraStats>,
+    fusion: FusionStats,
+    sent: u64,
+}
+
+fn status_line(st: &DaemonStats, ls: &LinkStats, secs: f64, mem: &mut StatusMemory) {
+    let now = clock::now_us();
     let mut parts = Vec::new();
+    let mut why_cameras = Vec::new();
     if let Ok(c) = st.cameras.lock() {
-        prev.resize(c.len(), 0);
-        for (i, (name, s, tracked)) in c.iter().enumerate() {
-            let fps = (s.frames - prev[i]) as f64 / secs;
-            prev[i] = s.frames;
+        mem.cameras.resize(c.len(), CameraStats::default());
+        for (i, cs) in c.iter().enumerate() {
+            let s = &cs.stats;
+            let before = &mem.cameras[i];
+            let fps = s.frames.saturating_sub(before.frames) as f64 / secs;
             let mean = if s.frames > 0 {
                 s.detect_us_sum as f64 / s.frames as f64
             } else {
                 0.0
             };
+            let state = if cs.last_frame_us == 0 {
+                "no frames yet".to_string()
+            } else if now.saturating_sub(cs.last_frame_us) > CAMERA_SILENT_US {
+                format!(
+                    "no frames for {:.1} s",
+                    now.saturating_sub(cs.last_frame_us) as f64 * 1e-6
+                )
+            } else if cs.tracked {
+                "tracked".to_string()
+            } else {
+                "lost".to_string()
+            };
             parts.push(format!(
-                "{name}: {fps:.1} fps, detect {mean:.0} us (max {}), {}",
-                s.detect_us_max,
-                if *tracked { "tracked" } else { "lost" }
+                "{}: {fps:.1} fps, detect {mean:.0} us (max {}), {state}",
+                cs.name, s.detect_us_max
             ));
+            if let Some(why) = s.why_no_ray(before) {
+                why_cameras.push(format!("{}: {why}", cs.name));
+            }
+            mem.cameras[i] = s.clone();
         }
     }
-    let (fixes, rejected) = st
-        .fusion
-        .lock()
-        .map(|f| (f.fixes, f.filter_rejected + f.rays_rejected))
-        .unwrap_or((0, 0));
-    let fps = (fixes - *prev_fixes) as f64 / secs;
-    *prev_fixes = fixes;
+    let fusion = st.fusion.lock().map(|f| f.clone()).unwrap_or_default();
+    let fps = fusion.fixes.saturating_sub(mem.fusion.fixes) as f64 / secs;
+    let rejected = fusion.filter_rejected + fusion.rays_rejected;
     let mut lat = ls
         .latencies
         .lock()
         .map(|mut l| std::mem::take(&mut *l))
         .unwrap_or_default();
     let (p50, p99) = (percentile(&mut lat, 0.5), percentile(&mut lat, 0.99));
+    let sent = ls.sent.load(Ordering::Relaxed);
     tracing::info!(
-        "{} | fixes {fps:.1}/s ({rejected} outliers so far) | link {} autopilot {} | sent {} dropped {} withheld {} (lost), {} (sigma over max_sigma_m), {} (capture time in the future) | origin sent {} | latency p50 {p50} us p99 {p99} us | frames dropped {}",
+        "{} | fixes {fps:.1}/s ({rejected} outliers so far) | link {} autopilot {} | sent {sent} dropped {} withheld {} (lost), {} (sigma over max_sigma_m), {} (capture time in the future) | {} without attitude | origin sent {} | latency p50 {p50} us p99 {p99} us | frames dropped {} | stream: {} bad, {} refused connections, {} frames of unknown cameras",
         parts.join("; "),
         if ls.connected.load(Ordering::Relaxed) { "open" } else { "closed" },
         if ls.autopilot_up.load(Ordering::Relaxed) { "up" } else { "down" },
-        ls.sent.load(Ordering::Relaxed),
         ls.dropped.load(Ordering::Relaxed),
         ls.withheld.load(Ordering::Relaxed),
         ls.withheld_uncertain.load(Ordering::Relaxed),
         ls.withheld_future.load(Ordering::Relaxed),
+        ls.without_attitude.load(Ordering::Relaxed),
         ls.origins_sent.load(Ordering::Relaxed),
         st.frames_dropped.load(Ordering::Relaxed),
+        st.bad_connections.load(Ordering::Relaxed),
+        st.refused_connections.load(Ordering::Relaxed),
+        st.frames_unknown_camera.load(Ordering::Relaxed),
     );
+    // Frames came in but nothing went out: say why.
+    let frames_in = mem.cameras.iter().any(|c| c.frames > 0);
+    if frames_in && sent == mem.sent {
+        let mut why = why_cameras;
+        if fusion.groups > mem.fusion.groups {
+            why.push(format!("fusion: {}", fusion.why_no_estimate(&mem.fusion)));
+        } else if fusion.fixes > mem.fusion.fixes {
+            why.push("fusion: fixes made; see the link's withheld counts".into());
+        }
+        if !st.fusion_alive.load(Ordering::Relaxed) {
+            why.push("the fusion thread has stopped".into());
+        }
+        tracing::warn!(
+            "no estimate sent in the last {secs:.0} s: {}",
+            why.join("; ")
+        );
+    }
+    mem.fusion = fusion;
+    mem.sent = sent;
 }
 
 /// Runs until SIGINT or SIGTERM.

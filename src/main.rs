@@ -1041,6 +1041,9 @@ fn main() -> ExitCode {
                         String::new()
                     },
                 );
+                for why in &s.why {
+                    eprintln!("  {why}");
+                }
                 s.unreadable == 0
             })
         }

@@ -24,9 +24,52 @@ pub struct CameraStats {
     pub tracked: u64,
     pub lost: u64,
     pub ambiguous: u64,
+    /// Frames without a ray, by reason.
+    pub no_blob: u64,
+    pub only_static_lights: u64,
+    pub coasting: u64,
+    pub pattern_pending: u64,
+    /// Tracked, but the pixel gave no ray (outside the lens model's domain).
+    pub no_ray: u64,
     /// Sum of detection times, microseconds.
     pub detect_us_sum: u64,
     pub detect_us_max: u64,
+}
+
+impl CameraStats {
+    /// Why this camera gave no ray in the frames since `before`, most frequent reason first;
+    /// `None` if it gave a ray in most of them or had no frames.
+    pub fn why_no_ray(&self, before: &CameraStats) -> Option<String> {
+        let frames = self.frames.saturating_sub(before.frames);
+        let tracked = self.tracked.saturating_sub(before.tracked);
+        if frames == 0 || tracked * 2 > frames {
+            return None;
+        }
+        let mut reasons = [
+            (
+                self.pattern_pending.saturating_sub(before.pattern_pending),
+                "waiting for the pattern pose",
+            ),
+            (
+                self.only_static_lights
+                    .saturating_sub(before.only_static_lights),
+                "only static lights seen",
+            ),
+            (self.no_blob.saturating_sub(before.no_blob), "no blob"),
+            (self.coasting.saturating_sub(before.coasting), "coasting"),
+            (
+                self.no_ray.saturating_sub(before.no_ray),
+                "pixel outside the lens model",
+            ),
+        ];
+        reasons.sort_by_key(|r| std::cmp::Reverse(r.0));
+        let parts: Vec<String> = reasons
+            .iter()
+            .filter(|r| r.0 > 0)
+            .map(|(n, why)| format!("{why} in {n} of {frames} frames"))
+            .collect();
+        Some(parts.join(", "))
+    }
 }
 
 /// One camera's stage.
@@ -195,6 +238,7 @@ impl CameraStage {
     pub fn process(&mut self, frame: &Frame, arrival_us: u64) -> Observation {
         if self.pending.is_some() {
             self.stats.frames += 1;
+            self.stats.pattern_pending += 1;
             self.pattern_frame(frame);
             self.last_outcome = None;
             return Observation {
@@ -216,14 +260,29 @@ impl CameraStage {
                 candidates,
                 ..
             } => {
-                self.stats.tracked += 1;
                 if candidates > 1 {
                     self.stats.ambiguous += 1;
                 }
-                self.ray(position)
+                let ray = self.ray(position);
+                if ray.is_some() {
+                    self.stats.tracked += 1;
+                } else {
+                    self.stats.no_ray += 1;
+                }
+                ray
             }
-            TrackOutcome::Coasting { .. } | TrackOutcome::Lost => {
+            TrackOutcome::Coasting { .. } => {
                 self.stats.lost += 1;
+                self.stats.coasting += 1;
+                None
+            }
+            TrackOutcome::Lost => {
+                self.stats.lost += 1;
+                if self.tracker.static_lights_seen() > 0 {
+                    self.stats.only_static_lights += 1;
+                } else {
+                    self.stats.no_blob += 1;
+                }
                 None
             }
         };
@@ -253,6 +312,64 @@ pub struct FusionStats {
     pub single_rays_refused: u64,
     /// Fixes older than the filter's state, dropped.
     pub out_of_order: u64,
+    /// Groups without a fix, by reason.
+    pub too_few_rays: u64,
+    pub near_parallel: u64,
+    pub rays_miss: u64,
+    pub other_no_fix: u64,
+}
+
+impl FusionStats {
+    /// Why the fuser made no estimate from the groups since `before`, largest count first.
+    pub fn why_no_estimate(&self, before: &FusionStats) -> String {
+        let d = |a: u64, b: u64| a.saturating_sub(b);
+        let mut reasons = [
+            (
+                d(self.too_few_rays, before.too_few_rays),
+                "fewer than 2 cameras with a ray",
+            ),
+            (
+                d(self.near_parallel, before.near_parallel),
+                "rays too parallel (fusion.triangulation.min_parallax_deg)",
+            ),
+            (
+                d(self.rays_miss, before.rays_miss),
+                "rays miss each other (fusion.triangulation.max_residual_deg)",
+            ),
+            (
+                d(self.rays_rejected, before.rays_rejected),
+                "rays dropped as outliers",
+            ),
+            (
+                d(self.filter_rejected, before.filter_rejected),
+                "fixes outside the filter's gate (fusion.gate_sigma)",
+            ),
+            (
+                d(self.single_rays_refused, before.single_rays_refused),
+                "single rays with no other camera recent",
+            ),
+            (
+                d(self.out_of_order, before.out_of_order),
+                "fixes older than the last",
+            ),
+            (
+                d(self.other_no_fix, before.other_no_fix),
+                "other triangulation failures",
+            ),
+        ];
+        reasons.sort_by_key(|r| std::cmp::Reverse(r.0));
+        let groups = d(self.groups, before.groups);
+        let parts: Vec<String> = reasons
+            .iter()
+            .filter(|r| r.0 > 0)
+            .map(|(n, why)| format!("{why} ({n})"))
+            .collect();
+        if parts.is_empty() {
+            format!("{groups} groups of rays, none gave a reason")
+        } else {
+            format!("{groups} groups of rays: {}", parts.join(", "))
+        }
+    }
 }
 
 /// One estimate with the raw fix it came from (`None` for a single ray fused by the filter).
@@ -301,6 +418,11 @@ impl Fuser {
             seq: 0,
             stats: FusionStats::default(),
         }
+    }
+
+    /// The filter's epoch (its restarts so far).
+    pub fn epoch(&self) -> u32 {
+        self.filter.epoch()
     }
 
     /// Adds an observation; returns the estimates it completed.
@@ -372,13 +494,21 @@ impl Fuser {
                             }
                             _ => {
                                 self.stats.no_fix += 1;
+                                self.stats.too_few_rays += 1;
                                 continue;
                             }
                         }
                     }
                 }
-                Err(_) => {
+                Err(e) => {
                     self.stats.no_fix += 1;
+                    use crate::fusion::TriangulationError as T;
+                    match e {
+                        T::InsufficientRays { .. } => self.stats.too_few_rays += 1,
+                        T::NearParallel { .. } => self.stats.near_parallel += 1,
+                        T::RaysMiss { .. } => self.stats.rays_miss += 1,
+                        _ => self.stats.other_no_fix += 1,
+                    }
                     continue;
                 }
             };

@@ -33,6 +33,9 @@ pub struct ReplaySummary {
     pub unreadable: usize,
     pub unknown_camera: usize,
     pub estimates: usize,
+    /// Why cameras gave no ray and groups no estimate, when they mostly did not: one line per
+    /// camera that lacked rays in most frames, then the fusion's reasons (empty when fine).
+    pub why: Vec<String>,
 }
 
 /// How to replay.
@@ -142,6 +145,18 @@ pub fn replay_with(
             );
             s.estimates += 1;
         }
+    }
+    // Say why, when frames went in and (almost) nothing came out.
+    for st in &stages {
+        if let Some(why) = st.stats.why_no_ray(&Default::default()) {
+            s.why.push(format!("camera {}: {why}", st.name));
+        }
+    }
+    if s.frames > 0 && s.estimates * 2 < s.frames / stages.len().max(1) {
+        s.why.push(format!(
+            "fusion: {}",
+            fuser.stats.why_no_estimate(&Default::default())
+        ));
     }
     if let Some((rt, _tx, stop, handle)) = link {
         // Let the last estimate go out, then stop the link cleanly.

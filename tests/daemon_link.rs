@@ -292,3 +292,90 @@ fn check_command_prints_what_it_understood_and_exits_2_on_bad_config() {
         "{err}"
     );
 }
+
+/// A fake autopilot's TIMESYNC request (system 1, component 1), encoded.
+fn timesync_request(ts1: i64, seq: u8) -> Vec<u8> {
+    use mavlink::dialects::common::TIMESYNC_DATA;
+    let msg = MavMessage::TIMESYNC(TIMESYNC_DATA {
+        tc1: 0,
+        ts1,
+        ..Default::default()
+    });
+    let mut v = Vec::new();
+    let h = mavlink::MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: seq,
+    };
+    mavlink::write_v2_msg(&mut v, h, &msg).unwrap();
+    v
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_sequence_counter_for_everything_the_daemon_sends() {
+    // Heartbeats, TIMESYNC requests and answers, interval requests, estimates: the autopilot
+    // must see one unbroken sequence from our system and component, or it counts lost packets.
+    let ap = UdpSocket::bind("127.0.0.1:0").unwrap();
+    ap.set_read_timeout(Some(Duration::from_millis(20)))
+        .unwrap();
+    let port = ap.local_addr().unwrap().port();
+    let cfg = common::daemon::config("127.0.0.1:0", &format!("udpout:127.0.0.1:{port}"), "");
+    let cams = cfg.cameras().unwrap();
+    let d = Daemon::start(&cfg, &DaemonOptions::default())
+        .await
+        .unwrap();
+    let addr = d.listening.tcp().unwrap();
+    let feeder = tokio::spawn(async move { common::daemon::feed(addr, &cams, 0, 30, 9).await });
+    let mut seqs = Vec::new();
+    let mut answers = 0;
+    let start = Instant::now();
+    let mut buf = [0u8; 4096];
+    let mut k = 0u8;
+    while start.elapsed() < Duration::from_millis(2500) {
+        if let Ok((n, from)) = ap.recv_from(&mut buf) {
+            k = k.wrapping_add(1);
+            ap.send_to(&autopilot_heartbeat(), from).unwrap();
+            ap.send_to(&timesync_request(i64::from(k) * 1_000_000, k), from)
+                .unwrap();
+            for (h, m) in decode(&buf[..n]) {
+                assert_eq!(h.component_id, 197);
+                if matches!(m, MavMessage::TIMESYNC(t) if t.tc1 != 0) {
+                    answers += 1;
+                }
+                seqs.push(h.sequence);
+            }
+        }
+    }
+    feeder.await.unwrap();
+    d.stop().await;
+    assert!(answers >= 5, "{answers} TIMESYNC answers");
+    assert!(seqs.len() > 40, "{} messages", seqs.len());
+    for w in seqs.windows(2) {
+        assert_eq!(w[1], w[0].wrapping_add(1), "sequence {seqs:?}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_link_whose_input_ends_is_opened_again() {
+    // A TCP autopilot that closes its sending half: our reader sees the end of the stream
+    // while writes would still go through. The daemon must open the link again.
+    let ap = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let port = ap.local_addr().unwrap().port();
+    let cfg = common::daemon::config("127.0.0.1:0", &format!("tcpout:127.0.0.1:{port}"), "");
+    let d = Daemon::start(&cfg, &DaemonOptions::default())
+        .await
+        .unwrap();
+    let (mut first, _) = tokio::time::timeout(Duration::from_secs(5), ap.accept())
+        .await
+        .unwrap()
+        .unwrap();
+    first.shutdown().await.unwrap();
+    let again = tokio::time::timeout(Duration::from_secs(5), ap.accept()).await;
+    assert!(
+        again.is_ok(),
+        "the daemon did not reconnect after the link's input ended"
+    );
+    assert!(d.link.reconnects.load(std::sync::atomic::Ordering::Relaxed) >= 1);
+    drop(first);
+    d.stop().await;
+}

@@ -171,3 +171,22 @@ async fn a_sender_of_one_byte_a_second_is_dropped() {
     good_frame_is_served(&d, 6).await;
     d.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stop_waits_for_every_worker_even_with_a_source_connected() {
+    let d = start(|_| {}).await;
+    // A source that stays connected, mid-stream.
+    let mut s = TcpStream::connect(d.listening.tcp().unwrap())
+        .await
+        .unwrap();
+    good_frame_is_served(&d, 8).await;
+    s.write_all(&stream::MAGIC).await.unwrap();
+    let t0 = std::time::Instant::now();
+    assert_eq!(d.stop().await, 0, "worker threads still running after stop");
+    assert!(
+        t0.elapsed() < Duration::from_secs(3),
+        "stop took {:?}",
+        t0.elapsed()
+    );
+    assert!(closed(&mut s).await);
+}

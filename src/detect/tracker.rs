@@ -71,6 +71,8 @@ pub struct Tracker {
     statics: Vec<StaticLight>,
     state: Option<State>,
     candidates: Vec<(Pixel, Blob, bool)>,
+    /// Blobs of the last frame that were static lights (the reason a frame has no candidate).
+    statics_seen: usize,
 }
 
 impl Tracker {
@@ -81,6 +83,7 @@ impl Tracker {
             statics,
             state: None,
             candidates: Vec::with_capacity(16),
+            statics_seen: 0,
         }
     }
 
@@ -100,8 +103,14 @@ impl Tracker {
         })
     }
 
+    /// Blobs of the last processed frame taken for static lights and left out.
+    pub fn static_lights_seen(&self) -> usize {
+        self.statics_seen
+    }
+
     fn gather(&mut self, frame: &Frame, roi: Option<Roi>) {
         self.candidates.clear();
+        self.statics_seen = 0;
         let blobs = self.detector.detect(frame, roi);
         'blobs: for b in blobs {
             let mut pos = b.centroid;
@@ -109,7 +118,10 @@ impl Tracker {
             for s in &self.statics {
                 match s.separate(b) {
                     Separation::Unrelated => {}
-                    Separation::IsStatic => continue 'blobs,
+                    Separation::IsStatic => {
+                        self.statics_seen += 1;
+                        continue 'blobs;
+                    }
                     Separation::Merged { centroid, .. } => {
                         pos = centroid;
                         merged = true;

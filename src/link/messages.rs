@@ -87,7 +87,28 @@ pub struct VisionSample {
     pub reset_counter: u8,
 }
 
-/// Converts an estimate to NED and removes the lever arm.
+/// Tilt assumed, one sigma per axis, radians, when the lever arm is removed without the
+/// autopilot's attitude (10 degrees: an indoor multirotor in normal flight).
+pub const UNKNOWN_TILT_SIGMA: f64 = 0.1745;
+
+/// The covariance (NED) of removing the lever arm `offset_frd` as if the vehicle were level
+/// and heading north when its attitude is not known: a tilt of [`UNKNOWN_TILT_SIGMA`] moves a
+/// vertical offset sideways, and the unknown heading spreads a horizontal offset over a circle.
+pub fn unknown_attitude_covariance(offset_frd: &Vector3<f64>) -> Matrix3<f64> {
+    let h2 = offset_frd.x * offset_frd.x + offset_frd.y * offset_frd.y;
+    let v2 = offset_frd.z * offset_frd.z;
+    let t2 = UNKNOWN_TILT_SIGMA * UNKNOWN_TILT_SIGMA;
+    Matrix3::from_diagonal(&Vector3::new(
+        v2 * t2 + h2 / 2.0,
+        v2 * t2 + h2 / 2.0,
+        h2 * t2,
+    ))
+}
+
+/// Converts an estimate to NED and removes the lever arm. Without the autopilot's attitude the
+/// lever arm is removed as if level and its doubt added to the covariance
+/// ([`unknown_attitude_covariance`]), so the sigma gate withholds the fix when that doubt is
+/// too large.
 pub fn vision_sample(
     est: &OutgoingEstimate,
     room: &RoomToNed,
@@ -106,7 +127,10 @@ pub fn vision_sample(
         LeverArm::Daemon => light_ned - att.body_to_ned() * light_offset_frd,
         LeverArm::Autopilot => light_ned,
     };
-    let covariance_ned = room.covariance_to_ned(&est.covariance);
+    let mut covariance_ned = room.covariance_to_ned(&est.covariance);
+    if lever == LeverArm::Daemon && attitude.filter(Attitude::is_finite).is_none() {
+        covariance_ned += unknown_attitude_covariance(light_offset_frd);
+    }
     let velocity_ned = r * est.velocity;
     let velocity_covariance_ned = room.covariance_to_ned(&est.velocity_covariance);
     let s = VisionSample {
@@ -349,9 +373,26 @@ mod tests {
             "{:?}",
             s.position_ned
         );
-        // The room's x variance is east's now.
-        assert!((s.covariance_ned[(1, 1)] - 1e-6).abs() < 1e-18);
-        assert!((s.covariance_ned[(0, 0)] - 4e-6).abs() < 1e-18);
+        // The room's x variance is east's now, plus the doubt of a level attitude assumed:
+        // 3 cm up, tilted 10 degrees (one sigma), is 5.2 mm sideways.
+        let lever_var = (0.03 * UNKNOWN_TILT_SIGMA).powi(2);
+        assert!((s.covariance_ned[(1, 1)] - 1e-6 - lever_var).abs() < 1e-15);
+        assert!((s.covariance_ned[(0, 0)] - 4e-6 - lever_var).abs() < 1e-15);
+        assert!((s.covariance_ned[(2, 2)] - 9e-6).abs() < 1e-15);
+        // With the autopilot's attitude there is no such doubt.
+        let known = vision_sample(
+            &est(Vector3::new(1.0, 2.0, 1.5)),
+            &room,
+            Some(Attitude::LEVEL),
+            LeverArm::Daemon,
+            &off,
+            5,
+            0,
+        )
+        .unwrap();
+        assert!((known.covariance_ned[(1, 1)] - 1e-6).abs() < 1e-18);
+        assert!((known.covariance_ned[(0, 0)] - 4e-6).abs() < 1e-18);
+        assert_eq!(known.position_ned, s.position_ned);
         // Tilted 90 degrees in roll, the "up" offset points along east.
         let tilted = Attitude {
             roll: std::f64::consts::FRAC_PI_2,

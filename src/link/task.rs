@@ -42,6 +42,9 @@ pub struct LinkStats {
     /// Estimates withheld because their capture time lay in our future (a source clock that
     /// is not ours): sent, such a `usec` would map into the autopilot's future.
     pub withheld_future: AtomicU64,
+    /// Estimates sent with the lever arm removed as if level, because no ATTITUDE newer than
+    /// 1 s was at hand (their covariance carries that doubt).
+    pub without_attitude: AtomicU64,
     /// SET_GPS_GLOBAL_ORIGIN messages sent.
     pub origins_sent: AtomicU64,
     /// When the origin is due (our clock, us; 0: not due): the autopilot (re)appeared (first
@@ -183,13 +186,8 @@ impl LinkTask {
         self
     }
 
-    fn header(&self, seq: &mut u8) -> MavHeader {
-        *seq = seq.wrapping_add(1);
-        MavHeader {
-            system_id: u32::from(self.system_id),
-            component_id: self.component_id,
-            sequence: *seq,
-        }
+    fn header(&self) -> MavHeader {
+        header(self.system_id, self.component_id)
     }
 
     /// Runs until `shutdown` turns true.
@@ -217,16 +215,22 @@ impl LinkTask {
                     self.stats.connected.store(true, Ordering::Relaxed);
                     backoff = Duration::from_millis(250);
                     let conn = Arc::new(conn);
-                    let reader = tokio::spawn(read_loop(
+                    let mut reader = tokio::spawn(read_loop(
                         conn.clone(),
                         self.stats.clone(),
                         self.target_system,
                         self.system_id,
                         self.component_id,
                     ));
-                    let r = self
-                        .write_loop(conn.as_ref(), &mut estimates, &mut shutdown)
-                        .await;
+                    // The reader ends when the link reaches its end (a TCP peer or a serial
+                    // device gone): then the writer stops too, and the link is opened again.
+                    let r = tokio::select! {
+                        r = self.write_loop(conn.as_ref(), &mut estimates, &mut shutdown) => r,
+                        _ = &mut reader => Err(mavlink::error::MessageWriteError::Io(std::io::Error::new(
+                            std::io::ErrorKind::UnexpectedEof,
+                            "the link's input reached its end",
+                        ))),
+                    };
                     reader.abort();
                     self.stats.connected.store(false, Ordering::Relaxed);
                     match r {
@@ -329,6 +333,13 @@ impl LinkTask {
             .and_then(|a| *a)
             .filter(|(_, t)| now.saturating_sub(*t) < 1_000_000)
             .map(|(a, _)| a);
+        if attitude.is_none()
+            && self.lever == LeverArm::Daemon
+            && self.light_offset_frd != Vector3::zeros()
+            && self.stats.without_attitude.fetch_add(1, Ordering::Relaxed) == 0
+        {
+            tracing::warn!("no ATTITUDE from the autopilot in the last second: the lever arm is removed as if level, its doubt added to the covariance (see the status line's `no attitude` count)");
+        }
         let Some(sample) = messages::vision_sample(
             &est,
             &self.room,
@@ -381,7 +392,6 @@ impl LinkTask {
         estimates: &mut watch::Receiver<Option<OutgoingEstimate>>,
         shutdown: &mut watch::Receiver<bool>,
     ) -> Result<(), mavlink::error::MessageWriteError> {
-        let mut seq = 0u8;
         let mut out = Output::default();
         let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
         let mut timesync = tokio::time::interval(Duration::from_millis(100));
@@ -393,7 +403,7 @@ impl LinkTask {
         loop {
             tokio::select! {
                 _ = heartbeat.tick() => {
-                    conn.send(&self.header(&mut seq), &messages::heartbeat()).await?;
+                    conn.send(&self.header(), &messages::heartbeat()).await?;
                     if let Some(o) = &self.origin {
                         let due = self.stats.origin_due_us.load(Ordering::Relaxed);
                         let now = clock::now_us();
@@ -401,7 +411,7 @@ impl LinkTask {
                             && now >= due
                             && self.stats.origin_due_us.compare_exchange(due, 0, Ordering::Relaxed, Ordering::Relaxed).is_ok()
                         {
-                            conn.send(&self.header(&mut seq), &messages::set_gps_global_origin(self.target_system, o)).await?;
+                            conn.send(&self.header(), &messages::set_gps_global_origin(self.target_system, o)).await?;
                             self.stats.origins_sent.fetch_add(1, Ordering::Relaxed);
                             tracing::info!(lat = o.lat_deg, lon = o.lon_deg, alt = o.alt_m, "sent SET_GPS_GLOBAL_ORIGIN");
                         }
@@ -414,13 +424,13 @@ impl LinkTask {
                     }
                 }
                 _ = timesync.tick() => {
-                    conn.send(&self.header(&mut seq), &messages::timesync_request(clock::now_ns(), self.target_system)).await?;
+                    conn.send(&self.header(), &messages::timesync_request(clock::now_ns(), self.target_system)).await?;
                 }
                 _ = requests.tick() => {
                     // Ask for ATTITUDE until it streams.
                     let att_fresh = self.stats.attitude.lock().ok().and_then(|a| *a).is_some_and(|(_, t)| clock::now_us().saturating_sub(t) < 1_000_000);
                     if !att_fresh {
-                        conn.send(&self.header(&mut seq), &messages::set_message_interval(self.target_system, ATTITUDE_ID, self.attitude_rate_hz)).await?;
+                        conn.send(&self.header(), &messages::set_message_interval(self.target_system, ATTITUDE_ID, self.attitude_rate_hz)).await?;
                     }
                 }
                 // A new estimate goes out at once unless the rate limit says wait; then it goes
@@ -430,7 +440,7 @@ impl LinkTask {
                         return Ok(());
                     }
                     if last_send.elapsed() >= self.period {
-                        self.send_newest(conn, estimates, &mut out, &mut seq).await?;
+                        self.send_newest(conn, estimates, &mut out).await?;
                         last_send = std::time::Instant::now();
                         deadline = None;
                     } else {
@@ -439,13 +449,13 @@ impl LinkTask {
                     }
                 }
                 _ = async { if let Some(d) = deadline { tokio::time::sleep_until(d.into()).await } }, if deadline.is_some() => {
-                    self.send_newest(conn, estimates, &mut out, &mut seq).await?;
+                    self.send_newest(conn, estimates, &mut out).await?;
                     last_send = std::time::Instant::now();
                     deadline = None;
                 }
                 // Notices lost tracking (a stale newest estimate) when nothing new arrives.
                 _ = tick.tick() => {
-                    self.send_newest(conn, estimates, &mut out, &mut seq).await?;
+                    self.send_newest(conn, estimates, &mut out).await?;
                 }
                 r = shutdown.changed() => {
                     if r.is_err() || *shutdown.borrow() {
@@ -463,13 +473,12 @@ impl LinkTask {
         conn: &C,
         estimates: &mut watch::Receiver<Option<OutgoingEstimate>>,
         out: &mut Output,
-        seq: &mut u8,
     ) -> Result<(), mavlink::error::MessageWriteError> {
         // Marks the value seen, so that `changed()` waits for the next one.
         let est = *estimates.borrow_and_update();
         let (msgs, sent) = self.prepare(est, out);
         for m in msgs {
-            match conn.send(&self.header(seq), &m).await {
+            match conn.send(&self.header(), &m).await {
                 Ok(_) => {
                     self.stats.sent.fetch_add(1, Ordering::Relaxed);
                 }
@@ -515,7 +524,6 @@ async fn read_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
     our_sys: u8,
     our_comp: u8,
 ) {
-    let mut seq = 100u8;
     // This connection's last heartbeat: the first one on a connection counts as (re)appearing.
     let mut last_heartbeat: Option<u64> = None;
     loop {
@@ -554,12 +562,7 @@ async fn read_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
                     MavMessage::TIMESYNC(t) => {
                         let now = clock::now_ns();
                         if t.tc1 == 0 {
-                            seq = seq.wrapping_add(1);
-                            let h = MavHeader {
-                                system_id: u32::from(our_sys),
-                                component_id: our_comp,
-                                sequence: seq,
-                            };
+                            let h = header(our_sys, our_comp);
                             let reply = messages::timesync_response(
                                 now,
                                 t.ts1,
@@ -591,13 +594,25 @@ async fn read_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
                         | std::io::ErrorKind::ConnectionReset
                         | std::io::ErrorKind::BrokenPipe
                 ) {
-                    tracing::debug!(error = %e, "MAVLink reader closed");
+                    tracing::warn!(error = %e, "MAVLink link closed by the other end");
                     return;
                 }
                 tokio::time::sleep(Duration::from_millis(10)).await;
             }
             Err(_) => {}
         }
+    }
+}
+
+/// The header of our system and component. Its sequence is left at 0: the connection numbers
+/// every message it writes from one counter (mavlink-core 0.21, `ConnectionState::next_header`),
+/// so the writer and the reader's TIMESYNC answers share one unbroken sequence, as MAVLink
+/// receivers expect (`one_sequence_counter_for_everything_the_daemon_sends` pins it).
+fn header(system_id: u8, component_id: u8) -> MavHeader {
+    MavHeader {
+        system_id: u32::from(system_id),
+        component_id,
+        sequence: 0,
     }
 }
 

@@ -1,0 +1,81 @@
+//! Every shipped config that names a scenario works on a recording of it: `config/paper-lab.toml`
+//! (the paper scenario) replayed over rendered frames of the paper room gives an estimate for
+//! every frame pair, within millimetres of the true light.
+
+use fisheye_mocap::config::Config;
+use fisheye_mocap::detect::Frame;
+use fisheye_mocap::source::sequence::{write_index, IndexEntry};
+use fisheye_mocap_sitl::measure::{flight_pattern_lights, scene_lights};
+use fisheye_mocap_sitl::render::Renderer;
+use fisheye_mocap_sitl::scenario::Scenario;
+use nalgebra::Vector3;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+#[test]
+fn paper_lab_config_tracks_every_frame_pair_of_the_paper_scenario() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let sc = Scenario::load(&std::path::Path::new(root).join("sitl/scenarios/paper.toml")).unwrap();
+    let cfg = Config::load(&std::path::Path::new(root).join("config/paper-lab.toml")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut renderer = Renderer::new(sc.sensor, &mut rng);
+    let cams: Vec<_> = sc.tracking_cameras();
+    assert_eq!(cams.len(), cfg.cameras.len());
+    let fixed = flight_pattern_lights(&sc);
+    let offset = Vector3::new(0.0, 0.0, 0.03);
+    let (mut index, mut truth) = (Vec::new(), Vec::new());
+    let mut frame = Frame::new();
+    for i in 0..cams.len() {
+        std::fs::create_dir_all(dir.path().join(format!("cam{i}"))).unwrap();
+    }
+    // The start of the flight, from the floor next to the lit pattern, then up.
+    let n = 60u64;
+    for k in 0..n {
+        let t = k as f64 / 30.0;
+        let st = sc.trajectory.state(t);
+        let light = st.pos + st.att * offset;
+        let lights = scene_lights(&sc, &fixed, light, light);
+        for (i, cam) in cams.iter().enumerate() {
+            renderer.render(cam, &lights, &mut rng, &mut frame);
+            let file = dir.path().join(format!("cam{i}/{k:04}.png"));
+            fisheye_mocap::source::save_frame(&file, &frame).unwrap();
+            index.push(IndexEntry {
+                camera: cfg.cameras[i].id,
+                seq: k,
+                timestamp_us: (t * 1e6).round() as u64,
+                file,
+            });
+        }
+        truth.push(((t * 1e6).round() as u64, light));
+    }
+    write_index(dir.path(), &index).unwrap();
+    let out = dir.path().join("estimates.csv");
+    let s = fisheye_mocap::replay::replay(&cfg, dir.path(), &out).unwrap();
+    assert_eq!(s.frames as u64, 2 * n);
+    assert!(s.why.is_empty(), "{:?}", s.why);
+    let text = std::fs::read_to_string(&out).unwrap();
+    let mut worst = 0.0f64;
+    let mut rows = 0;
+    for l in text.lines().skip(1) {
+        let f: Vec<f64> = l.split(',').take(4).map(|v| v.parse().unwrap()).collect();
+        let t = f[0] as u64;
+        let (_, want) = truth.iter().find(|(tt, _)| *tt == t).unwrap();
+        worst = worst.max((Vector3::new(f[1], f[2], f[3]) - want).norm());
+        rows += 1;
+    }
+    assert_eq!(rows, n, "an estimate for every frame pair");
+    assert!(worst < 5e-3, "worst error {:.2} mm", worst * 1e3);
+
+    // Without cam2's static lights it takes the pattern for the drone: the replay must say why
+    // nothing comes out, not just count 0 estimates.
+    let mut bad = cfg.clone();
+    bad.cameras[1].static_lights.clear();
+    let s = fisheye_mocap::replay::replay(&bad, dir.path(), &out).unwrap();
+    assert!(s.estimates < n as usize / 2, "{} estimates", s.estimates);
+    let why = s.why.join("; ");
+    assert!(
+        why.starts_with("fusion: ") && why.contains("rays miss each other"),
+        "{why}"
+    );
+}
