@@ -698,8 +698,23 @@ fn status_line(st: &DaemonStats, ls: &LinkStats, secs: f64, mem: &mut StatusMemo
         .unwrap_or_default();
     let (p50, p99) = (percentile(&mut lat, 0.5), percentile(&mut lat, 0.99));
     let sent = ls.sent.load(Ordering::Relaxed);
+    let timesync = ls
+        .timesync
+        .lock()
+        .map(|t| {
+            if t.is_synced() {
+                format!(
+                    "timesync offset {:.3} s rtt {:.1} ms",
+                    t.offset_ns() * 1e-9,
+                    t.last_rtt_ns() as f64 * 1e-6
+                )
+            } else {
+                format!("timesync not synced ({} answers)", t.answers)
+            }
+        })
+        .unwrap_or_default();
     tracing::info!(
-        "{} | fixes {fps:.1}/s ({rejected} outliers so far) | link {} autopilot {} | sent {sent} dropped {} withheld {} (lost), {} (sigma over max_sigma_m), {} (capture time in the future) | {} without attitude | origin sent {} | latency p50 {p50} us p99 {p99} us | frames dropped {} | stream: {} bad, {} refused connections, {} frames of unknown cameras",
+        "{} | fixes {fps:.1}/s ({rejected} outliers so far) | link {} autopilot {} {timesync} | sent {sent} dropped {} withheld {} (lost), {} (sigma over max_sigma_m), {} (capture time in the future) | {} without attitude | origin sent {} | latency p50 {p50} us p99 {p99} us | frames dropped {} | stream: {} bad, {} refused connections, {} frames of unknown cameras",
         parts.join("; "),
         if ls.connected.load(Ordering::Relaxed) { "open" } else { "closed" },
         if ls.autopilot_up.load(Ordering::Relaxed) { "up" } else { "down" },

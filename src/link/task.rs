@@ -517,6 +517,79 @@ struct Output {
     reset_counter: u8,
 }
 
+/// What the reader remembers between messages.
+#[derive(Debug, Default)]
+pub struct ReaderState {
+    /// This connection's last heartbeat: the first one on a connection counts as (re)appearing.
+    last_heartbeat: Option<u64>,
+}
+
+/// Handles one message from the link at `now_us` / `now_ns` (our clock): heartbeats, ATTITUDE,
+/// TIMESYNC. Returns the answer to send, if any. Pure but for `stats`, so that anything a link
+/// can deliver can be thrown at it (tests/properties.rs).
+#[allow(clippy::too_many_arguments)]
+pub fn on_message(
+    state: &mut ReaderState,
+    stats: &LinkStats,
+    target: u8,
+    our_sys: u8,
+    our_comp: u8,
+    hdr: &MavHeader,
+    msg: &MavMessage,
+    now_us: u64,
+    now_ns: i64,
+) -> Option<(MavHeader, MavMessage)> {
+    if hdr.system_id != u32::from(target) {
+        return None;
+    }
+    match msg {
+        MavMessage::HEARTBEAT(h)
+            if h.autopilot != mavlink::dialects::common::MavAutopilot::MAV_AUTOPILOT_INVALID =>
+        {
+            stats.last_heartbeat_us.store(now_us, Ordering::Relaxed);
+            if state
+                .last_heartbeat
+                .is_none_or(|t| now_us.saturating_sub(t) > AUTOPILOT_GONE_US)
+            {
+                stats
+                    .origin_due_us
+                    .store(now_us.saturating_add(ORIGIN_SETTLE_US), Ordering::Relaxed);
+            }
+            state.last_heartbeat = Some(now_us);
+            None
+        }
+        MavMessage::ATTITUDE(a) => {
+            let att = Attitude {
+                roll: f64::from(a.roll),
+                pitch: f64::from(a.pitch),
+                yaw: f64::from(a.yaw),
+            };
+            if att.is_finite() {
+                if let Ok(mut s) = stats.attitude.lock() {
+                    *s = Some((att, now_us));
+                }
+            }
+            None
+        }
+        MavMessage::TIMESYNC(t) if t.tc1 == 0 => Some((
+            header(our_sys, our_comp),
+            messages::timesync_response(now_ns, t.ts1, hdr.system_id as u8, hdr.component_id),
+        )),
+        MavMessage::TIMESYNC(t) => {
+            if let Ok(mut ts) = stats.timesync.lock() {
+                if ts.on_response(now_ns, t.tc1, t.ts1) {
+                    tracing::warn!("the autopilot's clock restarted (TIMESYNC): it rebooted");
+                    stats
+                        .origin_due_us
+                        .store(now_us.saturating_add(ORIGIN_SETTLE_US), Ordering::Relaxed);
+                }
+            }
+            None
+        }
+        _ => None,
+    }
+}
+
 async fn read_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
     conn: Arc<C>,
     stats: Arc<LinkStats>,
@@ -524,67 +597,25 @@ async fn read_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
     our_sys: u8,
     our_comp: u8,
 ) {
-    // This connection's last heartbeat: the first one on a connection counts as (re)appearing.
-    let mut last_heartbeat: Option<u64> = None;
+    let mut state = ReaderState::default();
     loop {
         match conn.recv().await {
             Ok((hdr, msg)) => {
-                if hdr.system_id != u32::from(target) {
-                    continue;
-                }
-                match msg {
-                    MavMessage::HEARTBEAT(h)
-                        if h.autopilot
-                            != mavlink::dialects::common::MavAutopilot::MAV_AUTOPILOT_INVALID =>
-                    {
-                        let now = clock::now_us();
-                        stats.last_heartbeat_us.store(now, Ordering::Relaxed);
-                        if last_heartbeat.is_none_or(|t| now.saturating_sub(t) > AUTOPILOT_GONE_US)
-                        {
-                            stats
-                                .origin_due_us
-                                .store(now.saturating_add(ORIGIN_SETTLE_US), Ordering::Relaxed);
-                        }
-                        last_heartbeat = Some(now);
+                let reply = on_message(
+                    &mut state,
+                    &stats,
+                    target,
+                    our_sys,
+                    our_comp,
+                    &hdr,
+                    &msg,
+                    clock::now_us(),
+                    clock::now_ns(),
+                );
+                if let Some((h, m)) = reply {
+                    if conn.send(&h, &m).await.is_err() {
+                        return;
                     }
-                    MavMessage::ATTITUDE(a) => {
-                        let att = Attitude {
-                            roll: f64::from(a.roll),
-                            pitch: f64::from(a.pitch),
-                            yaw: f64::from(a.yaw),
-                        };
-                        if att.is_finite() {
-                            if let Ok(mut s) = stats.attitude.lock() {
-                                *s = Some((att, clock::now_us()));
-                            }
-                        }
-                    }
-                    MavMessage::TIMESYNC(t) => {
-                        let now = clock::now_ns();
-                        if t.tc1 == 0 {
-                            let h = header(our_sys, our_comp);
-                            let reply = messages::timesync_response(
-                                now,
-                                t.ts1,
-                                hdr.system_id as u8,
-                                hdr.component_id,
-                            );
-                            if conn.send(&h, &reply).await.is_err() {
-                                return;
-                            }
-                        } else if let Ok(mut ts) = stats.timesync.lock() {
-                            if ts.on_response(now, t.tc1, t.ts1) {
-                                tracing::warn!(
-                                    "the autopilot's clock restarted (TIMESYNC): it rebooted"
-                                );
-                                stats.origin_due_us.store(
-                                    clock::now_us().saturating_add(ORIGIN_SETTLE_US),
-                                    Ordering::Relaxed,
-                                );
-                            }
-                        }
-                    }
-                    _ => {}
                 }
             }
             Err(mavlink::error::MessageReadError::Io(e)) => {

@@ -2,12 +2,21 @@
 //!
 //! We send `tc1 = 0, ts1 = our time (ns)`; the autopilot answers `tc1 = its time (ns)` with our
 //! `ts1` echoed. With the answer received at our time `t2`, the round trip is `t2 - ts1` and
-//! the offset (autopilot minus ours) is `tc1 - (ts1 + t2) / 2`. Samples with a long round trip
-//! are dropped; the rest are smoothed. Requests from the autopilot (`tc1 = 0`) are answered at
-//! once (PX4 needs hundreds of them to converge).
+//! the offset (autopilot minus ours) is `tc1 - (ts1 + t2) / 2`. Samples whose round trip is
+//! long for this link (over 10 ms, or over three times the shortest seen when the link is
+//! slower, as a telemetry radio is) are dropped; the rest are smoothed. A reboot (the
+//! autopilot's clock going back) is seen in any answer, whatever its round trip. Requests from
+//! the autopilot (`tc1 = 0`) are answered at once (PX4 needs hundreds of them to converge).
+//!
+//! The `usec` we send is our own capture time (the autopilot maps it with our answers), so
+//! this estimate serves the reboot detection and the status line, not the messages.
 
-/// Round trips longer than this are not used, nanoseconds.
+/// Round trips up to this are always used, nanoseconds.
 const MAX_RTT_NS: i64 = 10_000_000;
+/// On a slower link, round trips up to this many times the shortest seen are used.
+const RTT_FACTOR: i64 = 3;
+/// Answers with a round trip beyond this are not answers to a recent request, nanoseconds.
+const ABSURD_RTT_NS: i64 = 10_000_000_000;
 /// The autopilot's clock going back by more than this means it rebooted, nanoseconds.
 const CLOCK_BACK_NS: i64 = 500_000_000;
 /// Samples before the offset is trusted.
@@ -21,6 +30,10 @@ pub struct TimeSync {
     last_rtt_ns: i64,
     /// The autopilot's time in its last answer, nanoseconds.
     last_tc1: Option<i64>,
+    /// The shortest round trip seen since the last restart, nanoseconds.
+    min_rtt_ns: Option<i64>,
+    /// Answers received, used or not.
+    pub answers: u64,
 }
 
 impl TimeSync {
@@ -31,9 +44,22 @@ impl TimeSync {
     /// Handles the autopilot's answer to one of our requests, received at `now_ns`; true when
     /// the autopilot's clock restarted (it rebooted) and the estimate started again.
     pub fn on_response(&mut self, now_ns: i64, tc1: i64, ts1: i64) -> bool {
-        let rtt = now_ns - ts1;
-        if !(0..=MAX_RTT_NS).contains(&rtt) || tc1 <= 0 {
+        let rtt = now_ns.saturating_sub(ts1);
+        if !(0..=ABSURD_RTT_NS).contains(&rtt) || tc1 <= 0 {
             return false;
+        }
+        self.answers += 1;
+        // A reboot sets the autopilot's clock back: seen whatever the round trip.
+        let restarted = self.last_tc1.is_some_and(|t| tc1 < t - CLOCK_BACK_NS);
+        self.last_tc1 = Some(tc1);
+        if restarted {
+            self.samples = 0;
+            self.min_rtt_ns = None;
+        }
+        let min_rtt = self.min_rtt_ns.map_or(rtt, |m| m.min(rtt));
+        self.min_rtt_ns = Some(min_rtt);
+        if rtt > MAX_RTT_NS.max(RTT_FACTOR.saturating_mul(min_rtt)) {
+            return restarted;
         }
         self.last_rtt_ns = rtt;
         let sample = tc1 as f64 - (ts1 as f64 + now_ns as f64) / 2.0;
@@ -43,12 +69,12 @@ impl TimeSync {
         } else {
             0.05
         };
-        // A jump of more than 10 ms means the autopilot rebooted or its clock jumped: restart.
-        // A reboot sets the autopilot's clock back; a jump alone (jitter while it starts, a
-        // clock step) only restarts the estimate.
-        let restarted = self.last_tc1.is_some_and(|t| tc1 < t - CLOCK_BACK_NS);
-        self.last_tc1 = Some(tc1);
-        if restarted || (self.samples >= MIN_SAMPLES && (sample - self.offset_ns).abs() > 1e7) {
+        // A jump beyond the round trip's own doubt (and at least 10 ms) restarts the estimate
+        // (jitter while the autopilot starts, a clock step).
+        let jump = (rtt as f64).max(1e7);
+        if self.samples == 0
+            || (self.samples >= MIN_SAMPLES && (sample - self.offset_ns).abs() > jump)
+        {
             self.samples = 0;
             self.offset_ns = sample;
         } else {
@@ -111,5 +137,31 @@ mod tests {
         assert!(!ts.on_response(t + 200_000, t + 100_000 + offset + 50_000_000, t));
         assert!(ts.on_response(t + 1_200_000, 1_000_000, t + 1_000_000));
         assert!(!ts.on_response(t + 2_200_000, 2_000_000, t + 2_000_000));
+    }
+
+    #[test]
+    fn a_telemetry_radio_converges_and_its_reboots_are_seen() {
+        // 60 to 90 ms round trips, as over a 57600 baud radio: never under 10 ms.
+        let mut ts = TimeSync::new();
+        let offset = -3_000_000_000i64;
+        for k in 0..40i64 {
+            let sent = 10_000_000_000 + 100_000_000 * k;
+            let rtt = 60_000_000 + (k % 4) * 10_000_000;
+            ts.on_response(sent + rtt, sent + rtt / 2 + offset, sent);
+        }
+        assert!(ts.is_synced(), "{} answers, none used", ts.answers);
+        assert!(
+            (ts.offset_ns() - offset as f64).abs() < 1e6,
+            "{}",
+            ts.offset_ns()
+        );
+        // One answer delayed by a burst of traffic (400 ms) is not used.
+        let before = ts.offset_ns();
+        let sent = 20_000_000_000i64;
+        ts.on_response(sent + 400_000_000, sent + 300_000_000 + offset, sent);
+        assert_eq!(ts.offset_ns(), before);
+        // A reboot over the same radio is told.
+        let sent = 21_000_000_000i64;
+        assert!(ts.on_response(sent + 70_000_000, 2_000_000_000, sent));
     }
 }

@@ -37,6 +37,12 @@ pub fn read_index(dir: &Path) -> Result<Vec<IndexEntry>, IndexError> {
         path: path.clone(),
         source,
     })?;
+    parse_index(&text, dir, &path)
+}
+
+/// Parses the text of an index file `path` whose frames lie relative to `dir`.
+pub fn parse_index(text: &str, dir: &Path, path: &Path) -> Result<Vec<IndexEntry>, IndexError> {
+    let path = path.to_path_buf();
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line_no = i + 1;

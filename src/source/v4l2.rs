@@ -128,6 +128,9 @@ pub mod capture {
         ts.tv_sec * 1_000_000 + ts.tv_nsec / 1000
     }
 
+    /// The longest wait for one frame before the device is reopened.
+    const FRAME_TIMEOUT: Duration = Duration::from_secs(2);
+
     fn stream_once(
         spec: &DeviceSpec,
         stop: &AtomicBool,
@@ -147,6 +150,9 @@ pub mod capture {
         }
         tracing::info!(device = %spec.path.display(), camera = spec.camera, "capturing {}x{} {}", got.width, got.height, got.fourcc);
         let mut stream = MmapStream::with_buffers(&dev, Type::VideoCapture, 4)?;
+        // A device that stops delivering (unplugged, a stalled driver) must not block this
+        // thread for ever: after FRAME_TIMEOUT the error reopens the device, and `stop` is seen.
+        stream.set_timeout(FRAME_TIMEOUT);
         let mut spare: Option<Frame> = None;
         while !stop.load(Ordering::Relaxed) {
             let (buf, meta) = stream.next()?;
