@@ -57,6 +57,21 @@ pub struct ClosedLoopOptions {
     pub duration: Option<f64>,
     pub out: PathBuf,
     pub progress: bool,
+    /// Faults injected into the cameras (`fisheye-mocap-sitl faults`); none for a normal run.
+    pub faults: crate::faults::Injection,
+}
+
+/// What one frame time gave the autopilot, for the fault suite.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct FrameOutcome {
+    pub t_us: u64,
+    /// The estimate of this frame time arrived.
+    pub vision: bool,
+    /// Its distance from the true centre of gravity, metres (NaN without one).
+    pub error_m: f64,
+    /// Its largest sigma, metres (NaN without one).
+    pub sigma_m: f64,
+    pub reset_counter: u8,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -75,6 +90,9 @@ pub struct ClosedLoopSummary {
     pub failsafe_s: f64,
     pub wall_s: f64,
     pub real_time_factor: f64,
+    /// Every frame time's outcome (not in summary.json).
+    #[serde(skip)]
+    pub outcomes: Vec<FrameOutcome>,
 }
 
 /// The daemon config the calibration gives.
@@ -270,6 +288,7 @@ pub fn run(
     let mut csv = String::from("t_s,true_x,true_y,true_z,ref_x,ref_y,ref_z,est_x,est_y,est_z,vision_x,vision_y,vision_z,failsafe\n");
     let (mut track_err, mut est_err, mut vis_err) = (Vec::new(), Vec::new(), Vec::new());
     let (mut frames, mut received, mut failsafe_steps) = (0u64, 0u64, 0u64);
+    let mut outcomes = Vec::new();
     let mut progress = crate::progress::Progress::new("closed loop", duration, opts.progress);
     for k in 0..n_steps {
         let t_us = k * 1_000_000 / PHYSICS_HZ;
@@ -286,9 +305,15 @@ pub fn run(
             // The cameras expose around t; the light moves with the vehicle.
             let light = quad.s.pos + quad.s.att * offset_flu;
             let half = quad.s.vel * (exposure / 2.0);
-            let lights = scene_lights(sc, &pattern_lights, light - half, light + half);
+            let mut lights = scene_lights(sc, &pattern_lights, light - half, light + half);
+            lights.extend(opts.faults.extra_lights(t, sc.vehicle.light_flux_e_at_1m));
             for (i, cam) in track_cams.iter().enumerate() {
-                renderer.render(cam, seen_by(sc, i, t, &lights), &mut rng, &mut frame);
+                let seen = if opts.faults.dark(i, t) {
+                    &[]
+                } else {
+                    seen_by(sc, i, t, &lights)
+                };
+                renderer.render(cam, seen, &mut rng, &mut frame);
                 frame.seq = frames;
                 frame.timestamp_us = t_us;
                 send_frame(&mut sock, i as u32, &frame, &mut wire)
@@ -352,6 +377,15 @@ pub fn run(
         if k % steps_per_frame == 0 {
             let p = quad.s.pos;
             let e = est.position();
+            outcomes.push(FrameOutcome {
+                t_us,
+                vision: vision_now.is_some(),
+                error_m: vision_now.map_or(f64::NAN, |v| (v.pos_room - p).norm()),
+                sigma_m: vision_now.map_or(f64::NAN, |v| {
+                    fisheye_mocap::link::messages::largest_sigma(&v.cov_room)
+                }),
+                reset_counter: vision_now.map_or(0, |v| v.reset_counter),
+            });
             if t >= 1.0 {
                 track_err.push(p - reference.pos);
                 est_err.push(e - p);
@@ -397,6 +431,7 @@ pub fn run(
         failsafe_s: failsafe_steps as f64 / PHYSICS_HZ as f64,
         wall_s,
         real_time_factor: duration / wall_s,
+        outcomes,
     })
 }
 

@@ -7,6 +7,7 @@
 pub mod autopilot;
 pub mod closed_loop;
 pub mod external;
+pub mod faults;
 pub mod intrinsics;
 pub mod measure;
 pub mod progress;

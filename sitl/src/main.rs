@@ -122,6 +122,17 @@ enum Command {
         #[arg(long)]
         true_intrinsics: bool,
     },
+    /// The fault suite: lockstep closed-loop flights with cameras going dark and moving
+    /// reflections, each judged; prints one table (case, expectation, measured, pass) and exits
+    /// 1 if a case fails.
+    Faults {
+        /// Run only this case (one-camera-dark, all-cameras-dark, moving-reflections).
+        #[arg(long)]
+        case: Option<String>,
+        /// Where each case's flight is written.
+        #[arg(long, default_value = "runs/faults")]
+        out: PathBuf,
+    },
     /// Write the offline dataset (frames, index.csv, truth.csv, daemon.toml) that
     /// `fisheye-mocap replay` reads.
     Record {
@@ -480,6 +491,40 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 Ok(ExitCode::from(1))
             }
         }
+        Command::Faults { case, out } => {
+            use fisheye_mocap_sitl::faults;
+            let all = faults::cases();
+            if let Some(c) = &case {
+                anyhow::ensure!(
+                    all.iter().any(|k| k.name == c),
+                    "--case {c}: no such case (cases: {})",
+                    all.iter().map(|k| k.name).collect::<Vec<_>>().join(", ")
+                );
+            }
+            let mut verdicts = Vec::new();
+            for k in all
+                .iter()
+                .filter(|k| case.as_ref().is_none_or(|c| c == k.name))
+            {
+                eprintln!(
+                    "fault case {} ({} s of {}) ...",
+                    k.name, k.duration_s, k.scenario
+                );
+                verdicts.push(
+                    faults::run_case(k, &faults::scenario_dir(), &out)
+                        .with_context(|| format!("fault case {}", k.name))?,
+                );
+            }
+            let table = faults::table(&verdicts);
+            println!("{table}");
+            std::fs::create_dir_all(&out)?;
+            std::fs::write(out.join("faults.md"), &table)?;
+            Ok(if verdicts.iter().all(|v| v.pass) {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
+        }
         Command::Record {
             scenario,
             out,
@@ -563,6 +608,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
                         duration,
                         out: out.clone(),
                         progress: !quiet,
+                        faults: Default::default(),
                     },
                     &lenses,
                     &setup,

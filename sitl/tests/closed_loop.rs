@@ -21,6 +21,7 @@ fn three_seconds_of_closed_loop_flight_meet_loose_bounds() {
             duration: Some(3.0),
             out: dir.path().to_owned(),
             progress: false,
+            faults: Default::default(),
         },
         &fisheye_mocap_sitl::measure::true_lenses(&paper()),
         &fisheye_mocap_sitl::measure::prepare(

@@ -1,0 +1,260 @@
+//! The fault suite (`fisheye-mocap-sitl faults`): lockstep closed-loop flights with faults
+//! injected into what the cameras see, each judged against what the daemon must then do.
+//!
+//! Cases (issue 12's list; the stream, link and config cases are covered by the integration
+//! tests named in the README, this suite covers the ones that need a flight):
+//! * `one-camera-dark`: one camera of four sees nothing for 5 s; the output has no gap and no
+//!   estimate is off by more than the bound;
+//! * `all-cameras-dark`: every camera sees nothing for 2 s; the output stops within
+//!   `lost_timeout_ms` plus one frame, comes back within 3 frames of the light's return, with the
+//!   reset counter incremented;
+//! * `moving-reflections`: two bright lights that are not the drone move through the room for the
+//!   whole flight; no estimate is off by more than the bound.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector3;
+
+use crate::closed_loop::{ClosedLoopOptions, FrameOutcome};
+use crate::render::LightInstance;
+use crate::scenario::Scenario;
+
+/// No estimate may be further than this from the truth, metres (the link's default
+/// `max_sigma_m`).
+pub const ERROR_BOUND_M: f64 = 0.01;
+/// The daemon's `lost_timeout_ms` in the SITL's config, microseconds.
+const LOST_TIMEOUT_US: u64 = 200_000;
+
+/// What is done to the cameras during a flight.
+#[derive(Debug, Clone, Default)]
+pub struct Injection {
+    /// `(camera, from_s, to_s)`: the camera sees nothing in `[from, to)`; `None` for every camera.
+    pub dark: Vec<(Option<usize>, f64, f64)>,
+    /// Bright lights that are not the drone, moving on circles through the room.
+    pub reflections: usize,
+}
+
+impl Injection {
+    /// Whether camera `i` sees nothing at `t`.
+    pub fn dark(&self, i: usize, t: f64) -> bool {
+        self.dark
+            .iter()
+            .any(|(c, a, b)| c.is_none_or(|c| c == i) && t >= *a && t < *b)
+    }
+
+    /// The moving reflections at `t`, as bright as the drone's light (`flux`).
+    pub fn extra_lights(&self, t: f64, flux: f64) -> Vec<LightInstance> {
+        (0..self.reflections)
+            .map(|k| {
+                // Circles of 1.2 and 1.6 m radius about the room's vertical axis, 0.4 and 1.8 m
+                // high, at 0.5 rad/s in opposite senses: they cross the drone's path and the
+                // cameras' lines of sight to it.
+                let (r, z, w) = if k % 2 == 0 {
+                    (1.2, 0.4, 0.5)
+                } else {
+                    (1.6, 1.8, -0.5)
+                };
+                let a = w * t + k as f64;
+                let p = Vector3::new(r * a.cos(), r * a.sin(), z);
+                LightInstance::still(p, 0.01, flux)
+            })
+            .collect()
+    }
+}
+
+/// One case of the suite.
+pub struct Case {
+    pub name: &'static str,
+    pub scenario: &'static str,
+    pub duration_s: f64,
+    pub expectation: &'static str,
+    pub injection: Injection,
+    judge: fn(&[FrameOutcome], f64) -> Result<String, String>,
+}
+
+/// The result of one case.
+#[derive(Debug, Clone)]
+pub struct Verdict {
+    pub case: &'static str,
+    pub expectation: &'static str,
+    pub measured: String,
+    pub pass: bool,
+}
+
+fn worst_error(o: &[FrameOutcome]) -> f64 {
+    o.iter()
+        .filter(|f| f.vision && f.t_us >= 1_000_000)
+        .map(|f| f.error_m)
+        .fold(0.0, f64::max)
+}
+
+fn judge_one_dark(o: &[FrameOutcome], _rate: f64) -> Result<String, String> {
+    let gaps = o
+        .iter()
+        .filter(|f| f.t_us >= 1_000_000 && !f.vision)
+        .count();
+    let worst = worst_error(o);
+    let dark: Vec<&FrameOutcome> = o
+        .iter()
+        .filter(|f| (4_000_000..9_000_000).contains(&f.t_us) && f.vision)
+        .collect();
+    let worst_dark = dark.iter().map(|f| f.error_m).fold(0.0, f64::max);
+    let m = format!(
+        "{gaps} frames without an estimate after 1 s; worst error {:.2} mm ({:.2} mm while dark)",
+        worst * 1e3,
+        worst_dark * 1e3
+    );
+    if gaps == 0 && worst <= ERROR_BOUND_M {
+        Ok(m)
+    } else {
+        Err(m)
+    }
+}
+
+fn judge_all_dark(o: &[FrameOutcome], rate: f64) -> Result<String, String> {
+    let frame_us = (1e6 / rate) as u64;
+    let (dark_from, dark_to) = (5_000_000u64, 7_000_000u64);
+    let last_before = o
+        .iter()
+        .filter(|f| f.vision && f.t_us < dark_to)
+        .map(|f| f.t_us)
+        .max()
+        .unwrap_or(0);
+    let first_after = o.iter().find(|f| f.vision && f.t_us >= dark_to);
+    let reset_before = o
+        .iter()
+        .rev()
+        .find(|f| f.vision && f.t_us < dark_from)
+        .map(|f| f.reset_counter)
+        .unwrap_or(0);
+    let worst = worst_error(o);
+    let stop_ok = last_before <= dark_from + LOST_TIMEOUT_US + frame_us;
+    let Some(first) = first_after else {
+        return Err(format!(
+            "output never came back (last estimate at {:.3} s)",
+            last_before as f64 * 1e-6
+        ));
+    };
+    let back_frames = (first.t_us - dark_to) / frame_us;
+    let m = format!(
+        "last estimate at {:.3} s, back {back_frames} frames after the light at {:.3} s, reset counter {reset_before} -> {}, worst error {:.2} mm",
+        last_before as f64 * 1e-6,
+        first.t_us as f64 * 1e-6,
+        first.reset_counter,
+        worst * 1e3
+    );
+    if stop_ok && back_frames <= 3 && first.reset_counter != reset_before && worst <= ERROR_BOUND_M
+    {
+        Ok(m)
+    } else {
+        Err(m)
+    }
+}
+
+fn judge_reflections(o: &[FrameOutcome], _rate: f64) -> Result<String, String> {
+    let flown: Vec<&FrameOutcome> = o.iter().filter(|f| f.t_us >= 1_000_000).collect();
+    let with = flown.iter().filter(|f| f.vision).count();
+    let beyond = flown
+        .iter()
+        .filter(|f| f.vision && f.error_m > ERROR_BOUND_M)
+        .count();
+    let worst = worst_error(o);
+    let m = format!(
+        "{beyond} estimates beyond {:.0} mm; worst {:.2} mm; estimates for {with} of {} frames",
+        ERROR_BOUND_M * 1e3,
+        worst * 1e3,
+        flown.len()
+    );
+    if beyond == 0 {
+        Ok(m)
+    } else {
+        Err(m)
+    }
+}
+
+/// Every case, in the order they run.
+pub fn cases() -> Vec<Case> {
+    vec![
+        Case {
+            name: "one-camera-dark",
+            scenario: "four-camera.toml",
+            duration_s: 12.0,
+            expectation: "camera 0 of 4 dark 4-9 s: no gap in the output, every estimate within 10 mm",
+            injection: Injection {
+                dark: vec![(Some(0), 4.0, 9.0)],
+                reflections: 0,
+            },
+            judge: judge_one_dark,
+        },
+        Case {
+            name: "all-cameras-dark",
+            scenario: "paper.toml",
+            duration_s: 10.0,
+            expectation: "every camera dark 5-7 s: output stops within lost_timeout_ms (200 ms) + 1 frame, back within 3 frames, reset counter incremented",
+            injection: Injection {
+                dark: vec![(None, 5.0, 7.0)],
+                reflections: 0,
+            },
+            judge: judge_all_dark,
+        },
+        Case {
+            name: "moving-reflections",
+            scenario: "paper.toml",
+            duration_s: 10.0,
+            expectation: "two moving lights as bright as the drone's all flight: no estimate beyond 10 mm",
+            injection: Injection {
+                dark: Vec::new(),
+                reflections: 2,
+            },
+            judge: judge_reflections,
+        },
+    ]
+}
+
+/// Runs one case (true lenses: the suite tests the daemon, not the calibration).
+pub fn run_case(case: &Case, scenarios: &Path, out: &Path) -> anyhow::Result<Verdict> {
+    let sc = Scenario::load(&scenarios.join(case.scenario))?;
+    let lenses = crate::measure::true_lenses(&sc);
+    let setup = crate::measure::prepare(&sc, &lenses)?;
+    let s = crate::closed_loop::run(
+        &sc,
+        &ClosedLoopOptions {
+            duration: Some(case.duration_s),
+            out: out.join(case.name),
+            progress: false,
+            faults: case.injection.clone(),
+        },
+        &lenses,
+        &setup,
+    )?;
+    let (pass, measured) = match (case.judge)(&s.outcomes, sc.cameras[0].rate_hz) {
+        Ok(m) => (true, m),
+        Err(m) => (false, m),
+    };
+    Ok(Verdict {
+        case: case.name,
+        expectation: case.expectation,
+        measured,
+        pass,
+    })
+}
+
+/// The verdicts as a Markdown table.
+pub fn table(v: &[Verdict]) -> String {
+    let mut s = String::from("| case | expectation | measured | pass |\n|---|---|---|---|\n");
+    for r in v {
+        s.push_str(&format!(
+            "| {} | {} | {} | {} |\n",
+            r.case,
+            r.expectation,
+            r.measured,
+            if r.pass { "yes" } else { "**no**" }
+        ));
+    }
+    s
+}
+
+/// The scenarios shipped with the harness.
+pub fn scenario_dir() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios"))
+}
