@@ -62,12 +62,9 @@ impl CameraStats {
                 "pixel outside the lens model",
             ),
         ];
-        reasons.sort_by_key(|r| std::cmp::Reverse(r.0));
-        let parts: Vec<String> = reasons
-            .iter()
-            .filter(|r| r.0 > 0)
-            .map(|(n, why)| format!("{why} in {n} of {frames} frames"))
-            .collect();
+        let parts = ranked(&mut reasons, |n, why| {
+            format!("{why} in {n} of {frames} frames")
+        });
         Some(parts.join(", "))
     }
 }
@@ -357,19 +354,24 @@ impl FusionStats {
                 "other triangulation failures",
             ),
         ];
-        reasons.sort_by_key(|r| std::cmp::Reverse(r.0));
         let groups = d(self.groups, before.groups);
-        let parts: Vec<String> = reasons
-            .iter()
-            .filter(|r| r.0 > 0)
-            .map(|(n, why)| format!("{why} ({n})"))
-            .collect();
+        let parts = ranked(&mut reasons, |n, why| format!("{why} ({n})"));
         if parts.is_empty() {
             format!("{groups} groups of rays, none gave a reason")
         } else {
             format!("{groups} groups of rays: {}", parts.join(", "))
         }
     }
+}
+
+/// The reasons with a non-zero count, the most frequent first, each worded by `say`.
+fn ranked(reasons: &mut [(u64, &str)], say: impl Fn(u64, &str) -> String) -> Vec<String> {
+    reasons.sort_by_key(|r| std::cmp::Reverse(r.0));
+    reasons
+        .iter()
+        .filter(|r| r.0 > 0)
+        .map(|(n, why)| say(*n, why))
+        .collect()
 }
 
 /// One estimate with the raw fix it came from (`None` for a single ray fused by the filter).
@@ -392,7 +394,6 @@ pub struct Fuser {
     filter: PositionFilter,
     params: crate::fusion::TriangulationParams,
     latest: Vec<Option<(u64, Ray)>>,
-    max_gap_us: u64,
     seq: u64,
     pub stats: FusionStats,
 }
@@ -412,7 +413,6 @@ impl Fuser {
                 f.gate_sigma,
                 cfg.link.lost_timeout_ms.saturating_mul(1000),
             ),
-            max_gap_us: cfg.link.lost_timeout_ms.saturating_mul(1000),
             params: f.triangulation,
             latest: vec![None; cfg.cameras.len()],
             seq: 0,
@@ -449,9 +449,9 @@ impl Fuser {
                     // A camera not triggered with the others: fuse its ray alone when the
                     // filter has a state, else try to start it from every camera's latest ray.
                     let (c, r) = g.rays[0];
+                    let max_gap_us = self.filter.max_gap_us();
                     let others_recent = self.latest.iter().enumerate().any(|(i, l)| {
-                        i != c
-                            && l.is_some_and(|(t, _)| g.capture_us.abs_diff(t) <= self.max_gap_us)
+                        i != c && l.is_some_and(|(t, _)| g.capture_us.abs_diff(t) <= max_gap_us)
                     });
                     if self.filter.is_initialised() && !others_recent {
                         self.stats.single_rays_refused += 1;

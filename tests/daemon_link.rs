@@ -301,14 +301,7 @@ fn timesync_request(ts1: i64, seq: u8) -> Vec<u8> {
         ts1,
         ..Default::default()
     });
-    let mut v = Vec::new();
-    let h = mavlink::MavHeader {
-        system_id: 1,
-        component_id: 1,
-        sequence: seq,
-    };
-    mavlink::write_v2_msg(&mut v, h, &msg).unwrap();
-    v
+    common::daemon::from_autopilot(&msg, seq)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -60,6 +60,11 @@ impl PositionFilter {
         self.epoch
     }
 
+    /// The longest gap the state bridges, microseconds.
+    pub fn max_gap_us(&self) -> u64 {
+        self.max_gap_us
+    }
+
     pub fn is_initialised(&self) -> bool {
         self.t_us.is_some()
     }

@@ -165,12 +165,17 @@ pub fn autopilot_heartbeat(autopilot: mavlink::dialects::common::MavAutopilot) -
         system_status: MavState::MAV_STATE_STANDBY,
         mavlink_version: 3,
     });
+    from_autopilot(&msg, 0)
+}
+
+/// `msg` encoded as MAVLink 2 from a fake autopilot (system 1, component 1).
+pub fn from_autopilot(msg: &mavlink::dialects::common::MavMessage, sequence: u8) -> Vec<u8> {
     let mut v = Vec::new();
     let h = mavlink::MavHeader {
         system_id: 1,
         component_id: 1,
-        sequence: 0,
+        sequence,
     };
-    mavlink::write_v2_msg(&mut v, h, &msg).unwrap();
+    mavlink::write_v2_msg(&mut v, h, msg).unwrap();
     v
 }
