@@ -167,9 +167,16 @@ pub struct CameraConfig {
     /// tracking size.
     pub lens_resolution: Option<[u32; 2]>,
     pub pose: PoseSource,
-    /// Centroid noise assumed for this camera, pixels (one sigma per axis).
+    /// The floor of this camera's centroid noise, pixels (one sigma per axis): what the pixel
+    /// noise does not explain (lens calibration, pixelisation), added in quadrature to each
+    /// blob's own sigma, which the detector derives from the blob's signal and the frame's
+    /// noise.
     #[serde(default = "default_centroid_sigma")]
     pub centroid_sigma_px: f64,
+    /// This camera's sensor gain, electrons per DN, when it differs from
+    /// `detector.gain_e_per_dn`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain_e_per_dn: Option<f64>,
     /// Static lights to ignore, as written by `fisheye-mocap learn-static`.
     #[serde(default)]
     pub static_lights: Vec<StaticLight>,
@@ -649,6 +656,24 @@ impl Config {
             " pixels (and >= min_area)",
         )?;
         range("detector.max_elongation", d.max_elongation, 1.0, 100.0, "")?;
+        range(
+            "detector.gain_e_per_dn",
+            d.gain_e_per_dn,
+            0.01,
+            1e6,
+            " electrons per DN",
+        )?;
+        for (i, c) in self.cameras.iter().enumerate() {
+            if let Some(g) = c.gain_e_per_dn {
+                range(
+                    &format!("cameras[{i}].gain_e_per_dn"),
+                    g,
+                    0.01,
+                    1e6,
+                    " electrons per DN",
+                )?;
+            }
+        }
         let t = &self.tracker;
         range("tracker.window_fraction", t.window_fraction, 0.01, 1.0, "")?;
         range("tracker.coast_frames", t.coast_frames, 0, 1000, " frames")?;

@@ -69,6 +69,18 @@ impl CameraStats {
     }
 }
 
+/// A centroid's sigma, pixels: the blob's own noise and the camera's floor (what the pixel
+/// noise does not explain: pixelisation, the lens model) added in quadrature. A non-finite or
+/// negative blob figure counts as none.
+pub fn centroid_sigma(blob_sigma_px: f64, floor_px: f64) -> f64 {
+    let b = if blob_sigma_px.is_finite() && blob_sigma_px > 0.0 {
+        blob_sigma_px
+    } else {
+        0.0
+    };
+    b.hypot(floor_px)
+}
+
 /// One camera's stage.
 pub struct CameraStage {
     pub index: usize,
@@ -129,14 +141,18 @@ impl CameraStage {
                         ))
                     }
                 };
+                let detector_params = DetectorParams {
+                    gain_e_per_dn: c.gain_e_per_dn.unwrap_or(cfg.detector.gain_e_per_dn),
+                    ..cfg.detector
+                };
                 Ok(CameraStage {
                     index,
                     name: c.name.clone(),
                     id: c.id,
                     camera,
-                    tracker: Tracker::new(cfg.tracker, cfg.detector, c.static_lights.clone()),
+                    tracker: Tracker::new(cfg.tracker, detector_params, c.static_lights.clone()),
                     tracker_params: cfg.tracker,
-                    detector_params: cfg.detector,
+                    detector_params,
                     centroid_sigma_px: c.centroid_sigma_px,
                     pending,
                     stats: CameraStats::default(),
@@ -219,14 +235,17 @@ impl CameraStage {
         &self.camera
     }
 
-    /// The ray through a pixel, with its angular sigma.
-    pub fn ray(&self, px: Pixel) -> Option<Ray> {
+    /// The ray through a pixel whose centroid noise is `blob_sigma_px` (the detector's, from
+    /// the blob's own signal and noise), with its angular sigma: that noise and the camera's
+    /// `centroid_sigma_px` floor added in quadrature, through the lens's local scale.
+    pub fn ray(&self, px: Pixel, blob_sigma_px: f64) -> Option<Ray> {
         let d = self.camera.lens.unproject(&px)?;
         let px_per_rad = crate::camera::pixels_per_radian(&self.camera.lens, &d)?;
-        Some(Ray {
+        let sigma = centroid_sigma(blob_sigma_px, self.centroid_sigma_px) / px_per_rad;
+        sigma.is_finite().then_some(Ray {
             origin: self.camera.pose.centre,
             dir: self.camera.pose.dir_to_room(&d),
-            sigma: self.centroid_sigma_px / px_per_rad,
+            sigma,
         })
     }
 
@@ -254,13 +273,14 @@ impl CameraStage {
         let ray = match outcome {
             TrackOutcome::Tracked {
                 position,
+                blob,
                 candidates,
                 ..
             } => {
                 if candidates > 1 {
                     self.stats.ambiguous += 1;
                 }
-                let ray = self.ray(position);
+                let ray = self.ray(position, blob.sigma_px);
                 if ray.is_some() {
                     self.stats.tracked += 1;
                 } else {

@@ -137,6 +137,7 @@ fn filters_reject_small_large_and_elongated_blobs() {
         max_area: 100,
         max_elongation: 4.0,
         gaussian_fit: false,
+        ..DetectorParams::default()
     });
     let blobs = det.detect(&frame, None);
     assert_eq!(blobs.len(), 1, "{blobs:?}");

@@ -125,6 +125,7 @@ pub fn daemon_config(
                     rotation_wxyz: [q.w, q.i, q.j, q.k],
                 }),
                 centroid_sigma_px: sc.evaluation.centroid_sigma_px,
+                gain_e_per_dn: None,
                 static_lights: st.clone(),
                 device: None,
                 pixel_format: None,
@@ -146,7 +147,11 @@ pub fn daemon_config(
             ack: true,
             ..StreamConfig::default()
         },
-        detector: DetectorParams::default(),
+        // The scenario's sensor, for the centroids' shot noise.
+        detector: DetectorParams {
+            gain_e_per_dn: sc.sensor.gain_e_per_dn,
+            ..DetectorParams::default()
+        },
         tracker: TrackerParams::default(),
         fusion: FusionConfig::default(),
         link: LinkConfig {
@@ -289,6 +294,8 @@ pub fn run(
     let (mut track_err, mut est_err, mut vis_err) = (Vec::new(), Vec::new(), Vec::new());
     let (mut frames, mut received, mut failsafe_steps) = (0u64, 0u64, 0u64);
     let mut outcomes = Vec::new();
+    // Frames held back by the fault suite's reordering, per camera.
+    let mut held: Vec<Option<Frame>> = vec![None; track_cams.len()];
     let mut progress = crate::progress::Progress::new("closed loop", duration, opts.progress);
     for k in 0..n_steps {
         let t_us = k * 1_000_000 / PHYSICS_HZ;
@@ -307,6 +314,7 @@ pub fn run(
             let half = quad.s.vel * (exposure / 2.0);
             let mut lights = scene_lights(sc, &pattern_lights, light - half, light + half);
             lights.extend(opts.faults.extra_lights(t, sc.vehicle.light_flux_e_at_1m));
+            let mut acks = 0usize;
             for (i, cam) in track_cams.iter().enumerate() {
                 let seen = if opts.faults.dark(i, t) {
                     &[]
@@ -315,15 +323,36 @@ pub fn run(
                 };
                 renderer.render(cam, seen, &mut rng, &mut frame);
                 frame.seq = frames;
-                frame.timestamp_us = t_us;
-                send_frame(&mut sock, i as u32, &frame, &mut wire)
-                    .context("sending a frame to the daemon")?;
+                frame.timestamp_us = opts.faults.timestamp_us(i, t, t_us);
+                let mut send = |f: &Frame| {
+                    acks += 1;
+                    send_frame(&mut sock, i as u32, f, &mut wire)
+                        .context("sending a frame to the daemon")
+                };
+                if opts.faults.reordered(i, t) {
+                    // Every other frame is held back and sent after the next one.
+                    match held[i].take() {
+                        None => held[i] = Some(frame.clone()),
+                        Some(h) => {
+                            send(&frame)?;
+                            send(&h)?;
+                        }
+                    }
+                    continue;
+                }
+                if let Some(h) = held[i].take() {
+                    send(&h)?;
+                }
+                send(&frame)?;
+                if opts.faults.duplicated(i, t) {
+                    send(&frame)?;
+                }
             }
             if sent.len() == 64 {
                 sent.pop_front();
             }
             sent.push_back((t_us, Instant::now(), quad.s.pos));
-            for _ in 0..track_cams.len() {
+            for _ in 0..acks {
                 read_ack(&mut sock).context("waiting for the daemon's acknowledgement")?;
             }
             frames += 1;

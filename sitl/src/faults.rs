@@ -9,7 +9,11 @@
 //!   `lost_timeout_ms` plus one frame, comes back within 3 frames of the light's return, with the
 //!   reset counter incremented;
 //! * `moving-reflections`: two bright lights that are not the drone move through the room for the
-//!   whole flight; no estimate is off by more than the bound.
+//!   whole flight; no estimate is off by more than the bound;
+//! * `camera-clock-jumps`, `reordered-frames`, `duplicated-frames`: one camera's capture times
+//!   jump 1 s back and later 1 s forward, its frames arrive in swapped pairs, or every frame
+//!   arrives twice; the output has no gap, no estimate is off by more than the bound, and the
+//!   filter is not restarted (the reset counter stays).
 
 use std::path::{Path, PathBuf};
 
@@ -32,9 +36,42 @@ pub struct Injection {
     pub dark: Vec<(Option<usize>, f64, f64)>,
     /// Bright lights that are not the drone, moving on circles through the room.
     pub reflections: usize,
+    /// `(camera, from_s, to_s, offset_us)`: the camera's capture times are off by `offset_us`
+    /// in `[from, to)` (its clock jumped).
+    pub clock_jumps: Vec<(usize, f64, f64, i64)>,
+    /// `(camera, from_s, to_s)`: the camera's frames reach the daemon in swapped pairs (each
+    /// even frame after the odd one that follows it).
+    pub reordered: Vec<(usize, f64, f64)>,
+    /// `(camera, from_s, to_s)`: each of the camera's frames is sent twice.
+    pub duplicated: Vec<(usize, f64, f64)>,
+}
+
+fn within(w: &[(usize, f64, f64)], i: usize, t: f64) -> bool {
+    w.iter().any(|(c, a, b)| *c == i && t >= *a && t < *b)
 }
 
 impl Injection {
+    /// Camera `i`'s capture time for a frame taken at `t_us` (`t` seconds).
+    pub fn timestamp_us(&self, i: usize, t: f64, t_us: u64) -> u64 {
+        let off: i64 = self
+            .clock_jumps
+            .iter()
+            .filter(|(c, a, b, _)| *c == i && t >= *a && t < *b)
+            .map(|j| j.3)
+            .sum();
+        t_us.saturating_add_signed(off)
+    }
+
+    /// Whether camera `i`'s frames are sent in swapped pairs at `t`.
+    pub fn reordered(&self, i: usize, t: f64) -> bool {
+        within(&self.reordered, i, t)
+    }
+
+    /// Whether camera `i`'s frames are sent twice at `t`.
+    pub fn duplicated(&self, i: usize, t: f64) -> bool {
+        within(&self.duplicated, i, t)
+    }
+
     /// Whether camera `i` sees nothing at `t`.
     pub fn dark(&self, i: usize, t: f64) -> bool {
         self.dark
@@ -151,6 +188,30 @@ fn judge_all_dark(o: &[FrameOutcome], rate: f64) -> Result<String, String> {
     }
 }
 
+/// No frame without an estimate after the first second, none beyond the bound, and the reset
+/// counter never moves (the filter is not restarted by one camera's trouble).
+fn judge_steady(o: &[FrameOutcome], _rate: f64) -> Result<String, String> {
+    let flown: Vec<&FrameOutcome> = o.iter().filter(|f| f.t_us >= 1_000_000).collect();
+    let gaps = flown.iter().filter(|f| !f.vision).count();
+    let worst = worst_error(o);
+    let resets: Vec<u8> = flown
+        .iter()
+        .filter(|f| f.vision)
+        .map(|f| f.reset_counter)
+        .collect();
+    let moved = resets.windows(2).filter(|w| w[0] != w[1]).count();
+    let m = format!(
+        "{gaps} of {} frames without an estimate after 1 s; worst error {:.2} mm; reset counter changed {moved} times",
+        flown.len(),
+        worst * 1e3
+    );
+    if gaps == 0 && worst <= ERROR_BOUND_M && moved == 0 {
+        Ok(m)
+    } else {
+        Err(m)
+    }
+}
+
 fn judge_reflections(o: &[FrameOutcome], _rate: f64) -> Result<String, String> {
     let flown: Vec<&FrameOutcome> = o.iter().filter(|f| f.t_us >= 1_000_000).collect();
     let with = flown.iter().filter(|f| f.vision).count();
@@ -182,7 +243,7 @@ pub fn cases() -> Vec<Case> {
             expectation: "camera 0 of 4 dark 4-9 s: no gap in the output, every estimate within 10 mm",
             injection: Injection {
                 dark: vec![(Some(0), 4.0, 9.0)],
-                reflections: 0,
+                ..Injection::default()
             },
             judge: judge_one_dark,
         },
@@ -193,7 +254,7 @@ pub fn cases() -> Vec<Case> {
             expectation: "every camera dark 5-7 s: output stops within lost_timeout_ms (200 ms) + 1 frame, back within 3 frames, reset counter incremented",
             injection: Injection {
                 dark: vec![(None, 5.0, 7.0)],
-                reflections: 0,
+                ..Injection::default()
             },
             judge: judge_all_dark,
         },
@@ -203,10 +264,43 @@ pub fn cases() -> Vec<Case> {
             duration_s: 10.0,
             expectation: "two moving lights as bright as the drone's all flight: no estimate beyond 10 mm",
             injection: Injection {
-                dark: Vec::new(),
                 reflections: 2,
+                ..Injection::default()
             },
             judge: judge_reflections,
+        },
+        Case {
+            name: "camera-clock-jumps",
+            scenario: "four-camera.toml",
+            duration_s: 11.0,
+            expectation: "camera 0 of 4 stamps its frames 1 s early 3-5 s, 1 s late 6-8 s: no gap, every estimate within 10 mm, no filter restart",
+            injection: Injection {
+                clock_jumps: vec![(0, 3.0, 5.0, -1_000_000), (0, 6.0, 8.0, 1_000_000)],
+                ..Injection::default()
+            },
+            judge: judge_steady,
+        },
+        Case {
+            name: "reordered-frames",
+            scenario: "four-camera.toml",
+            duration_s: 8.0,
+            expectation: "camera 0 of 4 sends its frames in swapped pairs 3-6 s: no gap, every estimate within 10 mm, no filter restart",
+            injection: Injection {
+                reordered: vec![(0, 3.0, 6.0)],
+                ..Injection::default()
+            },
+            judge: judge_steady,
+        },
+        Case {
+            name: "duplicated-frames",
+            scenario: "paper.toml",
+            duration_s: 8.0,
+            expectation: "both cameras send every frame twice 3-6 s: no gap, every estimate within 10 mm, no filter restart",
+            injection: Injection {
+                duplicated: vec![(0, 3.0, 6.0), (1, 3.0, 6.0)],
+                ..Injection::default()
+            },
+            judge: judge_steady,
         },
     ]
 }

@@ -360,7 +360,10 @@ pub fn run(
 
     let pattern_lights = flight_pattern_lights(sc);
     // The static lights learned with the drone's light off, as a user would at start-up.
-    let det_params = DetectorParams::default();
+    let det_params = DetectorParams {
+        gain_e_per_dn: sc.sensor.gain_e_per_dn,
+        ..DetectorParams::default()
+    };
     let mut frame = Frame::new();
     let mut trackers: Vec<Tracker> = setup
         .statics
@@ -402,14 +405,22 @@ pub fn run(
             yaw.to_degrees()
         );
         let lights = scene_lights(sc, &pattern_lights, light_at(&s0), light_at(&s1));
-        let mut seen: Vec<Option<CamDir>> = Vec::with_capacity(track_cams.len());
+        let mut seen: Vec<Option<(CamDir, f64)>> = Vec::with_capacity(track_cams.len());
         for (ci, (cam, tracker)) in track_cams.iter().zip(trackers.iter_mut()).enumerate() {
             renderer.render(cam, seen_by(sc, ci, t, &lights), &mut rng, &mut frame);
             frame.seq = k as u64;
             frame.timestamp_us = (t * 1e6).round() as u64;
             seen.push(match tracker.update(&frame) {
-                TrackOutcome::Tracked { position, .. } => {
-                    pipe_lenses[seen.len()].unproject(&position)
+                TrackOutcome::Tracked { position, blob, .. } => {
+                    let lens = &pipe_lenses[seen.len()];
+                    lens.unproject(&position).and_then(|d| {
+                        let px_per_rad = fisheye_mocap::camera::pixels_per_radian(lens, &d)?;
+                        let sigma_px = fisheye_mocap::pipeline::centroid_sigma(
+                            blob.sigma_px,
+                            sc.evaluation.centroid_sigma_px,
+                        );
+                        Some((d, sigma_px / px_per_rad))
+                    })
                 }
                 _ => None,
             });
@@ -418,12 +429,11 @@ pub fn run(
             let rays: Vec<Ray> = seen
                 .iter()
                 .zip(&case.poses)
-                .zip(&pipe_lenses)
-                .filter_map(|((d, pose), lens)| {
-                    d.map(|d| Ray {
+                .filter_map(|(d, pose)| {
+                    d.map(|(d, sigma)| Ray {
                         origin: pose.centre,
                         dir: pose.dir_to_room(&d),
-                        sigma: sc.evaluation.centroid_sigma_px / lens.intrinsics().fx,
+                        sigma,
                     })
                 })
                 .collect();

@@ -10,6 +10,20 @@
 //! A blob's centroid is the intensity-weighted mean of its pixels with the threshold
 //! subtracted, `w = I - T`. Optionally it is refined by a least-squares fit of a 2D isotropic
 //! Gaussian plus background on the unsaturated pixels around it.
+//!
+//! Each blob also carries the centroid's own noise, propagated to first order from the
+//! pixels': for `u = sum(w x) / F` with independent pixel noise of variance `s_i^2`,
+//! `var(u) = sum(s_i^2 (x_i - u)^2) / F^2`. The pixel noise is the background's (read noise,
+//! dark and background shot noise and quantisation, measured on each frame as the robust sigma
+//! of a sparse sample, `sigma_bg`) plus the photon shot noise of the light itself,
+//! `(I - median) / gain` DN^2 (the photon transfer model of Janesick, "Photon Transfer", SPIE
+//! 2007, ch. 2). So
+//! `F^2 var(u) = (sigma_bg^2 + (T - median) / gain) sum((x - u)^2) + sum(w (x - u)^2) / gain`,
+//! both sums kept per run. A dim spot gets a wide sigma, a bright
+//! one a narrow one; what this does not hold (pixelisation, the lens model) the pipeline adds
+//! as a per-camera floor. A saturated pixel carries no noise but hides how much light it lost;
+//! each adds a small measured variance. The same figure is used for a Gaussian-fitted
+//! centroid, which is never noisier than the weighted one on these spots.
 
 use nalgebra::{Matrix5, Vector5};
 use serde::{Deserialize, Serialize};
@@ -25,6 +39,8 @@ pub const SATURATED: u8 = 255;
 const AUTO_SAMPLE_STEP: usize = 8;
 /// MAD to standard deviation for a Gaussian.
 const MAD_TO_SIGMA: f64 = 1.4826;
+/// Standard deviation of rounding to whole grey levels, DN.
+const QUANTISATION_SIGMA: f64 = 0.288_675_134_594_812_9;
 
 /// How the threshold is chosen. Pixels strictly above it are foreground.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -109,6 +125,10 @@ pub struct DetectorParams {
     pub max_elongation: f64,
     /// Refine centroids with a 2D Gaussian fit.
     pub gaussian_fit: bool,
+    /// The sensor's conversion gain, electrons per DN, for the lights' photon shot noise in the
+    /// centroid's sigma (from the sensor's datasheet at the gain it runs at; a lower value is
+    /// the cautious side).
+    pub gain_e_per_dn: f64,
 }
 
 impl Default for DetectorParams {
@@ -119,6 +139,7 @@ impl Default for DetectorParams {
             max_area: 5000,
             max_elongation: 4.0,
             gaussian_fit: false,
+            gain_e_per_dn: 4.0,
         }
     }
 }
@@ -145,6 +166,9 @@ pub struct Blob {
     pub flux: f64,
     /// Ratio of the principal standard deviations (1 for a round blob).
     pub elongation: f64,
+    /// The centroid's noise from the pixels' (see the module doc), pixels, one sigma per axis
+    /// (the root mean square of the two axes').
+    pub sigma_px: f64,
     /// The blob touches the edge of the searched region and may be cut.
     pub at_edge: bool,
 }
@@ -175,8 +199,38 @@ struct Acc {
     swxx: f64,
     swyy: f64,
     swxy: f64,
+    /// Unweighted sums of the pixel coordinates, for the centroid's noise.
+    sx: f64,
+    sy: f64,
+    sxx: f64,
+    syy: f64,
     peak: u8,
     sat: u32,
+}
+
+/// The background of a frame, from a sparse sample of its pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Background {
+    /// Median grey level.
+    pub median: u8,
+    /// Robust standard deviation (1.4826 times the median absolute deviation, at least 0.5),
+    /// for the automatic threshold.
+    pub sigma: f64,
+    /// The pixels' noise, DN: the same robust sigma with the deviation interpolated within its
+    /// grey level (at least the quantisation's), for the centroids' noise.
+    pub noise_dn: f64,
+}
+
+/// Centroid variance per axis added for each saturated pixel, px^2: a clipped spot loses the
+/// flux above 255 unevenly with its sub-pixel phase, an error the pixel noise does not
+/// explain. Measured by the Monte Carlo of `sitl/tests/centroid_noise.rs` (0.011 to 0.015 px
+/// beyond the noise with 16 to 30 pixels saturated).
+const SATURATED_VAR_PX2: f64 = 0.0026 * 0.0026;
+
+/// Sum of `k^2` for `k` in `0..=m`.
+#[inline]
+fn sum_sq(m: f64) -> f64 {
+    m * (m + 1.0) * (2.0 * m + 1.0) / 6.0
 }
 
 /// The detector, holding its working buffers so that steady-state detection allocates nothing.
@@ -189,6 +243,7 @@ pub struct BlobDetector {
     accs: Vec<Acc>,
     blobs: Vec<Blob>,
     last_threshold: u8,
+    background: Background,
 }
 
 #[inline]
@@ -236,6 +291,11 @@ impl BlobDetector {
             accs: Vec::with_capacity(64),
             blobs: Vec::with_capacity(64),
             last_threshold: 0,
+            background: Background {
+                median: 0,
+                sigma: 0.5,
+                noise_dn: QUANTISATION_SIGMA,
+            },
         }
     }
 
@@ -244,23 +304,37 @@ impl BlobDetector {
         self.last_threshold
     }
 
-    /// The threshold this frame gets.
-    pub fn threshold_for(&self, frame: &Frame) -> u8 {
-        match self.params.threshold {
+    /// The background measured by the last call to [`Self::detect`].
+    pub fn last_background(&self) -> Background {
+        self.background
+    }
+
+    /// The threshold this frame gets, and its background.
+    pub fn threshold_for(&self, frame: &Frame) -> (u8, Background) {
+        let bg = background(frame);
+        let t = match self.params.threshold {
             Threshold::Fixed(t) => t,
-            Threshold::Auto { k, min_delta } => auto_threshold(frame, k, min_delta),
-        }
+            Threshold::Auto { k, min_delta } => threshold_above(bg, k, min_delta),
+        };
+        (t, bg)
     }
 
     /// Detects the blobs of `frame` inside `roi` (the whole frame if `None`), with the
     /// configured threshold.
     pub fn detect(&mut self, frame: &Frame, roi: Option<Roi>) -> &[Blob] {
-        let t = self.threshold_for(frame);
-        self.detect_with_threshold(frame, roi, t)
+        let (t, bg) = self.threshold_for(frame);
+        self.background = bg;
+        self.detect_at(frame, roi, t)
     }
 
-    /// As [`Self::detect`], with an explicit threshold.
+    /// As [`Self::detect`], with an explicit threshold (the background is measured as usual,
+    /// for the centroids' noise).
     pub fn detect_with_threshold(&mut self, frame: &Frame, roi: Option<Roi>, t: u8) -> &[Blob] {
+        self.background = background(frame);
+        self.detect_at(frame, roi, t)
+    }
+
+    fn detect_at(&mut self, frame: &Frame, roi: Option<Roi>, t: u8) -> &[Blob] {
         self.last_threshold = t;
         self.blobs.clear();
         let full = Roi {
@@ -367,6 +441,13 @@ impl BlobDetector {
             let a = &mut self.accs[s as usize];
             let y = f64::from(run.y);
             let sw = run.sw as f64;
+            let n = f64::from(run.x1 - run.x0);
+            let (x0, x1) = (f64::from(run.x0), f64::from(run.x1));
+            let sx = n * (x0 + x1 - 1.0) / 2.0;
+            a.sx += sx;
+            a.sxx += sum_sq(x1 - 1.0) - sum_sq(x0 - 1.0);
+            a.sy += n * y;
+            a.syy += n * y * y;
             a.area += run.x1 - run.x0;
             a.x0 = a.x0.min(run.x0);
             a.x1 = a.x1.max(run.x1 - 1);
@@ -416,6 +497,17 @@ impl BlobDetector {
                 || a.x1 + 1 == roi.x + roi.w
                 || a.y1 + 1 == roi.y + roi.h;
             let weighted = Pixel::new(cx, cy);
+            // The centroid's noise (module doc): sums of (x - u)^2 unweighted and weighted.
+            let n = f64::from(a.area);
+            let s2 = (a.sxx - 2.0 * cx * a.sx + n * cx * cx).max(0.0)
+                + (a.syy - 2.0 * cy * a.sy + n * cy * cy).max(0.0);
+            let ws2 = (vxx + vyy) * a.sw;
+            let bg = self.background;
+            let above = (f64::from(t) - f64::from(bg.median)).max(0.0);
+            let base = bg.noise_dn * bg.noise_dn + above / p.gain_e_per_dn;
+            let var2 = (base * s2 + ws2 / p.gain_e_per_dn) / (a.sw * a.sw)
+                + 2.0 * SATURATED_VAR_PX2 * f64::from(a.sat);
+            let sigma_px = (var2 / 2.0).sqrt();
             let mut blob = Blob {
                 centroid: weighted,
                 weighted_centroid: weighted,
@@ -427,6 +519,7 @@ impl BlobDetector {
                 flux: a.sw,
                 elongation,
                 at_edge,
+                sigma_px,
             };
             if p.gaussian_fit {
                 if let Some(c) = gaussian_fit(frame, weighted, (tr / 2.0).sqrt(), t) {
@@ -442,6 +535,17 @@ impl BlobDetector {
 /// The automatic threshold: median of a sparse sample plus `k` robust sigmas, at least
 /// `min_delta` above the median.
 pub fn auto_threshold(frame: &Frame, k: f64, min_delta: u8) -> u8 {
+    threshold_above(background(frame), k, min_delta)
+}
+
+/// `k` robust sigmas above the background's median, at least `min_delta` above it.
+fn threshold_above(bg: Background, k: f64, min_delta: u8) -> u8 {
+    let delta = (k * bg.sigma).max(f64::from(min_delta));
+    (f64::from(bg.median) + delta).round().clamp(0.0, 254.0) as u8
+}
+
+/// The background's median and robust sigma, from every 8th pixel of every 8th row.
+pub fn background(frame: &Frame) -> Background {
     let mut hist = [0u32; 256];
     let mut n = 0u32;
     for y in (0..frame.height()).step_by(AUTO_SAMPLE_STEP) {
@@ -466,9 +570,30 @@ pub fn auto_threshold(frame: &Frame, k: f64, min_delta: u8) -> u8 {
         dev[v.abs_diff(med)] += c;
     }
     let mad = quantile(&dev, n / 2) as f64;
-    let sigma = (MAD_TO_SIGMA * mad).max(0.5);
-    let delta = (k * sigma).max(f64::from(min_delta));
-    (med as f64 + delta).round().clamp(0.0, 254.0) as u8
+    // The same median absolute deviation with the grey levels taken as the centres of bins one
+    // level wide (deviation 0 covers [0, 0.5)), interpolated within its bin: the integer MAD of
+    // a 1 DN noise is 1, which reads as 1.48 DN.
+    let half = f64::from(n) / 2.0;
+    let mut below = 0.0;
+    let mut mad_fine = mad;
+    for (k, &c) in dev.iter().enumerate() {
+        let c = f64::from(c);
+        if below + c > half {
+            let (lo, width) = if k == 0 {
+                (0.0, 0.5)
+            } else {
+                (k as f64 - 0.5, 1.0)
+            };
+            mad_fine = lo + width * (half - below) / c;
+            break;
+        }
+        below += c;
+    }
+    Background {
+        median: med.min(255) as u8,
+        sigma: (MAD_TO_SIGMA * mad).max(0.5),
+        noise_dn: (MAD_TO_SIGMA * mad_fine).max(QUANTISATION_SIGMA),
+    }
 }
 
 /// Least-squares fit of `A exp(-r^2 / (2 s^2)) + B` on the unsaturated pixels of a window around
@@ -667,6 +792,64 @@ mod tests {
         assert!(blobs
             .iter()
             .any(|b| b.area == 84 && b.at_edge && b.bbox == [28, 2, 69, 3]));
+    }
+
+    #[test]
+    fn the_centroid_sigma_is_the_pixel_noise_propagated() {
+        // A 3 x 1 run 20, 100, 60 on a flat background of 0 (noise: about quantisation),
+        // threshold 10, gain 2 e-/DN.
+        let f = frame_with(&[(10, 5, 20), (11, 5, 100), (12, 5, 60)], 32, 16);
+        let mut d = BlobDetector::new(DetectorParams {
+            threshold: Threshold::Fixed(10),
+            min_area: 1,
+            max_elongation: 100.0,
+            gain_e_per_dn: 2.0,
+            ..DetectorParams::default()
+        });
+        let b = d.detect(&f, None)[0];
+        let noise = d.last_background().noise_dn;
+        assert!(noise < 0.4, "{noise}");
+        let (w, x) = ([10.0, 90.0, 50.0], [10.0, 11.0, 12.0]);
+        let flux: f64 = w.iter().sum();
+        let u = w.iter().zip(&x).map(|(w, x)| w * x).sum::<f64>() / flux;
+        assert!((b.centroid.u - u).abs() < 1e-12);
+        // Each pixel's variance: the background's plus (I - median) / gain, I - median = w + 10.
+        let var_u = w
+            .iter()
+            .zip(&x)
+            .map(|(w, x)| (noise * noise + (w + 10.0) / 2.0) * (x - u).powi(2))
+            .sum::<f64>()
+            / (flux * flux);
+        // The row has no spread in v: the reported sigma is the root mean square of the axes.
+        assert!(
+            (b.sigma_px - (var_u / 2.0).sqrt()).abs() < 1e-12,
+            "{} against {}",
+            b.sigma_px,
+            (var_u / 2.0).sqrt()
+        );
+        // The same shape ten times dimmer is noisier.
+        let dim = frame_with(&[(10, 5, 12), (11, 5, 19), (12, 5, 15)], 32, 16);
+        let s = d.detect(&dim, None)[0].sigma_px;
+        assert!(s > 3.0 * b.sigma_px, "{s} against {}", b.sigma_px);
+    }
+
+    #[test]
+    fn the_background_noise_is_measured_within_its_grey_level() {
+        // Rounded Gaussian noise of 1 DN: the integer MAD reads 1.48 DN, the interpolated one
+        // about 1.1 (0.742 * 1.4826, the bins' linear interpolation of a Gaussian's MAD).
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let mut f = Frame::black(512, 512).unwrap();
+        for y in 0..512 {
+            for v in f.row_mut(y).iter_mut() {
+                let g: f64 = (0..12).map(|_| rng.random::<f64>()).sum::<f64>() - 6.0;
+                *v = (20.0 + g).round() as u8;
+            }
+        }
+        let bg = background(&f);
+        assert_eq!(bg.median, 20);
+        assert!((bg.sigma - 1.4826).abs() < 1e-9, "{}", bg.sigma);
+        assert!((1.0..1.2).contains(&bg.noise_dn), "{}", bg.noise_dn);
     }
 
     #[test]

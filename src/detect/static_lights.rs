@@ -163,6 +163,7 @@ mod tests {
             flux,
             elongation: 1.0,
             at_edge: false,
+            sigma_px: 0.05,
         }
     }
 
