@@ -10,10 +10,12 @@
 //!   reset counter incremented;
 //! * `moving-reflections`: two bright lights that are not the drone move through the room for the
 //!   whole flight; no estimate is off by more than the bound;
-//! * `camera-clock-jumps`, `reordered-frames`, `duplicated-frames`: one camera's capture times
-//!   jump 1 s back and later 1 s forward, its frames arrive in swapped pairs, or every frame
-//!   arrives twice; the output has no gap, no estimate is off by more than the bound, and the
-//!   filter is not restarted (the reset counter stays).
+//! * `camera-clock-jumps`, `duplicated-frames`: one camera's capture times jump 1 s back and
+//!   later 1 s forward, or every frame arrives twice; the output has no gap, no estimate is off
+//!   by more than the bound, and the filter is not restarted (the reset counter stays);
+//! * `reordered-frames`: one camera's frames arrive in swapped pairs; at most every other
+//!   estimate of that time comes a frame late, nothing is off by more than the bound, no
+//!   restart.
 
 use std::path::{Path, PathBuf};
 
@@ -212,6 +214,38 @@ fn judge_steady(o: &[FrameOutcome], _rate: f64) -> Result<String, String> {
     }
 }
 
+/// Camera 0's frames in swapped pairs 3-6 s: the daemon cannot tell a held-back frame from a
+/// skipped one until that camera's next frame arrives, so in lockstep every other estimate in
+/// the window comes one frame late (at most half); outside it no gap; nothing beyond the bound;
+/// no filter restart.
+fn judge_reordered(o: &[FrameOutcome], rate: f64) -> Result<String, String> {
+    let (from, to) = (3_000_000u64, 6_000_000u64);
+    let frame_us = (1e6 / rate) as u64;
+    let window: Vec<&FrameOutcome> = o.iter().filter(|f| (from..to).contains(&f.t_us)).collect();
+    let late = window.iter().filter(|f| !f.vision).count();
+    let outside_gaps = o
+        .iter()
+        .filter(|f| f.t_us >= 1_000_000 && !(from..to + frame_us).contains(&f.t_us) && !f.vision)
+        .count();
+    let worst = worst_error(o);
+    let resets: Vec<u8> = o
+        .iter()
+        .filter(|f| f.vision && f.t_us >= 1_000_000)
+        .map(|f| f.reset_counter)
+        .collect();
+    let moved = resets.windows(2).filter(|w| w[0] != w[1]).count();
+    let m = format!(
+        "{late} of {} estimates in the window a frame late, {outside_gaps} gaps outside it; worst error {:.2} mm; reset counter changed {moved} times",
+        window.len(),
+        worst * 1e3
+    );
+    if late * 2 <= window.len() && outside_gaps == 0 && worst <= ERROR_BOUND_M && moved == 0 {
+        Ok(m)
+    } else {
+        Err(m)
+    }
+}
+
 fn judge_reflections(o: &[FrameOutcome], _rate: f64) -> Result<String, String> {
     let flown: Vec<&FrameOutcome> = o.iter().filter(|f| f.t_us >= 1_000_000).collect();
     let with = flown.iter().filter(|f| f.vision).count();
@@ -284,12 +318,12 @@ pub fn cases() -> Vec<Case> {
             name: "reordered-frames",
             scenario: "four-camera.toml",
             duration_s: 8.0,
-            expectation: "camera 0 of 4 sends its frames in swapped pairs 3-6 s: no gap, every estimate within 10 mm, no filter restart",
+            expectation: "camera 0 of 4 sends its frames in swapped pairs 3-6 s: at most every other estimate in the window one frame late (the held frame's group waits for that camera's next frame), no gap outside it, every estimate within 10 mm, no filter restart",
             injection: Injection {
                 reordered: vec![(0, 3.0, 6.0)],
                 ..Injection::default()
             },
-            judge: judge_steady,
+            judge: judge_reordered,
         },
         Case {
             name: "duplicated-frames",

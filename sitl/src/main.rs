@@ -122,11 +122,12 @@ enum Command {
         #[arg(long)]
         true_intrinsics: bool,
     },
-    /// The fault suite: lockstep closed-loop flights with cameras going dark and moving
-    /// reflections, each judged; prints one table (case, expectation, measured, pass) and exits
-    /// 1 if a case fails.
+    /// The fault suite: lockstep closed-loop flights with cameras going dark, moving
+    /// reflections, a camera's clock jumping, frames reordered or duplicated, each judged;
+    /// prints one table (case, expectation, measured, pass) and exits 1 if a case fails.
     Faults {
-        /// Run only this case (one-camera-dark, all-cameras-dark, moving-reflections).
+        /// Run only this case (one-camera-dark, all-cameras-dark, moving-reflections,
+        /// camera-clock-jumps, reordered-frames, duplicated-frames).
         #[arg(long)]
         case: Option<String>,
         /// Where each case's flight is written.

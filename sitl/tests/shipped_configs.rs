@@ -1,6 +1,7 @@
-//! Every shipped config that names a scenario works on a recording of it: `config/paper-lab.toml`
+//! Every shipped config works on rendered frames of the room it describes: `config/paper-lab.toml`
 //! (the paper scenario) replayed over rendered frames of the paper room gives an estimate for
-//! every frame pair, within millimetres of the true light.
+//! every frame pair, within millimetres of the true light; `config/four-camera.toml` (a room of
+//! its own) the same over its cameras as it states them.
 
 use fisheye_mocap::config::Config;
 use fisheye_mocap::detect::Frame;
@@ -78,4 +79,70 @@ fn paper_lab_config_tracks_every_frame_pair_of_the_paper_scenario() {
         why.starts_with("fusion: ") && why.contains("rays miss each other"),
         "{why}"
     );
+}
+
+/// `config/four-camera.toml` describes a room of its own (the one the latency bench renders),
+/// not a SITL scenario: its cameras are rendered as it states them, with the paper scenario's
+/// sensor, and a light flown through the room's middle must give an estimate for every frame
+/// set.
+#[test]
+fn four_camera_config_tracks_every_frame_set_of_its_room() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let sc = Scenario::load(&std::path::Path::new(root).join("sitl/scenarios/paper.toml")).unwrap();
+    let cfg = Config::load(&std::path::Path::new(root).join("config/four-camera.toml")).unwrap();
+    let cams: Vec<_> = (0..cfg.cameras.len())
+        .map(|i| cfg.camera_at_start(i).unwrap().0)
+        .collect();
+    assert_eq!(cams.len(), 4);
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let mut renderer = Renderer::new(sc.sensor, &mut rng);
+    let (mut index, mut truth) = (Vec::new(), Vec::new());
+    let mut frame = Frame::new();
+    for i in 0..cams.len() {
+        std::fs::create_dir_all(dir.path().join(format!("cam{i}"))).unwrap();
+    }
+    // A circle of 1 m radius, 0.5 to 1.5 m high, around the room's centre.
+    let n = 40u64;
+    for k in 0..n {
+        let t = k as f64 / 30.0;
+        let a = 0.15 * k as f64;
+        let light = Vector3::new(a.cos(), a.sin(), 1.0 + 0.5 * (0.5 * a).sin());
+        let lights = [fisheye_mocap_sitl::render::LightInstance::still(
+            light,
+            sc.vehicle.light_radius_m,
+            sc.vehicle.light_flux_e_at_1m,
+        )];
+        for (i, cam) in cams.iter().enumerate() {
+            renderer.render(cam, &lights, &mut rng, &mut frame);
+            let file = dir.path().join(format!("cam{i}/{k:04}.png"));
+            fisheye_mocap::source::save_frame(&file, &frame).unwrap();
+            index.push(IndexEntry {
+                camera: cfg.cameras[i].id,
+                seq: k,
+                timestamp_us: (t * 1e6).round() as u64,
+                file,
+            });
+        }
+        truth.push(((t * 1e6).round() as u64, light));
+    }
+    write_index(dir.path(), &index).unwrap();
+    let out = dir.path().join("estimates.csv");
+    let s = fisheye_mocap::replay::replay(&cfg, dir.path(), &out).unwrap();
+    assert_eq!(s.frames as u64, 4 * n);
+    assert!(s.why.is_empty(), "{:?}", s.why);
+    let text = std::fs::read_to_string(&out).unwrap();
+    let (mut worst, mut rows) = (0.0f64, 0);
+    for l in text.lines().skip(1) {
+        let f: Vec<f64> = l.split(',').take(4).map(|v| v.parse().unwrap()).collect();
+        let (_, want) = truth.iter().find(|(tt, _)| *tt == f[0] as u64).unwrap();
+        worst = worst.max((Vector3::new(f[1], f[2], f[3]) - want).norm());
+        rows += 1;
+    }
+    println!(
+        "four-camera: {rows} estimates, worst error {:.2} mm",
+        worst * 1e3
+    );
+    assert_eq!(rows, n, "an estimate for every frame set");
+    assert!(worst < 5e-3, "worst error {:.2} mm", worst * 1e3);
 }

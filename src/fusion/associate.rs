@@ -1,8 +1,12 @@
 //! Grouping the rays of several cameras by capture time, and rejecting the ray that disagrees.
 //!
 //! Each camera reports every processed frame as an [`Observation`] (with or without a ray), so a
-//! group is complete as soon as every camera has reported for that instant; otherwise it is
-//! closed when an observation arrives `timeout_us` of capture time later. A closed group with
+//! group is complete as soon as every camera that is awaited has reported for that instant;
+//! otherwise it is closed when an observation arrives `timeout_us` of capture time later. A
+//! camera is awaited for an instant unless it has already reported a later one (its frame for
+//! it was skipped or comes out of order) or it has reported nothing for `AWAIT_PERIODS` of its
+//! own frame interval before that instant (it stopped, or its clock jumped away): one camera's
+//! trouble does not hold every estimate back by the timeout. A closed group with
 //! at least two rays is triangulated; when the rays miss each other beyond the gate and there
 //! are three or more, the ray whose removal leaves the most consistent set is dropped (and
 //! counted), repeatedly, as long as two remain.
@@ -41,6 +45,18 @@ struct Group {
     obs: Vec<Observation>,
 }
 
+/// A camera is no longer awaited once it has been silent this many of its frame intervals.
+const AWAIT_PERIODS: f64 = 2.5;
+
+/// What the associator knows of one camera's clock.
+#[derive(Debug, Clone, Copy, Default)]
+struct CameraClock {
+    /// Latest capture time reported.
+    latest_us: Option<u64>,
+    /// Its last positive interval between successive capture times.
+    interval_us: Option<u64>,
+}
+
 /// Collects observations into groups.
 #[derive(Debug, Clone)]
 pub struct Associator {
@@ -49,6 +65,7 @@ pub struct Associator {
     timeout_us: u64,
     params: TriangulationParams,
     open: Vec<Group>,
+    clocks: Vec<CameraClock>,
 }
 
 impl Associator {
@@ -64,12 +81,50 @@ impl Associator {
             timeout_us,
             params,
             open: Vec::new(),
+            clocks: vec![CameraClock::default(); cameras],
+        }
+    }
+
+    /// Whether camera `c` is still expected to report for a group at `capture_us`.
+    fn awaited(&self, c: usize, capture_us: u64) -> bool {
+        let Some(k) = self.clocks.get(c) else {
+            return false;
+        };
+        let Some(latest) = k.latest_us else {
+            // Never heard from: waited for until the timeout.
+            return true;
+        };
+        if latest > capture_us.saturating_add(self.window_us) {
+            return false;
+        }
+        let silent = capture_us.saturating_sub(latest) as f64;
+        match k.interval_us {
+            Some(i) => silent <= AWAIT_PERIODS * i as f64,
+            // Its interval not known yet (one frame so far): waited for until the timeout.
+            None => true,
+        }
+    }
+
+    fn note_clock(&mut self, o: &Observation) {
+        let Some(k) = self.clocks.get_mut(o.camera) else {
+            return;
+        };
+        match k.latest_us {
+            Some(l) if o.capture_us > l => {
+                k.interval_us = Some(o.capture_us - l);
+                k.latest_us = Some(o.capture_us);
+            }
+            // Its clock went back further than any reordering: a restart, follow it.
+            Some(l) if l - o.capture_us > self.timeout_us => k.latest_us = Some(o.capture_us),
+            Some(_) => {}
+            None => k.latest_us = Some(o.capture_us),
         }
     }
 
     /// Adds an observation; returns the groups it closed, oldest first.
     pub fn push(&mut self, o: Observation) -> Vec<GroupResult> {
         let mut out = Vec::new();
+        self.note_clock(&o);
         match self.open.iter_mut().find(|g| {
             g.capture_us.abs_diff(o.capture_us) <= self.window_us
                 && !g.obs.iter().any(|x| x.camera == o.camera)
@@ -84,14 +139,18 @@ impl Associator {
                 obs: vec![o],
             }),
         }
-        // Close complete groups, and those further than the timeout from the newest observation
-        // in either direction (a camera whose clock jumped ahead must not pile up open groups).
+        // Close complete groups, and those older than the timeout before this observation. A
+        // group newer than it stays: this observation is a late one (out of order), and the
+        // group's cameras are still coming. (A camera whose clock jumped ahead piles up no
+        // groups: the others no longer await it, and its own groups go stale one by one.)
         let newest = o.capture_us;
         let mut i = 0;
         while i < self.open.len() {
             let g = &self.open[i];
-            let complete = g.obs.len() >= self.cameras;
-            let stale = newest.abs_diff(g.capture_us) > self.timeout_us;
+            let complete = g.obs.len() >= self.cameras
+                || (0..self.cameras)
+                    .all(|c| g.obs.iter().any(|x| x.camera == c) || !self.awaited(c, g.capture_us));
+            let stale = newest.saturating_sub(g.capture_us) > self.timeout_us;
             if complete || stale {
                 let g = self.open.remove(i);
                 out.push(self.close(g));
@@ -244,7 +303,8 @@ mod tests {
         assert_eq!(out[0].cameras, vec![0, 1]);
         let fix = out[0].fix.as_ref().unwrap();
         assert!((fix.position.0 - Vector3::from(p)).norm() < 1e-9);
-        // A camera that drops out: the group closes on the timeout with two rays.
+        // A camera that drops out before its frame interval is known: the group closes on the
+        // timeout with two rays.
         assert!(a.push(obs(0, 40_000, Some(ray(cams[0], p)))).is_empty());
         assert!(a.push(obs(1, 40_100, Some(ray(cams[1], p)))).is_empty());
         let out = a.push(obs(0, 80_000, None));
@@ -254,6 +314,67 @@ mod tests {
         let out = a.push(obs(2, 120_000, None));
         assert_eq!(out.len(), 1);
         assert!(out[0].fix.is_err());
+    }
+
+    #[test]
+    fn a_camera_out_of_step_holds_no_group_back() {
+        let mut a = Associator::new(3, 2_000, 20_000, TriangulationParams::default());
+        let p = [0.2, 0.1, 1.0];
+        let cams = [[-3.0, 0.0, 1.0], [0.0, -4.0, 1.0], [3.0, 3.0, 2.5]];
+        let at = |c: usize, t| obs(c, t, Some(ray(cams[c], p)));
+        const T0: u64 = 10_000_000;
+        for k in 0..4u64 {
+            let t = T0 + k * 33_333;
+            for c in 0..3 {
+                let _ = a.push(at(c, t));
+            }
+        }
+        // Camera 2's clock jumps 1 s back: the others' groups close as soon as they are in.
+        let t = T0 + 4 * 33_333;
+        let _ = a.push(at(2, t - 1_000_000));
+        assert!(a.push(at(0, t)).is_empty());
+        let out = a.push(at(1, t));
+        assert_eq!(out.len(), 1, "{out:?}");
+        assert_eq!(out[0].cameras, vec![0, 1]);
+        // And 1 s ahead: the same.
+        let t = T0 + 5 * 33_333;
+        let _ = a.push(at(2, t + 1_000_000));
+        assert!(a.push(at(0, t)).is_empty());
+        let out = a.push(at(1, t));
+        assert!(
+            out.iter()
+                .any(|g| g.capture_us == t && g.cameras == vec![0, 1]),
+            "{out:?}"
+        );
+        // A frame that comes late, after the next one of its camera: that next one tells that
+        // the camera has passed the instant, so the group closes without it; the late frame
+        // closes no newer group.
+        let mut a = Associator::new(3, 2_000, 20_000, TriangulationParams::default());
+        for k in 0..7u64 {
+            for c in 0..3 {
+                let _ = a.push(at(c, T0 + k * 33_333));
+            }
+        }
+        let (t7, t8) = (T0 + 7 * 33_333, T0 + 8 * 33_333);
+        assert!(a.push(at(1, t7)).is_empty());
+        assert!(a.push(at(2, t7)).is_empty());
+        let out = a.push(at(0, t8));
+        assert_eq!((out.len(), out[0].capture_us), (1, t7));
+        assert_eq!(out[0].cameras, vec![1, 2]);
+        let _ = a.push(at(0, t7));
+        // (The late frame's own group goes stale and closes, alone.)
+        let out = a.push(at(1, t8));
+        assert!(
+            out.iter()
+                .all(|g| g.capture_us == t7 && g.cameras == vec![0]),
+            "frame 8's group closed early: {out:?}"
+        );
+        let out = a.push(at(2, t8));
+        assert!(
+            out.iter()
+                .any(|g| g.capture_us == t8 && g.cameras.len() == 3),
+            "{out:?}"
+        );
     }
 
     #[test]
