@@ -190,18 +190,23 @@ fn judge_all_dark(o: &[FrameOutcome], rate: f64) -> Result<String, String> {
     }
 }
 
+/// How often the reset counter changed between successive estimates after the first second.
+fn reset_changes(o: &[FrameOutcome]) -> usize {
+    let resets: Vec<u8> = o
+        .iter()
+        .filter(|f| f.vision && f.t_us >= 1_000_000)
+        .map(|f| f.reset_counter)
+        .collect();
+    resets.windows(2).filter(|w| w[0] != w[1]).count()
+}
+
 /// No frame without an estimate after the first second, none beyond the bound, and the reset
 /// counter never moves (the filter is not restarted by one camera's trouble).
 fn judge_steady(o: &[FrameOutcome], _rate: f64) -> Result<String, String> {
     let flown: Vec<&FrameOutcome> = o.iter().filter(|f| f.t_us >= 1_000_000).collect();
     let gaps = flown.iter().filter(|f| !f.vision).count();
     let worst = worst_error(o);
-    let resets: Vec<u8> = flown
-        .iter()
-        .filter(|f| f.vision)
-        .map(|f| f.reset_counter)
-        .collect();
-    let moved = resets.windows(2).filter(|w| w[0] != w[1]).count();
+    let moved = reset_changes(o);
     let m = format!(
         "{gaps} of {} frames without an estimate after 1 s; worst error {:.2} mm; reset counter changed {moved} times",
         flown.len(),
@@ -228,12 +233,7 @@ fn judge_reordered(o: &[FrameOutcome], rate: f64) -> Result<String, String> {
         .filter(|f| f.t_us >= 1_000_000 && !(from..to + frame_us).contains(&f.t_us) && !f.vision)
         .count();
     let worst = worst_error(o);
-    let resets: Vec<u8> = o
-        .iter()
-        .filter(|f| f.vision && f.t_us >= 1_000_000)
-        .map(|f| f.reset_counter)
-        .collect();
-    let moved = resets.windows(2).filter(|w| w[0] != w[1]).count();
+    let moved = reset_changes(o);
     let m = format!(
         "{late} of {} estimates in the window a frame late, {outside_gaps} gaps outside it; worst error {:.2} mm; reset counter changed {moved} times",
         window.len(),
