@@ -14,7 +14,7 @@ use crate::detect::{
     static_lights, BlobDetector, DetectorParams, Frame, TrackOutcome, Tracker, TrackerParams,
 };
 use crate::fusion::{Associator, Fix, Observation, PositionFilter, Ray, Update};
-use crate::geometry::Pixel;
+use crate::geometry::{CamDir, Pixel};
 use crate::link::OutgoingEstimate;
 
 /// Per-camera counters.
@@ -79,6 +79,20 @@ pub fn centroid_sigma(blob_sigma_px: f64, floor_px: f64) -> f64 {
         0.0
     };
     b.hypot(floor_px)
+}
+
+/// The angular sigma, radians, of a ray in direction `d` of `lens` through a centroid whose
+/// own noise is `blob_sigma_px`, with the camera's `floor_px` ([`centroid_sigma`]), through the
+/// lens's local scale there; `None` where the lens has no scale or the figure is not finite.
+pub fn ray_sigma_rad(
+    lens: &impl LensModel,
+    d: &CamDir,
+    blob_sigma_px: f64,
+    floor_px: f64,
+) -> Option<f64> {
+    let px_per_rad = crate::camera::pixels_per_radian(lens, d)?;
+    let sigma = centroid_sigma(blob_sigma_px, floor_px) / px_per_rad;
+    sigma.is_finite().then_some(sigma)
 }
 
 /// One camera's stage.
@@ -240,9 +254,8 @@ impl CameraStage {
     /// `centroid_sigma_px` floor added in quadrature, through the lens's local scale.
     pub fn ray(&self, px: Pixel, blob_sigma_px: f64) -> Option<Ray> {
         let d = self.camera.lens.unproject(&px)?;
-        let px_per_rad = crate::camera::pixels_per_radian(&self.camera.lens, &d)?;
-        let sigma = centroid_sigma(blob_sigma_px, self.centroid_sigma_px) / px_per_rad;
-        sigma.is_finite().then_some(Ray {
+        let sigma = ray_sigma_rad(&self.camera.lens, &d, blob_sigma_px, self.centroid_sigma_px)?;
+        Some(Ray {
             origin: self.camera.pose.centre,
             dir: self.camera.pose.dir_to_room(&d),
             sigma,

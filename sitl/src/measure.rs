@@ -414,12 +414,13 @@ pub fn run(
                 TrackOutcome::Tracked { position, blob, .. } => {
                     let lens = &pipe_lenses[seen.len()];
                     lens.unproject(&position).and_then(|d| {
-                        let px_per_rad = fisheye_mocap::camera::pixels_per_radian(lens, &d)?;
-                        let sigma_px = fisheye_mocap::pipeline::centroid_sigma(
+                        let sigma = fisheye_mocap::pipeline::ray_sigma_rad(
+                            lens,
+                            &d,
                             blob.sigma_px,
                             sc.evaluation.centroid_sigma_px,
-                        );
-                        Some((d, sigma_px / px_per_rad))
+                        )?;
+                        Some((d, sigma))
                     })
                 }
                 _ => None,

@@ -322,19 +322,26 @@ impl BlobDetector {
     /// Detects the blobs of `frame` inside `roi` (the whole frame if `None`), with the
     /// configured threshold.
     pub fn detect(&mut self, frame: &Frame, roi: Option<Roi>) -> &[Blob] {
-        let (t, bg) = self.threshold_for(frame);
-        self.background = bg;
-        self.detect_at(frame, roi, t)
+        let measured = self.threshold_for(frame);
+        self.detect_measured(frame, roi, measured)
     }
 
     /// As [`Self::detect`], with an explicit threshold (the background is measured as usual,
     /// for the centroids' noise).
     pub fn detect_with_threshold(&mut self, frame: &Frame, roi: Option<Roi>, t: u8) -> &[Blob] {
-        self.background = background(frame);
-        self.detect_at(frame, roi, t)
+        self.detect_measured(frame, roi, (t, background(frame)))
     }
 
-    fn detect_at(&mut self, frame: &Frame, roi: Option<Roi>, t: u8) -> &[Blob] {
+    /// As [`Self::detect`], with the threshold and background that [`Self::threshold_for`]
+    /// gave for this frame: a caller that searches one frame more than once (a window, then
+    /// the whole frame) samples its background once.
+    pub fn detect_measured(
+        &mut self,
+        frame: &Frame,
+        roi: Option<Roi>,
+        (t, bg): (u8, Background),
+    ) -> &[Blob] {
+        self.background = bg;
         self.last_threshold = t;
         self.blobs.clear();
         let full = Roi {

@@ -9,7 +9,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::blobs::{Blob, BlobDetector, DetectorParams, Roi};
+use super::blobs::{Background, Blob, BlobDetector, DetectorParams, Roi};
 use super::frame::Frame;
 use super::static_lights::{Separation, StaticLight};
 use crate::geometry::Pixel;
@@ -108,10 +108,10 @@ impl Tracker {
         self.statics_seen
     }
 
-    fn gather(&mut self, frame: &Frame, roi: Option<Roi>) {
+    fn gather(&mut self, frame: &Frame, roi: Option<Roi>, measured: (u8, Background)) {
         self.candidates.clear();
         self.statics_seen = 0;
-        let blobs = self.detector.detect(frame, roi);
+        let blobs = self.detector.detect_measured(frame, roi, measured);
         'blobs: for b in blobs {
             let mut pos = b.centroid;
             let mut merged = false;
@@ -156,16 +156,18 @@ impl Tracker {
             .round()
             .max(8.0) as u32;
         let mut full_search = false;
+        // One background sample per frame, for both searches.
+        let measured = self.detector.threshold_for(frame);
         if let Some(roi) =
             prediction.and_then(|p| Roi::centred(p, side, frame.width(), frame.height()))
         {
-            self.gather(frame, Some(roi));
+            self.gather(frame, Some(roi), measured);
         } else {
             self.candidates.clear();
         }
         if self.candidates.is_empty() {
             full_search = true;
-            self.gather(frame, None);
+            self.gather(frame, None, measured);
         }
         match self.choose(prediction) {
             Some((pos, blob, merged)) => {
