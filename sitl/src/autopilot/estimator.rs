@@ -19,6 +19,12 @@ type M9 = SMatrix<f64, 9, 9>;
 /// How long steps are kept for delayed fusion, seconds.
 pub const HISTORY_S: f64 = 0.5;
 
+/// The smallest position sigma a real autopilot fuses, metres, so that the built-in one does
+/// what they do with our covariance: PX4's EKF2 fuses each axis's variance floored at
+/// max(EKF2_EVP_NOISE^2, 1 cm^2), ArduPilot's EKF3 one error floored at VISO_POS_M_NSE, both
+/// 0.01 m with the README's settings (ev_pos_control.cpp, AP_VisualOdom_MAV.cpp).
+pub const VISION_SIGMA_FLOOR_M: f64 = 0.01;
+
 #[derive(Debug, Clone, Copy)]
 struct Step {
     t_us: u64,
@@ -137,6 +143,9 @@ impl Estimator {
 
     /// Fuses a vision position taken at `t_us` with covariance `r`; returns whether it was used.
     pub fn fuse_position(&mut self, t_us: u64, z: &Vector3<f64>, r: &Matrix3<f64>) -> bool {
+        // As EKF2 does: each axis's variance, floored, without the cross terms.
+        let floor = VISION_SIGMA_FLOOR_M * VISION_SIGMA_FLOOR_M;
+        let r = &Matrix3::from_diagonal(&r.diagonal().map(|v| v.max(floor)));
         // The last stored step at or before the measurement.
         let Some(k) = self.history.iter().rposition(|s| s.t_us <= t_us) else {
             self.rejected += 1;
@@ -194,6 +203,11 @@ impl Estimator {
         self.x.fixed_rows::<3>(3).into_owned()
     }
 
+    /// The position's covariance, room frame.
+    pub fn position_covariance(&self) -> Matrix3<f64> {
+        self.p.fixed_view::<3, 3>(0, 0).into_owned()
+    }
+
     pub fn accel_bias(&self) -> Vector3<f64> {
         self.x.fixed_rows::<3>(6).into_owned()
     }
@@ -234,5 +248,24 @@ mod tests {
             "{:?}",
             e.accel_bias()
         );
+    }
+
+    #[test]
+    fn a_fix_is_fused_no_tighter_than_a_real_autopilot_would() {
+        // A micrometre sigma must not make the built-in autopilot more certain than the 1 cm a
+        // real one allows itself: with a 1 m prior, one fix leaves about (1 cm)^2.
+        let mut e = Estimator::new(Vector3::zeros(), 0);
+        e.predict(10_000, &Vector3::new(0.0, 0.0, G), &Rotation3::identity());
+        let tiny = Matrix3::identity() * 1e-12;
+        assert!(e.fuse_position(10_000, &Vector3::new(0.01, 0.0, 1.0), &tiny));
+        let p = e.position_covariance();
+        let floor = VISION_SIGMA_FLOOR_M * VISION_SIGMA_FLOOR_M;
+        for k in 0..3 {
+            assert!(
+                p[(k, k)] > 0.9 * floor && p[(k, k)] < floor,
+                "axis {k}: {}",
+                p[(k, k)]
+            );
+        }
     }
 }
