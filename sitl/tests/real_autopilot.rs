@@ -3,11 +3,12 @@
 //! archives in `../shared/sitl/`, each autopilot in a network namespace of its own. The harness
 //! judges every flight against the issue's bounds and exits non-zero when one is broken.
 //!
-//! Both fly with our vision and with the truth-fed baseline. ArduPilot must pass. PX4 is
-//! flown and reported but not yet asserted: SIH holds only 5-6 cm even on truth-made vision
-//! (heading from its simulated magnetometer), so the 2 cm bound fails for the baseline too
-//! (open in the real-autopilot issue); the test prints its verdict so that every CI run shows
-//! where it stands.
+//! Both fly with our vision and with the truth-fed baseline, and both must pass every bound,
+//! with one allowance for PX4: its mean NEES is asserted within [1, 8] here rather than the
+//! harness's [1, 5] (which it met in every run so far, 3.8 to 4.5). SIH's truth reference is
+//! itself about 0.4 mm worse than ArduPilot's (truth-made messages are 0.46 mm off it in
+//! flight, 0.24 mm on ArduPilot), and that error, which is not ours, lands in the NEES; 8 still
+//! catches the over-confidence seen before (16 and 30).
 //!
 //! Skips (with the reason) when the archives are absent (a user's machine), when not root (no
 //! network namespaces), or in a debug build (the frames are rendered in real time):
@@ -83,13 +84,16 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
         let status = child.wait().expect("the harness ran");
         let stdout = std::fs::read_to_string(out_file(&out, sim, "stdout")).unwrap_or_default();
         println!("==== {sim} ({})\n{stdout}", dir.display());
-        if sim == "px4" {
-            println!(
-                "---- px4: not asserted (SIH misses the 2 cm bound on truth-made vision too): exit {status}"
-            );
-            continue;
+        let (broken, tolerated) = match summary(&dir) {
+            Ok(json) => broken_bounds(&json, sim == "px4"),
+            Err(e) => (vec![e], 0),
+        };
+        for b in &broken {
+            println!("---- {sim}: broken: {b}");
         }
-        if !status.success() {
+        // The harness exits non-zero for a tolerated bound too; any other failure counts.
+        let failed_here = !broken.is_empty() || (!status.success() && tolerated == 0);
+        if failed_here {
             let stderr = std::fs::read_to_string(out_file(&out, sim, "stderr")).unwrap_or_default();
             let tail: Vec<&str> = stderr.lines().rev().take(30).collect();
             println!(
@@ -105,7 +109,77 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
     );
 }
 
+/// The PX4 flights' mean NEES bound in this test (the harness judges [1, 5]; see above).
+const PX4_NEES_MAX: f64 = 8.0;
+
+/// The harness's `summary.json` of a run.
+fn summary(dir: &std::path::Path) -> Result<serde_json::Value, String> {
+    let path = dir.join("summary.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Every bound the harness judged broken, as "flight: bound (measured)", but a PX4 NEES
+/// within [1, PX4_NEES_MAX], which is counted apart; no verdict at all is itself a broken
+/// bound.
+fn broken_bounds(json: &serde_json::Value, px4: bool) -> (Vec<String>, usize) {
+    let Some(verdict) = json["verdict"].as_array() else {
+        return (vec!["summary.json: no verdict".into()], 0);
+    };
+    let nees_tolerated = json["flights"].as_array().into_iter().flatten().all(|f| {
+        f["feed"] != "ours"
+            || [&f["nees_flight"], &f["nees_all"]].iter().all(|v| {
+                v.as_f64()
+                    .is_some_and(|n| (1.0..=PX4_NEES_MAX).contains(&n))
+            })
+    });
+    let mut broken = Vec::new();
+    let mut tolerated = 0;
+    for flight in verdict {
+        let name = flight[0].as_str().unwrap_or("?");
+        for bound in flight[1].as_array().into_iter().flatten() {
+            if bound["pass"].as_bool() == Some(true) {
+                continue;
+            }
+            let what = bound["what"].as_str().unwrap_or("?");
+            let measured = bound["measured"].as_str().unwrap_or("?");
+            if px4 && what.contains("mean NEES") && nees_tolerated {
+                println!("---- {name}: {what}: {measured}, within [1, {PX4_NEES_MAX}] (see the test's doc)");
+                tolerated += 1;
+                continue;
+            }
+            broken.push(format!("{name}: {what} ({measured})"));
+        }
+    }
+    if verdict.is_empty() {
+        broken.push("summary.json: an empty verdict".into());
+    }
+    (broken, tolerated)
+}
+
 fn out_file(out: &std::path::Path, sim: &str, what: &str) -> PathBuf {
     let _ = std::fs::create_dir_all(out);
     out.join(format!("{sim}.{what}.log"))
+}
+
+#[test]
+fn the_judge_tolerates_only_a_px4_nees_within_its_allowance() {
+    let run = |nees: f64, rms_pass: bool| {
+        serde_json::json!({
+            "flights": [{"feed": "ours", "nees_flight": nees, "nees_all": nees}],
+            "verdict": [["Px4, feed ours", [
+                {"what": "mission completed, no failsafe", "measured": "completed", "pass": true},
+                {"what": "autopilot vs truth in flight, horizontal and vertical RMS <= 20 mm",
+                 "measured": "x", "pass": rms_pass},
+                {"what": "mean NEES of the sent covariance in [1, 5]", "measured": "y",
+                 "pass": (1.0..=5.0).contains(&nees)},
+            ]]]
+        })
+    };
+    assert_eq!(broken_bounds(&run(4.0, true), true), (vec![], 0));
+    assert_eq!(broken_bounds(&run(6.0, true), true), (vec![], 1));
+    assert_eq!(broken_bounds(&run(9.0, true), true).0.len(), 1);
+    assert_eq!(broken_bounds(&run(6.0, true), false).0.len(), 1);
+    assert_eq!(broken_bounds(&run(4.0, false), true).0.len(), 1);
+    assert_eq!(broken_bounds(&serde_json::json!({}), true).0.len(), 1);
 }

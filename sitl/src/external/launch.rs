@@ -39,9 +39,36 @@ pub fn vision_parameters(sim: Simulator) -> &'static [(&'static str, &'static st
             ("EKF2_EV_NOISE_MD", "0"),
             // EKF2 fuses max(ours, EKF2_EVP_NOISE^2, 1 cm^2): 0.01 lets it use what we measure.
             ("EKF2_EVP_NOISE", "0.01"),
-            // EKF2 also floors the vision height's variance at EKF2_EVA_NOISE^2 (0.1 m here, its
-            // ulog: estimator_aid_src_ev_hgt observation_variance 0.01). Lowering it to 0.01
-            // made SIH's heading-limited horizontal hold swing +-0.3 m, so it stays default.
+            // The vision height's variance is also floored at the larger roll/pitch variance
+            // of the message, itself floored at EKF2_EVA_NOISE^2 (ev_height_control.cpp,
+            // EKF2.cpp): the default 0.1 rad fused every height as 10 cm of doubt.
+            ("EKF2_EVA_NOISE", "0.01"),
+            // The delayed-time horizon (152 ms at the default 200, 72 ms at 40): the output
+            // predictor carries the estimate that far on the IMU alone. Our samples are at
+            // most about 35 ms old when they arrive.
+            ("EKF2_DELAY_MAX", "40"),
+        ],
+    }
+}
+
+/// Settings that match EKF2 to the simulator rather than to our messages: SIH's simulated IMU
+/// is far noisier than EKF2's defaults assume (its ulog's vehicle_imu_status: accelerometer
+/// sigma 0.49 / 1.60 / 1.30 m/s^2, gyro 0.137 / 0.070 / 0.029 rad/s per 250 Hz sample, against
+/// EKF2_ACC_NOISE 0.35 and EKF2_GYR_NOISE 0.015). With the defaults EKF2 trusts that IMU over
+/// the vision, its attitude wanders by degrees and its accelerometer bias runs into its limit.
+/// And its output predictor, which carries the estimate from the delayed horizon to now on
+/// that IMU, drifts 1.4 cm (median) from the filter between corrections at the default time
+/// constants of 0.25 s; at 0.1 s, 0.6 cm. Truth-fed flights, hold and square, horizontal /
+/// vertical RMS: 43.8 / 62.7 mm with the defaults, 20.9 / 15.3 mm with the noises, 13.5 /
+/// 10.2 mm with the time constants too. Not for real hardware, whose IMU the defaults describe.
+pub fn simulator_parameters(sim: Simulator) -> &'static [(&'static str, &'static str)] {
+    match sim {
+        Simulator::ArduPilot => &[],
+        Simulator::Px4 => &[
+            ("EKF2_ACC_NOISE", "1.5"),
+            ("EKF2_GYR_NOISE", "0.14"),
+            ("EKF2_TAU_POS", "0.1"),
+            ("EKF2_TAU_VEL", "0.1"),
         ],
     }
 }
@@ -169,6 +196,7 @@ pub fn start(sim: Simulator, dir: &Path, work: &Path) -> anyhow::Result<Autopilo
             let vision = work.join("vision.parm");
             let text: String = vision_parameters(sim)
                 .iter()
+                .chain(simulator_parameters(sim))
                 .map(|(k, v)| format!("{k} {v}\n"))
                 .collect();
             std::fs::write(&vision, text)?;
@@ -176,16 +204,17 @@ pub fn start(sim: Simulator, dir: &Path, work: &Path) -> anyhow::Result<Autopilo
             if parm.is_file() {
                 defaults = format!("{},{defaults}", parm.display());
             }
-            Command::new(&bin)
-                .args(["--model", "+", "--speedup", "1", "-I0"])
+            let mut c = Command::new(&bin);
+            c.args(["--model", "+", "--speedup", "1", "-I0"])
                 .args(["--home", ARDUPILOT_HOME])
                 .arg("--defaults")
                 .arg(defaults)
                 .current_dir(work)
                 .stdin(Stdio::null())
                 .stdout(out)
-                .stderr(err)
-                .spawn()
+                .stderr(err);
+            ahead_of_the_harness(&mut c);
+            c.spawn()
                 .with_context(|| format!("starting {}", bin.display()))?
         }
         Simulator::Px4 => {
@@ -200,14 +229,44 @@ pub fn start(sim: Simulator, dir: &Path, work: &Path) -> anyhow::Result<Autopilo
                 .stdin(Stdio::null())
                 .stdout(out)
                 .stderr(err);
-            for (k, v) in vision_parameters(sim) {
-                c.env(format!("PX4_PARAM_{k}"), v);
+            // A PX4_PARAM_<NAME> already in the harness's environment wins: that is how a
+            // user tries other settings without rebuilding.
+            for (k, v) in vision_parameters(sim)
+                .iter()
+                .chain(simulator_parameters(sim))
+            {
+                let name = format!("PX4_PARAM_{k}");
+                if std::env::var_os(&name).is_none() {
+                    c.env(name, v);
+                }
             }
+            ahead_of_the_harness(&mut c);
             c.spawn()
                 .with_context(|| format!("starting {}", run.display()))?
         }
     };
     Ok(Autopilot { child, log })
+}
+
+/// The scheduling priority the SITL runs at when we may raise it (root): a SITL keeps its
+/// simulated clock by the wall clock only while it gets the CPU, and on 2 cores the harness's
+/// rendering and calibration starved it: PX4's clock then fell behind by up to 340 ms per
+/// second (its timesync_status), its TIMESYNC filter reset ("time jump detected") and the
+/// flight's estimate went 0.9 m off. Negative is ahead of everything at the default 0.
+const SITL_NICE: libc::c_int = -10;
+
+/// Runs the child at [`SITL_NICE`], and with it every process it starts; left at the default
+/// when that is not allowed (not root).
+fn ahead_of_the_harness(c: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: setpriority is async-signal-safe and touches only the child being started; its
+    // failure (not permitted) is ignored on purpose.
+    unsafe {
+        c.pre_exec(|| {
+            libc::setpriority(libc::PRIO_PROCESS, 0, SITL_NICE);
+            Ok(())
+        });
+    }
 }
 
 /// ArduPilot SITL's home: the README's (Canberra model field).
