@@ -72,6 +72,10 @@ pub struct FrameOutcome {
     /// Its largest sigma, metres (NaN without one).
     pub sigma_m: f64,
     pub reset_counter: u8,
+    /// The autopilot's own position estimate's distance from the truth, metres.
+    pub autopilot_error_m: f64,
+    /// The autopilot was in its failsafe (no vision for too long).
+    pub failsafe: bool,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -306,6 +310,7 @@ pub fn run(
         let noise: f64 = StandardNormal.sample(&mut rng);
         ahrs.update(&s.gyro, &s.accel, true_yaw + HEADING_NOISE * noise, dt);
         est.predict(t_us, &s.accel, &ahrs.q.to_rotation_matrix());
+        endpoint.cut = opts.faults.link_cut(t);
 
         let mut vision_now = None;
         if k % steps_per_frame == 0 {
@@ -356,9 +361,13 @@ pub fn run(
                 read_ack(&mut sock).context("waiting for the daemon's acknowledgement")?;
             }
             frames += 1;
-            // Wait for the estimate of this capture time.
+            // Wait for the estimate of this capture time (none can come over a cut link).
             let w = Instant::now();
-            'wait: while w.elapsed() < ESTIMATE_TIMEOUT {
+            if endpoint.cut {
+                // What was sent over the cut link is lost, not late.
+                endpoint.poll(t_us);
+            }
+            'wait: while w.elapsed() < ESTIMATE_TIMEOUT && !endpoint.cut {
                 for v in endpoint.poll(t_us) {
                     received += 1;
                     log_received(&v, &sent);
@@ -414,6 +423,8 @@ pub fn run(
                     fisheye_mocap::link::messages::largest_sigma(&v.cov_room)
                 }),
                 reset_counter: vision_now.map_or(0, |v| v.reset_counter),
+                autopilot_error_m: (e - p).norm(),
+                failsafe: ctl.failsafe,
             });
             if t >= 1.0 {
                 track_err.push(p - reference.pos);

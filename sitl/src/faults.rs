@@ -46,6 +46,9 @@ pub struct Injection {
     pub reordered: Vec<(usize, f64, f64)>,
     /// `(camera, from_s, to_s)`: each of the camera's frames is sent twice.
     pub duplicated: Vec<(usize, f64, f64)>,
+    /// `(from_s, to_s)`: the MAVLink link between the daemon and the autopilot is cut, both
+    /// ways (a cable pulled, a radio out of range).
+    pub link_cut: Vec<(f64, f64)>,
 }
 
 fn within(w: &[(usize, f64, f64)], i: usize, t: f64) -> bool {
@@ -53,6 +56,11 @@ fn within(w: &[(usize, f64, f64)], i: usize, t: f64) -> bool {
 }
 
 impl Injection {
+    /// Whether the MAVLink link is cut at `t` seconds.
+    pub fn link_cut(&self, t: f64) -> bool {
+        self.link_cut.iter().any(|(a, b)| t >= *a && t < *b)
+    }
+
     /// Camera `i`'s capture time for a frame taken at `t_us` (`t` seconds).
     pub fn timestamp_us(&self, i: usize, t: f64, t_us: u64) -> u64 {
         let off: i64 = self
@@ -267,6 +275,55 @@ fn judge_reflections(o: &[FrameOutcome], _rate: f64) -> Result<String, String> {
     }
 }
 
+/// The MAVLink link cut 3-8 s: the autopilot notices (its failsafe within a second), nothing
+/// sent over the cut link arrives late, the estimates come back within 3 frames of the link and
+/// then without a gap, every one within the bound, the autopilot's own estimate back within the
+/// bound a second after, and the reset counter never moves (the room frame did not jump).
+fn judge_link_cut(o: &[FrameOutcome], rate: f64) -> Result<String, String> {
+    let (from, to) = (3_000_000u64, 8_000_000u64);
+    let frame_us = (1e6 / rate) as u64;
+    let in_cut_received = o
+        .iter()
+        .filter(|f| (from..to).contains(&f.t_us) && f.vision)
+        .count();
+    let failsafe_at = o
+        .iter()
+        .find(|f| f.t_us >= from && f.failsafe)
+        .map(|f| f.t_us);
+    let first_after = o.iter().find(|f| f.t_us >= to && f.vision).map(|f| f.t_us);
+    let Some(back) = first_after else {
+        return Err("no estimate reached the autopilot after the link came back".into());
+    };
+    let gaps_after = o.iter().filter(|f| f.t_us > back && !f.vision).count();
+    let autopilot_worst = o
+        .iter()
+        .filter(|f| f.t_us >= to + 1_000_000)
+        .map(|f| f.autopilot_error_m)
+        .fold(0.0, f64::max);
+    let worst = worst_error(o);
+    let moved = reset_changes(o);
+    let m = format!(
+        "failsafe at {}, {in_cut_received} estimates over the cut link, back {} frames after it, {gaps_after} gaps after; worst error {:.2} mm; autopilot's own estimate within {:.2} mm from 1 s after; reset counter changed {moved} times",
+        failsafe_at.map_or("never".into(), |t| format!("{:.2} s", t as f64 * 1e-6)),
+        (back - to) / frame_us,
+        worst * 1e3,
+        autopilot_worst * 1e3
+    );
+    let noticed = failsafe_at.is_some_and(|t| t <= from + 1_000_000);
+    if noticed
+        && in_cut_received == 0
+        && back - to <= 3 * frame_us
+        && gaps_after == 0
+        && worst <= ERROR_BOUND_M
+        && autopilot_worst <= ERROR_BOUND_M
+        && moved == 0
+    {
+        Ok(m)
+    } else {
+        Err(m)
+    }
+}
+
 /// Every case, in the order they run.
 pub fn cases() -> Vec<Case> {
     vec![
@@ -336,6 +393,17 @@ pub fn cases() -> Vec<Case> {
             },
             judge: judge_steady,
         },
+        Case {
+            name: "link-cut",
+            scenario: "paper.toml",
+            duration_s: 12.0,
+            expectation: "the MAVLink link cut both ways 3-8 s: the autopilot's failsafe within 1 s, nothing from the cut arriving late, estimates back within 3 frames of the link and then without a gap, every one within 10 mm, the autopilot's own estimate within 10 mm from 1 s after, no reset",
+            injection: Injection {
+                link_cut: vec![(3.0, 8.0)],
+                ..Injection::default()
+            },
+            judge: judge_link_cut,
+        },
     ]
 }
 
@@ -385,4 +453,55 @@ pub fn table(v: &[Verdict]) -> String {
 /// The scenarios shipped with the harness.
 pub fn scenario_dir() -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 12 s at 30 Hz: the link cut 3-8 s, estimates on every other frame, failsafe after 0.5 s.
+    fn link_cut_flight() -> Vec<FrameOutcome> {
+        (0..360u64)
+            .map(|k| {
+                let t_us = k * 1_000_000 / 30;
+                let cut = (3_000_000..8_000_000).contains(&t_us);
+                FrameOutcome {
+                    t_us,
+                    vision: !cut,
+                    error_m: if cut { f64::NAN } else { 0.002 },
+                    sigma_m: 0.001,
+                    reset_counter: 0,
+                    autopilot_error_m: if cut { 0.5 } else { 0.002 },
+                    failsafe: (3_500_000..8_000_000).contains(&t_us),
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_link_cut_judge_fails_what_it_should() {
+        assert!(judge_link_cut(&link_cut_flight(), 30.0).is_ok());
+        // An estimate from the cut delivered late.
+        let mut late = link_cut_flight();
+        late[120].vision = true;
+        late[120].error_m = 0.003;
+        assert!(judge_link_cut(&late, 30.0).is_err());
+        // The autopilot never noticed.
+        let mut unnoticed = link_cut_flight();
+        unnoticed.iter_mut().for_each(|f| f.failsafe = false);
+        assert!(judge_link_cut(&unnoticed, 30.0).is_err());
+        // The output came back with a restart of the filter.
+        let mut reset = link_cut_flight();
+        reset
+            .iter_mut()
+            .filter(|f| f.t_us >= 8_000_000)
+            .for_each(|f| f.reset_counter = 1);
+        assert!(judge_link_cut(&reset, 30.0).is_err());
+        // The autopilot's own estimate did not come back.
+        let mut lost = link_cut_flight();
+        if let Some(f) = lost.last_mut() {
+            f.autopilot_error_m = 0.05;
+        }
+        assert!(judge_link_cut(&lost, 30.0).is_err());
+    }
 }

@@ -31,6 +31,8 @@ pub struct Endpoint {
     buf: Vec<u8>,
     pub vision_received: u64,
     pub attitude_requested: bool,
+    /// The link is cut (the fault suite): nothing goes out, whatever comes in is lost.
+    pub cut: bool,
 }
 
 impl Endpoint {
@@ -45,6 +47,7 @@ impl Endpoint {
             buf: vec![0u8; 4096],
             vision_received: 0,
             attitude_requested: false,
+            cut: false,
         })
     }
 
@@ -53,7 +56,7 @@ impl Endpoint {
     }
 
     fn send(&mut self, msg: &MavMessage) {
-        let Some(peer) = self.peer else {
+        let Some(peer) = self.peer.filter(|_| !self.cut) else {
             return;
         };
         self.seq = self.seq.wrapping_add(1);
@@ -104,6 +107,9 @@ impl Endpoint {
     pub fn poll(&mut self, now_us: u64) -> Vec<Vision> {
         let mut out = Vec::new();
         while let Ok((n, from)) = self.sock.recv_from(&mut self.buf) {
+            if self.cut {
+                continue;
+            }
             self.peer = Some(from);
             let data = self.buf[..n].to_vec();
             let mut r = mavlink::MavlinkReader::new(data.as_slice());
