@@ -115,6 +115,14 @@ enum CalibrateCommand {
         #[arg(long, short)]
         out: Option<PathBuf>,
     },
+    /// The sensor's gain (electrons per DN) by photon transfer, from frames of a scene that does
+    /// not move (for `[detector] gain_e_per_dn`, which sets each blob's centroid sigma).
+    Noise {
+        /// At least 8 frames (16 or more is better) of one camera, at its settings in use
+        /// (exposure, analogue gain), of a static scene with a range of brightness.
+        #[arg(required = true)]
+        images: Vec<PathBuf>,
+    },
     /// Bring a calibration made with OpenCV (FileStorage YAML) or Kalibr (camchain YAML) into
     /// our calibration file, for a camera's `lens_file`.
     Import {
@@ -246,6 +254,41 @@ fn parse_import_format(s: &str) -> Result<fisheye_mocap::calib::import::Format, 
         "kalibr" => Ok(Format::Kalibr),
         _ => Err(format!("`{s}`: expected opencv or kalibr")),
     }
+}
+
+fn calibrate_noise(images: &[PathBuf]) -> anyhow::Result<()> {
+    let mut frames = Vec::with_capacity(images.len());
+    for path in images {
+        let mut f = fisheye_mocap::detect::Frame::new();
+        load_frame(path, &mut f)?;
+        frames.push(f);
+    }
+    let pt = fisheye_mocap::calib::noise::photon_transfer(&frames).map_err(|e| {
+        anyhow::anyhow!("{} frames from {}: {e}", images.len(), images[0].display())
+    })?;
+    println!(
+        "gain {:.3} +- {:.3} e-/DN from {} frames: {} grey levels ({:.1} to {:.1} DN), {} pixels; variance at 0 DN {:.3} DN^2; reduced chi-square {:.2}",
+        pt.gain_e_per_dn,
+        pt.gain_sigma,
+        frames.len(),
+        pt.levels,
+        pt.mean_range_dn.0,
+        pt.mean_range_dn.1,
+        pt.pixels,
+        pt.intercept_dn2,
+        pt.chi2_per_dof
+    );
+    if pt.chi2_per_dof > 3.0 {
+        eprintln!(
+            "warning: the points scatter {:.1} times more than noise alone explains: did the scene or the light change between frames?",
+            pt.chi2_per_dof.sqrt()
+        );
+    }
+    println!(
+        "config: gain_e_per_dn = {:.3}   # under [detector], or in this camera's section",
+        pt.gain_e_per_dn
+    );
+    Ok(())
 }
 
 fn calibrate_import(
@@ -943,6 +986,9 @@ fn main() -> ExitCode {
             sigma_px,
             out,
         }) => calibrate_refine(config, data, pattern, *sigma_px, out.as_deref()).map(|()| true),
+        Command::Calibrate(CalibrateCommand::Noise { images }) => {
+            calibrate_noise(images).map(|()| true)
+        }
         Command::Calibrate(CalibrateCommand::Import {
             file,
             format,

@@ -238,3 +238,56 @@ fn refine_finds_the_pattern_in_a_recording_and_says_when_the_flight_is_too_short
         "{err}"
     );
 }
+
+/// Writes `n` PNG frames of a horizontal light ramp on a sensor of `gain` e-/DN (Poisson
+/// photons, 1 DN read noise, black level 6 DN) and returns their paths.
+fn ramp_pngs(dir: &Path, n: usize, gain: f64) -> Vec<PathBuf> {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal, Poisson};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let read = Normal::new(0.0, 1.0).unwrap();
+    let (w, h) = (256u32, 48u32);
+    (0..n)
+        .map(|i| {
+            let img = image::GrayImage::from_fn(w, h, |x, _| {
+                let e = Poisson::new(gain * 200.0 * f64::from(x) / f64::from(w) + 1.0)
+                    .unwrap()
+                    .sample(&mut rng);
+                let dn = 6.0 + e / gain + read.sample(&mut rng);
+                image::Luma([dn.round().clamp(0.0, 255.0) as u8])
+            });
+            let p = dir.join(format!("noise{i:02}.png"));
+            img.save(&p).unwrap();
+            p
+        })
+        .collect()
+}
+
+#[test]
+fn calibrate_noise_gives_the_sensor_gain_and_refuses_what_cannot_give_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let frames = ramp_pngs(dir.path(), 16, 3.0);
+    let o = bin()
+        .args(["calibrate", "noise"])
+        .args(&frames)
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let gain: f64 = out
+        .split_whitespace()
+        .nth(1)
+        .and_then(|g| g.parse().ok())
+        .unwrap_or_else(|| panic!("no gain in {out}"));
+    assert!((gain - 3.0).abs() < 0.15, "{out}");
+    assert!(out.contains("gain_e_per_dn = "), "{out}");
+    // Too few frames: refused, saying why.
+    let o = bin()
+        .args(["calibrate", "noise"])
+        .args(&frames[..3])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("at least 8 frames"), "{err}");
+}

@@ -2,6 +2,7 @@
 //! the files that carry them.
 //!
 //! * [`intrinsics`], [`file`], [`import`] (OpenCV and Kalibr files);
+//! * [`noise`]: the sensor's gain by photon transfer, for the centroids' sigma;
 //! * [`extrinsics`]: the `calibrate extrinsics` command's work;
 //! * [`refine`]: every camera pose refined together from a flight (bundle adjustment), with
 //!   [`flight`] reading the sightings and the pattern out of a recording;
@@ -16,6 +17,7 @@ pub mod file;
 pub mod flight;
 pub mod import;
 pub mod intrinsics;
+pub mod noise;
 pub mod p3p;
 pub mod pattern;
 pub mod pose;
