@@ -117,7 +117,8 @@ pub fn photon_transfer(frames: &[Frame]) -> Result<PhotonTransfer, NoiseError> {
     // A level where clipping took more than 1 % of the pixels is biased (the pixels kept are
     // the quiet ones), so it is left out too.
     let usable = |k: usize| count[k] >= MIN_BIN_PIXELS && clipped_at[k] * 100 <= count[k];
-    let bins: Vec<(f64, f64, f64)> = (0..256)
+    // Per usable level: mean, mean variance, weight, pixels.
+    let bins: Vec<(f64, f64, f64, u32)> = (0..256)
         .filter(|&k| usable(k))
         .map(|k| {
             let c = f64::from(count[k]);
@@ -127,14 +128,14 @@ pub fn photon_transfer(frames: &[Frame]) -> Result<PhotonTransfer, NoiseError> {
             // spill into the next levels at the same variance, do not flatten the line.
             let rel = (2.0 / ((n - 1.0) * c)).sqrt().max(REL_FLOOR);
             let sd = v.max(1.0 / 12.0) * rel;
-            (m, v, 1.0 / (sd * sd))
+            (m, v, 1.0 / (sd * sd), count[k])
         })
         .collect();
     if bins.len() < MIN_LEVELS {
         return Err(NoiseError::TooFewLevels { levels: bins.len() });
     }
     let (mut sw, mut swx, mut swy, mut swxx, mut swxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for &(x, y, wt) in &bins {
+    for &(x, y, wt, _) in &bins {
         sw += wt;
         swx += wt * x;
         swy += wt * y;
@@ -149,7 +150,7 @@ pub fn photon_transfer(frames: &[Frame]) -> Result<PhotonTransfer, NoiseError> {
     }
     let chi2: f64 = bins
         .iter()
-        .map(|&(x, y, wt)| wt * (y - intercept - slope * x).powi(2))
+        .map(|&(x, y, wt, _)| wt * (y - intercept - slope * x).powi(2))
         .sum();
     let dof = (bins.len() - 2) as f64;
     let chi2_per_dof = chi2 / dof;
@@ -161,10 +162,7 @@ pub fn photon_transfer(frames: &[Frame]) -> Result<PhotonTransfer, NoiseError> {
         gain_sigma: gain * slope_sigma / slope,
         intercept_dn2: intercept,
         levels: bins.len(),
-        pixels: (0..256)
-            .filter(|&k| usable(k))
-            .map(|k| u64::from(count[k]))
-            .sum(),
+        pixels: bins.iter().map(|b| u64::from(b.3)).sum(),
         mean_range_dn: (
             bins.iter().map(|b| b.0).fold(f64::INFINITY, f64::min),
             bins.iter().map(|b| b.0).fold(f64::NEG_INFINITY, f64::max),
