@@ -443,11 +443,23 @@ fn real_main() -> anyhow::Result<ExitCode> {
                     (n.clone(), analysis::verdict(s, b))
                 })
                 .collect();
+            // Only our flights are judged; the baseline is a reference (unless it is all there
+            // is). summary.json names them, so that its readers judge the same flights.
+            let judged: Vec<bool> = flights
+                .iter()
+                .map(|(_, s)| s.feed == Some(Feed::Ours) || feeds == [Feed::Truth])
+                .collect();
             let md = analysis::markdown(&flights, &checks);
             std::fs::write(out.join("summary.md"), &md)?;
             let json = serde_json::json!({
                 "flights": flights.iter().map(|(_, s)| s).collect::<Vec<_>>(),
                 "verdict": checks,
+                "judged": checks
+                    .iter()
+                    .zip(&judged)
+                    .filter(|(_, j)| **j)
+                    .map(|((n, _), _)| n)
+                    .collect::<Vec<_>>(),
             });
             std::fs::write(
                 out.join("summary.json"),
@@ -468,11 +480,10 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 analysis::html(&md, &plots),
             )?;
             print!("{md}");
-            // Only our flights are judged; the baseline is a reference.
             let ours: Vec<&analysis::Check> = checks
                 .iter()
-                .zip(&flights)
-                .filter(|(_, (_, s))| s.feed == Some(Feed::Ours) || feeds == [Feed::Truth])
+                .zip(&judged)
+                .filter(|(_, j)| **j)
                 .flat_map(|((_, c), _)| c)
                 .collect();
             let failed: Vec<String> = ours
