@@ -99,7 +99,9 @@ enum Command {
         #[arg(long)]
         pilot: Option<String>,
         /// hover, square (the default: take off to 1 m, hold 30 s, a 1 m square at 0.5 m/s with
-        /// 5 s at each corner, land), a mission TOML file, or none (no pilot).
+        /// 5 s at each corner, land), reboot (the autopilot rebooted on the ground, then take
+        /// off, hold 10 s, land; ArduPilot only: PX4's SITL exits on a reboot), a mission TOML
+        /// file, or none (no pilot).
         #[arg(long, default_value = "square")]
         mission: String,
         /// Where the vision messages come from: ours (the daemon), truth (made from the
@@ -340,10 +342,16 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 feeds.len() == 1 || autopilot.is_some(),
                 "--feed both flies twice from a fresh start: it needs --autopilot"
             );
+            let mission_name = mission.clone();
             let mission = match mission.as_str() {
                 "none" => None,
                 m => Some(Mission::parse(m).map_err(anyhow::Error::msg)?),
             };
+            anyhow::ensure!(
+                sim == fisheye_mocap_sitl::external::Simulator::ArduPilot
+                    || !mission.as_ref().is_some_and(|m| m.reboot_on_ground),
+                "--mission {mission_name}: a reboot needs a SITL that starts itself again (ArduPilot); PX4's SITL exits on MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN"
+            );
             let duration = duration.unwrap_or_else(|| {
                 mission
                     .as_ref()

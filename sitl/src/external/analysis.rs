@@ -42,6 +42,8 @@ pub struct FlightRecord {
     pub events: Vec<Event>,
     pub outcome: Option<MissionOutcome>,
     pub origins_sent: u64,
+    /// Autopilot reboots the pilot commanded and saw it come back from.
+    pub reboots: u64,
     pub withheld_uncertain: u64,
     pub withheld_future: u64,
 }
@@ -134,6 +136,7 @@ pub struct FlightSummary {
     pub withheld_uncertain: u64,
     pub withheld_future: u64,
     pub origins_sent: u64,
+    pub reboots: u64,
     /// Daemon (vision messages) against the truth, per phase and in flight (hold + square).
     pub daemon: Vec<(String, ErrorStats)>,
     /// The autopilot's LOCAL_POSITION_NED against the truth.
@@ -265,6 +268,7 @@ pub fn summarize(r: &FlightRecord) -> FlightSummary {
         withheld_uncertain: r.withheld_uncertain,
         withheld_future: r.withheld_future,
         origins_sent: r.origins_sent,
+        reboots: r.reboots,
         daemon: by_phase(&daemon_rows),
         autopilot: by_phase(&ap_rows),
         nees_flight: mean(msgs.iter().filter(|m| m.phase.is_cruise()).map(|m| m.nees)),
@@ -407,10 +411,18 @@ pub fn verdict(ours: &FlightSummary, baseline: Option<&FlightSummary>) -> Vec<Ch
             ours.nees_all >= bounds::NEES.0 && ours.nees_all <= bounds::NEES.1,
         );
     }
+    // Once at the start and once per boot of the autopilot: it forgets the origin.
     add(
-        "SET_GPS_GLOBAL_ORIGIN sent once".into(),
+        if ours.reboots == 0 {
+            "SET_GPS_GLOBAL_ORIGIN sent once".into()
+        } else {
+            format!(
+                "SET_GPS_GLOBAL_ORIGIN sent once per autopilot boot ({})",
+                1 + ours.reboots
+            )
+        },
         format!("{} times", ours.origins_sent),
-        ours.origins_sent == 1,
+        ours.origins_sent == 1 + ours.reboots,
     );
     c
 }
@@ -509,13 +521,14 @@ pub fn markdown(flights: &[(String, FlightSummary)], checks: &[(String, Vec<Chec
     for (name, f) in flights {
         let _ = writeln!(
             s,
-            "## {name}\n\nmission: {}; {} frames per camera, {} messages sent, {} withheld for their sigma, {} for a future capture time; origin sent {} times; reset counters {:?}; mean NEES {:.2} in flight, {:.2} overall; {:.0} s wall clock\n",
+            "## {name}\n\nmission: {}; {} frames per camera, {} messages sent, {} withheld for their sigma, {} for a future capture time; origin sent {} times; {} reboots; reset counters {:?}; mean NEES {:.2} in flight, {:.2} overall; {:.0} s wall clock\n",
             if f.mission_completed { "completed".to_string() } else { f.mission_failure.clone().unwrap_or_else(|| "none".into()) },
             f.frames,
             f.messages_sent,
             f.withheld_uncertain,
             f.withheld_future,
             f.origins_sent,
+            f.reboots,
             f.reset_counters,
             f.nees_flight,
             f.nees_all,
@@ -732,6 +745,7 @@ mod tests {
             withheld_uncertain: 0,
             withheld_future: 0,
             origins_sent: 1,
+            reboots: 0,
             daemon: Vec::new(),
             autopilot: vec![(
                 "flight (hold + square)".into(),
@@ -758,12 +772,20 @@ mod tests {
         );
         let mut twice = flight(0.01);
         twice.origins_sent = 2;
-        assert!(
-            !verdict(&twice, None)
+        let origin_ok = |f: &FlightSummary| {
+            verdict(f, None)
                 .iter()
                 .find(|c| c.what.contains("ORIGIN"))
                 .unwrap()
                 .pass
-        );
+        };
+        assert!(!origin_ok(&twice));
+        // After a reboot the origin is due again, once.
+        twice.reboots = 1;
+        assert!(origin_ok(&twice));
+        twice.origins_sent = 1;
+        assert!(!origin_ok(&twice));
+        twice.origins_sent = 3;
+        assert!(!origin_ok(&twice));
     }
 }

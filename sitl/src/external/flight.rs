@@ -4,6 +4,7 @@
 
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -117,18 +118,32 @@ pub fn run(
         "the simulator",
         Duration::from_secs(30),
     )?;
+    // Set when this flight is over: its threads connect nowhere again.
+    let flight_over = Arc::new(AtomicBool::new(false));
     let truth: Arc<Mutex<TruthState>> = Arc::new(Mutex::new(TruthState {
         origin: opts.origin,
         ..TruthState::default()
     }));
     {
-        let (conn, truth, sim) = (conn.clone(), truth.clone(), opts.simulator);
+        let (mut conn, truth, sim) = (conn.clone(), truth.clone(), opts.simulator);
+        let (address, rate) = (opts.truth_address.clone(), opts.truth_rate_hz);
+        let ended = flight_over.clone();
+        // After connecting again, the truth is asked for every second until it flows (a
+        // booting SITL may not take the first request).
+        let mut reconnected: Option<Instant> = None;
         std::thread::Builder::new()
             .name("sim-truth".into())
             .spawn(move || loop {
                 match conn.recv() {
                     Ok((_, msg)) => {
-                        let Some(g) = truth_of(&msg) else { continue };
+                        let Some(g) = truth_of(&msg) else {
+                            if reconnected.is_some_and(|t| t.elapsed() > Duration::from_secs(1)) {
+                                request_truth(conn.as_ref(), sim, rate);
+                                reconnected = Some(Instant::now());
+                            }
+                            continue;
+                        };
+                        reconnected = None;
                         let now = clock::now_us();
                         let Ok(mut t) = truth.lock() else { return };
                         let origin = *t.origin.get_or_insert((g.lat_deg, g.lon_deg, g.alt_m));
@@ -144,10 +159,38 @@ pub fn run(
                         t.latest = Some((g, cog, now));
                     }
                     Err(mavlink::error::MessageReadError::Io(e))
-                        if e.kind() == std::io::ErrorKind::UnexpectedEof =>
+                        if matches!(
+                            e.kind(),
+                            std::io::ErrorKind::UnexpectedEof | std::io::ErrorKind::ConnectionReset
+                        ) =>
                     {
-                        tracing::warn!("the simulator closed the connection");
-                        return;
+                        // An ArduPilot SITL that reboots closes it, and starts its simulation
+                        // again only once a client is back on this port.
+                        // Not once the flight is over: a stale client would hold the port of the
+                        // next flight's SITL.
+                        if ended.load(Ordering::Relaxed) {
+                            return;
+                        }
+                        tracing::warn!("the simulator closed the connection: connecting again");
+                        let since = Instant::now();
+                        let c = loop {
+                            if ended.load(Ordering::Relaxed) {
+                                return;
+                            }
+                            match mavlink::connect::<MavMessage>(&address) {
+                                Ok(c) => break c,
+                                Err(e) if since.elapsed() > Duration::from_secs(120) => {
+                                    tracing::warn!(error = %e, "the simulator is gone");
+                                    return;
+                                }
+                                Err(_) => std::thread::sleep(Duration::from_millis(250)),
+                            }
+                        };
+                        let c: Arc<dyn mavlink::MavConnection<MavMessage> + Send + Sync> =
+                            Arc::from(c);
+                        request_truth(c.as_ref(), sim, rate);
+                        reconnected = Some(Instant::now());
+                        conn = c;
                     }
                     Err(_) => {}
                 }
@@ -343,6 +386,7 @@ pub fn run(
             observed = None;
         }
     }
+    flight_over.store(true, Ordering::Relaxed);
     drop(sock);
     if let Some(d) = daemon {
         rt.block_on(d.stop());
@@ -376,6 +420,7 @@ pub fn run(
         estimator: obs.estimator,
         events: obs.events,
         outcome,
+        reboots: obs.reboots,
         origins_sent: link_stats
             .origins_sent
             .load(std::sync::atomic::Ordering::Relaxed),

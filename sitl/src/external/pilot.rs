@@ -12,7 +12,7 @@
 //! fails with the reason (the autopilot's last STATUSTEXT for a refused arm).
 
 use std::path::Path;
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -101,6 +101,11 @@ pub struct Mission {
     /// Seconds recorded on the ground after the autopilot disarmed.
     #[serde(default = "default_after")]
     pub after_s: f64,
+    /// Reboot the autopilot on the ground (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN) after
+    /// `ground_s`, wait for it to come back, and `ground_s` again before the take-off: what a
+    /// user does after changing its parameters, with the daemon running throughout.
+    #[serde(default)]
+    pub reboot_on_ground: bool,
 }
 
 fn default_ground() -> f64 {
@@ -124,6 +129,16 @@ impl Mission {
             speed_mps: default_speed(),
             dwell_s: 0.0,
             after_s: default_after(),
+            reboot_on_ground: false,
+        }
+    }
+
+    /// The autopilot rebooted on the ground, then take off to 1 m, hold 10 s, land.
+    pub fn reboot() -> Mission {
+        Mission {
+            hold_s: 10.0,
+            reboot_on_ground: true,
+            ..Mission::hover()
         }
     }
 
@@ -137,11 +152,12 @@ impl Mission {
         }
     }
 
-    /// `hover`, `square`, or a TOML file with the fields of [`Mission`].
+    /// `hover`, `square`, `reboot`, or a TOML file with the fields of [`Mission`].
     pub fn parse(s: &str) -> Result<Mission, String> {
         let m = match s {
             "hover" => Mission::hover(),
             "square" => Mission::square(),
+            "reboot" => Mission::reboot(),
             path => {
                 let text = std::fs::read_to_string(Path::new(path))
                     .map_err(|e| format!("{path}: cannot read the mission: {e}"))?;
@@ -183,6 +199,11 @@ impl Mission {
             at = *w;
         }
         TAKEOFF_TIMEOUT_S
+            + if self.reboot_on_ground {
+                REBOOT_TIMEOUT_S + self.ground_s
+            } else {
+                0.0
+            }
             + self.hold_s
             + len / self.speed_mps
             + self.dwell_s * self.waypoints.len() as f64
@@ -195,6 +216,8 @@ const TAKEOFF_TIMEOUT_S: f64 = 25.0;
 const TAKEOFF_TOLERANCE_M: f64 = 0.1;
 const ARM_TIMEOUT_S: f64 = 60.0;
 const LAND_TIMEOUT_S: f64 = 40.0;
+/// From the reboot command to the autopilot's heartbeat again, at most.
+const REBOOT_TIMEOUT_S: f64 = 90.0;
 const SETPOINT_PERIOD: Duration = Duration::from_millis(50);
 
 /// What the pilot's connection sees of the autopilot.
@@ -227,6 +250,8 @@ pub struct Observed {
     /// (arrival us, flags, pos_horiz_ratio, pos_vert_ratio) of ESTIMATOR_STATUS (PX4).
     pub estimator: Vec<(u64, u16, f32, f32)>,
     pub events: Vec<Event>,
+    /// Reboots commanded that the autopilot came back from.
+    pub reboots: u64,
 }
 
 pub type Shared = Arc<Mutex<Observed>>;
@@ -236,10 +261,13 @@ type Conn = Arc<dyn mavlink::MavConnection<MavMessage> + Send + Sync>;
 /// The pilot of one flight.
 pub struct Pilot {
     sim: Simulator,
-    conn: Conn,
+    /// The connection, replaced by the reader when it reconnects.
+    conn: Arc<Mutex<Conn>>,
     pub observed: Shared,
     pub phase: PhaseCell,
     seq: Mutex<u8>,
+    /// Set when the mission is over: the reader connects no more.
+    done: Arc<AtomicBool>,
 }
 
 fn header(seq: &Mutex<u8>) -> MavHeader {
@@ -268,18 +296,18 @@ pub struct MissionOutcome {
 
 impl Pilot {
     /// Connects to `address` (ArduPilot: `tcpout:127.0.0.1:5763`; PX4: `udpin:127.0.0.1:14030`)
-    /// and starts the reader.
+    /// and starts the reader, which connects again when the autopilot closes the link (an
+    /// ArduPilot SITL that reboots starts itself anew).
     pub fn connect(sim: Simulator, address: &str, phase: PhaseCell) -> anyhow::Result<Pilot> {
-        let mut c = mavlink::connect::<MavMessage>(address)
-            .map_err(|e| anyhow::anyhow!("pilot link {address}: {e}"))?;
-        mavlink::MavConnection::set_protocol_version(&mut c, mavlink::MavlinkVersion::V2);
-        let conn: Conn = Arc::from(c);
+        let conn = Arc::new(Mutex::new(open(address)?));
         let observed: Shared = Arc::default();
+        let done = Arc::new(AtomicBool::new(false));
         {
             let (conn, observed, phase) = (conn.clone(), observed.clone(), phase.clone());
+            let (address, done) = (address.to_string(), done.clone());
             std::thread::Builder::new()
                 .name("pilot-reader".into())
-                .spawn(move || read_loop(conn.as_ref(), &observed, &phase))?;
+                .spawn(move || read_loop(&conn, &address, &observed, &phase, &done))?;
         }
         Ok(Pilot {
             sim,
@@ -287,11 +315,15 @@ impl Pilot {
             observed,
             phase,
             seq: Mutex::new(0),
+            done,
         })
     }
 
     fn send(&self, msg: &MavMessage) {
-        if let Err(e) = self.conn.send(&header(&self.seq), msg) {
+        let Some(conn) = self.conn.lock().ok().map(|c| c.clone()) else {
+            return;
+        };
+        if let Err(e) = conn.send(&header(&self.seq), msg) {
             tracing::warn!(error = %e, "pilot: cannot send");
         }
     }
@@ -414,6 +446,7 @@ impl Pilot {
             }
         }
         self.phase.set(Phase::Ground);
+        self.done.store(true, Ordering::Relaxed);
         MissionOutcome {
             completed: r.is_ok(),
             failure: r.err(),
@@ -467,6 +500,9 @@ impl Pilot {
             }
         };
         self.wait("ground time", ground + 1.0, keep_ground, |_, t| t >= ground)?;
+        if m.reboot_on_ground {
+            self.reboot(m)?;
+        }
         *home = here(&self.view());
         let target = Vector3::new(home.x, home.y, home.z - m.altitude_m);
         // Mode and arming, retried while pre-arm checks refuse.
@@ -604,6 +640,73 @@ impl Pilot {
         Ok(())
     }
 
+    /// Reboots the autopilot on the ground and waits until it is back with a local position
+    /// estimate, then `ground_s` more (the estimator settles, the daemon sends the origin
+    /// again).
+    fn reboot(&self, m: &Mission) -> Result<(), String> {
+        self.event("rebooting the autopilot".into());
+        let asked = Instant::now();
+        let mut last = None::<Instant>;
+        // Gone: no heartbeat for a second (the SITL re-executes itself).
+        self.wait(
+            "the autopilot to go down after MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN",
+            20.0,
+            |p, _| {
+                if last.is_none_or(|t| t.elapsed() > Duration::from_secs(2)) {
+                    p.command(
+                        MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+                        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                    );
+                    last = Some(Instant::now());
+                }
+            },
+            |v, _| {
+                v.heartbeat_at
+                    .is_none_or(|h| h.elapsed() > Duration::from_secs(1))
+            },
+        )?;
+        self.event(format!(
+            "the autopilot went down after {:.1} s",
+            asked.elapsed().as_secs_f64()
+        ));
+        if let Ok(mut o) = self.observed.lock() {
+            o.view.local = None;
+            o.view.heartbeat_at = None;
+        }
+        self.wait(
+            "the autopilot back after the reboot",
+            REBOOT_TIMEOUT_S,
+            |_, _| {},
+            |v, _| v.heartbeat_at.is_some(),
+        )?;
+        if let Ok(mut o) = self.observed.lock() {
+            o.reboots += 1;
+        }
+        self.event(format!(
+            "the autopilot is back after {:.1} s",
+            asked.elapsed().as_secs_f64()
+        ));
+        for (id, hz) in [(32u32, 50.0f64), (230, 10.0), (245, 5.0)] {
+            self.send(&fisheye_mocap::link::messages::set_message_interval(
+                1, id, hz,
+            ));
+        }
+        self.wait(
+            "a local position estimate after the reboot",
+            60.0,
+            |_, _| {},
+            |v, _| v.local.is_some(),
+        )?;
+        self.event("local position estimate available again".into());
+        let ground = m.ground_s;
+        self.wait(
+            "ground time after the reboot",
+            ground + 1.0,
+            |_, _| {},
+            |_, t| t >= ground,
+        )
+    }
+
     fn check_armed(&self, step: &str) -> Result<(), String> {
         let v = self.view();
         if v.armed {
@@ -623,11 +726,26 @@ const ARDUPILOT_LAND: u32 = 9;
 /// PX4's OFFBOARD main mode.
 const PX4_OFFBOARD_MAIN: u32 = 6;
 
+fn open(address: &str) -> anyhow::Result<Conn> {
+    let mut c = mavlink::connect::<MavMessage>(address)
+        .map_err(|e| anyhow::anyhow!("pilot link {address}: {e}"))?;
+    mavlink::MavConnection::set_protocol_version(&mut c, mavlink::MavlinkVersion::V2);
+    Ok(Arc::from(c))
+}
+
+/// How long the reader tries to connect again after the autopilot closed the link.
+const RECONNECT_S: u64 = 120;
+
 fn read_loop(
-    conn: &(dyn mavlink::MavConnection<MavMessage> + Send + Sync),
+    slot: &Mutex<Conn>,
+    address: &str,
     observed: &Shared,
     phase: &PhaseCell,
+    done: &AtomicBool,
 ) {
+    let Some(mut conn) = slot.lock().ok().map(|c| c.clone()) else {
+        return;
+    };
     loop {
         let (h, msg) = match conn.recv() {
             Ok(x) => x,
@@ -637,7 +755,37 @@ fn read_loop(
                     std::io::ErrorKind::UnexpectedEof | std::io::ErrorKind::ConnectionReset
                 ) =>
             {
-                return;
+                // The autopilot closed the link (a SITL that rebooted): connect again, unless
+                // the mission is over (a stale client would hold the next SITL's port).
+                let start = Instant::now();
+                let fresh = loop {
+                    if done.load(Ordering::Relaxed) {
+                        return;
+                    }
+                    match open(address) {
+                        Ok(c) => break Some(c),
+                        Err(_) if start.elapsed() < Duration::from_secs(RECONNECT_S) => {
+                            std::thread::sleep(Duration::from_millis(250));
+                        }
+                        Err(e) => {
+                            tracing::warn!(error = %e, "pilot: the link is gone");
+                            break None;
+                        }
+                    }
+                };
+                let Some(c) = fresh else { return };
+                if let Ok(mut s) = slot.lock() {
+                    *s = c.clone();
+                }
+                if let Ok(mut o) = observed.lock() {
+                    o.events.push(Event {
+                        t_us: fisheye_mocap::clock::now_us(),
+                        source: "pilot",
+                        text: format!("pilot link to {address} open again"),
+                    });
+                }
+                conn = c;
+                continue;
             }
             Err(_) => continue,
         };
