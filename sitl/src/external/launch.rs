@@ -43,9 +43,17 @@ pub fn vision_parameters(sim: Simulator) -> &'static [(&'static str, &'static st
             // of the message, itself floored at EKF2_EVA_NOISE^2 (ev_height_control.cpp,
             // EKF2.cpp): the default 0.1 rad fused every height as 10 cm of doubt.
             ("EKF2_EVA_NOISE", "0.01"),
-            // The delayed-time horizon (152 ms at the default 200, 72 ms at 40): the output
-            // predictor carries the estimate that far on the IMU alone. Our samples are at
-            // most about 35 ms old when they arrive.
+            // The delayed-time horizon: the output predictor carries the estimate that far on
+            // the IMU alone. Our samples are at most about 35 ms old when they arrive. EKF2
+            // raises it to the largest sensor delay it is built with, used or not
+            // (EKF2::VerifyParams): the airspeed's default EKF2_ASP_DELAY of 100 ms makes it
+            // 100 here (the ulog's EKF2_DELAY_MAX), against 200 by default. EKF2_ASP_DELAY 0
+            // makes it 40: truth-fed flights went to 9.4-10.8 / 6.9-7.7 mm (from 13.3-14.5 / 9.7-10.4), but ours did not
+            // follow (16.0 / 8.3 mm, 1.69x the baseline), because SIH's PX4 stamps our samples
+            // on arrival for the first 50 s (its TIMESYNC has not converged; SIH's clock skew
+            // of about 1% unsettles it after), so our capture-to-arrival time becomes lag
+            // that the shorter horizon no longer hides. Left at its default until the
+            // harness's PX4 time mapping is solved.
             ("EKF2_DELAY_MAX", "40"),
         ],
     }
