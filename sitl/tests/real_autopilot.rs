@@ -12,6 +12,11 @@
 //! 0.46 mm off it in flight, 0.24 mm on ArduPilot), and that error, which is not ours, lands in
 //! the NEES; 8 still catches the over-confidence seen before (16 and 30).
 //!
+//! Beside ArduPilot's flights, ArduPilot with the `reboot` mission: the autopilot rebooted on
+//! the ground while the daemon runs (SET_GPS_GLOBAL_ORIGIN again, once; TIMESYNC and the links
+//! come back), then take off, hold, land, within the same bounds. PX4 flies after them, alone
+//! (see the test).
+//!
 //! Skips (with the reason) when the archives are absent (a user's machine), when not root (no
 //! network namespaces), or in a debug build (the frames are rendered in real time):
 //! `cargo test --release -p fisheye-mocap-sitl --test real_autopilot -- --nocapture`.
@@ -58,57 +63,83 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
     let scenario = root.join("sitl/scenarios/paper.toml");
     let out = root.join("target/real-autopilot");
     let _ = std::fs::remove_dir_all(&out);
-    // Both autopilots at once, each in its own namespace (the harness unshares it).
-    let runs: Vec<_> = [
-        ("ardupilot", "ardupilot-copter-sitl.tar.gz", "both"),
-        ("px4", "px4-sih-sitl.tar.gz", "both"),
-    ]
-    .into_iter()
-    .map(|(sim, archive, feed)| {
-        let dir = out.join(sim);
+    // A run of the harness: (name, simulator, archive, feed, mission).
+    let spawn = |(name, sim, archive, feed, mission): (&'static str, &str, &str, &str, &str)| {
+        let dir = out.join(name);
         let child = Command::new(env!("CARGO_BIN_EXE_fisheye-mocap-sitl"))
             .arg("external")
             .arg(&scenario)
-            .args(["--sim", sim, "--feed", feed, "--mission", "square"])
+            .args(["--sim", sim, "--feed", feed, "--mission", mission])
             .arg("--autopilot")
             .arg(sitl_dir().join(archive))
             .arg("--out")
             .arg(&dir)
-            .stdout(std::fs::File::create(out_file(&out, sim, "stdout")).expect("stdout file"))
-            .stderr(std::fs::File::create(out_file(&out, sim, "stderr")).expect("stderr file"))
+            .stdout(std::fs::File::create(out_file(&out, name, "stdout")).expect("stdout file"))
+            .stderr(std::fs::File::create(out_file(&out, name, "stderr")).expect("stderr file"))
             .spawn()
             .expect("the harness starts");
-        (sim, dir, child)
-    })
-    .collect();
+        (name, sim == "px4", dir, child)
+    };
     let mut failed = Vec::new();
-    for (sim, dir, mut child) in runs {
-        let status = child.wait().expect("the harness ran");
-        let stdout = std::fs::read_to_string(out_file(&out, sim, "stdout")).unwrap_or_default();
-        println!("==== {sim} ({})\n{stdout}", dir.display());
-        let (broken, tolerated) = match summary(&dir) {
-            Ok(json) => broken_bounds(&json, sim == "px4"),
-            Err(e) => (vec![e], 0),
-        };
-        for b in &broken {
-            println!("---- {sim}: broken: {b}");
-        }
-        // The harness exits non-zero for a tolerated bound too; any other failure counts.
-        let failed_here = !broken.is_empty() || (!status.success() && tolerated == 0);
-        if failed_here {
-            let stderr = std::fs::read_to_string(out_file(&out, sim, "stderr")).unwrap_or_default();
-            let tail: Vec<&str> = stderr.lines().rev().take(30).collect();
-            println!(
-                "---- {sim} stderr (last lines)\n{}",
-                tail.into_iter().rev().collect::<Vec<_>>().join("\n")
-            );
-            failed.push(sim);
-        }
+    // First ArduPilot's two flights and, beside them, ArduPilot rebooted on the ground with
+    // the daemon running throughout (the SITL starts itself again, as a flight controller
+    // does: the origin goes out again, once, and the flight after it is held to the same
+    // bounds); each harness in a network namespace of its own. Then PX4 alone: it stamps our
+    // samples on arrival until its TIMESYNC converges (about 50 s), so every millisecond the
+    // harness falls behind in rendering is lag in its estimate, and beside the other flights
+    // on 2 cores our flight read up to 19.2 mm horizontal against 13.7 to 16.0 mm.
+    let runs: Vec<_> = [
+        ("ardupilot", "ardupilot", ARDUPILOT, "both", "square"),
+        ("ardupilot-reboot", "ardupilot", ARDUPILOT, "ours", "reboot"),
+    ]
+    .into_iter()
+    .map(spawn)
+    .collect();
+    for run in runs {
+        judge(run, &out, &mut failed);
     }
+    judge(
+        spawn(("px4", "px4", PX4, "both", "square")),
+        &out,
+        &mut failed,
+    );
     assert!(
         failed.is_empty(),
         "the real-autopilot verdict failed for {failed:?} (see above)"
     );
+}
+
+const ARDUPILOT: &str = "ardupilot-copter-sitl.tar.gz";
+const PX4: &str = "px4-sih-sitl.tar.gz";
+
+/// Waits for a run of the harness and judges it; prints its table, and its log's end when it
+/// failed.
+fn judge(
+    (name, px4, dir, mut child): (&'static str, bool, PathBuf, std::process::Child),
+    out: &std::path::Path,
+    failed: &mut Vec<&'static str>,
+) {
+    let status = child.wait().expect("the harness ran");
+    let stdout = std::fs::read_to_string(out_file(out, name, "stdout")).unwrap_or_default();
+    println!("==== {name} ({})\n{stdout}", dir.display());
+    let (broken, tolerated) = match summary(&dir) {
+        Ok(json) => broken_bounds(&json, px4),
+        Err(e) => (vec![e], 0),
+    };
+    for b in &broken {
+        println!("---- {name}: broken: {b}");
+    }
+    // The harness exits non-zero for a tolerated bound too; any other failure counts.
+    let failed_here = !broken.is_empty() || (!status.success() && tolerated == 0);
+    if failed_here {
+        let stderr = std::fs::read_to_string(out_file(out, name, "stderr")).unwrap_or_default();
+        let tail: Vec<&str> = stderr.lines().rev().take(30).collect();
+        println!(
+            "---- {name} stderr (last lines)\n{}",
+            tail.into_iter().rev().collect::<Vec<_>>().join("\n")
+        );
+        failed.push(name);
+    }
 }
 
 /// The PX4 flights' mean NEES bound in this test (the harness judges [1, 5]; see above).
@@ -191,7 +222,7 @@ fn the_judge_counts_only_judged_flights_and_a_px4_nees_within_its_allowance() {
                  "pass": (1.0..=5.0).contains(&nees)},
             ]], ["Px4, feed truth", [
                 {"what": "autopilot vs truth in flight, horizontal and vertical RMS <= 20 mm",
-                 "measured": "22.3 / 10.1 mm", "pass": false},
+                 "measured": "z", "pass": false},
             ]]],
             "judged": ["Px4, feed ours"],
         })
