@@ -14,6 +14,7 @@ use crate::camera::{Camera, Lens, LensModel};
 use crate::detect::{DetectorParams, StaticLight, TrackerParams};
 use crate::fusion::TriangulationParams;
 use crate::geometry::{CameraPose, RoomPoint};
+pub use crate::link::settings::{LeverArm, LinkConfig, LinkSetup, OriginConfig, TimestampSource};
 
 /// A configuration error: the file, the field and what was wrong.
 #[derive(Debug, thiserror::Error)]
@@ -42,16 +43,6 @@ pub struct RoomConfig {
     pub heading_deg: f64,
     /// EKF origin sent as SET_GPS_GLOBAL_ORIGIN (ArduPilot needs one to use vision).
     pub origin: Option<OriginConfig>,
-}
-
-#[derive(Debug, Clone, Copy, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct OriginConfig {
-    pub lat_deg: f64,
-    pub lon_deg: f64,
-    /// Altitude sent with the origin. Keep 0 for PX4 with vision height (see the README).
-    #[serde(default)]
-    pub alt_m: f64,
 }
 
 /// A camera's pose in the room.
@@ -193,16 +184,6 @@ fn default_centroid_sigma() -> f64 {
     0.05
 }
 
-/// Who removes the light's offset from the centre of gravity.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum LeverArm {
-    /// The daemon, with the autopilot's ATTITUDE.
-    Daemon,
-    /// The autopilot (EKF2_EV_POS_* / VISO_POS_*): the light's position is sent.
-    Autopilot,
-}
-
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct VehicleConfig {
@@ -293,82 +274,6 @@ impl Default for FusionConfig {
     }
 }
 
-/// Where the message's `usec` comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TimestampSource {
-    /// Frame capture time on the daemon's clock (CLOCK_MONOTONIC), the clock our TIMESYNC
-    /// answers describe: PX4 maps it into its own clock with those answers, ArduPilot learns the
-    /// offset from the arrival times. A capture time in our future is never sent.
-    Timesync,
-    /// Frame capture time as the source stamped it (when the source shares the autopilot's
-    /// clock, as the SITL does).
-    Source,
-}
-
-/// The MAVLink link.
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct LinkConfig {
-    /// `udpout:HOST:PORT`, `udpin:ADDR:PORT`, `tcpout:HOST:PORT`, `tcpin:ADDR:PORT`,
-    /// `serial:DEVICE:BAUD`.
-    pub address: String,
-    /// Our system id; default: the target's (a companion shares its autopilot's id).
-    pub system_id: Option<u8>,
-    /// Our component id; default 197 (MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY).
-    #[serde(default = "default_component")]
-    pub component_id: u8,
-    /// The autopilot's system id.
-    #[serde(default = "default_target")]
-    pub target_system: u8,
-    /// Output rate limit, Hz (never above 50 for ArduPilot).
-    #[serde(default = "default_rate")]
-    pub rate_hz: f64,
-    #[serde(default = "default_true")]
-    pub send_vision_position_estimate: bool,
-    #[serde(default)]
-    pub send_odometry: bool,
-    /// Output stops when tracking has been lost this long, milliseconds.
-    #[serde(default = "default_lost")]
-    pub lost_timeout_ms: u64,
-    #[serde(default = "default_ts")]
-    pub timestamps: TimestampSource,
-    /// An estimate whose largest position standard deviation exceeds this is not sent,
-    /// metres: a fix that uncertain would only pull the autopilot's estimator.
-    #[serde(default = "default_max_sigma")]
-    pub max_sigma_m: f64,
-    /// Rate at which to ask the autopilot for ATTITUDE, Hz.
-    #[serde(default = "default_attitude_rate")]
-    pub attitude_rate_hz: f64,
-    /// MAVLink 2 signing key file (32 bytes, hex or raw); unsigned when absent.
-    pub signing_key: Option<PathBuf>,
-}
-
-fn default_component() -> u8 {
-    197
-}
-fn default_target() -> u8 {
-    1
-}
-fn default_rate() -> f64 {
-    30.0
-}
-fn default_true() -> bool {
-    true
-}
-fn default_lost() -> u64 {
-    200
-}
-fn default_max_sigma() -> f64 {
-    0.01
-}
-fn default_ts() -> TimestampSource {
-    TimestampSource::Timesync
-}
-fn default_attitude_rate() -> f64 {
-    50.0
-}
-
 /// The whole file.
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -391,6 +296,17 @@ pub struct Config {
 }
 
 impl Config {
+    /// What the link needs of this file.
+    pub fn link_setup(&self) -> LinkSetup {
+        LinkSetup {
+            link: self.link.clone(),
+            heading_deg: self.room.heading_deg,
+            origin: self.room.origin,
+            lever_arm: self.vehicle.lever_arm,
+            light_offset_frd_m: self.vehicle.light_offset_frd_m,
+        }
+    }
+
     /// Reads and validates a config file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {

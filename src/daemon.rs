@@ -357,7 +357,7 @@ impl Daemon {
         tracing::info!(address = %listening, "frame stream listening");
 
         // Link.
-        let mut link = LinkTask::from_config(cfg, opts.dry_run)?;
+        let mut link = LinkTask::new(&cfg.link_setup(), opts.dry_run)?;
         if let Some(tap) = &opts.sent_tap {
             link = link.with_tap(tap.clone());
         }

@@ -2,7 +2,8 @@
 //!
 //! The data flows one way: frames -> detected lights -> rays in the room frame ->
 //! triangulated, filtered position -> MAVLink. Conventions (frames, units, pixel origin,
-//! rotation direction) are in `docs/conventions.md` and in [`geometry`].
+//! rotation direction) are in `docs/conventions.md` and in [`geometry`]. The layers, and what
+//! may import what, are in `docs/architecture.md` (checked by `tests/layers.rs`).
 
 pub mod calib;
 pub mod camera;
@@ -14,6 +15,7 @@ pub mod fusion;
 pub mod geometry;
 pub mod link;
 pub mod pipeline;
+pub mod refine_flight;
 pub mod replay;
 pub mod report;
 pub mod source;

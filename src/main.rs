@@ -147,7 +147,8 @@ fn calibrate_refine(
     sigma_px: f64,
     out: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
-    use fisheye_mocap::calib::{flight, refine};
+    use fisheye_mocap::calib::refine;
+    use fisheye_mocap::refine_flight as flight;
     anyhow::ensure!(
         sigma_px.is_finite() && sigma_px > 0.0,
         "--sigma-px must be a positive number of pixels"

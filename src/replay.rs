@@ -68,7 +68,7 @@ pub fn replay_with(
             c.link.address = address.clone();
             crate::link::address::validate(address)
                 .map_err(|e| anyhow::anyhow!("--link {address}: {e}"))?;
-            let task = crate::link::LinkTask::from_config(&c, false)?;
+            let task = crate::link::LinkTask::new(&c.link_setup(), false)?;
             let rt = tokio::runtime::Builder::new_multi_thread()
                 .worker_threads(1)
                 .enable_all()

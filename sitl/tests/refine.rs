@@ -7,10 +7,11 @@
 //! run does; by default the pipeline gets the true lenses, isolating the refinement.
 
 use fisheye_mocap::calib::refine::{refine, RefineParams};
-use fisheye_mocap::calib::{flight, LightPattern};
+use fisheye_mocap::calib::LightPattern;
 use fisheye_mocap::config::Config;
 use fisheye_mocap::geometry::rotation::exp_so3;
 use fisheye_mocap::geometry::RoomPoint;
+use fisheye_mocap::refine_flight as flight;
 use fisheye_mocap_sitl::scenario::Scenario;
 use nalgebra::{UnitQuaternion, Vector3};
 

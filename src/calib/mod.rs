@@ -5,7 +5,8 @@
 //! * [`noise`]: the sensor's gain by photon transfer, for the centroids' sigma;
 //! * [`extrinsics`]: the `calibrate extrinsics` command's work;
 //! * [`refine`]: every camera pose refined together from a flight (bundle adjustment), with
-//!   [`flight`] reading the sightings and the pattern out of a recording;
+//!   `crate::refine_flight` (an application of the pipeline, above this layer) reading the
+//!   sightings and the pattern out of a recording;
 //! * [`p3p`]: the minimal solver, after Ding, Yang, Larsson, Olsson and Åström, "Revisiting the
 //!   P3P Problem", CVPR 2023;
 //! * [`pattern`]: the 5-light floor pattern and the identification of its lights in an image;
@@ -14,7 +15,6 @@
 
 pub mod extrinsics;
 pub mod file;
-pub mod flight;
 pub mod import;
 pub mod intrinsics;
 pub mod noise;

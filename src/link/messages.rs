@@ -16,7 +16,7 @@ use mavlink::dialects::common::{
 };
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
-use crate::config::{LeverArm, OriginConfig};
+use super::settings::{LeverArm, OriginConfig};
 use crate::geometry::RoomToNed;
 
 /// Variance (rad^2) sent for the attitude fields, which echo the autopilot's own attitude

@@ -1,5 +1,7 @@
 //! The MAVLink link to the autopilot (MAVLink 2, common dialect, rust-mavlink 0.21 on tokio).
 //!
+//! * [`settings`]: the link's own settings (`[link]`, and the origin, heading and lever arm it
+//!   needs from the rest of the config);
 //! * [`address`]: the connection strings (`udpout:`, `udpin:`, `tcpout:`, `tcpin:`, `serial:`);
 //! * [`messages`]: building VISION_POSITION_ESTIMATE / ODOMETRY / HEARTBEAT / TIMESYNC /
 //!   SET_GPS_GLOBAL_ORIGIN / SET_MESSAGE_INTERVAL from our estimates, in the autopilot's NED frame,
@@ -13,6 +15,7 @@
 
 pub mod address;
 pub mod messages;
+pub mod settings;
 pub mod task;
 pub mod timesync;
 

@@ -20,9 +20,9 @@ use nalgebra::Vector3;
 use tokio::sync::watch;
 
 use super::messages::{self, Attitude, OutgoingEstimate, ATTITUDE_ID};
+use super::settings::{LeverArm, LinkSetup, OriginConfig, TimestampSource};
 use super::timesync::TimeSync;
 use crate::clock;
-use crate::config::{Config, LeverArm, OriginConfig, TimestampSource};
 use crate::geometry::RoomToNed;
 
 /// Counters and state shared with the status line.
@@ -151,8 +151,10 @@ pub fn read_signing_key(path: &Path) -> Result<[u8; 32], KeyError> {
 }
 
 impl LinkTask {
-    pub fn from_config(cfg: &Config, dry_run: bool) -> Result<Self, KeyError> {
-        let l = &cfg.link;
+    /// The link of `setup` (from the config file: `Config::link_setup`); with `dry_run` it
+    /// prints what would be sent instead of connecting.
+    pub fn new(setup: &LinkSetup, dry_run: bool) -> Result<Self, KeyError> {
+        let l = &setup.link;
         let signing_key = match &l.signing_key {
             Some(p) => Some(read_signing_key(p)?),
             None => None,
@@ -169,10 +171,10 @@ impl LinkTask {
             max_sigma_m: l.max_sigma_m,
             timestamps: l.timestamps,
             attitude_rate_hz: l.attitude_rate_hz,
-            origin: cfg.room.origin,
-            room: RoomToNed::new(cfg.room.heading_deg),
-            lever: cfg.vehicle.lever_arm,
-            light_offset_frd: Vector3::from(cfg.vehicle.light_offset_frd_m),
+            origin: setup.origin,
+            room: RoomToNed::new(setup.heading_deg),
+            lever: setup.lever_arm,
+            light_offset_frd: Vector3::from(setup.light_offset_frd_m),
             signing_key,
             dry_run,
             stats: Arc::new(LinkStats::default()),
@@ -718,35 +720,18 @@ mod tests {
     use super::*;
 
     fn task(timestamps: &str) -> LinkTask {
-        let text = format!(
-            r#"
-[room]
-heading_deg = 0.0
-[[cameras]]
-name = "c"
-id = 0
-width = 800
-height = 800
-lens = {{ model = "kannala_brandt", fx = 254.6, fy = 254.1, cx = 399.7, cy = 400.4, k = [0.0, 0.0, 0.0, 0.0] }}
-pose = {{ centre_m = [-3.0, 0.2, 1.0], rotation_wxyz = [1.0, 0.0, 0.0, 0.0] }}
-[[cameras]]
-name = "d"
-id = 1
-width = 800
-height = 800
-lens = {{ model = "kannala_brandt", fx = 254.6, fy = 254.1, cx = 399.7, cy = 400.4, k = [0.0, 0.0, 0.0, 0.0] }}
-pose = {{ centre_m = [0.1, -3.5, 1.0], rotation_wxyz = [1.0, 0.0, 0.0, 0.0] }}
-[vehicle]
-light_offset_frd_m = [0.0, 0.0, 0.0]
-[stream]
-listen = "127.0.0.1:0"
-[link]
-address = "udpout:127.0.0.1:9"
-timestamps = "{timestamps}"
-"#
-        );
-        let cfg = Config::parse(&text, Path::new("t.toml")).unwrap();
-        LinkTask::from_config(&cfg, false).unwrap()
+        let link: super::super::settings::LinkConfig = toml::from_str(&format!(
+            "address = \"udpout:127.0.0.1:9\"\ntimestamps = \"{timestamps}\"\n"
+        ))
+        .unwrap();
+        let setup = LinkSetup {
+            link,
+            heading_deg: 0.0,
+            origin: None,
+            lever_arm: LeverArm::Daemon,
+            light_offset_frd_m: [0.0; 3],
+        };
+        LinkTask::new(&setup, false).unwrap()
     }
 
     fn estimate(seq: u64, capture_us: u64, sigma_m: f64) -> OutgoingEstimate {

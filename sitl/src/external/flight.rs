@@ -266,7 +266,7 @@ pub fn run(
             stats
         }
         Feed::Truth => {
-            let task = LinkTask::from_config(&cfg, false)?.with_tap(tap_tx);
+            let task = LinkTask::new(&cfg.link_setup(), false)?.with_tap(tap_tx);
             let stats = task.stats.clone();
             truth_link = Some(rt.spawn(task.run(est_rx, stop_rx)));
             stats

@@ -1,6 +1,7 @@
-//! What [`super::refine`] needs, from a recorded flight (an image sequence with `index.csv`, as
-//! `fisheye-mocap-sitl record` writes and `replay` reads) and the daemon config it was flown
-//! with.
+//! What [`crate::calib::refine`] needs, from a recorded flight (an image sequence with
+//! `index.csv`, as `fisheye-mocap-sitl record` writes and `replay` reads) and the daemon config
+//! it was flown with. It runs the daemon's pipeline on the recording, so it lives above it,
+//! not in `calib` (see `docs/architecture.md`).
 //!
 //! * Sightings: the daemon's own tracker on every frame of every camera; frames with the same
 //!   capture time (cameras triggered together) make one instant. Sightings where the light had
@@ -16,8 +17,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use super::pattern::{IdentifyParams, LightPattern, PATTERN_LIGHTS};
-use super::refine::{Anchor, Sighting};
+use crate::calib::pattern::{IdentifyParams, LightPattern, PATTERN_LIGHTS};
+use crate::calib::refine::{Anchor, Sighting};
 use crate::camera::{Camera, LensModel};
 use crate::config::Config;
 use crate::detect::{BlobDetector, DetectorParams, Frame, TrackOutcome};
@@ -225,7 +226,9 @@ fn find_pattern(
                 let lights: [Pixel; PATTERN_LIGHTS] = ids.map(|i| candidates[pick[i]]);
                 let ordered: Vec<CamDir> = ids.iter().map(|&i| b[i]).collect();
                 // The shape must fit a camera pose, not just have the pattern's topology.
-                if let Ok(fit) = super::pose::refine(&cam.pose, &ordered, pattern.lights(), 1e-4) {
+                if let Ok(fit) =
+                    crate::calib::pose::refine(&cam.pose, &ordered, pattern.lights(), 1e-4)
+                {
                     if fit.rms < MAX_PATTERN_FIT_RAD && best.is_none_or(|(s, _)| fit.rms < s) {
                         best = Some((fit.rms, lights));
                     }
