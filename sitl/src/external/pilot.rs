@@ -216,6 +216,12 @@ const TAKEOFF_TIMEOUT_S: f64 = 25.0;
 const TAKEOFF_TOLERANCE_M: f64 = 0.1;
 const ARM_TIMEOUT_S: f64 = 60.0;
 const LAND_TIMEOUT_S: f64 = 40.0;
+/// PX4 stamps vision samples on arrival until its TIMESYNC filter has converged, about 50 s
+/// after the link starts (its ulog: `vehicle_visual_odometry` timestamp equal to
+/// timestamp_sample until then); the capture-to-arrival time (22 ms median in the harness)
+/// then acts as lag. Taking off after it: 13.5 / 10.3 mm instead of 16.7 / 9.6 mm. Seconds
+/// from the first heartbeat before a PX4 take-off.
+const PX4_TIMESYNC_SETTLE_S: f64 = 55.0;
 /// From the reboot command to the autopilot's heartbeat again, at most.
 const REBOOT_TIMEOUT_S: f64 = 90.0;
 const SETPOINT_PERIOD: Duration = Duration::from_millis(50);
@@ -477,6 +483,7 @@ impl Pilot {
             |_, _| {},
             |v, _| v.heartbeat_at.is_some(),
         )?;
+        let first_heartbeat = Instant::now();
         // The autopilot's own estimate, streamed to us.
         for (id, hz) in [(32u32, 50.0f64), (230, 10.0), (245, 5.0)] {
             self.send(&fisheye_mocap::link::messages::set_message_interval(
@@ -492,7 +499,16 @@ impl Pilot {
         self.event("local position estimate available".into());
         let here = |v: &AutopilotView| v.local.map(|l| l.0).unwrap_or_default();
         *home = here(&self.view());
-        let ground = m.ground_s;
+        let mut ground = m.ground_s;
+        if self.sim == Simulator::Px4 {
+            let settle = PX4_TIMESYNC_SETTLE_S - first_heartbeat.elapsed().as_secs_f64();
+            if settle > ground {
+                self.event(format!(
+                    "{settle:.0} s on the ground for PX4's TIMESYNC to converge (until then it stamps vision on arrival)"
+                ));
+                ground = settle;
+            }
+        }
         let h0 = *home;
         let keep_ground = |p: &Self, _t: f64| {
             if p.sim == Simulator::Px4 {
