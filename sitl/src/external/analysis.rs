@@ -44,6 +44,9 @@ pub struct FlightRecord {
     pub origins_sent: u64,
     /// Autopilot reboots the pilot commanded and saw it come back from.
     pub reboots: u64,
+    /// How far under the starting floor the simulator put the vehicle at worst (the truth is
+    /// held at the floor), metres.
+    pub under_floor_m: f64,
     pub withheld_uncertain: u64,
     pub withheld_future: u64,
 }
@@ -137,6 +140,8 @@ pub struct FlightSummary {
     pub withheld_future: u64,
     pub origins_sent: u64,
     pub reboots: u64,
+    /// See [`FlightRecord::under_floor_m`].
+    pub truth_under_floor_m: f64,
     /// Daemon (vision messages) against the truth, per phase and in flight (hold + square).
     pub daemon: Vec<(String, ErrorStats)>,
     /// The autopilot's LOCAL_POSITION_NED against the truth.
@@ -269,6 +274,7 @@ pub fn summarize(r: &FlightRecord) -> FlightSummary {
         withheld_future: r.withheld_future,
         origins_sent: r.origins_sent,
         reboots: r.reboots,
+        truth_under_floor_m: r.under_floor_m,
         daemon: by_phase(&daemon_rows),
         autopilot: by_phase(&ap_rows),
         nees_flight: mean(msgs.iter().filter(|m| m.phase.is_cruise()).map(|m| m.nees)),
@@ -521,7 +527,7 @@ pub fn markdown(flights: &[(String, FlightSummary)], checks: &[(String, Vec<Chec
     for (name, f) in flights {
         let _ = writeln!(
             s,
-            "## {name}\n\nmission: {}; {} frames per camera, {} messages sent, {} withheld for their sigma, {} for a future capture time; origin sent {} times; {} reboots; reset counters {:?}; mean NEES {:.2} in flight, {:.2} overall; {:.0} s wall clock\n",
+            "## {name}\n\nmission: {}; {} frames per camera, {} messages sent, {} withheld for their sigma, {} for a future capture time; origin sent {} times; {} reboots; reset counters {:?}; mean NEES {:.2} in flight, {:.2} overall; {:.0} s wall clock{}\n",
             if f.mission_completed { "completed".to_string() } else { f.mission_failure.clone().unwrap_or_else(|| "none".into()) },
             f.frames,
             f.messages_sent,
@@ -532,7 +538,15 @@ pub fn markdown(flights: &[(String, FlightSummary)], checks: &[(String, Vec<Chec
             f.reset_counters,
             f.nees_flight,
             f.nees_all,
-            f.wall_s
+            f.wall_s,
+            if f.truth_under_floor_m > super::flight::FLOOR_SLACK_M {
+                format!(
+                    "; the simulator put the vehicle {:.3} m under the floor (the truth is held at it)",
+                    f.truth_under_floor_m
+                )
+            } else {
+                String::new()
+            }
         );
         for (title, rows) in [
             ("vision messages vs truth", &f.daemon),
@@ -746,6 +760,7 @@ mod tests {
             withheld_future: 0,
             origins_sent: 1,
             reboots: 0,
+            truth_under_floor_m: 0.0,
             daemon: Vec::new(),
             autopilot: vec![(
                 "flight (hold + square)".into(),

@@ -78,7 +78,15 @@ struct TruthState {
     smoother: TruthSmoother,
     samples: Vec<TruthSample>,
     origin: Option<(f64, f64, f64)>,
+    /// Down of the first sample: the floor the vehicle stood on at the start.
+    floor_down: Option<f64>,
+    /// How far under that floor the simulator put the vehicle at worst, metres.
+    under_floor_m: f64,
 }
+
+/// Under the floor by less than this is the simulator's own resolution (its mm grid) and
+/// not worth a warning, metres.
+pub(crate) const FLOOR_SLACK_M: f64 = 0.005;
 
 /// Connects with retries (a SITL that is starting is not listening yet).
 fn connect_retrying(
@@ -147,7 +155,26 @@ pub fn run(
                         let now = clock::now_us();
                         let Ok(mut t) = truth.lock() else { return };
                         let origin = *t.origin.get_or_insert((g.lat_deg, g.lon_deg, g.alt_m));
-                        let raw = to_ned(sim, g.lat_deg, g.lon_deg, g.alt_m, origin);
+                        let mut raw = to_ned(sim, g.lat_deg, g.lon_deg, g.alt_m, origin);
+                        let mut g = g;
+                        // The room has a floor where the vehicle stood at the start. SIH's does
+                        // not hold a vehicle that touches it still braking (its fake ground
+                        // pushes back only while the net force points down: sih.cpp,
+                        // equations_of_motion): a landing went 0.13 m under it at 0.38 m/s.
+                        // The truth stops at the floor, as the room's would.
+                        let floor = *t.floor_down.get_or_insert(raw.z);
+                        if raw.z > floor {
+                            let depth = raw.z - floor;
+                            if depth > FLOOR_SLACK_M && t.under_floor_m <= FLOOR_SLACK_M {
+                                tracing::warn!(
+                                    depth_m = depth,
+                                    "the simulator put the vehicle under the floor: the truth stops at the floor"
+                                );
+                            }
+                            t.under_floor_m = t.under_floor_m.max(depth);
+                            raw.z = floor;
+                            g.vel_ned.z = g.vel_ned.z.min(0.0);
+                        }
                         let cog = t.smoother.update(now, &raw, &g.vel_ned);
                         let light = cog + g.att * offset_frd;
                         t.samples.push(TruthSample {
@@ -399,9 +426,9 @@ pub fn run(
     while let Ok(m) = tap_rx.try_recv() {
         sent.push((m, phase.get()));
     }
-    let samples = truth
+    let (samples, under_floor_m) = truth
         .lock()
-        .map(|mut t| std::mem::take(&mut t.samples))
+        .map(|mut t| (std::mem::take(&mut t.samples), t.under_floor_m))
         .unwrap_or_default();
     let obs = observed
         .and_then(|o| o.lock().ok().map(|mut o| std::mem::take(&mut *o)))
@@ -421,6 +448,7 @@ pub fn run(
         events: obs.events,
         outcome,
         reboots: obs.reboots,
+        under_floor_m,
         origins_sent: link_stats
             .origins_sent
             .load(std::sync::atomic::Ordering::Relaxed),

@@ -484,18 +484,7 @@ impl Pilot {
             |v, _| v.heartbeat_at.is_some(),
         )?;
         let first_heartbeat = Instant::now();
-        // The autopilot's own estimate, streamed to us.
-        for (id, hz) in [(32u32, 50.0f64), (230, 10.0), (245, 5.0)] {
-            self.send(&fisheye_mocap::link::messages::set_message_interval(
-                1, id, hz,
-            ));
-        }
-        self.wait(
-            "a local position estimate (LOCAL_POSITION_NED)",
-            60.0,
-            |_, _| {},
-            |v, _| v.local.is_some(),
-        )?;
+        self.await_estimate("a local position estimate (LOCAL_POSITION_NED)")?;
         self.event("local position estimate available".into());
         let here = |v: &AutopilotView| v.local.map(|l| l.0).unwrap_or_default();
         *home = here(&self.view());
@@ -656,6 +645,17 @@ impl Pilot {
         Ok(())
     }
 
+    /// Asks for the autopilot's own estimate to be streamed to us (LOCAL_POSITION_NED,
+    /// ESTIMATOR_STATUS, EXTENDED_SYS_STATE), and waits for the first one.
+    fn await_estimate(&self, what: &str) -> Result<(), String> {
+        for (id, hz) in [(32u32, 50.0f64), (230, 10.0), (245, 5.0)] {
+            self.send(&fisheye_mocap::link::messages::set_message_interval(
+                1, id, hz,
+            ));
+        }
+        self.wait(what, 60.0, |_, _| {}, |v, _| v.local.is_some())
+    }
+
     /// Reboots the autopilot on the ground and waits until it is back with a local position
     /// estimate, then `ground_s` more (the estimator settles, the daemon sends the origin
     /// again).
@@ -702,17 +702,7 @@ impl Pilot {
             "the autopilot is back after {:.1} s",
             asked.elapsed().as_secs_f64()
         ));
-        for (id, hz) in [(32u32, 50.0f64), (230, 10.0), (245, 5.0)] {
-            self.send(&fisheye_mocap::link::messages::set_message_interval(
-                1, id, hz,
-            ));
-        }
-        self.wait(
-            "a local position estimate after the reboot",
-            60.0,
-            |_, _| {},
-            |v, _| v.local.is_some(),
-        )?;
+        self.await_estimate("a local position estimate after the reboot")?;
         self.event("local position estimate available again".into());
         let ground = m.ground_s;
         self.wait(
