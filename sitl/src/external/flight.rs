@@ -78,8 +78,10 @@ struct TruthState {
     smoother: TruthSmoother,
     samples: Vec<TruthSample>,
     origin: Option<(f64, f64, f64)>,
-    /// Down of the first sample: the floor the vehicle stood on at the start.
+    /// Down of the floor the vehicle stood on at the start.
     floor_down: Option<f64>,
+    /// It has left that floor once.
+    airborne: bool,
     /// How far under that floor the simulator put the vehicle at worst, metres.
     under_floor_m: f64,
 }
@@ -87,6 +89,8 @@ struct TruthState {
 /// Under the floor by less than this is the simulator's own resolution (its mm grid) and
 /// not worth a warning, metres.
 pub(crate) const FLOOR_SLACK_M: f64 = 0.005;
+/// Above the floor by this, the vehicle has taken off, metres.
+const TAKEN_OFF_M: f64 = 0.1;
 
 /// Connects with retries (a SITL that is starting is not listening yet).
 fn connect_retrying(
@@ -162,7 +166,14 @@ pub fn run(
                         // pushes back only while the net force points down: sih.cpp,
                         // equations_of_motion): a landing went 0.13 m under it at 0.38 m/s.
                         // The truth stops at the floor, as the room's would.
-                        let floor = *t.floor_down.get_or_insert(raw.z);
+                        // Until the take-off the floor is as deep as the vehicle settled
+                        // (ArduPilot's sinks 2 cm after its first sample), then it stays.
+                        let floor = match t.floor_down {
+                            Some(f) if t.airborne || raw.z <= f => f,
+                            _ => raw.z,
+                        };
+                        t.floor_down = Some(floor);
+                        t.airborne |= raw.z < floor - TAKEN_OFF_M;
                         if raw.z > floor {
                             let depth = raw.z - floor;
                             if depth > FLOOR_SLACK_M && t.under_floor_m <= FLOOR_SLACK_M {
