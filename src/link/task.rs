@@ -505,7 +505,8 @@ const FUTURE_SLACK_US: u64 = 1_000;
 /// origin that reaches it before its EKF initialises (EKF3 says "origin set", then resets its
 /// cores) and then refuses to arm for ever ("AHRS: waiting for home"). After a reboot of the
 /// ArduPilot SITL its EKF3 initialised 3.4 s after the heartbeat came back, so an origin at 3 s
-/// was lost once in four reboots (the harness's `--mission reboot`); 6 s leaves a margin.
+/// was lost in one of seven reboot flights (the harness's `--mission reboot`); 6 s leaves a
+/// margin.
 /// Confirming the origin (GPS_GLOBAL_ORIGIN) and sending it again would not depend on one.
 pub const ORIGIN_SETTLE_US: u64 = 6_000_000;
 /// Heartbeat silence after which the autopilot counts as gone, microseconds.
