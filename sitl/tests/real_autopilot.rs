@@ -5,12 +5,13 @@
 //!
 //! Both fly with our vision and with the truth-fed baseline. Our flights must pass every
 //! bound; the baseline only serves as their reference, as in the harness's own verdict (what
-//! the baseline misses is the autopilot's limit, not ours: PX4's ranged from 12 to 22 mm
+//! the baseline misses is the autopilot's limit, not ours: PX4's ranged from 13 to 22 mm
 //! horizontal RMS over runs). One allowance for PX4: its mean NEES is asserted within [1, 8]
-//! here rather than the harness's [1, 5] (which it met in every run so far, 3.8 to 4.6). SIH's
-//! truth reference is itself about 0.4 mm worse than ArduPilot's (truth-made messages are
-//! 0.46 mm off it in flight, 0.24 mm on ArduPilot), and that error, which is not ours, lands in
-//! the NEES; 8 still catches the over-confidence seen before (16 and 30).
+//! here rather than the harness's [1, 5] (over the whole flight 3.8 to 4.8 in every run but
+//! one, in flight up to 5.7). SIH's truth reference is itself about 0.4 mm worse than
+//! ArduPilot's (truth-made messages are 0.46 mm off it in flight, 0.24 mm on ArduPilot), and
+//! that error, which is not ours, lands in the NEES; 8 still catches the over-confidence seen
+//! before (16 and 30).
 //!
 //! Beside ArduPilot's flights, ArduPilot with the `reboot` mission: the autopilot rebooted on
 //! the ground while the daemon runs (SET_GPS_GLOBAL_ORIGIN again, once; TIMESYNC and the links
