@@ -781,6 +781,41 @@ mod tests {
     }
 
     #[test]
+    fn the_origin_is_due_settle_time_after_the_autopilot_appears_or_comes_back() {
+        use mavlink::dialects::common::{MavAutopilot, HEARTBEAT_DATA};
+        let stats = LinkStats::default();
+        let mut state = ReaderState::default();
+        let from = |system_id| MavHeader {
+            system_id,
+            component_id: 1,
+            sequence: 0,
+        };
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            ..Default::default()
+        });
+        let due = |s: &LinkStats| s.origin_due_us.load(Ordering::Relaxed);
+        let mut beat =
+            |system, t| on_message(&mut state, &stats, 1, 1, 197, &from(system), &hb, t, 0);
+        let t0 = 10_000_000;
+        beat(1, t0);
+        assert_eq!(due(&stats), t0 + ORIGIN_SETTLE_US);
+        // Sent (the writer clears it); heartbeats a second apart leave it so.
+        stats.origin_due_us.store(0, Ordering::Relaxed);
+        beat(1, t0 + 1_000_000);
+        assert_eq!(due(&stats), 0);
+        // Another system's heartbeat is not the autopilot's.
+        let t1 = t0 + 1_000_000 + AUTOPILOT_GONE_US + 1;
+        beat(7, t1);
+        assert_eq!(due(&stats), 0);
+        // Silent beyond AUTOPILOT_GONE_US, then back: due again, settle time after.
+        beat(1, t1);
+        assert_eq!(due(&stats), t1 + ORIGIN_SETTLE_US);
+        // Long enough for an estimator to initialise after a reboot (ArduPilot: 3.4 s).
+        const { assert!(ORIGIN_SETTLE_US >= 5_000_000) };
+    }
+
+    #[test]
     fn a_fix_beyond_max_sigma_is_not_sent() {
         let t = task("source");
         let mut out = Output::default();
