@@ -86,9 +86,9 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
     // the daemon running throughout (the SITL starts itself again, as a flight controller
     // does: the origin goes out again, once, and the flight after it is held to the same
     // bounds); each harness in a network namespace of its own. Then PX4 alone: it stamps our
-    // samples on arrival until its TIMESYNC converges (about 50 s), so every millisecond the
-    // harness falls behind in rendering is lag in its estimate, and beside the other flights
-    // on 2 cores our flight read up to 19.2 mm horizontal against 13.7 to 16.0 mm.
+    // samples on arrival until its TIMESYNC converges (about 50 s), so any delay between
+    // capture and arrival is lag in its estimate; beside the other flights on 2 cores our
+    // flight read 19.2 mm horizontal once (the pilot now also waits for that convergence).
     let runs: Vec<_> = [
         ("ardupilot", "ardupilot", ARDUPILOT, "both", "square"),
         ("ardupilot-reboot", "ardupilot", ARDUPILOT, "ours", "reboot"),
