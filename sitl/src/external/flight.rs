@@ -16,14 +16,16 @@ use fisheye_mocap::daemon::{Daemon, DaemonOptions};
 use fisheye_mocap::detect::Frame;
 use fisheye_mocap::geometry::RoomToNed;
 use fisheye_mocap::link::{LinkTask, OutgoingEstimate, SentVision};
-use mavlink::dialects::common::MavMessage;
 use nalgebra::{Matrix3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::analysis::{self, FlightRecord, TruthSample};
 use super::pilot::{Mission, MissionOutcome, Phase, PhaseCell, Pilot};
-use super::{body_flu_to_room, request_truth, to_ned, truth_of, SimTruth, Simulator};
+use super::{
+    body_flu_to_room, connect_retrying, link_closed, request_truth, to_ned, truth_of, SimTruth,
+    Simulator, RECONNECT_TIMEOUT,
+};
 use crate::closed_loop::{daemon_config, read_ack, send_frame};
 use crate::measure::{flight_pattern_lights, scene_lights, seen_by, Setup};
 use crate::render::Renderer;
@@ -92,25 +94,6 @@ pub(crate) const FLOOR_SLACK_M: f64 = 0.005;
 /// Above the floor by this, the vehicle has taken off, metres.
 const TAKEN_OFF_M: f64 = 0.1;
 
-/// Connects with retries (a SITL that is starting is not listening yet).
-fn connect_retrying(
-    address: &str,
-    what: &str,
-    timeout: Duration,
-) -> anyhow::Result<Arc<dyn mavlink::MavConnection<MavMessage> + Send + Sync>> {
-    let start = Instant::now();
-    loop {
-        match mavlink::connect::<MavMessage>(address) {
-            Ok(c) => return Ok(Arc::from(c)),
-            Err(e) if start.elapsed() < timeout => {
-                tracing::debug!(error = %e, "{what} at {address}: retrying");
-                std::thread::sleep(Duration::from_millis(250));
-            }
-            Err(e) => anyhow::bail!("{what} at {address}: {e}"),
-        }
-    }
-}
-
 /// Flies once and writes the flight's files to `opts.out`.
 pub fn run(
     sc: &Scenario,
@@ -129,6 +112,7 @@ pub fn run(
         &opts.truth_address,
         "the simulator",
         Duration::from_secs(30),
+        None,
     )?;
     // Set when this flight is over: its threads connect nowhere again.
     let flight_over = Arc::new(AtomicBool::new(false));
@@ -196,12 +180,7 @@ pub fn run(
                         });
                         t.latest = Some((g, cog, now));
                     }
-                    Err(mavlink::error::MessageReadError::Io(e))
-                        if matches!(
-                            e.kind(),
-                            std::io::ErrorKind::UnexpectedEof | std::io::ErrorKind::ConnectionReset
-                        ) =>
-                    {
+                    Err(e) if link_closed(&e) => {
                         // An ArduPilot SITL that reboots closes it, and starts its simulation
                         // again only once a client is back on this port.
                         // Not once the flight is over: a stale client would hold the port of the
@@ -210,22 +189,20 @@ pub fn run(
                             return;
                         }
                         tracing::warn!("the simulator closed the connection: connecting again");
-                        let since = Instant::now();
-                        let c = loop {
-                            if ended.load(Ordering::Relaxed) {
+                        let c = match connect_retrying(
+                            &address,
+                            "the simulator",
+                            RECONNECT_TIMEOUT,
+                            Some(&ended),
+                        ) {
+                            Ok(c) => c,
+                            Err(e) => {
+                                if !ended.load(Ordering::Relaxed) {
+                                    tracing::warn!(error = %e, "the simulator is gone");
+                                }
                                 return;
                             }
-                            match mavlink::connect::<MavMessage>(&address) {
-                                Ok(c) => break c,
-                                Err(e) if since.elapsed() > Duration::from_secs(120) => {
-                                    tracing::warn!(error = %e, "the simulator is gone");
-                                    return;
-                                }
-                                Err(_) => std::thread::sleep(Duration::from_millis(250)),
-                            }
                         };
-                        let c: Arc<dyn mavlink::MavConnection<MavMessage> + Send + Sync> =
-                            Arc::from(c);
                         request_truth(c.as_ref(), sim, rate);
                         reconnected = Some(Instant::now());
                         conn = c;

@@ -137,6 +137,52 @@ pub fn body_flu_to_room(room: &RoomToNed, att_frd_to_ned: &UnitQuaternion<f64>) 
     room.rotation().matrix().transpose() * att_frd_to_ned.to_rotation_matrix().matrix() * flip
 }
 
+/// A MAVLink connection of the harness's (truth, pilot).
+pub type Conn = std::sync::Arc<dyn mavlink::MavConnection<MavMessage> + Send + Sync>;
+
+/// Connects to `address`, retrying every 250 ms for `timeout` (a SITL that is starting, or
+/// re-executing itself after a reboot, is not listening yet); gives up early, with an error,
+/// once `stop` is set. The connection speaks MAVLink 2.
+pub fn connect_retrying(
+    address: &str,
+    what: &str,
+    timeout: std::time::Duration,
+    stop: Option<&std::sync::atomic::AtomicBool>,
+) -> anyhow::Result<Conn> {
+    let start = std::time::Instant::now();
+    loop {
+        if stop.is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed)) {
+            anyhow::bail!("{what} at {address}: no longer wanted");
+        }
+        match mavlink::connect::<MavMessage>(address) {
+            Ok(mut c) => {
+                mavlink::MavConnection::set_protocol_version(&mut c, mavlink::MavlinkVersion::V2);
+                return Ok(std::sync::Arc::from(c));
+            }
+            Err(e) if start.elapsed() < timeout => {
+                tracing::debug!(error = %e, "{what} at {address}: retrying");
+                std::thread::sleep(std::time::Duration::from_millis(250));
+            }
+            Err(e) => anyhow::bail!("{what} at {address}: {e}"),
+        }
+    }
+}
+
+/// The other end closed the link (a TCP peer gone, as a rebooting ArduPilot SITL does).
+pub fn link_closed(e: &mavlink::error::MessageReadError) -> bool {
+    matches!(
+        e,
+        mavlink::error::MessageReadError::Io(io)
+            if matches!(
+                io.kind(),
+                std::io::ErrorKind::UnexpectedEof | std::io::ErrorKind::ConnectionReset
+            )
+    )
+}
+
+/// How long the harness tries to connect again after a SITL closed a link.
+pub const RECONNECT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(120);
+
 fn request_truth(
     conn: &(dyn mavlink::MavConnection<MavMessage> + Send + Sync),
     sim: Simulator,

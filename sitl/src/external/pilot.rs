@@ -24,7 +24,7 @@ use mavlink::MavHeader;
 use nalgebra::Vector3;
 use serde::Deserialize;
 
-use super::Simulator;
+use super::{connect_retrying, link_closed, Conn, Simulator, RECONNECT_TIMEOUT};
 
 /// The phases of a flight, as the report groups it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
@@ -262,8 +262,6 @@ pub struct Observed {
 
 pub type Shared = Arc<Mutex<Observed>>;
 
-type Conn = Arc<dyn mavlink::MavConnection<MavMessage> + Send + Sync>;
-
 /// The pilot of one flight.
 pub struct Pilot {
     sim: Simulator,
@@ -305,7 +303,12 @@ impl Pilot {
     /// and starts the reader, which connects again when the autopilot closes the link (an
     /// ArduPilot SITL that reboots starts itself anew).
     pub fn connect(sim: Simulator, address: &str, phase: PhaseCell) -> anyhow::Result<Pilot> {
-        let conn = Arc::new(Mutex::new(open(address)?));
+        let conn = Arc::new(Mutex::new(connect_retrying(
+            address,
+            "pilot link",
+            Duration::ZERO,
+            None,
+        )?));
         let observed: Shared = Arc::default();
         let done = Arc::new(AtomicBool::new(false));
         {
@@ -732,16 +735,6 @@ const ARDUPILOT_LAND: u32 = 9;
 /// PX4's OFFBOARD main mode.
 const PX4_OFFBOARD_MAIN: u32 = 6;
 
-fn open(address: &str) -> anyhow::Result<Conn> {
-    let mut c = mavlink::connect::<MavMessage>(address)
-        .map_err(|e| anyhow::anyhow!("pilot link {address}: {e}"))?;
-    mavlink::MavConnection::set_protocol_version(&mut c, mavlink::MavlinkVersion::V2);
-    Ok(Arc::from(c))
-}
-
-/// How long the reader tries to connect again after the autopilot closed the link.
-const RECONNECT_S: u64 = 120;
-
 fn read_loop(
     slot: &Mutex<Conn>,
     address: &str,
@@ -755,31 +748,19 @@ fn read_loop(
     loop {
         let (h, msg) = match conn.recv() {
             Ok(x) => x,
-            Err(mavlink::error::MessageReadError::Io(e))
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::UnexpectedEof | std::io::ErrorKind::ConnectionReset
-                ) =>
-            {
+            Err(e) if link_closed(&e) => {
                 // The autopilot closed the link (a SITL that rebooted): connect again, unless
                 // the mission is over (a stale client would hold the next SITL's port).
-                let start = Instant::now();
-                let fresh = loop {
-                    if done.load(Ordering::Relaxed) {
+                let c = match connect_retrying(address, "pilot link", RECONNECT_TIMEOUT, Some(done))
+                {
+                    Ok(c) => c,
+                    Err(e) => {
+                        if !done.load(Ordering::Relaxed) {
+                            tracing::warn!(error = %e, "pilot: the link is gone");
+                        }
                         return;
                     }
-                    match open(address) {
-                        Ok(c) => break Some(c),
-                        Err(_) if start.elapsed() < Duration::from_secs(RECONNECT_S) => {
-                            std::thread::sleep(Duration::from_millis(250));
-                        }
-                        Err(e) => {
-                            tracing::warn!(error = %e, "pilot: the link is gone");
-                            break None;
-                        }
-                    }
                 };
-                let Some(c) = fresh else { return };
                 if let Ok(mut s) = slot.lock() {
                     *s = c.clone();
                 }
