@@ -318,9 +318,20 @@ impl Config {
 
     /// Parses and validates config text; `path` names it in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let mut c: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: path.to_owned(),
-            message: one_line(&e),
+        // The path of the field at fault (`cameras[1].height`) leads the message: TOML's own
+        // error gives only a line and column.
+        let de = toml::Deserializer::new(text);
+        let mut c: Config = serde_path_to_error::deserialize(de).map_err(|e| {
+            let field = e.path().to_string();
+            let message = one_line(e.inner());
+            ConfigError::Parse {
+                path: path.to_owned(),
+                message: if field.is_empty() || field == "." {
+                    message
+                } else {
+                    format!("{field}: {message}")
+                },
+            }
         })?;
         c.resolve_lens_files(path)?;
         c.validate(path)?;
@@ -381,11 +392,21 @@ impl Config {
             ));
         }
         if let Some(o) = &self.room.origin {
-            if !(o.lat_deg.abs() <= 90.0 && o.lon_deg.abs() <= 180.0 && o.alt_m.is_finite()) {
-                return Err(bad(
-                    "room.origin".into(),
-                    "lat_deg in [-90, 90], lon_deg in [-180, 180], alt_m finite".into(),
-                ));
+            for (field, ok, want) in [
+                ("lat_deg", o.lat_deg.abs() <= 90.0, "in [-90, 90] degrees"),
+                (
+                    "lon_deg",
+                    o.lon_deg.abs() <= 180.0,
+                    "in [-180, 180] degrees",
+                ),
+                ("alt_m", o.alt_m.is_finite(), "finite metres"),
+            ] {
+                if !ok {
+                    return Err(bad(
+                        format!("room.origin.{field}"),
+                        format!("must be {want}"),
+                    ));
+                }
             }
         }
         if self.cameras.len() < 2 {
@@ -464,6 +485,33 @@ impl Config {
             }
             if !(c.centroid_sigma_px.is_finite() && c.centroid_sigma_px > 0.0) {
                 return Err(bad(f("centroid_sigma_px"), "must be positive".into()));
+            }
+            // A light whose numbers are not finite would never match a blob: the pattern's
+            // light would then be taken for the drone.
+            for (k, l) in c.static_lights.iter().enumerate() {
+                for (name, v, lowest) in [
+                    ("u", l.u, None),
+                    ("v", l.v, None),
+                    ("radius", l.radius, Some((0.0, false))),
+                    ("flux", l.flux, Some((0.0, true))),
+                    ("area", l.area, Some((0.0, true))),
+                ] {
+                    let ok = v.is_finite()
+                        && lowest.is_none_or(|(lo, inclusive)| v > lo || (inclusive && v == lo));
+                    if !ok {
+                        return Err(bad(
+                            f(&format!("static_lights[{k}].{name}")),
+                            format!(
+                                "{v} must be finite{}",
+                                match lowest {
+                                    None => "",
+                                    Some((_, true)) => " and not negative",
+                                    Some((_, false)) => " and positive",
+                                }
+                            ),
+                        ));
+                    }
+                }
             }
         }
         if !self
@@ -560,8 +608,8 @@ impl Config {
         }
         let d = &self.detector;
         if let crate::detect::Threshold::Auto { k, min_delta } = d.threshold {
-            range("detector.threshold.k", k, 0.5, 100.0, "")?;
-            range("detector.threshold.min_delta", min_delta, 1, 254, "")?;
+            range("detector.threshold.auto.k", k, 0.5, 100.0, "")?;
+            range("detector.threshold.auto.min_delta", min_delta, 1, 254, "")?;
         }
         range("detector.min_area", d.min_area, 1, 1 << 20, " pixels")?;
         range(

@@ -199,6 +199,27 @@ fn config_errors_name_the_file_and_field_and_unknown_fields_are_refused() {
             format!("{good}\n[fusion.triangulation]\nmin_parallax_deg = 120.0\n"),
             "fusion.triangulation.min_parallax_deg",
         ),
+        // A type error names the field's path, not only a line and column.
+        (good.replace("id = 1", "id = -1"), "cameras[1].id"),
+        (
+            format!("{good}\n[detector]\nthreshold = {{ auto = {{ k = 0.1, min_delta = 12 }} }}\n"),
+            "detector.threshold.auto.k",
+        ),
+        // A static light that could never match a blob.
+        (
+            good.replace(
+                "name = \"south\"",
+                "name = \"south\"\nstatic_lights = [{ u = 1.0, v = 2.0, radius = nan, flux = 9.0, area = 4.0 }]",
+            ),
+            "cameras[1].static_lights[0].radius",
+        ),
+        (
+            good.replace(
+                "heading_deg = 0.0",
+                "heading_deg = 0.0\norigin = { lat_deg = 47.4, lon_deg = 200.0 }",
+            ),
+            "room.origin.lon_deg",
+        ),
     ];
     for (text, field) in cases {
         let e = Config::parse(&text, path).unwrap_err().to_string();

@@ -75,7 +75,7 @@ impl From<KannalaBrandt> for KannalaBrandtParams {
 impl KannalaBrandt {
     pub fn new(intr: Intrinsics, k: [f64; 4]) -> Result<Self, CameraError> {
         intr.validate(MODEL)?;
-        for (field, v) in ["k1", "k2", "k3", "k4"].into_iter().zip(k) {
+        for (field, v) in ["k[0]", "k[1]", "k[2]", "k[3]"].into_iter().zip(k) {
             check_param(MODEL, field, v, false)?;
         }
         let theta_max = monotonic_limit(&k);
