@@ -251,7 +251,7 @@ impl LinkTask {
                 _ = tokio::time::sleep(backoff) => {}
                 _ = shutdown.changed() => {}
             }
-            backoff = (backoff * 2).min(Duration::from_secs(5));
+            backoff = (backoff * 2).min(MAX_RECONNECT_BACKOFF);
         }
     }
 
@@ -497,6 +497,12 @@ impl LinkTask {
         Ok(())
     }
 }
+
+/// The longest wait between two attempts to open the link. A refused TCP connect or a missing
+/// serial device costs nothing to retry, and every second of waiting is a second without
+/// vision once the autopilot is back: with 5 s the daemon's vision came back 2.8 s after a TCP
+/// autopilot did (`fisheye-mocap-sitl faults --case link-lost-tcp`).
+pub const MAX_RECONNECT_BACKOFF: Duration = Duration::from_secs(1);
 
 /// A capture time at most this far in our future is taken as now's (clock granularity between
 /// threads), microseconds; beyond it the estimate is withheld.
