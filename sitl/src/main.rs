@@ -125,16 +125,23 @@ enum Command {
         true_intrinsics: bool,
     },
     /// The fault suite: lockstep closed-loop flights with cameras going dark, moving
-    /// reflections, a camera's clock jumping, frames reordered or duplicated, each judged;
-    /// prints one table (case, expectation, measured, pass) and exits 1 if a case fails.
+    /// reflections, a camera's clock jumping, frames reordered or duplicated and the link cut;
+    /// then the daemon binary in real time with its frame stream attacked, its MAVLink link
+    /// garbled, cut and restored (UDP, TCP, serial), the autopilot rebooting and every numeric
+    /// config field out of range. Prints one table (case, expectation, measured, pass) and
+    /// exits 1 if a case fails.
     Faults {
-        /// Run only this case (one-camera-dark, all-cameras-dark, moving-reflections,
-        /// camera-clock-jumps, reordered-frames, duplicated-frames).
-        #[arg(long)]
-        case: Option<String>,
-        /// Where each case's flight is written.
+        /// Run only these cases (names as in the table, repeat or separate with commas; an
+        /// unknown name lists them).
+        #[arg(long, value_delimiter = ',')]
+        case: Vec<String>,
+        /// Where each case's flight, config and daemon log are written.
         #[arg(long, default_value = "runs/faults")]
         out: PathBuf,
+        /// The daemon binary the stream, link and config cases run (default: the
+        /// `fisheye-mocap` beside this binary, which `cargo build --release` puts there).
+        #[arg(long)]
+        daemon: Option<PathBuf>,
     },
     /// Write the offline dataset (frames, index.csv, truth.csv, daemon.toml) that
     /// `fisheye-mocap replay` reads.
@@ -511,29 +518,51 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 Ok(ExitCode::from(1))
             }
         }
-        Command::Faults { case, out } => {
-            use fisheye_mocap_sitl::faults;
-            let all = faults::cases();
-            if let Some(c) = &case {
+        Command::Faults { case, out, daemon } => {
+            use fisheye_mocap_sitl::faults::{self, binary};
+            let flights = faults::cases();
+            let bins = binary::cases();
+            let names: Vec<&str> = flights
+                .iter()
+                .map(|k| k.name)
+                .chain(bins.iter().map(|k| k.name))
+                .collect();
+            for c in &case {
                 anyhow::ensure!(
-                    all.iter().any(|k| k.name == c),
+                    names.contains(&c.as_str()),
                     "--case {c}: no such case (cases: {})",
-                    all.iter().map(|k| k.name).collect::<Vec<_>>().join(", ")
+                    names.join(", ")
                 );
             }
+            let chosen = |name: &str| case.is_empty() || case.iter().any(|c| c == name);
+            let failed =
+                |name: &'static str, expectation: &'static str, e: anyhow::Error| faults::Verdict {
+                    case: name,
+                    expectation,
+                    measured: format!("could not run: {e:#}"),
+                    pass: false,
+                };
             let mut verdicts = Vec::new();
-            for k in all
-                .iter()
-                .filter(|k| case.as_ref().is_none_or(|c| c == k.name))
-            {
+            for k in flights.iter().filter(|k| chosen(k.name)) {
                 eprintln!(
                     "fault case {} ({} s of {}) ...",
                     k.name, k.duration_s, k.scenario
                 );
                 verdicts.push(
                     faults::run_case(k, &faults::scenario_dir(), &out)
-                        .with_context(|| format!("fault case {}", k.name))?,
+                        .unwrap_or_else(|e| failed(k.name, k.expectation, e)),
                 );
+            }
+            if bins.iter().any(|k| chosen(k.name)) {
+                let exe = daemon.unwrap_or_else(binary::default_daemon);
+                let rig = binary::Rig::new(&exe, &out)?;
+                for k in bins.iter().filter(|k| chosen(k.name)) {
+                    eprintln!("fault case {} (the daemon binary, real time) ...", k.name);
+                    verdicts.push(
+                        binary::run_case(k, &rig)
+                            .unwrap_or_else(|e| failed(k.name, k.expectation, e)),
+                    );
+                }
             }
             let table = faults::table(&verdicts);
             println!("{table}");

@@ -1,8 +1,7 @@
-//! The fault suite (`fisheye-mocap-sitl faults`): lockstep closed-loop flights with faults
-//! injected into what the cameras see, each judged against what the daemon must then do.
+//! The fault suite's flight cases: lockstep closed-loop flights with faults injected into what
+//! the cameras see (and into the link), each judged against what the daemon must then do.
 //!
-//! Cases (issue 12's list; the stream, link and config cases are covered by the integration
-//! tests named in the README, this suite covers the ones that need a flight):
+//! Cases:
 //! * `one-camera-dark`: one camera of four sees nothing for 5 s; the output has no gap and no
 //!   estimate is off by more than the bound;
 //! * `all-cameras-dark`: every camera sees nothing for 2 s; the output stops within
@@ -17,7 +16,9 @@
 //!   estimate of that time comes a frame late, nothing is off by more than the bound, no
 //!   restart.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
+
+use super::{Verdict, ERROR_BOUND_M};
 
 use nalgebra::Vector3;
 
@@ -25,9 +26,6 @@ use crate::closed_loop::{ClosedLoopOptions, FrameOutcome};
 use crate::render::LightInstance;
 use crate::scenario::Scenario;
 
-/// No estimate may be further than this from the truth, metres (the link's default
-/// `max_sigma_m`).
-pub const ERROR_BOUND_M: f64 = 0.01;
 /// The daemon's `lost_timeout_ms` in the SITL's config, microseconds.
 const LOST_TIMEOUT_US: u64 = 200_000;
 
@@ -117,15 +115,6 @@ pub struct Case {
     pub expectation: &'static str,
     pub injection: Injection,
     judge: fn(&[FrameOutcome], f64) -> Result<String, String>,
-}
-
-/// The result of one case.
-#[derive(Debug, Clone)]
-pub struct Verdict {
-    pub case: &'static str,
-    pub expectation: &'static str,
-    pub measured: String,
-    pub pass: bool,
 }
 
 fn worst_error(o: &[FrameOutcome]) -> f64 {
@@ -433,26 +422,6 @@ pub fn run_case(case: &Case, scenarios: &Path, out: &Path) -> anyhow::Result<Ver
         measured,
         pass,
     })
-}
-
-/// The verdicts as a Markdown table.
-pub fn table(v: &[Verdict]) -> String {
-    let mut s = String::from("| case | expectation | measured | pass |\n|---|---|---|---|\n");
-    for r in v {
-        s.push_str(&format!(
-            "| {} | {} | {} | {} |\n",
-            r.case,
-            r.expectation,
-            r.measured,
-            if r.pass { "yes" } else { "**no**" }
-        ));
-    }
-    s
-}
-
-/// The scenarios shipped with the harness.
-pub fn scenario_dir() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios"))
 }
 
 #[cfg(test)]
