@@ -25,7 +25,8 @@ use crate::clock;
 use crate::config::Config;
 use crate::detect::Frame;
 use crate::fusion::Observation;
-use crate::link::{LinkStats, LinkTask, OutgoingEstimate};
+use crate::fusion::OutgoingEstimate;
+use crate::link::{LinkStats, LinkTask};
 use crate::pipeline::{CameraStage, CameraStats, Fuser, FusionStats};
 use crate::source::stream;
 

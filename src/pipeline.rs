@@ -13,9 +13,9 @@ use crate::config::Config;
 use crate::detect::{
     static_lights, BlobDetector, DetectorParams, Frame, TrackOutcome, Tracker, TrackerParams,
 };
+use crate::fusion::OutgoingEstimate;
 use crate::fusion::{Associator, Fix, Observation, PositionFilter, Ray, Update};
 use crate::geometry::{CamDir, Pixel};
-use crate::link::OutgoingEstimate;
 
 /// Per-camera counters.
 #[derive(Debug, Clone, Default)]

@@ -8,8 +8,9 @@
 //! position in the room frame; the lever arm needs the autopilot's attitude and is not removed
 //! here), `vx, vy, vz` (m/s), the position covariance's upper triangle `cxx, cxy, cxz, cyy, cyz,
 //! czz` (m^2), `cameras` (rays used), `rms_residual_deg` (the raw fix's ray residual),
-//! `reset_counter` (as the link would send it: incremented when the filter restarts or the
-//! capture times of two estimates are further apart than the link's `lost_timeout_ms`) and
+//! `reset_counter` (as the link would send it, by the link's own output policy
+//! [`crate::link::output`]: incremented when the filter restarts or the capture times of two
+//! estimates are further apart than the link's `lost_timeout_ms`, once something was sent) and
 //! `latency_us` (wall clock from the frame being in memory to its estimate, i.e. the pipeline's
 //! own cost on this machine; decoding the image file is not counted).
 
@@ -22,6 +23,9 @@ use tokio::sync::watch;
 use crate::clock;
 use crate::config::Config;
 use crate::detect::Frame;
+use crate::fusion::OutgoingEstimate;
+use crate::link::output::{Decision, Output, OutputPolicy};
+use crate::link::settings::TimestampSource;
 use crate::pipeline::{CameraStage, Fuser};
 use crate::report::inputs::cov_upper_csv;
 use crate::source::{load_frame, sequence};
@@ -73,7 +77,7 @@ pub fn replay_with(
                 .worker_threads(1)
                 .enable_all()
                 .build()?;
-            let (est_tx, est_rx) = watch::channel::<Option<crate::link::OutgoingEstimate>>(None);
+            let (est_tx, est_rx) = watch::channel::<Option<OutgoingEstimate>>(None);
             let (stop_tx, stop_rx) = watch::channel(false);
             let handle = rt.spawn(task.run(est_rx, stop_rx));
             Some((rt, est_tx, stop_tx, handle))
@@ -88,8 +92,16 @@ pub fn replay_with(
     let mut frame = Frame::new();
     let mut s = ReplaySummary::default();
     let mut csv = String::from("capture_us,light_x_m,light_y_m,light_z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras,rms_residual_deg,reset_counter,latency_us\n");
-    let lost_timeout_us = cfg.link.lost_timeout_ms.saturating_mul(1000);
-    let mut resets = ResetCounter::default();
+    // The reset counter as the live link would send it: the same output policy, judged in
+    // capture time (an estimate is made at its capture time, and the silence between two
+    // estimates is what the link's ticks would see).
+    let policy = OutputPolicy {
+        lost_timeout_us: cfg.link.lost_timeout_ms.saturating_mul(1000),
+        max_sigma_m: cfg.link.max_sigma_m,
+        timestamps: TimestampSource::Source,
+    };
+    let mut output = Output::default();
+    let mut previous: Option<OutgoingEstimate> = None;
     for e in &index {
         let Some(stage) = stages.iter_mut().find(|st| st.id == e.camera) else {
             s.unknown_camera += 1;
@@ -124,7 +136,21 @@ pub fn replay_with(
             }
             let latency_us = in_memory.elapsed().as_secs_f64() * 1e6;
             let est = f.estimate;
-            let reset = resets.next(est.capture_us, est.reset_epoch, lost_timeout_us);
+            let at_capture = OutgoingEstimate {
+                made_us: est.capture_us,
+                ..est
+            };
+            if let Some(p) = &previous {
+                output.decide(&policy, Some(p), est.capture_us);
+            }
+            let reset = match output.decide(&policy, Some(&at_capture), est.capture_us) {
+                Decision::Send { reset_counter, .. } => {
+                    output.sent();
+                    reset_counter
+                }
+                _ => output.reset_counter(),
+            };
+            previous = Some(at_capture);
             let (p, v, c) = (est.position, est.velocity, est.covariance);
             let _ = writeln!(
                 csv,
@@ -168,38 +194,4 @@ pub fn replay_with(
     std::fs::write(out, csv)
         .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", out.display()))?;
     Ok(s)
-}
-
-/// The reset counter of a stream of estimates in capture time.
-#[derive(Debug, Clone, Default)]
-struct ResetCounter {
-    last: Option<(u64, u32)>,
-    counter: u8,
-}
-
-impl ResetCounter {
-    fn next(&mut self, capture_us: u64, epoch: u32, lost_timeout_us: u64) -> u8 {
-        if let Some((t, e)) = self.last {
-            if e != epoch || capture_us.saturating_sub(t) > lost_timeout_us {
-                self.counter = self.counter.wrapping_add(1);
-            }
-        }
-        self.last = Some((capture_us, epoch));
-        self.counter
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::ResetCounter;
-
-    #[test]
-    fn resets_on_a_gap_or_a_new_filter_epoch() {
-        let mut r = ResetCounter::default();
-        assert_eq!(r.next(0, 0, 200_000), 0);
-        assert_eq!(r.next(100_000, 0, 200_000), 0);
-        assert_eq!(r.next(400_000, 0, 200_000), 1);
-        assert_eq!(r.next(410_000, 1, 200_000), 2);
-        assert_eq!(r.next(420_000, 1, 200_000), 2);
-    }
 }

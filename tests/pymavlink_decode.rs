@@ -5,9 +5,9 @@
 //! Set FISHEYE_MOCAP_PYTHON to choose the interpreter (default python3).
 
 use fisheye_mocap::config::{LeverArm, OriginConfig};
+use fisheye_mocap::fusion::OutgoingEstimate;
 use fisheye_mocap::geometry::RoomToNed;
 use fisheye_mocap::link::messages;
-use fisheye_mocap::link::OutgoingEstimate;
 use mavlink::MavHeader;
 use nalgebra::{Matrix3, Vector3};
 

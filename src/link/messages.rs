@@ -17,6 +17,7 @@ use mavlink::dialects::common::{
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use super::settings::{LeverArm, OriginConfig};
+use crate::fusion::OutgoingEstimate;
 use crate::geometry::RoomToNed;
 
 /// Variance (rad^2) sent for the attitude fields, which echo the autopilot's own attitude
@@ -53,26 +54,6 @@ impl Attitude {
     pub fn is_finite(&self) -> bool {
         self.roll.is_finite() && self.pitch.is_finite() && self.yaw.is_finite()
     }
-}
-
-/// What the fusion stage hands to the link: the filtered light position in the room frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct OutgoingEstimate {
-    /// Sequence number of the estimate (each is sent at most once).
-    pub seq: u64,
-    /// Capture time of the frames, microseconds, on the frame source's clock.
-    pub capture_us: u64,
-    /// Our monotonic clock when the estimate was made, microseconds.
-    pub made_us: u64,
-    /// Our monotonic clock when the last frame of its group arrived, microseconds.
-    pub arrival_us: u64,
-    pub position: Vector3<f64>,
-    pub covariance: Matrix3<f64>,
-    pub velocity: Vector3<f64>,
-    pub velocity_covariance: Matrix3<f64>,
-    /// Incremented whenever the estimate jumps (filter re-initialised after a loss).
-    pub reset_epoch: u32,
-    pub cameras: u8,
 }
 
 /// A vision sample in NED, ready for the wire.

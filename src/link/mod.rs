@@ -6,6 +6,8 @@
 //! * [`messages`]: building VISION_POSITION_ESTIMATE / ODOMETRY / HEARTBEAT / TIMESYNC /
 //!   SET_GPS_GLOBAL_ORIGIN / SET_MESSAGE_INTERVAL from our estimates, in the autopilot's NED frame,
 //!   with the lever arm removed; nothing non-finite is ever built;
+//! * [`output`]: the output policy (staleness, one judgement per estimate, the sigma bound,
+//!   future capture times, the reset counter), shared by the live link and `replay`;
 //! * [`timesync`]: the offset between our clock and the autopilot's from TIMESYNC exchanges;
 //! * [`task`]: the task that owns the connection: reconnects with back-off, sends heartbeats,
 //!   timesync requests and the newest estimate at the configured rate, reads HEARTBEAT,
@@ -15,9 +17,10 @@
 
 pub mod address;
 pub mod messages;
+pub mod output;
 pub mod settings;
 pub mod task;
 pub mod timesync;
 
-pub use messages::{Attitude, OutgoingEstimate, VisionSample};
+pub use messages::{Attitude, VisionSample};
 pub use task::{LinkStats, LinkTask, SentVision};

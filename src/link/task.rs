@@ -3,10 +3,10 @@
 //! It connects (and reconnects with back-off when the link fails), then at once sends
 //! SET_GPS_GLOBAL_ORIGIN when configured and asks for ATTITUDE with MAV_CMD_SET_MESSAGE_INTERVAL;
 //! it sends HEARTBEAT at 1 Hz, TIMESYNC requests at 10 Hz, and the newest estimate at the
-//! configured rate (each estimate at most once). A reader answers the autopilot's TIMESYNC
-//! requests at once and keeps its HEARTBEAT, ATTITUDE and our TIMESYNC answers. Estimates older
-//! than the lost-track timeout are not sent; when output resumes after such a gap, or after the
-//! filter re-initialised, `reset_counter` is incremented. The pipeline never waits for the link:
+//! configured rate, as [`super::output`] decides (each estimate at most once, nothing stale,
+//! nothing too uncertain, the reset counter). A reader answers the autopilot's TIMESYNC
+//! requests at once and keeps its HEARTBEAT, ATTITUDE and our TIMESYNC answers. The pipeline
+//! never waits for the link:
 //! it only replaces the value in a watch channel.
 
 use std::path::Path;
@@ -19,10 +19,12 @@ use mavlink::{AsyncMavConnection, MavHeader, MavlinkVersion};
 use nalgebra::Vector3;
 use tokio::sync::watch;
 
-use super::messages::{self, Attitude, OutgoingEstimate, ATTITUDE_ID};
+use super::messages::{self, Attitude, ATTITUDE_ID};
+use super::output::{Decision, Output, OutputPolicy};
 use super::settings::{LeverArm, LinkSetup, OriginConfig, TimestampSource};
 use super::timesync::TimeSync;
 use crate::clock;
+use crate::fusion::OutgoingEstimate;
 use crate::geometry::RoomToNed;
 
 /// Counters and state shared with the status line.
@@ -286,47 +288,33 @@ impl LinkTask {
         let Some(est) = est else {
             return (Vec::new(), None);
         };
-        // Staleness first: a silence after the last sent estimate is a loss too.
         let now = clock::now_us();
-        if now.saturating_sub(est.made_us) > self.lost_timeout_us {
-            if !out.gap {
+        let policy = OutputPolicy {
+            lost_timeout_us: self.lost_timeout_us,
+            max_sigma_m: self.max_sigma_m,
+            timestamps: self.timestamps,
+        };
+        let (usec, reset_counter) = match out.decide(&policy, Some(&est), now) {
+            Decision::Send {
+                usec,
+                reset_counter,
+            } => (usec, reset_counter),
+            Decision::Nothing | Decision::Stale { first: false } => return (Vec::new(), None),
+            Decision::Stale { first: true } => {
                 self.stats.withheld.fetch_add(1, Ordering::Relaxed);
+                return (Vec::new(), None);
             }
-            out.gap = true;
-            return (Vec::new(), None);
-        }
-        if out.last_seq == Some(est.seq) {
-            return (Vec::new(), None);
-        }
-        // Each estimate is judged once, sent or not.
-        out.last_seq = Some(est.seq);
-        // A fix that uncertain is not sent at all: an estimator fuses whatever it gets, and
-        // metres of doubt on the ground pulled both autopilots' heights off.
-        let sigma = messages::largest_sigma(&est.covariance);
-        if sigma.is_nan() || sigma > self.max_sigma_m {
-            self.stats
-                .withheld_uncertain
-                .fetch_add(1, Ordering::Relaxed);
-            return (Vec::new(), None);
-        }
-        let usec = match self.timestamps {
-            TimestampSource::Source => est.capture_us,
-            TimestampSource::Timesync => {
-                // Our clock, the one our TIMESYNC answers describe; never a future instant.
-                if est.capture_us > now.saturating_add(FUTURE_SLACK_US) {
-                    self.stats.withheld_future.fetch_add(1, Ordering::Relaxed);
-                    return (Vec::new(), None);
-                }
-                est.capture_us
+            Decision::Uncertain => {
+                self.stats
+                    .withheld_uncertain
+                    .fetch_add(1, Ordering::Relaxed);
+                return (Vec::new(), None);
+            }
+            Decision::Future => {
+                self.stats.withheld_future.fetch_add(1, Ordering::Relaxed);
+                return (Vec::new(), None);
             }
         };
-        if out.gap || out.epoch.is_some_and(|e| e != est.reset_epoch) {
-            if out.sent_any {
-                out.reset_counter = out.reset_counter.wrapping_add(1);
-            }
-            out.gap = false;
-        }
-        out.epoch = Some(est.reset_epoch);
         let attitude = self
             .stats
             .attitude
@@ -349,7 +337,7 @@ impl LinkTask {
             self.lever,
             &self.light_offset_frd,
             usec,
-            out.reset_counter,
+            reset_counter,
         ) else {
             self.stats.dropped.fetch_add(1, Ordering::Relaxed);
             return (Vec::new(), None);
@@ -374,7 +362,7 @@ impl LinkTask {
             }
         }
         if !v.is_empty() {
-            out.sent_any = true;
+            out.sent();
             // Frame arrival to message written.
             let lat = now.saturating_sub(est.arrival_us);
             self.stats.last_latency_us.store(lat, Ordering::Relaxed);
@@ -504,9 +492,6 @@ impl LinkTask {
 /// autopilot did (`fisheye-mocap-sitl faults --case link-lost-tcp`).
 pub const MAX_RECONNECT_BACKOFF: Duration = Duration::from_secs(1);
 
-/// A capture time at most this far in our future is taken as now's (clock granularity between
-/// threads), microseconds; beyond it the estimate is withheld.
-const FUTURE_SLACK_US: u64 = 1_000;
 /// How long after the autopilot appears the origin is sent, microseconds: ArduPilot loses an
 /// origin that reaches it before its EKF initialises (EKF3 says "origin set", then resets its
 /// cores) and then refuses to arm for ever ("AHRS: waiting for home"). After a reboot of the
@@ -517,17 +502,6 @@ const FUTURE_SLACK_US: u64 = 1_000;
 pub const ORIGIN_SETTLE_US: u64 = 6_000_000;
 /// Heartbeat silence after which the autopilot counts as gone, microseconds.
 const AUTOPILOT_GONE_US: u64 = 3_000_000;
-
-/// Output bookkeeping: what was sent last, the reset counter.
-#[derive(Debug, Default)]
-struct Output {
-    last_seq: Option<u64>,
-    /// Something was sent on this connection (a reset needs a before).
-    sent_any: bool,
-    epoch: Option<u32>,
-    gap: bool,
-    reset_counter: u8,
-}
 
 /// What the reader remembers between messages.
 #[derive(Debug, Default)]
