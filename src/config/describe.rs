@@ -1,0 +1,127 @@
+//! What was understood, in words (`fisheye-mocap check`).
+
+use nalgebra::Vector3;
+
+use super::{Config, LeverArm};
+use crate::camera::LensModel;
+
+impl Config {
+    /// A human-readable account of what was understood (`fisheye-mocap check`).
+    pub fn describe(&self) -> String {
+        let mut s = String::new();
+        s.push_str(&format!(
+            "room: X axis heading {:.2} deg from north",
+            self.room.heading_deg
+        ));
+        match &self.room.origin {
+            Some(o) => s.push_str(&format!(
+                ", EKF origin {:.7} {:.7} alt {:.2} m\n",
+                o.lat_deg, o.lon_deg, o.alt_m
+            )),
+            None => s.push_str(", no EKF origin (ArduPilot needs one)\n"),
+        }
+        for (i, c) in self.cameras.iter().enumerate() {
+            match self.camera_at_start(i) {
+                Ok((cam, known)) => {
+                    let pose = if known {
+                        let a = *cam.pose.optical_axis().as_vector();
+                        format!(
+                            "centre ({:.3}, {:.3}, {:.3}) m, looking ({:.3}, {:.3}, {:.3})",
+                            cam.pose.centre.0.x,
+                            cam.pose.centre.0.y,
+                            cam.pose.centre.0.z,
+                            a.x,
+                            a.y,
+                            a.z
+                        )
+                    } else {
+                        format!(
+                            "pose from the pattern at start-up (its first {} frames showing exactly the 5 pattern lights)",
+                            self.pattern.as_ref().map(|p| p.frames).unwrap_or(0)
+                        )
+                    };
+                    let source = match &c.device {
+                        Some(d) => format!(
+                            "V4L2 {} ({}){}",
+                            d.display(),
+                            c.pixel_format.as_deref().unwrap_or("GREY"),
+                            if cfg!(feature = "v4l2") {
+                                ""
+                            } else {
+                                ", NOT in this build (rebuild with --features v4l2)"
+                            }
+                        ),
+                        None => "frame stream".into(),
+                    };
+                    s.push_str(&format!(
+                        "camera {} (id {}): {}x{} {}, field of view {}, {pose}, {} static lights, frames from {source}\n",
+                        c.name,
+                        c.id,
+                        c.width,
+                        c.height,
+                        cam.lens.name(),
+                        field_of_view(&cam.lens, cam.width, cam.height),
+                        c.static_lights.len()
+                    ));
+                }
+                Err(e) => s.push_str(&format!("cameras: {e}\n")),
+            }
+        }
+        s.push_str(&format!(
+            "vehicle: light at ({:.3}, {:.3}, {:.3}) m FRD from the centre of gravity, lever arm removed by the {}\n",
+            self.vehicle.light_offset_frd_m[0],
+            self.vehicle.light_offset_frd_m[1],
+            self.vehicle.light_offset_frd_m[2],
+            match self.vehicle.lever_arm {
+                LeverArm::Daemon => "daemon",
+                LeverArm::Autopilot => "autopilot",
+            }
+        ));
+        s.push_str(&format!(
+            "frame stream: listening on {}{}\n",
+            self.stream.listen,
+            if self.stream.ack {
+                ", acknowledging frames"
+            } else {
+                ""
+            }
+        ));
+        let l = &self.link;
+        s.push_str(&format!(
+            "link: {} as system {} component {}, target system {}, {} Hz, {}{}, timestamps from {:?}, {}\n",
+            l.address,
+            l.system_id.unwrap_or(l.target_system),
+            l.component_id,
+            l.target_system,
+            l.rate_hz,
+            if l.send_vision_position_estimate { "VISION_POSITION_ESTIMATE" } else { "" },
+            if l.send_odometry { " + ODOMETRY" } else { "" },
+            l.timestamps,
+            if l.signing_key.is_some() { "signed" } else { "unsigned" }
+        ));
+        s
+    }
+}
+
+/// Horizontal x vertical (diagonal) field of view seen by the sensor, from the rays through the
+/// middles of its edges and its corners.
+pub fn field_of_view(lens: &crate::camera::Lens, width: u32, height: u32) -> String {
+    use crate::geometry::Pixel;
+    let (w, h) = (f64::from(width) - 1.0, f64::from(height) - 1.0);
+    let axis = crate::geometry::CamDir::new_normalize(Vector3::z());
+    let ang = |u: f64, v: f64| -> Option<f64> {
+        let d = lens.unproject(&Pixel::new(u, v))?;
+        axis.map(|a| a.angle_to(&d).to_degrees())
+    };
+    let (cx, cy) = (w / 2.0, h / 2.0);
+    let pair = |a: Option<f64>, b: Option<f64>| match (a, b) {
+        (Some(a), Some(b)) => format!("{:.1}", a + b),
+        _ => "beyond the lens model".into(),
+    };
+    format!(
+        "{} x {} deg (diagonal {})",
+        pair(ang(0.0, cy), ang(w, cy)),
+        pair(ang(cx, 0.0), ang(cx, h)),
+        pair(ang(0.0, 0.0), ang(w, h))
+    )
+}

@@ -1,0 +1,195 @@
+//! The daemon's configuration: one TOML file describing the room, the cameras, the vehicle,
+//! fusion and the MAVLink link.
+//!
+//! Unknown fields are errors (a typo must not be silently ignored), and every error names the
+//! file and the field (`cameras[1].lens.fx`). Lens parameters are validated when they are read
+//! (see [`crate::camera`]). Example configs are in `config/`.
+//!
+//! * [`schema`]: the file's sections as types, with their defaults;
+//! * `validate`: every field's range, one check per section, each error naming the field;
+//! * `describe`: what was understood, in words (`fisheye-mocap check`);
+//! * [`edit`]: the one editor for commands that write into a config (poses, static lights),
+//!   comments kept, the result validated before it is written.
+
+mod describe;
+pub mod edit;
+pub mod schema;
+mod validate;
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+use crate::camera::Camera;
+use crate::geometry::{CameraPose, RoomPoint};
+pub use crate::link::settings::{LeverArm, LinkConfig, LinkSetup, OriginConfig, TimestampSource};
+pub use describe::field_of_view;
+pub use schema::*;
+
+/// A configuration error: the file, the field and what was wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{path}: {field}: {message}")]
+    Invalid {
+        path: PathBuf,
+        field: String,
+        message: String,
+    },
+}
+
+impl Config {
+    /// What the link needs of this file.
+    pub fn link_setup(&self) -> LinkSetup {
+        LinkSetup {
+            link: self.link.clone(),
+            heading_deg: self.room.heading_deg,
+            origin: self.room.origin,
+            lever_arm: self.vehicle.lever_arm,
+            light_offset_frd_m: self.vehicle.light_offset_frd_m,
+        }
+    }
+
+    /// Reads and validates a config file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates config text; `path` names it in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        // The path of the field at fault (`cameras[1].height`) leads the message: TOML's own
+        // error gives only a line and column.
+        let de = toml::Deserializer::new(text);
+        let mut c: Config = serde_path_to_error::deserialize(de).map_err(|e| {
+            let field = e.path().to_string();
+            let message = one_line(e.inner());
+            ConfigError::Parse {
+                path: path.to_owned(),
+                message: if field.is_empty() || field == "." {
+                    message
+                } else {
+                    format!("{field}: {message}")
+                },
+            }
+        })?;
+        c.resolve_lens_files(path)?;
+        c.validate(path)?;
+        Ok(c)
+    }
+
+    /// Reads each camera's `lens_file` into `lens` (exactly one of the two must be given).
+    fn resolve_lens_files(&mut self, path: &Path) -> Result<(), ConfigError> {
+        let base = path.parent().unwrap_or(Path::new("."));
+        for (i, c) in self.cameras.iter_mut().enumerate() {
+            match (&c.lens, &c.lens_file) {
+                (Some(_), Some(_)) => {
+                    return Err(ConfigError::Invalid {
+                        path: path.to_owned(),
+                        field: format!("cameras[{i}].lens_file"),
+                        message: "give either lens or lens_file, not both".into(),
+                    })
+                }
+                (None, None) => return Err(ConfigError::Invalid {
+                    path: path.to_owned(),
+                    field: format!("cameras[{i}].lens"),
+                    message:
+                        "missing: give lens = { model = ... } or lens_file = \"calibration.toml\""
+                            .into(),
+                }),
+                (Some(_), None) => {}
+                (None, Some(f)) => {
+                    let full = if f.is_absolute() {
+                        f.clone()
+                    } else {
+                        base.join(f)
+                    };
+                    let cal = crate::calib::file::CalibrationFile::read(&full).map_err(|e| {
+                        ConfigError::Invalid {
+                            path: path.to_owned(),
+                            field: format!("cameras[{i}].lens_file"),
+                            message: e.to_string(),
+                        }
+                    })?;
+                    c.lens = Some(cal.lens);
+                    c.lens_resolution.get_or_insert([cal.width, cal.height]);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The calibrated cameras at their tracking resolution; an error while a camera's pose is
+    /// still to come from the pattern.
+    pub fn cameras(&self) -> Result<Vec<Camera>, String> {
+        (0..self.cameras.len())
+            .map(|i| {
+                let (cam, known) = self.camera_at_start(i)?;
+                if known {
+                    Ok(cam)
+                } else {
+                    Err(format!(
+                        "camera {}: its pose comes from the pattern when the daemon starts",
+                        self.cameras[i].name
+                    ))
+                }
+            })
+            .collect()
+    }
+
+    /// Camera `i` at its tracking resolution, and whether its pose is known: a camera whose
+    /// pose comes from the pattern has the identity pose at the origin until it is solved.
+    pub fn camera_at_start(&self, i: usize) -> Result<(Camera, bool), String> {
+        let c = self
+            .cameras
+            .get(i)
+            .ok_or_else(|| format!("no camera {i}"))?;
+        let (pose, known) = match &c.pose {
+            PoseSource::Known(p) => {
+                let q = p.rotation_wxyz;
+                let rot = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+                (
+                    CameraPose::new(
+                        rot.to_rotation_matrix(),
+                        RoomPoint(Vector3::from(p.centre_m)),
+                    ),
+                    true,
+                )
+            }
+            PoseSource::FromPattern => (
+                CameraPose::new(nalgebra::Rotation3::identity(), RoomPoint(Vector3::zeros())),
+                false,
+            ),
+        };
+        let [lw, lh] = c.lens_resolution.unwrap_or([c.width, c.height]);
+        let lens = c
+            .lens
+            .clone()
+            .ok_or_else(|| format!("camera {}: no lens", c.name))?;
+        let base =
+            Camera::new(lens, lw, lh, pose).map_err(|e| format!("camera {}: {e}", c.name))?;
+        let cam = base
+            .at_resolution(c.width, c.height)
+            .map_err(|e| format!("camera {}: {e}", c.name))?;
+        Ok((cam, known))
+    }
+}
+
+fn one_line(e: &toml::de::Error) -> String {
+    e.to_string()
+        .split('\n')
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}

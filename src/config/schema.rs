@@ -1,0 +1,270 @@
+//! The config file's sections as types: what each field means, its unit and its default.
+
+use serde::{Deserialize, Serialize};
+
+use crate::camera::Lens;
+use crate::detect::{DetectorParams, StaticLight, TrackerParams};
+use crate::fusion::TriangulationParams;
+use std::path::PathBuf;
+
+use crate::link::settings::{LeverArm, LinkConfig, OriginConfig};
+
+/// Where the room is on the Earth.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoomConfig {
+    /// Heading of the room's +X axis, degrees clockwise from north.
+    pub heading_deg: f64,
+    /// EKF origin sent as SET_GPS_GLOBAL_ORIGIN (ArduPilot needs one to use vision).
+    pub origin: Option<OriginConfig>,
+}
+
+/// A camera's pose in the room.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseConfig {
+    /// Camera centre in the room, metres.
+    pub centre_m: [f64; 3],
+    /// Rotation camera -> room as a unit quaternion `[w, x, y, z]`.
+    pub rotation_wxyz: [f64; 4],
+}
+
+/// Where a camera's pose comes from: given (`pose = { centre_m, rotation_wxyz }`), or
+/// `pose = "from pattern"`: solved when the daemon starts, from its first frames that show
+/// exactly the five lights of the config's `[pattern]` (the drone's light off).
+#[derive(Debug, Clone, PartialEq)]
+pub enum PoseSource {
+    Known(PoseConfig),
+    FromPattern,
+}
+
+impl PoseSource {
+    pub fn known(&self) -> Option<&PoseConfig> {
+        match self {
+            PoseSource::Known(p) => Some(p),
+            PoseSource::FromPattern => None,
+        }
+    }
+
+    pub fn known_mut(&mut self) -> Option<&mut PoseConfig> {
+        match self {
+            PoseSource::Known(p) => Some(p),
+            PoseSource::FromPattern => None,
+        }
+    }
+}
+
+const FROM_PATTERN: &str = "from pattern";
+
+impl Serialize for PoseSource {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            PoseSource::Known(p) => p.serialize(s),
+            PoseSource::FromPattern => s.serialize_str(FROM_PATTERN),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for PoseSource {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = PoseSource;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a table { centre_m = [x, y, z], rotation_wxyz = [w, x, y, z] } or \"from pattern\"")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<PoseSource, E> {
+                if v == FROM_PATTERN {
+                    Ok(PoseSource::FromPattern)
+                } else {
+                    Err(E::invalid_value(serde::de::Unexpected::Str(v), &self))
+                }
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, m: A) -> Result<PoseSource, A::Error> {
+                PoseConfig::deserialize(serde::de::value::MapAccessDeserializer::new(m))
+                    .map(PoseSource::Known)
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// The floor pattern, for cameras whose pose comes from it.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PatternConfig {
+    /// Index light first, then counter-clockwise seen from above; room frame, metres.
+    pub lights_m: Vec<[f64; 3]>,
+    /// Frames showing exactly the pattern's five lights that are averaged.
+    #[serde(default = "default_pattern_frames")]
+    pub frames: usize,
+}
+
+fn default_pattern_frames() -> usize {
+    30
+}
+
+impl PatternConfig {
+    pub fn pattern(&self) -> Result<crate::calib::LightPattern, String> {
+        use crate::calib::LightPattern;
+        LightPattern::from_lights_m(&self.lights_m).map_err(|e| LightPattern::lights_m_message(&e))
+    }
+}
+
+/// One camera.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    pub name: String,
+    /// Camera id in the frame stream's headers.
+    pub id: u32,
+    /// Tracking image size, pixels.
+    pub width: u32,
+    pub height: u32,
+    /// The calibrated lens, inline; or give `lens_file`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lens: Option<Lens>,
+    /// A calibration file written by `fisheye-mocap calibrate intrinsics` (relative paths are
+    /// relative to the config file); it also gives `lens_resolution`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lens_file: Option<PathBuf>,
+    /// Image size the lens parameters refer to (scaled to `width x height`); default: the
+    /// tracking size.
+    pub lens_resolution: Option<[u32; 2]>,
+    pub pose: PoseSource,
+    /// The floor of this camera's centroid noise, pixels (one sigma per axis): what the pixel
+    /// noise does not explain (lens calibration, pixelisation), added in quadrature to each
+    /// blob's own sigma, which the detector derives from the blob's signal and the frame's
+    /// noise.
+    #[serde(default = "default_centroid_sigma")]
+    pub centroid_sigma_px: f64,
+    /// This camera's sensor gain, electrons per DN, when it differs from
+    /// `detector.gain_e_per_dn`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain_e_per_dn: Option<f64>,
+    /// Static lights to ignore, as written by `fisheye-mocap learn-static`.
+    #[serde(default)]
+    pub static_lights: Vec<StaticLight>,
+    /// A V4L2 device to capture from (e.g. "/dev/video0"; needs a build with the `v4l2`
+    /// feature); without it the camera's frames come over the frame stream.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device: Option<PathBuf>,
+    /// The device's pixel format: GREY (default), YUYV or MJPG.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pixel_format: Option<String>,
+}
+
+fn default_centroid_sigma() -> f64 {
+    0.05
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleConfig {
+    /// The light's offset from the centre of gravity, body frame FRD (z down), metres.
+    pub light_offset_frd_m: [f64; 3],
+    #[serde(default = "default_lever_arm")]
+    pub lever_arm: LeverArm,
+}
+
+fn default_lever_arm() -> LeverArm {
+    LeverArm::Daemon
+}
+
+/// The frame stream the cameras (or the SITL) send to.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct StreamConfig {
+    /// Listening address: `host:port` (TCP; loopback unless you name another) or
+    /// `unix:PATH` (a Unix socket, mode 0660).
+    #[serde(default = "default_stream_listen")]
+    pub listen: String,
+    /// Acknowledge each processed frame (the SITL's lockstep clock uses this).
+    #[serde(default)]
+    pub ack: bool,
+    /// Most frame sources connected at once; one more is accepted and closed at once, logged.
+    #[serde(default = "default_max_connections")]
+    pub max_connections: usize,
+    /// A frame must be complete this long after its first byte, or its connection is dropped.
+    #[serde(default = "default_frame_timeout_ms")]
+    pub frame_timeout_ms: u64,
+    /// A connection that starts no frame for this long is closed.
+    #[serde(default = "default_idle_timeout_s")]
+    pub idle_timeout_s: u64,
+}
+
+fn default_max_connections() -> usize {
+    16
+}
+
+fn default_frame_timeout_ms() -> u64 {
+    2000
+}
+
+fn default_idle_timeout_s() -> u64 {
+    60
+}
+
+fn default_stream_listen() -> String {
+    "127.0.0.1:5600".into()
+}
+
+impl Default for StreamConfig {
+    fn default() -> Self {
+        Self {
+            listen: default_stream_listen(),
+            ack: false,
+            max_connections: default_max_connections(),
+            frame_timeout_ms: default_frame_timeout_ms(),
+            idle_timeout_s: default_idle_timeout_s(),
+        }
+    }
+}
+
+/// Fusion settings.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FusionConfig {
+    /// Rays whose capture times differ by less than this are one observation, microseconds.
+    pub group_window_us: u64,
+    /// How long to wait for the other cameras of a group, microseconds of capture time.
+    pub group_timeout_us: u64,
+    pub triangulation: TriangulationParams,
+    /// White-acceleration noise of the constant-velocity filter, m/s^2 (one sigma).
+    pub accel_noise: f64,
+    /// Fixes further than this many sigmas from the filter's prediction are rejected.
+    pub gate_sigma: f64,
+}
+
+impl Default for FusionConfig {
+    fn default() -> Self {
+        Self {
+            group_window_us: 2_000,
+            group_timeout_us: 20_000,
+            triangulation: TriangulationParams::default(),
+            accel_noise: 4.0,
+            gate_sigma: 5.0,
+        }
+    }
+}
+
+/// The whole file.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    pub room: RoomConfig,
+    pub cameras: Vec<CameraConfig>,
+    pub vehicle: VehicleConfig,
+    #[serde(default)]
+    pub stream: StreamConfig,
+    #[serde(default)]
+    pub detector: DetectorParams,
+    #[serde(default)]
+    pub tracker: TrackerParams,
+    #[serde(default)]
+    pub fusion: FusionConfig,
+    pub link: LinkConfig,
+    /// The floor pattern, needed by cameras with `pose = "from pattern"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pattern: Option<PatternConfig>,
+}

@@ -1,0 +1,311 @@
+//! Every field's range: the first field out of range is named, with the file.
+
+use std::path::Path;
+
+use super::{Config, ConfigError, PoseSource};
+
+impl Config {
+    pub(super) fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let bad = |field: String, message: String| ConfigError::Invalid {
+            path: path.to_owned(),
+            field,
+            message,
+        };
+        if !self.room.heading_deg.is_finite() {
+            return Err(bad(
+                "room.heading_deg".into(),
+                "must be a finite number of degrees".into(),
+            ));
+        }
+        if let Some(o) = &self.room.origin {
+            for (field, ok, want) in [
+                ("lat_deg", o.lat_deg.abs() <= 90.0, "in [-90, 90] degrees"),
+                (
+                    "lon_deg",
+                    o.lon_deg.abs() <= 180.0,
+                    "in [-180, 180] degrees",
+                ),
+                ("alt_m", o.alt_m.is_finite(), "finite metres"),
+            ] {
+                if !ok {
+                    return Err(bad(
+                        format!("room.origin.{field}"),
+                        format!("must be {want}"),
+                    ));
+                }
+            }
+        }
+        if self.cameras.len() < 2 {
+            return Err(bad(
+                "cameras".into(),
+                format!(
+                    "at least 2 cameras are needed to triangulate, found {}",
+                    self.cameras.len()
+                ),
+            ));
+        }
+        for (i, c) in self.cameras.iter().enumerate() {
+            let f = |name: &str| format!("cameras[{i}].{name}");
+            if c.width == 0 || c.height == 0 || c.width > 16384 || c.height > 16384 {
+                return Err(bad(
+                    f("width"),
+                    format!(
+                        "image size {}x{} must be within 1..16384",
+                        c.width, c.height
+                    ),
+                ));
+            }
+            if self.cameras[..i].iter().any(|o| o.id == c.id) {
+                return Err(bad(
+                    f("id"),
+                    format!("id {} is used by another camera", c.id),
+                ));
+            }
+            if let Some([w, h]) = c.lens_resolution {
+                if w == 0 || h == 0 {
+                    return Err(bad(f("lens_resolution"), "must be positive".into()));
+                }
+            }
+            match &c.pose {
+                PoseSource::Known(p) => {
+                    if !p.centre_m.iter().all(|v| v.is_finite()) {
+                        return Err(bad(f("pose.centre_m"), "must be finite".into()));
+                    }
+                    let q = p.rotation_wxyz;
+                    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    if !(n.is_finite() && (n - 1.0).abs() < 1e-3) {
+                        return Err(bad(
+                            f("pose.rotation_wxyz"),
+                            format!("must be a unit quaternion [w, x, y, z], its norm is {n}"),
+                        ));
+                    }
+                }
+                PoseSource::FromPattern => match &self.pattern {
+                    None => {
+                        return Err(bad(
+                            f("pose"),
+                            "\"from pattern\" needs a [pattern] section with lights_m".into(),
+                        ))
+                    }
+                    Some(p) => {
+                        p.pattern().map_err(|m| bad("pattern.lights_m".into(), m))?;
+                        if p.frames == 0 {
+                            return Err(bad("pattern.frames".into(), "must be at least 1".into()));
+                        }
+                    }
+                },
+            }
+            if let Some(pf) = &c.pixel_format {
+                if crate::source::v4l2::PixelFormat::parse(pf).is_none() {
+                    return Err(bad(
+                        f("pixel_format"),
+                        format!("`{pf}`: expected GREY, YUYV or MJPG"),
+                    ));
+                }
+                if c.device.is_none() {
+                    return Err(bad(
+                        f("pixel_format"),
+                        "only applies to a camera with a `device`".into(),
+                    ));
+                }
+            }
+            if !(c.centroid_sigma_px.is_finite() && c.centroid_sigma_px > 0.0) {
+                return Err(bad(f("centroid_sigma_px"), "must be positive".into()));
+            }
+            // A light whose numbers are not finite would never match a blob: the pattern's
+            // light would then be taken for the drone.
+            for (k, l) in c.static_lights.iter().enumerate() {
+                for (name, v, lowest) in [
+                    ("u", l.u, None),
+                    ("v", l.v, None),
+                    ("radius", l.radius, Some((0.0, false))),
+                    ("flux", l.flux, Some((0.0, true))),
+                    ("area", l.area, Some((0.0, true))),
+                ] {
+                    let ok = v.is_finite()
+                        && lowest.is_none_or(|(lo, inclusive)| v > lo || (inclusive && v == lo));
+                    if !ok {
+                        return Err(bad(
+                            f(&format!("static_lights[{k}].{name}")),
+                            format!(
+                                "{v} must be finite{}",
+                                match lowest {
+                                    None => "",
+                                    Some((_, true)) => " and not negative",
+                                    Some((_, false)) => " and positive",
+                                }
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
+        if !self
+            .vehicle
+            .light_offset_frd_m
+            .iter()
+            .all(|v| v.is_finite() && v.abs() < 10.0)
+        {
+            return Err(bad(
+                "vehicle.light_offset_frd_m".into(),
+                "must be finite metres".into(),
+            ));
+        }
+        let l = &self.link;
+        if !(l.rate_hz.is_finite() && l.rate_hz > 0.0 && l.rate_hz <= 1000.0) {
+            return Err(bad("link.rate_hz".into(), "must be in (0, 1000] Hz".into()));
+        }
+        if !(l.max_sigma_m.is_finite() && l.max_sigma_m > 0.0 && l.max_sigma_m <= 10.0) {
+            return Err(bad(
+                "link.max_sigma_m".into(),
+                "must be in (0, 10] metres".into(),
+            ));
+        }
+        if !(l.attitude_rate_hz.is_finite() && l.attitude_rate_hz > 0.0) {
+            return Err(bad(
+                "link.attitude_rate_hz".into(),
+                "must be positive".into(),
+            ));
+        }
+        crate::link::address::validate(&l.address).map_err(|m| bad("link.address".into(), m))?;
+        if !(1..=60_000).contains(&l.lost_timeout_ms) {
+            return Err(bad(
+                "link.lost_timeout_ms".into(),
+                format!("{} must be in 1..=60000 ms", l.lost_timeout_ms),
+            ));
+        }
+        self.validate_parameters().map_err(|(f, m)| bad(f, m))?;
+        let st = &self.stream;
+        if !(1..=1024).contains(&st.max_connections) {
+            return Err(bad(
+                "stream.max_connections".into(),
+                format!("{} must be in 1..=1024", st.max_connections),
+            ));
+        }
+        if !(1..=60_000).contains(&st.frame_timeout_ms) {
+            return Err(bad(
+                "stream.frame_timeout_ms".into(),
+                format!("{} must be in 1..=60000 ms", st.frame_timeout_ms),
+            ));
+        }
+        if !(1..=86_400).contains(&st.idle_timeout_s) {
+            return Err(bad(
+                "stream.idle_timeout_s".into(),
+                format!("{} must be in 1..=86400 s", st.idle_timeout_s),
+            ));
+        }
+        match self.stream.listen.strip_prefix("unix:") {
+            Some("") => {
+                return Err(bad(
+                    "stream.listen".into(),
+                    "`unix:` needs a socket path, e.g. unix:/run/fisheye-mocap/frames.sock".into(),
+                ))
+            }
+            Some(_) => {}
+            None if self.stream.listen.parse::<std::net::SocketAddr>().is_err() => {
+                return Err(bad(
+                    "stream.listen".into(),
+                    format!(
+                        "`{}` is not an address:port or unix:PATH",
+                        self.stream.listen
+                    ),
+                ))
+            }
+            None => {}
+        }
+        Ok(())
+    }
+
+    /// The detector, tracker, triangulation and fusion parameters: `(field, reason)` for the
+    /// first out of range.
+    fn validate_parameters(&self) -> Result<(), (String, String)> {
+        fn range<T: PartialOrd + std::fmt::Display + Copy>(
+            field: &str,
+            v: T,
+            lo: T,
+            hi: T,
+            unit: &str,
+        ) -> Result<(), (String, String)> {
+            // `!(lo <= v && v <= hi)` is also true for NaN.
+            if !(lo <= v && v <= hi) {
+                return Err((field.into(), format!("{v} must be in [{lo}, {hi}]{unit}")));
+            }
+            Ok(())
+        }
+        let d = &self.detector;
+        if let crate::detect::Threshold::Auto { k, min_delta } = d.threshold {
+            range("detector.threshold.auto.k", k, 0.5, 100.0, "")?;
+            range("detector.threshold.auto.min_delta", min_delta, 1, 254, "")?;
+        }
+        range("detector.min_area", d.min_area, 1, 1 << 20, " pixels")?;
+        range(
+            "detector.max_area",
+            d.max_area,
+            d.min_area.max(1),
+            1 << 24,
+            " pixels (and >= min_area)",
+        )?;
+        range("detector.max_elongation", d.max_elongation, 1.0, 100.0, "")?;
+        range(
+            "detector.gain_e_per_dn",
+            d.gain_e_per_dn,
+            0.01,
+            1e6,
+            " electrons per DN",
+        )?;
+        for (i, c) in self.cameras.iter().enumerate() {
+            if let Some(g) = c.gain_e_per_dn {
+                range(
+                    &format!("cameras[{i}].gain_e_per_dn"),
+                    g,
+                    0.01,
+                    1e6,
+                    " electrons per DN",
+                )?;
+            }
+        }
+        let t = &self.tracker;
+        range("tracker.window_fraction", t.window_fraction, 0.01, 1.0, "")?;
+        range("tracker.coast_frames", t.coast_frames, 0, 1000, " frames")?;
+        let f = &self.fusion;
+        range(
+            "fusion.group_window_us",
+            f.group_window_us,
+            1,
+            1_000_000,
+            " us",
+        )?;
+        range(
+            "fusion.group_timeout_us",
+            f.group_timeout_us,
+            f.group_window_us,
+            10_000_000,
+            " us (and >= group_window_us)",
+        )?;
+        range("fusion.accel_noise", f.accel_noise, 1e-3, 1e3, " m/s^2")?;
+        range("fusion.gate_sigma", f.gate_sigma, 1.0, 1e3, " sigmas")?;
+        let tr = &f.triangulation;
+        range(
+            "fusion.triangulation.min_parallax_deg",
+            tr.min_parallax_deg,
+            0.0,
+            90.0,
+            " degrees",
+        )?;
+        range(
+            "fusion.triangulation.max_residual_deg",
+            tr.max_residual_deg,
+            1e-6,
+            45.0,
+            " degrees",
+        )?;
+        range(
+            "fusion.triangulation.outlier_sigma",
+            tr.outlier_sigma,
+            1.0,
+            1e3,
+            " sigmas",
+        )?;
+        Ok(())
+    }
+}
