@@ -213,6 +213,18 @@ pub(super) fn encode(msg: &MavMessage, seq: &mut u8) -> Vec<u8> {
     out
 }
 
+/// The fake autopilot's HEARTBEAT (an ArduPilot copter on the ground).
+pub(super) fn heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_QUADROTOR,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        system_status: MavState::MAV_STATE_STANDBY,
+        mavlink_version: 3,
+    })
+}
+
 /// The fake autopilot's loop.
 pub(super) fn serve(
     mut conn: Conn,
@@ -351,17 +363,7 @@ pub(super) fn serve(
         }
         if last_beat.elapsed() >= Duration::from_secs(1) {
             last_beat = Instant::now();
-            out.extend(encode(
-                &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                    custom_mode: 0,
-                    mavtype: MavType::MAV_TYPE_QUADROTOR,
-                    autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-                    base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                    system_status: MavState::MAV_STATE_STANDBY,
-                    mavlink_version: 3,
-                }),
-                &mut seq,
-            ));
+            out.extend(encode(&heartbeat(), &mut seq));
         }
         if c.garbage.load(Ordering::Relaxed) && last_garbage.elapsed() >= Duration::from_millis(5) {
             last_garbage = Instant::now();
@@ -419,17 +421,7 @@ mod tests {
     #[test]
     fn whole_frames_are_split_off_and_garbage_between_them_dropped() {
         let mut seq = 0;
-        let hb = encode(
-            &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                custom_mode: 0,
-                mavtype: MavType::MAV_TYPE_QUADROTOR,
-                autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-                base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                system_status: MavState::MAV_STATE_STANDBY,
-                mavlink_version: 3,
-            }),
-            &mut seq,
-        );
+        let hb = encode(&heartbeat(), &mut seq);
         // A stray start byte (its declared frame fails the CRC) before a whole frame.
         let mut buf = vec![1, 2, mavlink::MAV_STX_V2, 9, 0];
         buf.extend(&hb);
