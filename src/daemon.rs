@@ -193,40 +193,57 @@ impl Listener {
     }
 }
 
+/// Why the daemon could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    #[error(transparent)]
+    Stages(#[from] crate::pipeline::StageError),
+    #[error("stream.listen {listen}: {what}: {source}")]
+    Listen {
+        listen: String,
+        what: &'static str,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("stream.listen {listen}: {what}")]
+    Occupied { listen: String, what: &'static str },
+    #[error("cannot start a worker thread: {0}")]
+    Thread(#[from] std::io::Error),
+    #[error(transparent)]
+    Key(#[from] crate::link::task::KeyError),
+    #[error("camera {camera}: {message}")]
+    Device { camera: String, message: String },
+}
+
 /// Binds a Unix socket at `path`: a stale socket file (nobody answers on it) is replaced; a
 /// live one, or any other file, is an error. The socket is made readable and writable by the
 /// owner and group only.
-fn bind_unix(path: &std::path::Path) -> anyhow::Result<UnixListener> {
+fn bind_unix(path: &std::path::Path) -> Result<UnixListener, DaemonError> {
     use std::os::unix::fs::{FileTypeExt, PermissionsExt};
+    let listen = format!("unix:{}", path.display());
+    let io = |what, source| DaemonError::Listen {
+        listen: listen.clone(),
+        what,
+        source,
+    };
     if let Ok(meta) = std::fs::symlink_metadata(path) {
         if !meta.file_type().is_socket() {
-            anyhow::bail!(
-                "stream.listen unix:{}: exists and is not a socket",
-                path.display()
-            );
+            return Err(DaemonError::Occupied {
+                listen,
+                what: "exists and is not a socket",
+            });
         }
         if std::os::unix::net::UnixStream::connect(path).is_ok() {
-            anyhow::bail!(
-                "stream.listen unix:{}: another process is listening there",
-                path.display()
-            );
+            return Err(DaemonError::Occupied {
+                listen,
+                what: "another process is listening there",
+            });
         }
-        std::fs::remove_file(path).map_err(|e| {
-            anyhow::anyhow!(
-                "stream.listen unix:{}: cannot replace the stale socket: {e}",
-                path.display()
-            )
-        })?;
+        std::fs::remove_file(path).map_err(|e| io("cannot replace the stale socket", e))?;
     }
-    let l = UnixListener::bind(path).map_err(|e| {
-        anyhow::anyhow!("stream.listen unix:{}: cannot listen: {e}", path.display())
-    })?;
-    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660)).map_err(|e| {
-        anyhow::anyhow!(
-            "stream.listen unix:{}: cannot set permissions: {e}",
-            path.display()
-        )
-    })?;
+    let l = UnixListener::bind(path).map_err(|e| io("cannot listen", e))?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660))
+        .map_err(|e| io("cannot set permissions", e))?;
     Ok(l)
 }
 
@@ -243,8 +260,8 @@ pub struct Daemon {
 
 impl Daemon {
     /// Starts every stage on the current tokio runtime.
-    pub async fn start(cfg: &Config, opts: &DaemonOptions) -> anyhow::Result<Daemon> {
-        let stages = CameraStage::from_config(cfg).map_err(anyhow::Error::msg)?;
+    pub async fn start(cfg: &Config, opts: &DaemonOptions) -> Result<Daemon, DaemonError> {
+        let stages = CameraStage::from_config(cfg)?;
         let stats = Arc::new(DaemonStats::default());
         if let Ok(mut c) = stats.cameras.lock() {
             *c = stages
@@ -320,11 +337,21 @@ impl Daemon {
             let path = std::path::PathBuf::from(path);
             Listener::Unix(bind_unix(&path)?, path)
         } else {
-            Listener::Tcp(TcpListener::bind(&cfg.stream.listen).await.map_err(|e| {
-                anyhow::anyhow!("stream.listen {}: cannot listen: {e}", cfg.stream.listen)
-            })?)
+            Listener::Tcp(
+                TcpListener::bind(&cfg.stream.listen)
+                    .await
+                    .map_err(|source| DaemonError::Listen {
+                        listen: cfg.stream.listen.clone(),
+                        what: "cannot listen",
+                        source,
+                    })?,
+            )
         };
-        let listening = listener.listening()?;
+        let listening = listener.listening().map_err(|source| DaemonError::Listen {
+            listen: cfg.stream.listen.clone(),
+            what: "no local address",
+            source,
+        })?;
         tasks.push(tokio::spawn(async move {
             loop {
                 tokio::select! {
@@ -431,10 +458,14 @@ fn spawn_device(
     queue: SyncSender<Job>,
     stats: Arc<DaemonStats>,
     stop: Arc<std::sync::atomic::AtomicBool>,
-) -> anyhow::Result<std::thread::JoinHandle<()>> {
+) -> Result<std::thread::JoinHandle<()>, DaemonError> {
     use crate::source::v4l2::{capture, PixelFormat};
+    let device = |message: String| DaemonError::Device {
+        camera: c.name.clone(),
+        message,
+    };
     let format = PixelFormat::parse(c.pixel_format.as_deref().unwrap_or("GREY"))
-        .ok_or_else(|| anyhow::anyhow!("camera {}: unknown pixel_format", c.name))?;
+        .ok_or_else(|| device("unknown pixel_format".into()))?;
     let spec = capture::DeviceSpec {
         path: c.device.clone().unwrap_or_default(),
         width: c.width,
@@ -443,7 +474,7 @@ fn spawn_device(
         camera: c.id,
     };
     let (recycle_tx, recycle_rx) = std::sync::mpsc::channel::<Frame>();
-    Ok(capture::spawn(spec, stop, move |frame| {
+    capture::spawn(spec, stop, move |frame| {
         let job = Job {
             frame,
             arrival_us: clock::now_us(),
@@ -457,7 +488,8 @@ fn spawn_device(
                 Some(job.frame)
             }
         }
-    })?)
+    })
+    .map_err(|e| device(e.to_string()))
 }
 
 #[cfg(not(feature = "v4l2"))]
@@ -466,12 +498,14 @@ fn spawn_device(
     _queue: SyncSender<Job>,
     _stats: Arc<DaemonStats>,
     _stop: Arc<std::sync::atomic::AtomicBool>,
-) -> anyhow::Result<std::thread::JoinHandle<()>> {
-    anyhow::bail!(
-        "camera {}: device = {:?} needs a build with V4L2 support: cargo build --release --features v4l2",
-        c.name,
-        c.device.as_deref().unwrap_or(std::path::Path::new(""))
-    )
+) -> Result<std::thread::JoinHandle<()>, DaemonError> {
+    Err(DaemonError::Device {
+        camera: c.name.clone(),
+        message: format!(
+            "device = {:?} needs a build with V4L2 support: cargo build --release --features v4l2",
+            c.device.as_deref().unwrap_or(std::path::Path::new(""))
+        ),
+    })
 }
 
 /// Clears `fusion_alive` however the fusion thread ends.
@@ -752,7 +786,7 @@ fn status_line(st: &DaemonStats, ls: &LinkStats, secs: f64, mem: &mut StatusMemo
 }
 
 /// Runs until SIGINT or SIGTERM.
-pub async fn run_until_signal(cfg: &Config, opts: &DaemonOptions) -> anyhow::Result<()> {
+pub async fn run_until_signal(cfg: &Config, opts: &DaemonOptions) -> Result<(), DaemonError> {
     let d = Daemon::start(cfg, opts).await?;
     wait_for_signal().await;
     tracing::info!("shutting down");

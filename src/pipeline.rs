@@ -125,11 +125,22 @@ struct PatternFix {
 /// Frames kept to learn the pattern lights as static lights.
 const PATTERN_FRAMES_KEPT: usize = 5;
 
+/// Why the stages of a config could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum StageError {
+    #[error("pattern.lights_m: {}", crate::calib::LightPattern::lights_m_message(.0))]
+    Pattern(crate::calib::PatternError),
+    #[error(transparent)]
+    Camera(#[from] crate::config::CameraSetupError),
+    #[error("camera {camera}: pose \"from pattern\" needs a [pattern] section")]
+    NoPattern { camera: String },
+}
+
 impl CameraStage {
     /// The stages of every camera of a config.
-    pub fn from_config(cfg: &Config) -> Result<Vec<CameraStage>, String> {
+    pub fn from_config(cfg: &Config) -> Result<Vec<CameraStage>, StageError> {
         let pattern = match &cfg.pattern {
-            Some(p) => Some(p.pattern()?),
+            Some(p) => Some(p.pattern().map_err(StageError::Pattern)?),
             None => None,
         };
         let needed = cfg.pattern.as_ref().map(|p| p.frames).unwrap_or(1);
@@ -149,10 +160,9 @@ impl CameraStage {
                         seen: 0,
                     }),
                     (false, None) => {
-                        return Err(format!(
-                            "camera {}: pose \"from pattern\" needs a [pattern] section",
-                            c.name
-                        ))
+                        return Err(StageError::NoPattern {
+                            camera: c.name.clone(),
+                        })
                     }
                 };
                 let detector_params = DetectorParams {

@@ -31,8 +31,10 @@ use crate::source::{load_frame, sequence};
 pub enum FlightError {
     #[error(transparent)]
     Index(#[from] sequence::IndexError),
-    #[error("{0}")]
-    Config(String),
+    #[error(transparent)]
+    Config(#[from] crate::config::CameraSetupError),
+    #[error(transparent)]
+    Stages(#[from] crate::pipeline::StageError),
     #[error("camera {camera}: the pattern is not in its frames ({reason}); keep the pattern lit during the flight and learn-static with it on")]
     NoPattern { camera: String, reason: String },
 }
@@ -66,8 +68,8 @@ pub fn observe(
     pattern: &LightPattern,
 ) -> Result<FlightObservations, FlightError> {
     let index = sequence::read_index(data)?;
-    let cameras = cfg.cameras().map_err(FlightError::Config)?;
-    let mut stages = CameraStage::from_config(cfg).map_err(FlightError::Config)?;
+    let cameras = cfg.cameras()?;
+    let mut stages = CameraStage::from_config(cfg)?;
     let names: Vec<String> = cfg.cameras.iter().map(|c| c.name.clone()).collect();
     let n = cameras.len();
     let mut detector = BlobDetector::new(DetectorParams {

@@ -53,7 +53,32 @@ pub struct ReplayOptions {
 
 /// Replays `data` (a directory with `index.csv`) as fast as it goes and writes the estimates
 /// to `out`.
-pub fn replay(cfg: &Config, data: &Path, out: &Path) -> anyhow::Result<ReplaySummary> {
+/// Why a replay could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error(transparent)]
+    Index(#[from] sequence::IndexError),
+    #[error("--link {address}: {source}")]
+    Link {
+        address: String,
+        #[source]
+        source: crate::link::address::AddressError,
+    },
+    #[error(transparent)]
+    Key(#[from] crate::link::task::KeyError),
+    #[error("the link's runtime: {0}")]
+    Runtime(#[source] std::io::Error),
+    #[error(transparent)]
+    Stages(#[from] crate::pipeline::StageError),
+    #[error("{path}: cannot write: {source}")]
+    Write {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+pub fn replay(cfg: &Config, data: &Path, out: &Path) -> Result<ReplaySummary, ReplayError> {
     replay_with(cfg, data, out, &ReplayOptions::default())
 }
 
@@ -63,20 +88,23 @@ pub fn replay_with(
     data: &Path,
     out: &Path,
     opts: &ReplayOptions,
-) -> anyhow::Result<ReplaySummary> {
+) -> Result<ReplaySummary, ReplayError> {
     let index = sequence::read_index(data)?;
     // The link, on its own runtime, fed the newest estimate as the daemon's is.
     let link = match &opts.link {
         Some(address) => {
             let mut c = cfg.clone();
             c.link.address = address.clone();
-            crate::link::address::validate(address)
-                .map_err(|e| anyhow::anyhow!("--link {address}: {e}"))?;
+            crate::link::address::validate(address).map_err(|source| ReplayError::Link {
+                address: address.clone(),
+                source,
+            })?;
             let task = crate::link::LinkTask::new(&c.link_setup(), false)?;
             let rt = tokio::runtime::Builder::new_multi_thread()
                 .worker_threads(1)
                 .enable_all()
-                .build()?;
+                .build()
+                .map_err(ReplayError::Runtime)?;
             let (est_tx, est_rx) = watch::channel::<Option<OutgoingEstimate>>(None);
             let (stop_tx, stop_rx) = watch::channel(false);
             let handle = rt.spawn(task.run(est_rx, stop_rx));
@@ -87,7 +115,7 @@ pub fn replay_with(
     let live = opts.realtime || link.is_some();
     let wall0 = Instant::now();
     let t0 = index.iter().map(|e| e.timestamp_us).min().unwrap_or(0);
-    let mut stages = CameraStage::from_config(cfg).map_err(anyhow::Error::msg)?;
+    let mut stages = CameraStage::from_config(cfg)?;
     let mut fuser = Fuser::from_config(cfg);
     let mut frame = Frame::new();
     let mut s = ReplaySummary::default();
@@ -191,7 +219,9 @@ pub fn replay_with(
         let _ = rt.block_on(async { tokio::time::timeout(Duration::from_secs(2), handle).await });
         rt.shutdown_timeout(Duration::from_secs(1));
     }
-    std::fs::write(out, csv)
-        .map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", out.display()))?;
+    std::fs::write(out, csv).map_err(|source| ReplayError::Write {
+        path: out.to_owned(),
+        source,
+    })?;
     Ok(s)
 }

@@ -37,7 +37,8 @@ pub fn run(
         {
             Ok(rt) => rt
                 .block_on(fisheye_mocap::daemon::run_until_signal(&cfg, &opts))
-                .map(|()| true),
+                .map(|()| true)
+                .map_err(anyhow::Error::from),
             Err(e) => Err(e.into()),
         },
     )
@@ -81,5 +82,6 @@ pub fn replay(
             eprintln!("  {why}");
         }
         s.unreadable == 0
-    }))
+    })
+    .map_err(anyhow::Error::from))
 }

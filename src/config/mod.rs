@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-use crate::camera::Camera;
+use crate::camera::{Camera, CameraError};
 use crate::geometry::{CameraPose, RoomPoint};
 pub use crate::link::settings::{LeverArm, LinkConfig, LinkSetup, OriginConfig, TimestampSource};
 pub use describe::field_of_view;
@@ -43,6 +43,23 @@ pub enum ConfigError {
         field: String,
         message: String,
     },
+}
+
+/// Why a camera of a (valid) config could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum CameraSetupError {
+    #[error("no camera {0}")]
+    NoSuchCamera(usize),
+    #[error("camera {camera}: no lens")]
+    NoLens { camera: String },
+    #[error("camera {camera}: {source}")]
+    Camera {
+        camera: String,
+        #[source]
+        source: CameraError,
+    },
+    #[error("camera {camera}: its pose comes from the pattern when the daemon starts")]
+    PoseToCome { camera: String },
 }
 
 impl Config {
@@ -131,17 +148,16 @@ impl Config {
 
     /// The calibrated cameras at their tracking resolution; an error while a camera's pose is
     /// still to come from the pattern.
-    pub fn cameras(&self) -> Result<Vec<Camera>, String> {
+    pub fn cameras(&self) -> Result<Vec<Camera>, CameraSetupError> {
         (0..self.cameras.len())
             .map(|i| {
                 let (cam, known) = self.camera_at_start(i)?;
                 if known {
                     Ok(cam)
                 } else {
-                    Err(format!(
-                        "camera {}: its pose comes from the pattern when the daemon starts",
-                        self.cameras[i].name
-                    ))
+                    Err(CameraSetupError::PoseToCome {
+                        camera: self.cameras[i].name.clone(),
+                    })
                 }
             })
             .collect()
@@ -149,11 +165,11 @@ impl Config {
 
     /// Camera `i` at its tracking resolution, and whether its pose is known: a camera whose
     /// pose comes from the pattern has the identity pose at the origin until it is solved.
-    pub fn camera_at_start(&self, i: usize) -> Result<(Camera, bool), String> {
+    pub fn camera_at_start(&self, i: usize) -> Result<(Camera, bool), CameraSetupError> {
         let c = self
             .cameras
             .get(i)
-            .ok_or_else(|| format!("no camera {i}"))?;
+            .ok_or(CameraSetupError::NoSuchCamera(i))?;
         let (pose, known) = match &c.pose {
             PoseSource::Known(p) => {
                 let q = p.rotation_wxyz;
@@ -172,15 +188,15 @@ impl Config {
             ),
         };
         let [lw, lh] = c.lens_resolution.unwrap_or([c.width, c.height]);
-        let lens = c
-            .lens
-            .clone()
-            .ok_or_else(|| format!("camera {}: no lens", c.name))?;
-        let base =
-            Camera::new(lens, lw, lh, pose).map_err(|e| format!("camera {}: {e}", c.name))?;
-        let cam = base
-            .at_resolution(c.width, c.height)
-            .map_err(|e| format!("camera {}: {e}", c.name))?;
+        let lens = c.lens.clone().ok_or_else(|| CameraSetupError::NoLens {
+            camera: c.name.clone(),
+        })?;
+        let bad = |source| CameraSetupError::Camera {
+            camera: c.name.clone(),
+            source,
+        };
+        let base = Camera::new(lens, lw, lh, pose).map_err(bad)?;
+        let cam = base.at_resolution(c.width, c.height).map_err(bad)?;
         Ok((cam, known))
     }
 }

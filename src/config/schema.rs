@@ -105,9 +105,8 @@ fn default_pattern_frames() -> usize {
 }
 
 impl PatternConfig {
-    pub fn pattern(&self) -> Result<crate::calib::LightPattern, String> {
-        use crate::calib::LightPattern;
-        LightPattern::from_lights_m(&self.lights_m).map_err(|e| LightPattern::lights_m_message(&e))
+    pub fn pattern(&self) -> Result<crate::calib::LightPattern, crate::calib::PatternError> {
+        crate::calib::LightPattern::from_lights_m(&self.lights_m)
     }
 }
 

@@ -88,7 +88,12 @@ impl Config {
                         ))
                     }
                     Some(p) => {
-                        p.pattern().map_err(|m| bad("pattern.lights_m".into(), m))?;
+                        p.pattern().map_err(|e| {
+                            bad(
+                                "pattern.lights_m".into(),
+                                crate::calib::LightPattern::lights_m_message(&e),
+                            )
+                        })?;
                         if p.frames == 0 {
                             return Err(bad("pattern.frames".into(), "must be at least 1".into()));
                         }
@@ -167,7 +172,8 @@ impl Config {
                 "must be positive".into(),
             ));
         }
-        crate::link::address::validate(&l.address).map_err(|m| bad("link.address".into(), m))?;
+        crate::link::address::validate(&l.address)
+            .map_err(|e| bad("link.address".into(), e.to_string()))?;
         if !(1..=60_000).contains(&l.lost_timeout_ms) {
             return Err(bad(
                 "link.lost_timeout_ms".into(),

@@ -287,8 +287,8 @@ pub fn analyse(input: &ReportInput) -> Summary {
 }
 
 /// Camera places from a daemon config.
-pub fn cameras_from_config(path: &Path) -> Result<Vec<CameraInfo>, String> {
-    let cfg = Config::load(path).map_err(|e| e.to_string())?;
+pub fn cameras_from_config(path: &Path) -> Result<Vec<CameraInfo>, super::ReportError> {
+    let cfg = Config::load(path)?;
     let cams = cfg.cameras()?;
     Ok(cfg
         .cameras
@@ -363,10 +363,9 @@ pub fn read_received(path: &Path) -> Result<Vec<Received>, InputError> {
 
 /// A SITL run directory: truth.csv, estimates.csv, daemon.toml, summary.json, closed_loop.csv
 /// and vision.csv (what the closed loop's autopilot received, with latency and reset counter).
-pub fn from_run_dir(dir: &Path) -> Result<ReportInput, String> {
-    let truth = inputs::read_truth(&dir.join("truth.csv")).map_err(|e| e.to_string())?;
-    let estimates = inputs::read_estimates(&dir.join("estimates.csv"), "estimates")
-        .map_err(|e| e.to_string())?;
+pub fn from_run_dir(dir: &Path) -> Result<ReportInput, super::ReportError> {
+    let truth = inputs::read_truth(&dir.join("truth.csv"))?;
+    let estimates = inputs::read_estimates(&dir.join("estimates.csv"), "estimates")?;
     let cameras = if dir.join("daemon.toml").exists() {
         cameras_from_config(&dir.join("daemon.toml"))?
     } else {
@@ -388,9 +387,9 @@ pub fn from_run_dir(dir: &Path) -> Result<ReportInput, String> {
         })
         .unwrap_or_default();
     let closed_loop = if dir.join("closed_loop.csv").exists() {
-        let mut log = read_closed_loop(&dir.join("closed_loop.csv")).map_err(|e| e.to_string())?;
+        let mut log = read_closed_loop(&dir.join("closed_loop.csv"))?;
         if dir.join("vision.csv").exists() {
-            log.received = read_received(&dir.join("vision.csv")).map_err(|e| e.to_string())?;
+            log.received = read_received(&dir.join("vision.csv"))?;
         }
         Some(log)
     } else {

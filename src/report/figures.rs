@@ -28,10 +28,15 @@ const PALETTE: [RGBColor; 6] = [
     RGBColor(23, 190, 207),
 ];
 
-type Res = Result<(), String>;
+type Res = Result<(), FigureError>;
 
-fn err<E: std::fmt::Debug>(e: E) -> String {
-    format!("{e:?}")
+/// A figure that plotters could not draw (its drawing error, as plotters words it).
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("{0}")]
+pub struct FigureError(pub String);
+
+fn err<E: std::fmt::Debug>(e: E) -> FigureError {
+    FigureError(format!("{e:?}"))
 }
 
 fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -48,7 +53,7 @@ fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
 }
 
 /// x, y, z against time: the truth as a line, each method as points.
-pub fn time_series(truth: &Series, methods: &[Series]) -> Result<String, String> {
+pub fn time_series(truth: &Series, methods: &[Series]) -> Result<String, FigureError> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (1000, 780)).into_drawing_area();
@@ -112,7 +117,7 @@ pub fn time_series(truth: &Series, methods: &[Series]) -> Result<String, String>
 }
 
 /// Error components (millimetres) against time, one panel per axis, one colour per method.
-pub fn errors_over_time(methods: &[Series]) -> Result<String, String> {
+pub fn errors_over_time(methods: &[Series]) -> Result<String, FigureError> {
     let scaled: Vec<Series> = methods
         .iter()
         .map(|m| Series {
@@ -141,7 +146,7 @@ pub fn errors_over_time(methods: &[Series]) -> Result<String, String> {
 }
 
 /// Top view (x, y) of paths, with the cameras when given.
-pub fn top_view(paths: &[Series], cameras: &[CameraMark]) -> Result<String, String> {
+pub fn top_view(paths: &[Series], cameras: &[CameraMark]) -> Result<String, FigureError> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (760, 700)).into_drawing_area();
@@ -236,7 +241,7 @@ fn draw_paths_2d<DB: DrawingBackend>(
 }
 
 /// A 3D view of paths.
-pub fn view_3d(paths: &[Series]) -> Result<String, String> {
+pub fn view_3d(paths: &[Series]) -> Result<String, FigureError> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (760, 640)).into_drawing_area();
@@ -286,7 +291,7 @@ pub fn view_3d(paths: &[Series]) -> Result<String, String> {
 }
 
 /// Histograms of the error norm (values in metres, drawn in millimetres), one panel per method.
-pub fn histograms(methods: &[(&str, Vec<f64>)]) -> Result<String, String> {
+pub fn histograms(methods: &[(&str, Vec<f64>)]) -> Result<String, FigureError> {
     histograms_of(methods, "error norm", "error [mm]", 1e3)
 }
 
@@ -297,7 +302,7 @@ pub fn histograms_of(
     quantity: &str,
     x_desc: &str,
     scale: f64,
-) -> Result<String, String> {
+) -> Result<String, FigureError> {
     let mut svg = String::new();
     {
         let rows = methods.len().max(1);
@@ -351,7 +356,11 @@ pub fn histograms_of(
 }
 
 /// Where on the sensor the calibration corners fell, coloured by their residual.
-pub fn coverage(width: u32, height: u32, corners: &[(f64, f64, f64)]) -> Result<String, String> {
+pub fn coverage(
+    width: u32,
+    height: u32,
+    corners: &[(f64, f64, f64)],
+) -> Result<String, FigureError> {
     let mut svg = String::new();
     {
         let aspect = f64::from(height) / f64::from(width);
@@ -387,7 +396,7 @@ pub fn coverage(width: u32, height: u32, corners: &[(f64, f64, f64)]) -> Result<
 }
 
 /// Residual vectors (pixels) of all corners, as a scatter around zero.
-pub fn residual_scatter(residuals: &[(f64, f64)]) -> Result<String, String> {
+pub fn residual_scatter(residuals: &[(f64, f64)]) -> Result<String, FigureError> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (560, 560)).into_drawing_area();

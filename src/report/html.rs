@@ -64,10 +64,13 @@ fn error_table_rows(rows: &[(String, ErrorTable)]) -> (String, String) {
     (h, m)
 }
 
-fn figure(svg: Result<String, String>) -> String {
+fn figure(svg: Result<String, figures::FigureError>) -> String {
     match svg {
         Ok(s) => format!("<figure>{s}</figure>\n"),
-        Err(e) => format!("<p class=\"err\">figure failed: {}</p>\n", esc(&e)),
+        Err(e) => format!(
+            "<p class=\"err\">figure failed: {}</p>\n",
+            esc(&e.to_string())
+        ),
     }
 }
 
@@ -134,8 +137,11 @@ fn latency_and_resets(summary: &Summary, h: &mut String, md: &mut String) {
     md.push('\n');
 }
 
-pub fn write(input: &ReportInput, summary: &Summary, out: &Path) -> Result<(), String> {
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: cannot create: {e}", out.display()))?;
+pub fn write(input: &ReportInput, summary: &Summary, out: &Path) -> Result<(), super::ReportError> {
+    std::fs::create_dir_all(out).map_err(|source| super::ReportError::Write {
+        path: out.to_owned(),
+        source,
+    })?;
     let mut h = String::new();
     let mut md = String::new();
     let _ = write!(
@@ -449,14 +455,13 @@ pub fn write(input: &ReportInput, summary: &Summary, out: &Path) -> Result<(), S
     h.push_str("</body></html>\n");
 
     let w = |name: &str, text: &str| {
-        std::fs::write(out.join(name), text)
-            .map_err(|e| format!("{}: cannot write: {e}", out.join(name).display()))
+        std::fs::write(out.join(name), text).map_err(|source| super::ReportError::Write {
+            path: out.join(name),
+            source,
+        })
     };
     w("index.html", &h)?;
     w("summary.md", &md)?;
-    w(
-        "summary.json",
-        &serde_json::to_string_pretty(summary).map_err(|e| e.to_string())?,
-    )?;
+    w("summary.json", &serde_json::to_string_pretty(summary)?)?;
     Ok(())
 }

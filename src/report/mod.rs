@@ -14,8 +14,27 @@ pub mod metrics;
 
 pub use analysis::{analyse, from_run_dir, ReportInput, Summary};
 
+/// Why a report could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error(transparent)]
+    Input(#[from] inputs::InputError),
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    #[error(transparent)]
+    Cameras(#[from] crate::config::CameraSetupError),
+    #[error("{path}: cannot write: {source}")]
+    Write {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("summary.json: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
 /// Builds the report of `input` into `out` and returns its summary.
-pub fn build(input: &ReportInput, out: &std::path::Path) -> Result<Summary, String> {
+pub fn build(input: &ReportInput, out: &std::path::Path) -> Result<Summary, ReportError> {
     let s = analyse(input);
     html::write(input, &s, out)?;
     Ok(s)
