@@ -27,7 +27,7 @@ use crate::detect::Frame;
 use crate::fusion::Observation;
 use crate::fusion::OutgoingEstimate;
 use crate::link::{LinkStats, LinkTask};
-use crate::pipeline::{CameraStage, CameraStats, Fuser, FusionStats};
+use crate::pipeline::{CameraStage, CameraStats, Fuser, FusionStats, PipelineSetup};
 use crate::source::stream;
 
 /// Options of a live run.
@@ -197,7 +197,7 @@ impl Listener {
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
     #[error(transparent)]
-    Stages(#[from] crate::pipeline::StageError),
+    Stages(#[from] crate::config::SetupError),
     #[error("stream.listen {listen}: {what}: {source}")]
     Listen {
         listen: String,
@@ -261,7 +261,8 @@ pub struct Daemon {
 impl Daemon {
     /// Starts every stage on the current tokio runtime.
     pub async fn start(cfg: &Config, opts: &DaemonOptions) -> Result<Daemon, DaemonError> {
-        let stages = CameraStage::from_config(cfg)?;
+        let setup = cfg.pipeline_setup()?;
+        let stages = CameraStage::all(&setup);
         let stats = Arc::new(DaemonStats::default());
         if let Ok(mut c) = stats.cameras.lock() {
             *c = stages
@@ -277,14 +278,14 @@ impl Daemon {
 
         // Fusion thread.
         let (obs_tx, obs_rx) = sync_channel::<Observation>(256);
-        let fuser_cfg = cfg.clone();
+        let fuser_setup = setup.clone();
         let fstats = stats.clone();
         let mut threads = Vec::new();
         stats.fusion_alive.store(true, Ordering::Relaxed);
         threads.push(
             std::thread::Builder::new()
                 .name("fusion".into())
-                .spawn(move || fusion_worker(&fuser_cfg, obs_rx, est_tx, fstats))?,
+                .spawn(move || fusion_worker(&fuser_setup, obs_rx, est_tx, fstats))?,
         );
 
         // Camera threads.
@@ -521,13 +522,13 @@ impl Drop for AliveGuard {
 /// never expected) is logged and the fuser started afresh, with a new filter epoch on the wire,
 /// rather than leave the daemon running with no output.
 fn fusion_worker(
-    cfg: &Config,
+    setup: &PipelineSetup,
     obs_rx: Receiver<Observation>,
     est_tx: watch::Sender<Option<OutgoingEstimate>>,
     stats: Arc<DaemonStats>,
 ) {
     let _alive = AliveGuard(stats.clone());
-    let mut fuser = Fuser::from_config(cfg);
+    let mut fuser = Fuser::new(setup);
     let mut epoch_offset = 0u32;
     while let Ok(o) = obs_rx.recv() {
         let pushed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
@@ -554,7 +555,7 @@ fn fusion_worker(
                 tracing::error!(panic = %what, "the fuser panicked; starting it afresh");
                 // The new fuser's epochs continue after the old one's, so the autopilot sees a reset.
                 epoch_offset = epoch_offset.wrapping_add(fuser.epoch()).wrapping_add(1);
-                fuser = Fuser::from_config(cfg);
+                fuser = Fuser::new(setup);
             }
         }
     }

@@ -9,10 +9,11 @@ use std::time::Instant;
 
 use crate::calib::{extrinsics, LightPattern};
 use crate::camera::{Camera, LensModel};
-use crate::config::Config;
 use crate::detect::{
-    static_lights, BlobDetector, DetectorParams, Frame, TrackOutcome, Tracker, TrackerParams,
+    static_lights, BlobDetector, DetectorParams, Frame, StaticLight, TrackOutcome, Tracker,
+    TrackerParams,
 };
+use crate::fusion::FusionConfig;
 use crate::fusion::OutgoingEstimate;
 use crate::fusion::{Associator, Fix, Observation, PositionFilter, Ray, Update};
 use crate::geometry::{CamDir, Pixel};
@@ -125,63 +126,65 @@ struct PatternFix {
 /// Frames kept to learn the pattern lights as static lights.
 const PATTERN_FRAMES_KEPT: usize = 5;
 
-/// Why the stages of a config could not be built.
-#[derive(Debug, thiserror::Error)]
-pub enum StageError {
-    #[error("pattern.lights_m: {}", crate::calib::LightPattern::lights_m_message(.0))]
-    Pattern(crate::calib::PatternError),
-    #[error(transparent)]
-    Camera(#[from] crate::config::CameraSetupError),
-    #[error("camera {camera}: pose \"from pattern\" needs a [pattern] section")]
-    NoPattern { camera: String },
+/// What one camera's stage is built from (assembled by `Config::pipeline_setup`).
+#[derive(Debug, Clone)]
+pub struct CameraSetup {
+    pub name: String,
+    pub id: u32,
+    /// At its tracking resolution; the identity pose at the origin while `pose_known` is false.
+    pub camera: Camera,
+    /// False while the pose is to come from the pattern.
+    pub pose_known: bool,
+    pub detector: DetectorParams,
+    pub tracker: TrackerParams,
+    pub static_lights: Vec<StaticLight>,
+    pub centroid_sigma_px: f64,
+}
+
+/// What the stages are built from: every camera, the pattern for the poses still to solve (with
+/// how many frames to average), and the fusion settings.
+#[derive(Debug, Clone)]
+pub struct PipelineSetup {
+    pub cameras: Vec<CameraSetup>,
+    pub pattern: Option<(LightPattern, usize)>,
+    pub fusion: FusionConfig,
+    /// The link's lost-track timeout: the filter restarts after a silence this long.
+    pub lost_timeout_us: u64,
 }
 
 impl CameraStage {
-    /// The stages of every camera of a config.
-    pub fn from_config(cfg: &Config) -> Result<Vec<CameraStage>, StageError> {
-        let pattern = match &cfg.pattern {
-            Some(p) => Some(p.pattern().map_err(StageError::Pattern)?),
-            None => None,
-        };
-        let needed = cfg.pattern.as_ref().map(|p| p.frames).unwrap_or(1);
-        cfg.cameras
+    /// The stages of every camera (a camera whose pose is to come from the pattern gets it
+    /// solved from its first frames; `Config::pipeline_setup` has checked there is a pattern).
+    pub fn all(setup: &PipelineSetup) -> Vec<CameraStage> {
+        setup
+            .cameras
             .iter()
             .enumerate()
             .map(|(index, c)| {
-                let (camera, known) = cfg.camera_at_start(index)?;
-                let pending = match (known, &pattern) {
-                    (true, _) => None,
-                    (false, Some(p)) => Some(PatternFix {
+                let pending = match (c.pose_known, &setup.pattern) {
+                    (false, Some((p, needed))) => Some(PatternFix {
                         pattern: p.clone(),
                         detector: extrinsics::pattern_detector(),
                         observations: Vec::new(),
                         frames: Vec::new(),
-                        needed,
+                        needed: *needed,
                         seen: 0,
                     }),
-                    (false, None) => {
-                        return Err(StageError::NoPattern {
-                            camera: c.name.clone(),
-                        })
-                    }
+                    _ => None,
                 };
-                let detector_params = DetectorParams {
-                    gain_e_per_dn: c.gain_e_per_dn.unwrap_or(cfg.detector.gain_e_per_dn),
-                    ..cfg.detector
-                };
-                Ok(CameraStage {
+                CameraStage {
                     index,
                     name: c.name.clone(),
                     id: c.id,
-                    camera,
-                    tracker: Tracker::new(cfg.tracker, detector_params, c.static_lights.clone()),
-                    tracker_params: cfg.tracker,
-                    detector_params,
+                    camera: c.camera.clone(),
+                    tracker: Tracker::new(c.tracker, c.detector, c.static_lights.clone()),
+                    tracker_params: c.tracker,
+                    detector_params: c.detector,
                     centroid_sigma_px: c.centroid_sigma_px,
                     pending,
                     stats: CameraStats::default(),
                     last_outcome: None,
-                })
+                }
             })
             .collect()
     }
@@ -442,22 +445,14 @@ pub struct Fuser {
 }
 
 impl Fuser {
-    pub fn from_config(cfg: &Config) -> Self {
-        let f = &cfg.fusion;
+    pub fn new(setup: &PipelineSetup) -> Self {
+        let f = &setup.fusion;
+        let n = setup.cameras.len();
         Self {
-            assoc: Associator::new(
-                cfg.cameras.len(),
-                f.group_window_us,
-                f.group_timeout_us,
-                f.triangulation,
-            ),
-            filter: PositionFilter::new(
-                f.accel_noise,
-                f.gate_sigma,
-                cfg.link.lost_timeout_ms.saturating_mul(1000),
-            ),
+            assoc: Associator::new(n, f.group_window_us, f.group_timeout_us, f.triangulation),
+            filter: PositionFilter::new(f.accel_noise, f.gate_sigma, setup.lost_timeout_us),
             params: f.triangulation,
-            latest: vec![None; cfg.cameras.len()],
+            latest: vec![None; n],
             seq: 0,
             stats: FusionStats::default(),
         }

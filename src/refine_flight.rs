@@ -34,7 +34,7 @@ pub enum FlightError {
     #[error(transparent)]
     Config(#[from] crate::config::CameraSetupError),
     #[error(transparent)]
-    Stages(#[from] crate::pipeline::StageError),
+    Stages(#[from] crate::config::SetupError),
     #[error("camera {camera}: the pattern is not in its frames ({reason}); keep the pattern lit during the flight and learn-static with it on")]
     NoPattern { camera: String, reason: String },
 }
@@ -69,7 +69,7 @@ pub fn observe(
 ) -> Result<FlightObservations, FlightError> {
     let index = sequence::read_index(data)?;
     let cameras = cfg.cameras()?;
-    let mut stages = CameraStage::from_config(cfg)?;
+    let mut stages = CameraStage::all(&cfg.pipeline_setup()?);
     let names: Vec<String> = cfg.cameras.iter().map(|c| c.name.clone()).collect();
     let n = cameras.len();
     let mut detector = BlobDetector::new(DetectorParams {

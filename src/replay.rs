@@ -69,7 +69,7 @@ pub enum ReplayError {
     #[error("the link's runtime: {0}")]
     Runtime(#[source] std::io::Error),
     #[error(transparent)]
-    Stages(#[from] crate::pipeline::StageError),
+    Stages(#[from] crate::config::SetupError),
     #[error("{path}: cannot write: {source}")]
     Write {
         path: std::path::PathBuf,
@@ -115,8 +115,8 @@ pub fn replay_with(
     let live = opts.realtime || link.is_some();
     let wall0 = Instant::now();
     let t0 = index.iter().map(|e| e.timestamp_us).min().unwrap_or(0);
-    let mut stages = CameraStage::from_config(cfg)?;
-    let mut fuser = Fuser::from_config(cfg);
+    let mut stages = CameraStage::all(&cfg.pipeline_setup()?);
+    let mut fuser = Fuser::new(&cfg.pipeline_setup()?);
     let mut frame = Frame::new();
     let mut s = ReplaySummary::default();
     let mut csv = String::from("capture_us,light_x_m,light_y_m,light_z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras,rms_residual_deg,reset_counter,latency_us\n");

@@ -17,7 +17,7 @@ fn alternating_cameras_give_an_estimate_per_ray() {
         .iter()
         .map(|c| c.pose.centre.0)
         .collect();
-    let mut fuser = Fuser::from_config(&cfg);
+    let mut fuser = Fuser::new(&cfg.pipeline_setup().unwrap());
     let v = Vector3::new(0.3, -0.2, 0.05);
     let truth = |t: f64| Vector3::new(0.1, -0.2, 1.0) + v * t;
     let mut estimates = Vec::new();
@@ -69,7 +69,7 @@ fn one_camera_alone_does_not_hold_the_position_beyond_the_lost_timeout() {
         .iter()
         .map(|c| c.pose.centre.0)
         .collect();
-    let mut fuser = Fuser::from_config(&cfg);
+    let mut fuser = Fuser::new(&cfg.pipeline_setup().unwrap());
     let p = Vector3::new(0.1, -0.2, 1.0);
     let mut last_estimate_us = 0;
     for k in 0..180u64 {

@@ -10,8 +10,9 @@ const LAYERS: &[&[&str]] = &[
     &["clock", "geometry"],
     &["camera", "detect", "fusion"],
     &["source", "link", "calib"],
+    &["pipeline"],
     &["config"],
-    &["pipeline", "report"],
+    &["report"],
     &["daemon", "replay", "refine_flight"],
 ];
 

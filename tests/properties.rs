@@ -178,7 +178,12 @@ fn the_config_loader_never_panics_and_errors_are_one_line_naming_the_file() {
                 Ok(cfg) => {
                     // Accepted: every camera builds, and the fuser and link can be made from it.
                     prop_assert!(cfg.cameras().is_ok());
-                    let _ = fisheye_mocap::pipeline::Fuser::from_config(&cfg);
+                    let setup = cfg.pipeline_setup();
+                    prop_assert!(setup.is_ok(), "{:?}", setup.err());
+                    if let Ok(setup) = setup {
+                        let _ = fisheye_mocap::pipeline::CameraStage::all(&setup);
+                        let _ = fisheye_mocap::pipeline::Fuser::new(&setup);
+                    }
                 }
                 Err(e) => {
                     let e = e.to_string();

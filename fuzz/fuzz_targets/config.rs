@@ -17,7 +17,11 @@ fuzz_target!(|data: &[u8]| {
                     "camera {i} of an accepted config"
                 );
             }
-            let _ = fisheye_mocap::pipeline::Fuser::from_config(&cfg);
+            let setup = cfg
+                .pipeline_setup()
+                .expect("the stages of an accepted config");
+            let _ = fisheye_mocap::pipeline::CameraStage::all(&setup);
+            let _ = fisheye_mocap::pipeline::Fuser::new(&setup);
         }
         Err(e) => {
             let e = e.to_string();

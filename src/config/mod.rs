@@ -21,8 +21,11 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use crate::camera::{Camera, CameraError};
+use crate::detect::DetectorParams;
+pub use crate::fusion::FusionConfig;
 use crate::geometry::{CameraPose, RoomPoint};
 pub use crate::link::settings::{LeverArm, LinkConfig, LinkSetup, OriginConfig, TimestampSource};
+use crate::pipeline::{CameraSetup, PipelineSetup};
 pub use describe::field_of_view;
 pub use schema::*;
 
@@ -43,6 +46,17 @@ pub enum ConfigError {
         field: String,
         message: String,
     },
+}
+
+/// Why the stages of a config could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    #[error("pattern.lights_m: {}", crate::calib::LightPattern::lights_m_message(.0))]
+    Pattern(crate::calib::PatternError),
+    #[error(transparent)]
+    Camera(#[from] CameraSetupError),
+    #[error("camera {camera}: pose \"from pattern\" needs a [pattern] section")]
+    NoPattern { camera: String },
 }
 
 /// Why a camera of a (valid) config could not be built.
@@ -144,6 +158,48 @@ impl Config {
             }
         }
         Ok(())
+    }
+
+    /// What the pipeline's stages are built from: each camera at its tracking resolution with
+    /// its detector (its own gain, if it has one), tracker and static lights; the pattern for
+    /// the poses still to solve; the fusion settings and the link's lost-track timeout.
+    pub fn pipeline_setup(&self) -> Result<PipelineSetup, SetupError> {
+        let pattern = match &self.pattern {
+            Some(p) => Some((p.pattern().map_err(SetupError::Pattern)?, p.frames)),
+            None => None,
+        };
+        let cameras = self
+            .cameras
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let (camera, pose_known) = self.camera_at_start(i)?;
+                if !pose_known && pattern.is_none() {
+                    return Err(SetupError::NoPattern {
+                        camera: c.name.clone(),
+                    });
+                }
+                Ok(CameraSetup {
+                    name: c.name.clone(),
+                    id: c.id,
+                    camera,
+                    pose_known,
+                    detector: DetectorParams {
+                        gain_e_per_dn: c.gain_e_per_dn.unwrap_or(self.detector.gain_e_per_dn),
+                        ..self.detector
+                    },
+                    tracker: self.tracker,
+                    static_lights: c.static_lights.clone(),
+                    centroid_sigma_px: c.centroid_sigma_px,
+                })
+            })
+            .collect::<Result<_, SetupError>>()?;
+        Ok(PipelineSetup {
+            cameras,
+            pattern,
+            fusion: self.fusion.clone(),
+            lost_timeout_us: self.link.lost_timeout_ms.saturating_mul(1000),
+        })
     }
 
     /// The calibrated cameras at their tracking resolution; an error while a camera's pose is

@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::Lens;
 use crate::detect::{DetectorParams, StaticLight, TrackerParams};
-use crate::fusion::TriangulationParams;
+use crate::fusion::FusionConfig;
 use std::path::PathBuf;
 
 use crate::link::settings::{LeverArm, LinkConfig, OriginConfig};
@@ -216,33 +216,6 @@ impl Default for StreamConfig {
             max_connections: default_max_connections(),
             frame_timeout_ms: default_frame_timeout_ms(),
             idle_timeout_s: default_idle_timeout_s(),
-        }
-    }
-}
-
-/// Fusion settings.
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct FusionConfig {
-    /// Rays whose capture times differ by less than this are one observation, microseconds.
-    pub group_window_us: u64,
-    /// How long to wait for the other cameras of a group, microseconds of capture time.
-    pub group_timeout_us: u64,
-    pub triangulation: TriangulationParams,
-    /// White-acceleration noise of the constant-velocity filter, m/s^2 (one sigma).
-    pub accel_noise: f64,
-    /// Fixes further than this many sigmas from the filter's prediction are rejected.
-    pub gate_sigma: f64,
-}
-
-impl Default for FusionConfig {
-    fn default() -> Self {
-        Self {
-            group_window_us: 2_000,
-            group_timeout_us: 20_000,
-            triangulation: TriangulationParams::default(),
-            accel_noise: 4.0,
-            gate_sigma: 5.0,
         }
     }
 }
