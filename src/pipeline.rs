@@ -16,7 +16,7 @@ use crate::detect::{
 use crate::fusion::FusionConfig;
 use crate::fusion::OutgoingEstimate;
 use crate::fusion::{Associator, Fix, Observation, PositionFilter, Ray, Update};
-use crate::geometry::{CamDir, Pixel};
+use crate::geometry::{CamDir, Pixel, RoomPoint};
 
 /// Per-camera counters.
 #[derive(Debug, Clone, Default)]
@@ -571,7 +571,7 @@ impl Fuser {
                     capture_us: g.capture_us,
                     made_us: now_us,
                     arrival_us: g.arrival_us,
-                    position: self.filter.position(),
+                    position: RoomPoint(self.filter.position()),
                     covariance: self.filter.position_covariance(),
                     velocity: self.filter.velocity(),
                     velocity_covariance: self.filter.velocity_covariance(),

@@ -50,7 +50,7 @@ fn alternating_cameras_give_an_estimate_per_ray() {
     let late: Vec<f64> = estimates
         .iter()
         .filter(|e| e.estimate.capture_us > 1_000_000)
-        .map(|e| (e.estimate.position - truth(e.estimate.capture_us as f64 * 1e-6)).norm())
+        .map(|e| (e.estimate.position.0 - truth(e.estimate.capture_us as f64 * 1e-6)).norm())
         .collect();
     let worst = late.iter().copied().fold(0.0, f64::max);
     assert!(worst < 3e-3, "worst error {worst} m once settled");

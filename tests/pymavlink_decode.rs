@@ -6,7 +6,7 @@
 
 use fisheye_mocap::config::{LeverArm, OriginConfig};
 use fisheye_mocap::fusion::OutgoingEstimate;
-use fisheye_mocap::geometry::RoomToNed;
+use fisheye_mocap::geometry::{FrdVector, RoomPoint, RoomToNed};
 use fisheye_mocap::link::messages;
 use mavlink::MavHeader;
 use nalgebra::{Matrix3, Vector3};
@@ -19,7 +19,7 @@ fn pymavlink_decodes_our_messages() {
         capture_us: 123_456_789,
         made_us: 0,
         arrival_us: 0,
-        position: Vector3::new(1.25, -0.5, 1.1),
+        position: RoomPoint::new(1.25, -0.5, 1.1),
         covariance: Matrix3::new(1e-6, 2e-7, 0.0, 2e-7, 4e-6, 1e-7, 0.0, 1e-7, 9e-6),
         velocity: Vector3::new(0.1, 0.2, -0.05),
         velocity_covariance: Matrix3::identity() * 1e-4,
@@ -36,7 +36,7 @@ fn pymavlink_decodes_our_messages() {
         &RoomToNed::new(30.0),
         Some(att),
         LeverArm::Daemon,
-        &Vector3::new(0.0, 0.0, -0.03),
+        &FrdVector::new(0.0, 0.0, -0.03),
         est.capture_us,
         4,
     )
@@ -116,9 +116,9 @@ fn pymavlink_decodes_our_messages() {
     let v = &decoded[1];
     let f = |k: &str| v[k].as_f64().unwrap();
     assert_eq!(v["usec"].as_u64().unwrap(), 123_456_789);
-    assert!((f("x") - s.position_ned.x).abs() < 1e-6);
-    assert!((f("y") - s.position_ned.y).abs() < 1e-6);
-    assert!((f("z") - s.position_ned.z).abs() < 1e-6);
+    assert!((f("x") - s.position_ned.0.x).abs() < 1e-6);
+    assert!((f("y") - s.position_ned.0.y).abs() < 1e-6);
+    assert!((f("z") - s.position_ned.0.z).abs() < 1e-6);
     assert!((f("yaw") - 1.2).abs() < 1e-6);
     let cov: Vec<f64> = v["covariance"]
         .as_array()

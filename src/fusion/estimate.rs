@@ -4,6 +4,8 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+use crate::geometry::RoomPoint;
+
 /// What the fusion stage hands to the link: the filtered light position in the room frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OutgoingEstimate {
@@ -15,7 +17,7 @@ pub struct OutgoingEstimate {
     pub made_us: u64,
     /// Our monotonic clock when the last frame of its group arrived, microseconds.
     pub arrival_us: u64,
-    pub position: Vector3<f64>,
+    pub position: RoomPoint,
     pub covariance: Matrix3<f64>,
     pub velocity: Vector3<f64>,
     pub velocity_covariance: Matrix3<f64>,

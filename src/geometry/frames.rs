@@ -89,6 +89,16 @@ point_type!(
     /// A point in a camera frame (OpenCV: x right, y down, z forward, metres).
     CamPoint
 );
+point_type!(
+    /// A point in the autopilot's local frame: north, east, down, metres from the room's origin
+    /// (MAVLink's LOCAL_NED, what VISION_POSITION_ESTIMATE carries).
+    NedPoint
+);
+point_type!(
+    /// A vector in the vehicle's body frame FRD (forward, right, down), metres: the light's
+    /// offset from the centre of gravity.
+    FrdVector
+);
 dir_type!(
     /// A unit direction in the room frame.
     RoomDir

@@ -11,5 +11,5 @@ pub mod math;
 pub mod ned;
 pub mod rotation;
 
-pub use frames::{CamDir, CamPoint, CameraPose, Pixel, RoomDir, RoomPoint};
+pub use frames::{CamDir, CamPoint, CameraPose, FrdVector, NedPoint, Pixel, RoomDir, RoomPoint};
 pub use ned::RoomToNed;

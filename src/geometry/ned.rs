@@ -39,6 +39,16 @@ impl RoomToNed {
         &self.rot
     }
 
+    /// A room point in NED (the room's origin is NED's).
+    pub fn point_to_ned(&self, p: &super::RoomPoint) -> super::NedPoint {
+        super::NedPoint(self.vector_to_ned(&p.0))
+    }
+
+    /// A NED point in the room frame.
+    pub fn point_from_ned(&self, p: &super::NedPoint) -> super::RoomPoint {
+        super::RoomPoint(self.vector_from_ned(&p.0))
+    }
+
     pub fn vector_to_ned(&self, v: &Vector3<f64>) -> Vector3<f64> {
         self.rot * v
     }

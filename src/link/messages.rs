@@ -18,7 +18,7 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use super::settings::{LeverArm, OriginConfig};
 use crate::fusion::OutgoingEstimate;
-use crate::geometry::RoomToNed;
+use crate::geometry::{FrdVector, NedPoint, RoomToNed};
 
 /// Variance (rad^2) sent for the attitude fields, which echo the autopilot's own attitude
 /// (a single light observes none): (0.01 rad)^2. Not larger: PX4's EKF2 floors the vision
@@ -60,7 +60,7 @@ impl Attitude {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VisionSample {
     pub usec: u64,
-    pub position_ned: Vector3<f64>,
+    pub position_ned: NedPoint,
     pub covariance_ned: Matrix3<f64>,
     pub velocity_ned: Vector3<f64>,
     pub velocity_covariance_ned: Matrix3<f64>,
@@ -95,7 +95,7 @@ pub fn vision_sample(
     room: &RoomToNed,
     attitude: Option<Attitude>,
     lever: LeverArm,
-    light_offset_frd: &Vector3<f64>,
+    light_offset_frd: &FrdVector,
     usec: u64,
     reset_counter: u8,
 ) -> Option<VisionSample> {
@@ -103,14 +103,14 @@ pub fn vision_sample(
     let att = attitude
         .filter(Attitude::is_finite)
         .unwrap_or(Attitude::LEVEL);
-    let light_ned = r * est.position;
+    let light_ned = room.point_to_ned(&est.position);
     let position_ned = match lever {
-        LeverArm::Daemon => light_ned - att.body_to_ned() * light_offset_frd,
+        LeverArm::Daemon => NedPoint(light_ned.0 - att.body_to_ned() * light_offset_frd.0),
         LeverArm::Autopilot => light_ned,
     };
     let mut covariance_ned = room.covariance_to_ned(&est.covariance);
     if lever == LeverArm::Daemon && attitude.filter(Attitude::is_finite).is_none() {
-        covariance_ned += unknown_attitude_covariance(light_offset_frd);
+        covariance_ned += unknown_attitude_covariance(&light_offset_frd.0);
     }
     let velocity_ned = r * est.velocity;
     let velocity_covariance_ned = room.covariance_to_ned(&est.velocity_covariance);
@@ -123,7 +123,7 @@ pub fn vision_sample(
         attitude: att,
         reset_counter,
     };
-    let finite = s.position_ned.iter().all(|v| v.is_finite())
+    let finite = s.position_ned.is_finite()
         && s.covariance_ned.iter().all(|v| v.is_finite())
         && s.velocity_ned.iter().all(|v| v.is_finite());
     finite.then_some(s)
@@ -176,9 +176,9 @@ pub fn vision_position_estimate(s: &VisionSample) -> Option<MavMessage> {
     let covariance = pose_covariance(&s.covariance_ned)?;
     let d = VISION_POSITION_ESTIMATE_DATA {
         usec: s.usec,
-        x: s.position_ned.x as f32,
-        y: s.position_ned.y as f32,
-        z: s.position_ned.z as f32,
+        x: s.position_ned.0.x as f32,
+        y: s.position_ned.0.y as f32,
+        z: s.position_ned.0.z as f32,
         roll: s.attitude.roll as f32,
         pitch: s.attitude.pitch as f32,
         yaw: s.attitude.yaw as f32,
@@ -207,9 +207,9 @@ pub fn odometry(s: &VisionSample) -> Option<MavMessage> {
     let q = nalgebra::UnitQuaternion::from_rotation_matrix(&rb);
     let d = ODOMETRY_DATA {
         time_usec: s.usec,
-        x: s.position_ned.x as f32,
-        y: s.position_ned.y as f32,
-        z: s.position_ned.z as f32,
+        x: s.position_ned.0.x as f32,
+        y: s.position_ned.0.y as f32,
+        z: s.position_ned.0.z as f32,
         q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
         vx: v_body.x as f32,
         vy: v_body.y as f32,
@@ -298,6 +298,7 @@ pub fn set_gps_global_origin(target_system: u8, o: &OriginConfig) -> MavMessage 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::RoomPoint;
 
     #[test]
     fn largest_sigma_is_that_of_the_longest_axis() {
@@ -313,7 +314,7 @@ mod tests {
             capture_us: 10,
             made_us: 11,
             arrival_us: 10,
-            position: p,
+            position: RoomPoint(p),
             covariance: Matrix3::from_diagonal(&Vector3::new(1e-6, 4e-6, 9e-6)),
             velocity: Vector3::new(0.1, 0.0, 0.0),
             velocity_covariance: Matrix3::identity() * 1e-4,
@@ -337,7 +338,7 @@ mod tests {
     fn room_to_ned_and_lever_arm() {
         // Room X points east (heading 90): room (1, 2, 1.5) is N = 2, E = 1, D = -1.5.
         let room = RoomToNed::new(90.0);
-        let off = Vector3::new(0.0, 0.0, -0.03);
+        let off = FrdVector::new(0.0, 0.0, -0.03);
         let s = vision_sample(
             &est(Vector3::new(1.0, 2.0, 1.5)),
             &room,
@@ -350,7 +351,7 @@ mod tests {
         .unwrap();
         // The light is 3 cm above the centre of gravity: the CoG is 3 cm lower (larger D).
         assert!(
-            (s.position_ned - Vector3::new(2.0, 1.0, -1.47)).norm() < 1e-12,
+            (s.position_ned.0 - Vector3::new(2.0, 1.0, -1.47)).norm() < 1e-12,
             "{:?}",
             s.position_ned
         );
@@ -391,7 +392,7 @@ mod tests {
         )
         .unwrap();
         assert!(
-            (s2.position_ned - Vector3::new(2.0, 1.0 - 0.03, -1.5)).norm() < 1e-12,
+            (s2.position_ned.0 - Vector3::new(2.0, 1.0 - 0.03, -1.5)).norm() < 1e-12,
             "{:?}",
             s2.position_ned
         );
@@ -405,7 +406,7 @@ mod tests {
             0,
         )
         .unwrap();
-        assert!((s3.position_ned.z + 1.5).abs() < 1e-12);
+        assert!((s3.position_ned.0.z + 1.5).abs() < 1e-12);
     }
 
     #[test]
@@ -416,7 +417,7 @@ mod tests {
             &room,
             None,
             LeverArm::Daemon,
-            &Vector3::zeros(),
+            &FrdVector::new(0.0, 0.0, 0.0),
             7,
             3,
         )
@@ -431,18 +432,32 @@ mod tests {
         assert!((v.covariance[11] - 9e-6).abs() < 1e-12);
         assert_eq!(v.covariance[15], ECHOED_ANGLE_VAR);
         let (ned, cov) = decode_vision_position(&v).unwrap();
-        assert!((ned - s.position_ned).norm() < 1e-6);
+        assert!((ned - s.position_ned.0).norm() < 1e-6);
         assert!((cov - s.covariance_ned).norm() < 1e-12);
         assert!(odometry(&s).is_some());
         let mut bad = est(Vector3::new(f64::NAN, 0.0, 0.0));
-        assert!(
-            vision_sample(&bad, &room, None, LeverArm::Daemon, &Vector3::zeros(), 1, 0).is_none()
-        );
+        assert!(vision_sample(
+            &bad,
+            &room,
+            None,
+            LeverArm::Daemon,
+            &FrdVector::new(0.0, 0.0, 0.0),
+            1,
+            0
+        )
+        .is_none());
         bad = est(Vector3::new(1.0, 0.0, 0.0));
         bad.covariance[(0, 0)] = f64::INFINITY;
-        assert!(
-            vision_sample(&bad, &room, None, LeverArm::Daemon, &Vector3::zeros(), 1, 0).is_none()
-        );
+        assert!(vision_sample(
+            &bad,
+            &room,
+            None,
+            LeverArm::Daemon,
+            &FrdVector::new(0.0, 0.0, 0.0),
+            1,
+            0
+        )
+        .is_none());
         let mut s_bad = s;
         s_bad.covariance_ned[(0, 0)] = 1e300; // overflows f32
         assert!(vision_position_estimate(&s_bad).is_none());

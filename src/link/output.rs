@@ -129,7 +129,7 @@ mod tests {
             capture_us: t_us,
             made_us: t_us,
             arrival_us: t_us,
-            position: Vector3::new(0.1, 0.2, 1.0),
+            position: crate::geometry::RoomPoint::new(0.1, 0.2, 1.0),
             covariance: Matrix3::identity() * sigma_m * sigma_m,
             velocity: Vector3::zeros(),
             velocity_covariance: Matrix3::identity(),

@@ -25,7 +25,7 @@ use super::settings::{LeverArm, LinkSetup, OriginConfig, TimestampSource};
 use super::timesync::TimeSync;
 use crate::clock;
 use crate::fusion::OutgoingEstimate;
-use crate::geometry::RoomToNed;
+use crate::geometry::{FrdVector, RoomToNed};
 
 /// Counters and state shared with the status line.
 #[derive(Debug, Default)]
@@ -79,7 +79,7 @@ pub struct LinkTask {
     origin: Option<OriginConfig>,
     room: RoomToNed,
     lever: LeverArm,
-    light_offset_frd: Vector3<f64>,
+    light_offset_frd: FrdVector,
     signing_key: Option<[u8; 32]>,
     dry_run: bool,
     pub stats: Arc<LinkStats>,
@@ -176,7 +176,7 @@ impl LinkTask {
             origin: setup.origin,
             room: RoomToNed::new(setup.heading_deg),
             lever: setup.lever_arm,
-            light_offset_frd: Vector3::from(setup.light_offset_frd_m),
+            light_offset_frd: FrdVector(Vector3::from(setup.light_offset_frd_m)),
             signing_key,
             dry_run,
             stats: Arc::new(LinkStats::default()),
@@ -325,7 +325,7 @@ impl LinkTask {
             .map(|(a, _)| a);
         if attitude.is_none()
             && self.lever == LeverArm::Daemon
-            && self.light_offset_frd != Vector3::zeros()
+            && self.light_offset_frd.0 != Vector3::zeros()
             && self.stats.without_attitude.fetch_add(1, Ordering::Relaxed) == 0
         {
             tracing::warn!("no ATTITUDE from the autopilot in the last second: the lever arm is removed as if level, its doubt added to the covariance (see the status line's `no attitude` count)");
@@ -725,7 +725,7 @@ mod tests {
             capture_us,
             made_us: now,
             arrival_us: now,
-            position: Vector3::new(1.0, 2.0, 1.0),
+            position: crate::geometry::RoomPoint::new(1.0, 2.0, 1.0),
             covariance: nalgebra::Matrix3::identity() * sigma_m * sigma_m,
             velocity: Vector3::zeros(),
             velocity_covariance: nalgebra::Matrix3::identity(),

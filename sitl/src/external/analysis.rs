@@ -201,7 +201,7 @@ fn message_errors(r: &FlightRecord) -> Vec<MessageError<'_>> {
         .iter()
         .filter_map(|(m, phase)| {
             let t = message_truth(r, m.capture_us)?;
-            let e = m.sample.position_ned - t;
+            let e = m.sample.position_ned.0 - t;
             let c = m.sample.covariance_ned;
             let nees = c
                 .try_inverse()
@@ -242,7 +242,7 @@ pub fn summarize(r: &FlightRecord) -> FlightSummary {
     let mut worst: Vec<WorstMessage> = msgs
         .iter()
         .map(|x| {
-            let p = x.message.sample.position_ned;
+            let p = x.message.sample.position_ned.0;
             WorstMessage {
                 t_s: x.message.capture_us.saturating_sub(r.start_us) as f64 * 1e-6,
                 phase: x.phase,
@@ -461,7 +461,7 @@ pub fn write_csvs(r: &FlightRecord, dir: &Path) -> anyhow::Result<()> {
         let (trs, err) = match tr {
             Some(tr) => (
                 ned_csv(&tr),
-                format!("{:.6}", (m.sample.position_ned - tr).norm()),
+                format!("{:.6}", (m.sample.position_ned.0 - tr).norm()),
             ),
             None => (",,".into(), String::new()),
         };
@@ -472,7 +472,7 @@ pub fn write_csvs(r: &FlightRecord, dir: &Path) -> anyhow::Result<()> {
             t(m.written_us),
             phase.name(),
             m.sample.usec,
-            ned_csv(&m.sample.position_ned),
+            ned_csv(&m.sample.position_ned.0),
             c[(0, 0)],
             c[(0, 1)],
             c[(0, 2)],
@@ -668,7 +668,7 @@ pub fn height_plot(r: &FlightRecord) -> anyhow::Result<String> {
     let sent: Vec<(f64, f64)> = r
         .sent
         .iter()
-        .map(|(m, _)| (t(m.capture_us), -m.sample.position_ned.z))
+        .map(|(m, _)| (t(m.capture_us), -m.sample.position_ned.0.z))
         .collect();
     let ap: Vec<(f64, f64)> = r
         .autopilot

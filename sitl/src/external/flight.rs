@@ -376,7 +376,7 @@ pub fn run(
                     capture_us: now_us,
                     made_us: now_us,
                     arrival_us: now_us,
-                    position: light,
+                    position: fisheye_mocap::geometry::RoomPoint(light),
                     covariance: Matrix3::identity() * TRUTH_FEED_SIGMA_M.powi(2),
                     velocity: vel,
                     velocity_covariance: Matrix3::identity() * 0.01,
