@@ -10,6 +10,9 @@
 //! * the link task ([`LinkTask`]) sends the newest estimate at its rate: a slow or absent link
 //!   never back-pressures the cameras;
 //! * a status line every few seconds; clean shutdown on SIGINT/SIGTERM.
+//!
+//! Files: `stream_in.rs` (the listener, connections, stream limits, acknowledgements),
+//! `devices.rs` (V4L2 cameras), `status.rs` (the status line); this one starts and stops it all.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -29,6 +32,15 @@ use crate::fusion::OutgoingEstimate;
 use crate::link::{LinkStats, LinkTask};
 use crate::pipeline::{CameraStage, CameraStats, Fuser, FusionStats, PipelineSetup};
 use crate::source::stream;
+
+mod devices;
+mod status;
+mod stream_in;
+
+use devices::spawn_device;
+use status::{status_line, StatusMemory};
+pub use stream_in::Listening;
+use stream_in::{bind_unix, send_ack, serve_connection, Listener, StreamLimits};
 
 /// Options of a live run.
 #[derive(Debug, Clone)]
@@ -55,37 +67,6 @@ struct Job {
     arrival_us: u64,
     ack: Option<mpsc::Sender<(u32, u64)>>,
     recycle: Sender<Frame>,
-}
-
-/// Acknowledgements waiting to be written on one connection. A lockstep sender waits for each
-/// before it sends more, so it never has more than a few outstanding; a sender that does not
-/// read them loses the ones beyond this (counted), and memory stays bounded.
-const ACK_QUEUE: usize = 256;
-
-/// Sends an acknowledgement without blocking; a full queue drops it and counts it.
-fn send_ack(tx: &mpsc::Sender<(u32, u64)>, ack: (u32, u64), stats: &DaemonStats) {
-    if let Err(mpsc::error::TrySendError::Full(_)) = tx.try_send(ack) {
-        stats.acks_dropped.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-/// What a connection's reader checks each header against.
-struct StreamLimits {
-    sizes: HashMap<u32, (u32, u32)>,
-    frame_timeout: Duration,
-    idle_timeout: Duration,
-}
-
-impl stream::Receiver for StreamLimits {
-    fn size_of(&self, camera: u32) -> Option<(u32, u32)> {
-        self.sizes.get(&camera).copied()
-    }
-    fn frame_timeout(&self) -> Duration {
-        self.frame_timeout
-    }
-    fn idle_timeout(&self) -> Duration {
-        self.idle_timeout
-    }
 }
 
 /// One camera's state for the status line.
@@ -122,77 +103,6 @@ pub struct DaemonStats {
     pub fusion_restarts: AtomicU64,
 }
 
-/// Where the frame stream listens.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Listening {
-    Tcp(std::net::SocketAddr),
-    Unix(std::path::PathBuf),
-}
-
-impl Listening {
-    /// The TCP address, for a TCP listener.
-    pub fn tcp(&self) -> Option<std::net::SocketAddr> {
-        match self {
-            Listening::Tcp(a) => Some(*a),
-            Listening::Unix(_) => None,
-        }
-    }
-}
-
-impl std::fmt::Display for Listening {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Listening::Tcp(a) => write!(f, "{a}"),
-            Listening::Unix(p) => write!(f, "unix:{}", p.display()),
-        }
-    }
-}
-
-/// The frame stream's listening socket.
-enum Listener {
-    Tcp(TcpListener),
-    Unix(UnixListener, std::path::PathBuf),
-}
-
-/// One accepted connection's halves and a name for the logs.
-type Connection = (
-    Box<dyn AsyncRead + Unpin + Send>,
-    Box<dyn AsyncWrite + Unpin + Send>,
-    String,
-);
-
-impl Listener {
-    fn listening(&self) -> std::io::Result<Listening> {
-        Ok(match self {
-            Listener::Tcp(l) => Listening::Tcp(l.local_addr()?),
-            Listener::Unix(_, p) => Listening::Unix(p.clone()),
-        })
-    }
-
-    async fn accept(&self) -> std::io::Result<Connection> {
-        Ok(match self {
-            Listener::Tcp(l) => {
-                let (sock, peer) = l.accept().await?;
-                let _ = sock.set_nodelay(true);
-                let (rd, wr) = sock.into_split();
-                (Box::new(rd), Box::new(wr), peer.to_string())
-            }
-            Listener::Unix(l, p) => {
-                let (sock, _) = l.accept().await?;
-                let (rd, wr) = sock.into_split();
-                (Box::new(rd), Box::new(wr), format!("unix:{}", p.display()))
-            }
-        })
-    }
-
-    /// At shutdown: a Unix socket's file is removed.
-    fn close(&self) {
-        if let Listener::Unix(_, p) = self {
-            let _ = std::fs::remove_file(p);
-        }
-    }
-}
-
 /// Why the daemon could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
@@ -213,38 +123,6 @@ pub enum DaemonError {
     Key(#[from] crate::link::task::KeyError),
     #[error("camera {camera}: {message}")]
     Device { camera: String, message: String },
-}
-
-/// Binds a Unix socket at `path`: a stale socket file (nobody answers on it) is replaced; a
-/// live one, or any other file, is an error. The socket is made readable and writable by the
-/// owner and group only.
-fn bind_unix(path: &std::path::Path) -> Result<UnixListener, DaemonError> {
-    use std::os::unix::fs::{FileTypeExt, PermissionsExt};
-    let listen = format!("unix:{}", path.display());
-    let io = |what, source| DaemonError::Listen {
-        listen: listen.clone(),
-        what,
-        source,
-    };
-    if let Ok(meta) = std::fs::symlink_metadata(path) {
-        if !meta.file_type().is_socket() {
-            return Err(DaemonError::Occupied {
-                listen,
-                what: "exists and is not a socket",
-            });
-        }
-        if std::os::unix::net::UnixStream::connect(path).is_ok() {
-            return Err(DaemonError::Occupied {
-                listen,
-                what: "another process is listening there",
-            });
-        }
-        std::fs::remove_file(path).map_err(|e| io("cannot replace the stale socket", e))?;
-    }
-    let l = UnixListener::bind(path).map_err(|e| io("cannot listen", e))?;
-    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660))
-        .map_err(|e| io("cannot set permissions", e))?;
-    Ok(l)
 }
 
 /// A running daemon.
@@ -452,63 +330,6 @@ impl Daemon {
     }
 }
 
-/// A V4L2 camera's capture thread, feeding its camera's queue (a full queue drops the frame).
-#[cfg(feature = "v4l2")]
-fn spawn_device(
-    c: &crate::config::CameraConfig,
-    queue: SyncSender<Job>,
-    stats: Arc<DaemonStats>,
-    stop: Arc<std::sync::atomic::AtomicBool>,
-) -> Result<std::thread::JoinHandle<()>, DaemonError> {
-    use crate::source::v4l2::{capture, PixelFormat};
-    let device = |message: String| DaemonError::Device {
-        camera: c.name.clone(),
-        message,
-    };
-    let format = PixelFormat::parse(c.pixel_format.as_deref().unwrap_or("GREY"))
-        .ok_or_else(|| device("unknown pixel_format".into()))?;
-    let spec = capture::DeviceSpec {
-        path: c.device.clone().unwrap_or_default(),
-        width: c.width,
-        height: c.height,
-        format,
-        camera: c.id,
-    };
-    let (recycle_tx, recycle_rx) = std::sync::mpsc::channel::<Frame>();
-    capture::spawn(spec, stop, move |frame| {
-        let job = Job {
-            frame,
-            arrival_us: clock::now_us(),
-            ack: None,
-            recycle: recycle_tx.clone(),
-        };
-        match queue.try_send(job) {
-            Ok(()) => recycle_rx.try_recv().ok(),
-            Err(TrySendError::Full(job)) | Err(TrySendError::Disconnected(job)) => {
-                stats.frames_dropped.fetch_add(1, Ordering::Relaxed);
-                Some(job.frame)
-            }
-        }
-    })
-    .map_err(|e| device(e.to_string()))
-}
-
-#[cfg(not(feature = "v4l2"))]
-fn spawn_device(
-    c: &crate::config::CameraConfig,
-    _queue: SyncSender<Job>,
-    _stats: Arc<DaemonStats>,
-    _stop: Arc<std::sync::atomic::AtomicBool>,
-) -> Result<std::thread::JoinHandle<()>, DaemonError> {
-    Err(DaemonError::Device {
-        camera: c.name.clone(),
-        message: format!(
-            "device = {:?} needs a build with V4L2 support: cargo build --release --features v4l2",
-            c.device.as_deref().unwrap_or(std::path::Path::new(""))
-        ),
-    })
-}
-
 /// Clears `fusion_alive` however the fusion thread ends.
 struct AliveGuard(Arc<DaemonStats>);
 
@@ -585,205 +406,6 @@ fn camera_worker(
             }
         }
     }
-}
-
-#[allow(clippy::too_many_arguments)]
-async fn serve_connection<R, W>(
-    mut rd: R,
-    mut wr: W,
-    peer: String,
-    queues: Arc<HashMap<u32, SyncSender<Job>>>,
-    limits: Arc<StreamLimits>,
-    ack: bool,
-    stats: Arc<DaemonStats>,
-    mut shutdown: watch::Receiver<bool>,
-) where
-    R: AsyncRead + Unpin + Send + 'static,
-    W: AsyncWrite + Unpin + Send + 'static,
-{
-    tracing::info!(%peer, "frame source connected");
-    let (ack_tx, mut ack_rx) = mpsc::channel::<(u32, u64)>(ACK_QUEUE);
-    let writer = tokio::spawn(async move {
-        while let Some((c, s)) = ack_rx.recv().await {
-            if stream::write_ack(&mut wr, c, s).await.is_err() {
-                return;
-            }
-        }
-    });
-    let (recycle_tx, recycle_rx) = std::sync::mpsc::channel::<Frame>();
-    let mut scratch = Vec::new();
-    let mut warned_unknown = false;
-    loop {
-        let mut frame = match recycle_rx.try_recv() {
-            Ok(f) => f,
-            Err(TryRecvError::Empty) | Err(TryRecvError::Disconnected) => Frame::new(),
-        };
-        let read = tokio::select! {
-            r = stream::read_frame(&mut rd, &mut frame, &mut scratch, &*limits) => r,
-            _ = shutdown.changed() => break,
-        };
-        match read {
-            Ok(stream::Read::Frame(h)) => {
-                let arrival_us = clock::now_us();
-                let Some(q) = queues.get(&h.camera) else {
-                    continue;
-                };
-                let job = Job {
-                    frame,
-                    arrival_us,
-                    ack: ack.then(|| ack_tx.clone()),
-                    recycle: recycle_tx.clone(),
-                };
-                match q.try_send(job) {
-                    Ok(()) => {}
-                    Err(TrySendError::Full(job)) | Err(TrySendError::Disconnected(job)) => {
-                        stats.frames_dropped.fetch_add(1, Ordering::Relaxed);
-                        if let Some(a) = &job.ack {
-                            send_ack(a, (h.camera, h.seq), &stats);
-                        }
-                    }
-                }
-            }
-            Ok(stream::Read::UnknownCamera(h)) => {
-                stats.frames_unknown_camera.fetch_add(1, Ordering::Relaxed);
-                if !warned_unknown {
-                    let mut ids: Vec<u32> = limits.sizes.keys().copied().collect();
-                    ids.sort_unstable();
-                    tracing::warn!(%peer, camera = h.camera, configured = ?ids, "frames from a camera id the config does not have are discarded");
-                    warned_unknown = true;
-                }
-                if ack {
-                    send_ack(&ack_tx, (h.camera, h.seq), &stats);
-                }
-            }
-            Ok(stream::Read::End) => {
-                tracing::info!(%peer, "frame source closed the connection");
-                break;
-            }
-            Err(e) => {
-                stats.bad_connections.fetch_add(1, Ordering::Relaxed);
-                tracing::warn!(%peer, error = %e, "bad frame stream; dropping the connection");
-                break;
-            }
-        }
-    }
-    drop(ack_tx);
-    let _ = writer.await;
-}
-
-fn percentile(v: &mut [u64], p: f64) -> u64 {
-    if v.is_empty() {
-        return 0;
-    }
-    v.sort_unstable();
-    v[((v.len() - 1) as f64 * p).round() as usize]
-}
-
-/// What the status line compares with: the counters at the previous line.
-#[derive(Default)]
-struct StatusMemory {
-    cameras: Vec<CameraStats>,
-    fusion: FusionStats,
-    sent: u64,
-}
-
-fn status_line(st: &DaemonStats, ls: &LinkStats, secs: f64, mem: &mut StatusMemory) {
-    let now = clock::now_us();
-    let mut parts = Vec::new();
-    let mut why_cameras = Vec::new();
-    if let Ok(c) = st.cameras.lock() {
-        mem.cameras.resize(c.len(), CameraStats::default());
-        for (i, cs) in c.iter().enumerate() {
-            let s = &cs.stats;
-            let before = &mem.cameras[i];
-            let fps = s.frames.saturating_sub(before.frames) as f64 / secs;
-            let mean = if s.frames > 0 {
-                s.detect_us_sum as f64 / s.frames as f64
-            } else {
-                0.0
-            };
-            let state = if cs.last_frame_us == 0 {
-                "no frames yet".to_string()
-            } else if now.saturating_sub(cs.last_frame_us) > CAMERA_SILENT_US {
-                format!(
-                    "no frames for {:.1} s",
-                    now.saturating_sub(cs.last_frame_us) as f64 * 1e-6
-                )
-            } else if cs.tracked {
-                "tracked".to_string()
-            } else {
-                "lost".to_string()
-            };
-            parts.push(format!(
-                "{}: {fps:.1} fps, detect {mean:.0} us (max {}), {state}",
-                cs.name, s.detect_us_max
-            ));
-            if let Some(why) = s.why_no_ray(before) {
-                why_cameras.push(format!("{}: {why}", cs.name));
-            }
-            mem.cameras[i] = s.clone();
-        }
-    }
-    let fusion = st.fusion.lock().map(|f| f.clone()).unwrap_or_default();
-    let fps = fusion.fixes.saturating_sub(mem.fusion.fixes) as f64 / secs;
-    let rejected = fusion.filter_rejected + fusion.rays_rejected;
-    let mut lat = ls
-        .latencies
-        .lock()
-        .map(|mut l| std::mem::take(&mut *l))
-        .unwrap_or_default();
-    let (p50, p99) = (percentile(&mut lat, 0.5), percentile(&mut lat, 0.99));
-    let sent = ls.sent.load(Ordering::Relaxed);
-    let timesync = ls
-        .timesync
-        .lock()
-        .map(|t| {
-            if t.is_synced() {
-                format!(
-                    "timesync offset {:.3} s rtt {:.1} ms",
-                    t.offset_ns() * 1e-9,
-                    t.last_rtt_ns() as f64 * 1e-6
-                )
-            } else {
-                format!("timesync not synced ({} answers)", t.answers)
-            }
-        })
-        .unwrap_or_default();
-    tracing::info!(
-        "{} | fixes {fps:.1}/s ({rejected} outliers so far) | link {} autopilot {} {timesync} | sent {sent} dropped {} withheld {} (lost), {} (sigma over max_sigma_m), {} (capture time in the future) | {} without attitude | origin sent {} | latency p50 {p50} us p99 {p99} us | frames dropped {} | stream: {} bad, {} refused connections, {} frames of unknown cameras",
-        parts.join("; "),
-        if ls.connected.load(Ordering::Relaxed) { "open" } else { "closed" },
-        if ls.autopilot_up.load(Ordering::Relaxed) { "up" } else { "down" },
-        ls.dropped.load(Ordering::Relaxed),
-        ls.withheld.load(Ordering::Relaxed),
-        ls.withheld_uncertain.load(Ordering::Relaxed),
-        ls.withheld_future.load(Ordering::Relaxed),
-        ls.without_attitude.load(Ordering::Relaxed),
-        ls.origins_sent.load(Ordering::Relaxed),
-        st.frames_dropped.load(Ordering::Relaxed),
-        st.bad_connections.load(Ordering::Relaxed),
-        st.refused_connections.load(Ordering::Relaxed),
-        st.frames_unknown_camera.load(Ordering::Relaxed),
-    );
-    // Frames came in but nothing went out: say why.
-    let frames_in = mem.cameras.iter().any(|c| c.frames > 0);
-    if frames_in && sent == mem.sent {
-        let mut why = why_cameras;
-        if fusion.groups > mem.fusion.groups {
-            why.push(format!("fusion: {}", fusion.why_no_estimate(&mem.fusion)));
-        } else if fusion.fixes > mem.fusion.fixes {
-            why.push("fusion: fixes made; see the link's withheld counts".into());
-        }
-        if !st.fusion_alive.load(Ordering::Relaxed) {
-            why.push("the fusion thread has stopped".into());
-        }
-        tracing::warn!(
-            "no estimate sent in the last {secs:.0} s: {}",
-            why.join("; ")
-        );
-    }
-    mem.fusion = fusion;
-    mem.sent = sent;
 }
 
 /// Runs until SIGINT or SIGTERM.

@@ -1,0 +1,118 @@
+//! The status line every few seconds: per camera, fusion and the link.
+
+use super::*;
+
+pub(super) fn percentile(v: &mut [u64], p: f64) -> u64 {
+    if v.is_empty() {
+        return 0;
+    }
+    v.sort_unstable();
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+/// What the status line compares with: the counters at the previous line.
+#[derive(Default)]
+pub(super) struct StatusMemory {
+    cameras: Vec<CameraStats>,
+    fusion: FusionStats,
+    sent: u64,
+}
+
+pub(super) fn status_line(st: &DaemonStats, ls: &LinkStats, secs: f64, mem: &mut StatusMemory) {
+    let now = clock::now_us();
+    let mut parts = Vec::new();
+    let mut why_cameras = Vec::new();
+    if let Ok(c) = st.cameras.lock() {
+        mem.cameras.resize(c.len(), CameraStats::default());
+        for (i, cs) in c.iter().enumerate() {
+            let s = &cs.stats;
+            let before = &mem.cameras[i];
+            let fps = s.frames.saturating_sub(before.frames) as f64 / secs;
+            let mean = if s.frames > 0 {
+                s.detect_us_sum as f64 / s.frames as f64
+            } else {
+                0.0
+            };
+            let state = if cs.last_frame_us == 0 {
+                "no frames yet".to_string()
+            } else if now.saturating_sub(cs.last_frame_us) > CAMERA_SILENT_US {
+                format!(
+                    "no frames for {:.1} s",
+                    now.saturating_sub(cs.last_frame_us) as f64 * 1e-6
+                )
+            } else if cs.tracked {
+                "tracked".to_string()
+            } else {
+                "lost".to_string()
+            };
+            parts.push(format!(
+                "{}: {fps:.1} fps, detect {mean:.0} us (max {}), {state}",
+                cs.name, s.detect_us_max
+            ));
+            if let Some(why) = s.why_no_ray(before) {
+                why_cameras.push(format!("{}: {why}", cs.name));
+            }
+            mem.cameras[i] = s.clone();
+        }
+    }
+    let fusion = st.fusion.lock().map(|f| f.clone()).unwrap_or_default();
+    let fps = fusion.fixes.saturating_sub(mem.fusion.fixes) as f64 / secs;
+    let rejected = fusion.filter_rejected + fusion.rays_rejected;
+    let mut lat = ls
+        .latencies
+        .lock()
+        .map(|mut l| std::mem::take(&mut *l))
+        .unwrap_or_default();
+    let (p50, p99) = (percentile(&mut lat, 0.5), percentile(&mut lat, 0.99));
+    let sent = ls.sent.load(Ordering::Relaxed);
+    let timesync = ls
+        .timesync
+        .lock()
+        .map(|t| {
+            if t.is_synced() {
+                format!(
+                    "timesync offset {:.3} s rtt {:.1} ms",
+                    t.offset_ns() * 1e-9,
+                    t.last_rtt_ns() as f64 * 1e-6
+                )
+            } else {
+                format!("timesync not synced ({} answers)", t.answers)
+            }
+        })
+        .unwrap_or_default();
+    tracing::info!(
+        "{} | fixes {fps:.1}/s ({rejected} outliers so far) | link {} autopilot {} {timesync} | sent {sent} dropped {} withheld {} (lost), {} (sigma over max_sigma_m), {} (capture time in the future) | {} without attitude | origin sent {} | latency p50 {p50} us p99 {p99} us | frames dropped {} | stream: {} bad, {} refused connections, {} frames of unknown cameras",
+        parts.join("; "),
+        if ls.connected.load(Ordering::Relaxed) { "open" } else { "closed" },
+        if ls.autopilot_up.load(Ordering::Relaxed) { "up" } else { "down" },
+        ls.dropped.load(Ordering::Relaxed),
+        ls.withheld.load(Ordering::Relaxed),
+        ls.withheld_uncertain.load(Ordering::Relaxed),
+        ls.withheld_future.load(Ordering::Relaxed),
+        ls.without_attitude.load(Ordering::Relaxed),
+        ls.origins_sent.load(Ordering::Relaxed),
+        st.frames_dropped.load(Ordering::Relaxed),
+        st.bad_connections.load(Ordering::Relaxed),
+        st.refused_connections.load(Ordering::Relaxed),
+        st.frames_unknown_camera.load(Ordering::Relaxed),
+    );
+    // Frames came in but nothing went out: say why.
+    let frames_in = mem.cameras.iter().any(|c| c.frames > 0);
+    if frames_in && sent == mem.sent {
+        let mut why = why_cameras;
+        if fusion.groups > mem.fusion.groups {
+            why.push(format!("fusion: {}", fusion.why_no_estimate(&mem.fusion)));
+        } else if fusion.fixes > mem.fusion.fixes {
+            why.push("fusion: fixes made; see the link's withheld counts".into());
+        }
+        if !st.fusion_alive.load(Ordering::Relaxed) {
+            why.push("the fusion thread has stopped".into());
+        }
+        tracing::warn!(
+            "no estimate sent in the last {secs:.0} s: {}",
+            why.join("; ")
+        );
+    }
+    mem.fusion = fusion;
+    mem.sent = sent;
+}
