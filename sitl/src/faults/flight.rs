@@ -412,16 +412,11 @@ pub fn run_case(case: &Case, scenarios: &Path, out: &Path) -> anyhow::Result<Ver
         &lenses,
         &setup,
     )?;
-    let (pass, measured) = match (case.judge)(&s.outcomes, sc.cameras[0].rate_hz) {
-        Ok(m) => (true, m),
-        Err(m) => (false, m),
-    };
-    Ok(Verdict {
-        case: case.name,
-        expectation: case.expectation,
-        measured,
-        pass,
-    })
+    Ok(Verdict::new(
+        case.name,
+        case.expectation,
+        (case.judge)(&s.outcomes, sc.cameras[0].rate_hz),
+    ))
 }
 
 #[cfg(test)]

@@ -31,6 +31,26 @@ pub struct Verdict {
     pub pass: bool,
 }
 
+impl Verdict {
+    /// A case's verdict from its judge's answer: what was measured, and whether it passed.
+    pub fn new(
+        case: &'static str,
+        expectation: &'static str,
+        judged: Result<String, String>,
+    ) -> Self {
+        let (pass, measured) = match judged {
+            Ok(m) => (true, m),
+            Err(m) => (false, m),
+        };
+        Self {
+            case,
+            expectation,
+            measured,
+            pass,
+        }
+    }
+}
+
 /// The verdicts as a Markdown table.
 pub fn table(v: &[Verdict]) -> String {
     let mut s = String::from("| case | expectation | measured | pass |\n|---|---|---|---|\n");

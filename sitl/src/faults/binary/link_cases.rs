@@ -14,20 +14,14 @@ fn link_lost(
     case: &str,
     transport: Transport,
 ) -> anyhow::Result<Result<String, String>> {
-    let (o, _) = with_daemon(
-        rig,
-        case,
-        transport,
-        |_| {},
-        |d, ap| {
-            std::thread::sleep(secs(CUT_FROM_S).saturating_sub(d.t0.elapsed()));
-            ap.controls.cut.store(true, Ordering::Relaxed);
-            std::thread::sleep(secs(CUT_S));
-            ap.controls.cut.store(false, Ordering::Relaxed);
-            std::thread::sleep(secs(4.0));
-            Ok(String::new())
-        },
-    )?;
+    let (o, _) = with_daemon(rig, case, transport, |d, ap| {
+        std::thread::sleep(secs(CUT_FROM_S).saturating_sub(d.t0.elapsed()));
+        ap.controls.cut.store(true, Ordering::Relaxed);
+        std::thread::sleep(secs(CUT_S));
+        ap.controls.cut.store(false, Ordering::Relaxed);
+        std::thread::sleep(secs(4.0));
+        Ok(String::new())
+    })?;
     Ok(judge_link_lost(rig.rate_hz, &o))
 }
 
@@ -88,17 +82,11 @@ pub(super) fn link_lost_serial(rig: &Rig) -> anyhow::Result<Result<String, Strin
 }
 
 pub(super) fn link_garbage(rig: &Rig) -> anyhow::Result<Result<String, String>> {
-    let (o, _) = with_daemon(
-        rig,
-        "link-garbage",
-        Transport::Udp,
-        |_| {},
-        |_, ap| {
-            ap.controls.garbage.store(true, Ordering::Relaxed);
-            std::thread::sleep(secs(9.0));
-            Ok(String::new())
-        },
-    )?;
+    let (o, _) = with_daemon(rig, "link-garbage", Transport::Udp, |_, ap| {
+        ap.controls.garbage.store(true, Ordering::Relaxed);
+        std::thread::sleep(secs(9.0));
+        Ok(String::new())
+    })?;
     Ok(judge_link_garbage(rig.rate_hz, &o))
 }
 
@@ -127,18 +115,12 @@ fn judge_link_garbage(rate_hz: f64, o: &Outcome) -> Result<String, String> {
 const REBOOT_AT_S: f64 = 8.0;
 
 pub(super) fn autopilot_reboot(rig: &Rig) -> anyhow::Result<Result<String, String>> {
-    let (o, _) = with_daemon(
-        rig,
-        "autopilot-reboot",
-        Transport::Tcp,
-        |_| {},
-        |_, ap| {
-            std::thread::sleep(secs(REBOOT_AT_S));
-            ap.controls.reboot.store(true, Ordering::Relaxed);
-            std::thread::sleep(secs(11.0));
-            Ok(String::new())
-        },
-    )?;
+    let (o, _) = with_daemon(rig, "autopilot-reboot", Transport::Tcp, |_, ap| {
+        std::thread::sleep(secs(REBOOT_AT_S));
+        ap.controls.reboot.store(true, Ordering::Relaxed);
+        std::thread::sleep(secs(11.0));
+        Ok(String::new())
+    })?;
     Ok(judge_reboot(&o))
 }
 

@@ -321,16 +321,12 @@ fn with_daemon(
     rig: &Rig,
     case: &str,
     transport: Transport,
-    edit: impl FnOnce(&mut Config),
     attack: impl FnOnce(&Running, &FakeAutopilot) -> anyhow::Result<String>,
 ) -> anyhow::Result<(Outcome, String)> {
     let t0 = Instant::now();
     let ap = FakeAutopilot::start(transport, rig.truth, t0)?;
     let addr = ap.address.clone();
-    let mut d = rig.start(case, |c| {
-        c.link.address = addr;
-        edit(c);
-    })?;
+    let mut d = rig.start(case, |c| c.link.address = addr)?;
     d.t0 = t0;
     let feeder = rig.feed(&d);
     let note = attack(&d, &ap);
@@ -464,16 +460,7 @@ pub fn cases() -> Vec<BinaryCase> {
 
 /// Runs one case.
 pub fn run_case(case: &BinaryCase, rig: &Rig) -> anyhow::Result<Verdict> {
-    let (pass, measured) = match (case.run)(rig)? {
-        Ok(m) => (true, m),
-        Err(m) => (false, m),
-    };
-    Ok(Verdict {
-        case: case.name,
-        expectation: case.expectation,
-        measured,
-        pass,
-    })
+    Ok(Verdict::new(case.name, case.expectation, (case.run)(rig)?))
 }
 
 /// The daemon binary beside this one (`target/release/fisheye-mocap` beside
