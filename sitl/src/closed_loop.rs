@@ -19,15 +19,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use fisheye_mocap::camera::Lens;
-use fisheye_mocap::config::{
-    CameraConfig, Config, FusionConfig, LeverArm, LinkConfig, PoseConfig, PoseSource, RoomConfig,
-    StreamConfig, TimestampSource, VehicleConfig,
-};
 use fisheye_mocap::daemon::{Daemon, DaemonOptions};
-use fisheye_mocap::detect::{DetectorParams, Frame, StaticLight, TrackerParams};
-use fisheye_mocap::geometry::{CameraPose, RoomToNed};
+use fisheye_mocap::detect::Frame;
+use fisheye_mocap::geometry::RoomToNed;
 use fisheye_mocap::source::stream;
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -37,6 +33,7 @@ use crate::autopilot::ahrs::Ahrs;
 use crate::autopilot::control::Controller;
 use crate::autopilot::endpoint::Endpoint;
 use crate::autopilot::estimator::Estimator;
+use crate::daemon_config::daemon_config;
 use crate::measure::{flight_pattern_lights, scene_lights, seen_by, Setup};
 use crate::render::Renderer;
 use crate::scenario::Scenario;
@@ -97,85 +94,6 @@ pub struct ClosedLoopSummary {
     /// Every frame time's outcome (not in summary.json).
     #[serde(skip)]
     pub outcomes: Vec<FrameOutcome>,
-}
-
-/// The daemon config the calibration gives.
-pub fn daemon_config(
-    sc: &Scenario,
-    lenses: &[Lens],
-    poses: &[CameraPose],
-    statics: &[Vec<StaticLight>],
-    ap_port: u16,
-) -> Config {
-    let cameras = sc
-        .cameras
-        .iter()
-        .zip(poses)
-        .zip(statics)
-        .enumerate()
-        .map(|(i, ((c, pose), st))| {
-            let q = UnitQuaternion::from_rotation_matrix(&pose.rot_cam_to_room);
-            CameraConfig {
-                name: c.name.clone(),
-                id: i as u32,
-                width: c.resolution,
-                height: c.resolution,
-                // The calibrated lens (the true one only with --true-intrinsics).
-                lens: Some(lenses[i].clone()),
-                lens_file: None,
-                lens_resolution: Some([c.lens_resolution, c.lens_resolution]),
-                pose: PoseSource::Known(PoseConfig {
-                    centre_m: [pose.centre.0.x, pose.centre.0.y, pose.centre.0.z],
-                    rotation_wxyz: [q.w, q.i, q.j, q.k],
-                }),
-                centroid_sigma_px: sc.evaluation.centroid_sigma_px,
-                gain_e_per_dn: None,
-                static_lights: st.clone(),
-                device: None,
-                pixel_format: None,
-            }
-        })
-        .collect();
-    Config {
-        room: RoomConfig {
-            heading_deg: 0.0,
-            origin: None,
-        },
-        cameras,
-        vehicle: VehicleConfig {
-            light_offset_frd_m: sc.vehicle.light_offset_frd_m,
-            lever_arm: LeverArm::Daemon,
-        },
-        stream: StreamConfig {
-            listen: "127.0.0.1:0".into(),
-            ack: true,
-            ..StreamConfig::default()
-        },
-        // The scenario's sensor, for the centroids' shot noise.
-        detector: DetectorParams {
-            gain_e_per_dn: sc.sensor.gain_e_per_dn,
-            ..DetectorParams::default()
-        },
-        tracker: TrackerParams::default(),
-        fusion: FusionConfig::default(),
-        link: LinkConfig {
-            address: format!("udpout:127.0.0.1:{ap_port}"),
-            system_id: None,
-            component_id: 197,
-            target_system: 1,
-            // Lockstep runs faster than real time: the wall-clock rate limit must not drop
-            // estimates of simulated frames.
-            rate_hz: 200.0,
-            send_vision_position_estimate: true,
-            send_odometry: false,
-            lost_timeout_ms: 200,
-            timestamps: TimestampSource::Source,
-            max_sigma_m: 0.01,
-            attitude_rate_hz: 50.0,
-            signing_key: None,
-        },
-        pattern: None,
-    }
 }
 
 /// Writes one frame to the daemon's frame stream.

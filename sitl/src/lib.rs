@@ -6,6 +6,7 @@
 
 pub mod autopilot;
 pub mod closed_loop;
+pub mod daemon_config;
 pub mod external;
 pub mod faults;
 pub mod intrinsics;

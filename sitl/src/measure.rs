@@ -13,17 +13,16 @@ use std::time::Instant;
 use anyhow::Context;
 use fisheye_mocap::calib::LightPattern;
 use fisheye_mocap::camera::{Camera, Lens, LensModel};
-use fisheye_mocap::detect::{
-    static_lights, BlobDetector, DetectorParams, Frame, TrackOutcome, Tracker, TrackerParams,
-};
-use fisheye_mocap::fusion::associate::triangulate_rejecting;
-use fisheye_mocap::fusion::{nearest_point_seed, Ray, TriangulationParams};
-use fisheye_mocap::geometry::{CamDir, CameraPose};
+use fisheye_mocap::detect::{static_lights, BlobDetector, DetectorParams, Frame};
+use fisheye_mocap::fusion::{nearest_point_seed, Observation, Ray};
+use fisheye_mocap::geometry::CameraPose;
+use fisheye_mocap::pipeline::{CameraStage, FusedEstimate, Fuser};
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use crate::daemon_config::daemon_config;
 use crate::render::{LightInstance, Renderer};
 use crate::scenario::Scenario;
 use crate::trajectory::frd_to_flu;
@@ -84,6 +83,8 @@ pub struct RunSummary {
     pub cases: Vec<CaseResult>,
     /// Mean NEES of ours (pose from P3P) over the flight: 3 when the covariance is right.
     pub ours_mean_nees: f64,
+    /// The same of the filtered estimates (what the link sends).
+    pub ours_filtered_mean_nees: f64,
     /// Wall-clock seconds of the run.
     pub wall_s: f64,
 }
@@ -103,6 +104,99 @@ struct CasePoses {
     description: &'static str,
     poses: Vec<CameraPose>,
     seed_style: bool,
+}
+
+/// The index of the P3P case (ours) in the case list.
+const P3P_CASE: usize = 2;
+const FILTERED_NAME: &str = "pose from P3P as sent (filtered)";
+const FILTERED_DESCRIPTION: &str =
+    "ours as the link sends it: the filter's estimate of the capture time, lever arm applied";
+
+/// One frame's output of a case: the light's position in the room, with its covariance when
+/// the method gives one.
+struct CaseOutput {
+    light: Vector3<f64>,
+    covariance: Option<nalgebra::Matrix3<f64>>,
+    cameras: usize,
+    rms_residual: f64,
+}
+
+/// One case's pipeline: the shipped stages built from the daemon config its poses give.
+struct CasePipeline {
+    stages: Vec<CameraStage>,
+    /// `None` for the seed's method, which triangulates the rays itself.
+    fuser: Option<Fuser>,
+    /// This frame time's observations and estimates.
+    observations: Vec<Observation>,
+    fused: Vec<FusedEstimate>,
+}
+
+impl CasePipeline {
+    fn new(
+        sc: &Scenario,
+        lenses: &[Lens],
+        setup: &Setup,
+        case: &CasePoses,
+    ) -> anyhow::Result<Self> {
+        let cfg = daemon_config(sc, lenses, &case.poses, &setup.statics, 14550);
+        let pipeline = cfg
+            .pipeline_setup()
+            .with_context(|| format!("the daemon config of case {:?}", case.name))?;
+        Ok(Self {
+            stages: CameraStage::all(&pipeline),
+            fuser: (!case.seed_style).then(|| Fuser::new(&pipeline)),
+            observations: Vec::new(),
+            fused: Vec::new(),
+        })
+    }
+
+    fn start_frame(&mut self) {
+        self.observations.clear();
+        self.fused.clear();
+    }
+
+    fn process(&mut self, camera: usize, frame: &Frame, t_us: u64) {
+        let Some(stage) = self.stages.get_mut(camera) else {
+            return;
+        };
+        let o = stage.process(frame, t_us);
+        self.observations.push(o);
+        if let Some(f) = self.fuser.as_mut() {
+            self.fused.extend(f.push(o, t_us));
+        }
+    }
+
+    /// The frame's raw fix: the seed's nearest point of the rays, or the Fuser's triangulation.
+    fn frame_fix(&self, t_us: u64) -> Option<CaseOutput> {
+        if self.fuser.is_none() {
+            let rays: Vec<Ray> = self.observations.iter().filter_map(|o| o.ray).collect();
+            return nearest_point_seed(&rays).ok().map(|p| CaseOutput {
+                light: p.0,
+                covariance: None,
+                cameras: rays.len(),
+                rms_residual: 0.0,
+            });
+        }
+        let f = self.fused.iter().find(|f| f.estimate.capture_us == t_us)?;
+        let fix = f.fix.as_ref()?;
+        Some(CaseOutput {
+            light: fix.position.0,
+            covariance: Some(fix.covariance),
+            cameras: f.cameras.len(),
+            rms_residual: fix.rms_residual(),
+        })
+    }
+
+    /// The frame's filtered estimate (what the link sends, before the lever arm).
+    fn frame_estimate(&self, t_us: u64) -> Option<CaseOutput> {
+        let f = self.fused.iter().find(|f| f.estimate.capture_us == t_us)?;
+        Some(CaseOutput {
+            light: f.estimate.position.0,
+            covariance: Some(f.estimate.covariance),
+            cameras: f.cameras.len(),
+            rms_residual: f.fix.as_ref().map_or(f64::NAN, |x| x.rms_residual()),
+        })
+    }
 }
 
 /// The pipeline's lens of camera `i` at a square resolution: the calibrated (or, when asked,
@@ -345,11 +439,16 @@ pub fn run(
         },
     ];
 
-    // The cameras as the pipeline sees them at the tracking resolution.
+    // Each case runs the shipped pipeline (one `CameraStage` per camera: tracker, ray through
+    // the calibrated lens with its sigma; one `Fuser`: grouping, triangulation with the
+    // outlier ray rejected, filter) built from the daemon config its poses give, the config
+    // the closed loop and the fault suite run the daemon on. The seed case takes the same
+    // stages' rays to its own unweighted nearest point, as the seed method does.
+    let mut pipes: Vec<CasePipeline> = cases
+        .iter()
+        .map(|case| CasePipeline::new(sc, lenses, setup, case))
+        .collect::<anyhow::Result<_>>()?;
     let track_cams: Vec<Camera> = sc.tracking_cameras();
-    let pipe_lenses: Vec<Lens> = (0..sc.cameras.len())
-        .map(|i| pipeline_lens(sc, lenses, i, sc.cameras[i].resolution))
-        .collect();
     let rate = sc.cameras[0].rate_hz;
     let exposure = sc.cameras[0].exposure_ms * 1e-3;
     let duration = opts
@@ -359,24 +458,14 @@ pub fn run(
     let n_frames = (duration * rate).floor() as usize;
 
     let pattern_lights = flight_pattern_lights(sc);
-    // The static lights learned with the drone's light off, as a user would at start-up.
-    let det_params = DetectorParams {
-        gain_e_per_dn: sc.sensor.gain_e_per_dn,
-        ..DetectorParams::default()
-    };
     let mut frame = Frame::new();
-    let mut trackers: Vec<Tracker> = setup
-        .statics
-        .iter()
-        .map(|learned| Tracker::new(TrackerParams::default(), det_params, learned.clone()))
-        .collect();
 
     let offset_flu = frd_to_flu(&Vector3::from(sc.vehicle.light_offset_frd_m));
-    let tri = TriangulationParams::default();
-    let mut errors: Vec<Vec<(f64, Vector3<f64>)>> = vec![Vec::new(); cases.len()];
-    let mut missing = vec![0usize; cases.len()];
-    let mut nees_sum = 0.0;
-    let mut nees_n = 0usize;
+    // One table per case, and the P3P case's filtered estimates (what the link sends).
+    let n_tables = cases.len() + 1;
+    let mut errors: Vec<Vec<(f64, Vector3<f64>)>> = vec![Vec::new(); n_tables];
+    let mut missing = vec![0usize; n_tables];
+    let mut nees = [(0.0, 0usize); 2];
     let mut truth_csv =
         String::from("t_s,x_m,y_m,z_m,light_x_m,light_y_m,light_z_m,roll_deg,pitch_deg,yaw_deg\n");
     let mut est_csv = String::from(
@@ -385,6 +474,7 @@ pub fn run(
     let mut progress = crate::progress::Progress::new("open loop", duration, opts.progress);
     for k in 0..n_frames {
         let t = k as f64 / rate;
+        let t_us = (t * 1e6).round() as u64;
         let st = sc.trajectory.state(t);
         let s0 = sc.trajectory.state(t - exposure / 2.0);
         let s1 = sc.trajectory.state(t + exposure / 2.0);
@@ -405,97 +495,88 @@ pub fn run(
             yaw.to_degrees()
         );
         let lights = scene_lights(sc, &pattern_lights, light_at(&s0), light_at(&s1));
-        let mut seen: Vec<Option<(CamDir, f64)>> = Vec::with_capacity(track_cams.len());
-        for (ci, (cam, tracker)) in track_cams.iter().zip(trackers.iter_mut()).enumerate() {
+        for p in pipes.iter_mut() {
+            p.start_frame();
+        }
+        for (ci, cam) in track_cams.iter().enumerate() {
             renderer.render(cam, seen_by(sc, ci, t, &lights), &mut rng, &mut frame);
             frame.seq = k as u64;
-            frame.timestamp_us = (t * 1e6).round() as u64;
-            seen.push(match tracker.update(&frame) {
-                TrackOutcome::Tracked { position, blob, .. } => {
-                    let lens = &pipe_lenses[seen.len()];
-                    lens.unproject(&position).and_then(|d| {
-                        let sigma = fisheye_mocap::pipeline::ray_sigma_rad(
-                            lens,
-                            &d,
-                            blob.sigma_px,
-                            sc.evaluation.centroid_sigma_px,
-                        )?;
-                        Some((d, sigma))
-                    })
-                }
-                _ => None,
-            });
+            frame.timestamp_us = t_us;
+            for p in pipes.iter_mut() {
+                p.process(ci, &frame, t_us);
+            }
         }
-        for (ci, case) in cases.iter().enumerate() {
-            let rays: Vec<Ray> = seen
-                .iter()
-                .zip(&case.poses)
-                .filter_map(|(d, pose)| {
-                    d.map(|(d, sigma)| Ray {
-                        origin: pose.centre,
-                        dir: pose.dir_to_room(&d),
-                        sigma,
-                    })
-                })
-                .collect();
-            let est = if case.seed_style {
-                nearest_point_seed(&rays).ok().map(|p| (p.0, None, 0.0))
-            } else {
-                // Ours rejects a ray that disagrees with the others, as the daemon does.
-                let tagged: Vec<(usize, Ray)> = rays.iter().copied().enumerate().collect();
-                triangulate_rejecting(tagged, &tri).0.ok().map(|f| {
-                    // Lever arm: the light is offset from the centre of gravity; the attitude
-                    // stands in for the autopilot's ATTITUDE message.
-                    (
-                        f.position.0 - st.att * offset_flu,
-                        Some(f.covariance),
-                        f.rms_residual(),
-                    )
-                })
-            };
-            match est {
-                Some((p, cov, res)) => {
-                    let e = p - st.pos;
-                    errors[ci].push((t, e));
-                    let sig = cov
-                        .map(|c| c.diagonal().map(f64::sqrt))
-                        .unwrap_or_else(|| Vector3::repeat(f64::NAN));
-                    if ci == 2 {
-                        if let Some(inv) = cov.and_then(|c| c.try_inverse()) {
-                            nees_sum += e.dot(&(inv * e));
-                            nees_n += 1;
-                        }
-                    }
-                    let _ = writeln!(
-                        est_csv,
-                        "{t:.6},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.6}",
-                        case.name,
-                        p.x,
-                        p.y,
-                        p.z,
-                        sig.x,
-                        sig.y,
-                        sig.z,
-                        rays.len(),
-                        res.to_degrees()
-                    );
+        // Lever arm: the light is offset from the centre of gravity; the true attitude stands
+        // in for the autopilot's ATTITUDE message, so that every case sees the same flight.
+        let lever = st.att * offset_flu;
+        for (ci, p) in pipes.iter().enumerate() {
+            let mut outputs = vec![(ci, p.frame_fix(t_us))];
+            if ci == P3P_CASE {
+                outputs.push((cases.len(), p.frame_estimate(t_us)));
+            }
+            for (table, out) in outputs {
+                let Some(out) = out else {
+                    missing[table] += 1;
+                    continue;
+                };
+                // The seed method applies no lever arm.
+                let pos = if cases.get(table).is_some_and(|c| c.seed_style) {
+                    out.light
+                } else {
+                    out.light - lever
+                };
+                let e = pos - st.pos;
+                errors[table].push((t, e));
+                let sig = out
+                    .covariance
+                    .map(|c| c.diagonal().map(f64::sqrt))
+                    .unwrap_or_else(|| Vector3::repeat(f64::NAN));
+                let nees_slot = match table {
+                    P3P_CASE => Some(0),
+                    t if t == cases.len() => Some(1),
+                    _ => None,
+                };
+                if let (Some(slot), Some(inv)) =
+                    (nees_slot, out.covariance.and_then(|c| c.try_inverse()))
+                {
+                    nees[slot].0 += e.dot(&(inv * e));
+                    nees[slot].1 += 1;
                 }
-                None => missing[ci] += 1,
+                let name = if table == cases.len() {
+                    FILTERED_NAME
+                } else {
+                    cases[table].name
+                };
+                let _ = writeln!(
+                    est_csv,
+                    "{t:.6},{name},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.6}",
+                    pos.x,
+                    pos.y,
+                    pos.z,
+                    sig.x,
+                    sig.y,
+                    sig.z,
+                    out.cameras,
+                    out.rms_residual.to_degrees()
+                );
             }
         }
         if k % 15 == 0 {
-            let rms = errors[2].iter().map(|(_, e)| e.norm_squared()).sum::<f64>()
-                / errors[2].len().max(1) as f64;
+            let e = &errors[P3P_CASE];
+            let rms = e.iter().map(|(_, e)| e.norm_squared()).sum::<f64>() / e.len().max(1) as f64;
             progress.update(t, "RMS (pose from P3P)", rms.sqrt());
         }
     }
     progress.finish();
     let window_s = sc.evaluation.window_s;
-    let case_results: Vec<CaseResult> = cases
+    let names = cases
         .iter()
+        .map(|c| (c.name, c.description))
+        .chain([(FILTERED_NAME, FILTERED_DESCRIPTION)]);
+    let case_results: Vec<CaseResult> = names
         .zip(&errors)
         .zip(&missing)
-        .map(|((c, e), m)| {
+        .map(|(((name, description), e), m)| {
             let win: Vec<Vector3<f64>> = e
                 .iter()
                 .filter(|(t, _)| *t <= window_s)
@@ -503,14 +584,15 @@ pub fn run(
                 .collect();
             let all: Vec<Vector3<f64>> = e.iter().map(|(_, v)| *v).collect();
             CaseResult {
-                name: c.name.into(),
-                description: c.description.into(),
+                name: name.into(),
+                description: description.into(),
                 window: ErrorTable::of(&win),
                 flight: ErrorTable::of(&all),
                 missing: *m,
             }
         })
         .collect();
+    let mean = |(sum, n): (f64, usize)| if n > 0 { sum / n as f64 } else { f64::NAN };
     let summary = RunSummary {
         scenario: sc.name.clone(),
         notes: vec![
@@ -522,7 +604,8 @@ pub fn run(
         window_s,
         calibration,
         cases: case_results,
-        ours_mean_nees: if nees_n > 0 { nees_sum / nees_n as f64 } else { f64::NAN },
+        ours_mean_nees: mean(nees[0]),
+        ours_filtered_mean_nees: mean(nees[1]),
         wall_s: wall.elapsed().as_secs_f64(),
     };
     write_outputs(&opts.out, &summary, &truth_csv, &est_csv)?;
@@ -603,7 +686,7 @@ pub fn markdown(s: &RunSummary) -> String {
         }
         let _ = writeln!(m, "\nSeed paper, for comparison (pose from P3P): total RMS 42.3 mm, about 4 cm mean, mostly a vertical bias from the light sitting above the centre of gravity.\n");
     }
-    let _ = writeln!(m, "Mean NEES of ours (pose from P3P) over the flight: {:.2} (3 when the reported covariance is right; camera pose errors are not in it).\n", s.ours_mean_nees);
+    let _ = writeln!(m, "Mean NEES of ours (pose from P3P) over the flight: {:.2} per frame's fix, {:.2} filtered (3 when the reported covariance is right; camera pose errors are not in it).\n", s.ours_mean_nees, s.ours_filtered_mean_nees);
     let _ = writeln!(m, "Wall-clock time: {:.1} s.", s.wall_s);
     m
 }

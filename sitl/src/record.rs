@@ -15,7 +15,7 @@ use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::closed_loop::daemon_config;
+use crate::daemon_config::daemon_config;
 use crate::measure::{flight_pattern_lights, scene_lights, seen_by, Setup};
 use crate::render::Renderer;
 use crate::scenario::Scenario;

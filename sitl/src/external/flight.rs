@@ -27,7 +27,8 @@ use super::{
     body_flu_to_room, connect_retrying, link_closed, request_truth, to_ned, truth_of, SimTruth,
     Simulator, RECONNECT_TIMEOUT,
 };
-use crate::closed_loop::{daemon_config, read_ack, send_frame};
+use crate::closed_loop::{read_ack, send_frame};
+use crate::daemon_config::daemon_config;
 use crate::measure::{flight_pattern_lights, scene_lights, seen_by, Setup};
 use crate::render::Renderer;
 use crate::scenario::Scenario;

@@ -33,7 +33,7 @@ use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::{Verdict, ERROR_BOUND_M};
-use crate::closed_loop::daemon_config;
+use crate::daemon_config::daemon_config;
 use crate::measure::{flight_pattern_lights, learn_static_lights, scene_lights};
 use crate::render::Renderer;
 use crate::scenario::Scenario;

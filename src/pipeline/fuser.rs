@@ -1,0 +1,243 @@
+//! Grouping, triangulation and filtering of the cameras' rays (`fusion::associate`,
+//! `fusion::triangulate`, `fusion::filter`), with the counters that say why no estimate came.
+
+use super::{ranked, PipelineSetup};
+use crate::fusion::{Associator, Fix, Observation, OutgoingEstimate, PositionFilter, Ray, Update};
+use crate::geometry::RoomPoint;
+
+/// Fusion counters.
+#[derive(Debug, Clone, Default)]
+pub struct FusionStats {
+    pub groups: u64,
+    pub fixes: u64,
+    pub no_fix: u64,
+    pub rays_rejected: u64,
+    pub filter_rejected: u64,
+    pub resets: u64,
+    /// Single rays fused by the filter (cameras not triggered together).
+    pub single_rays: u64,
+    /// Single rays not fused because no other camera had seen the light within
+    /// `lost_timeout_ms` (one camera alone cannot hold the position along its ray).
+    pub single_rays_refused: u64,
+    /// Fixes older than the filter's state, dropped.
+    pub out_of_order: u64,
+    /// Groups without a fix, by reason.
+    pub too_few_rays: u64,
+    pub near_parallel: u64,
+    pub rays_miss: u64,
+    pub other_no_fix: u64,
+}
+
+impl FusionStats {
+    /// Why the fuser made no estimate from the groups since `before`, largest count first.
+    pub fn why_no_estimate(&self, before: &FusionStats) -> String {
+        let d = |a: u64, b: u64| a.saturating_sub(b);
+        let mut reasons = [
+            (
+                d(self.too_few_rays, before.too_few_rays),
+                "fewer than 2 cameras with a ray",
+            ),
+            (
+                d(self.near_parallel, before.near_parallel),
+                "rays too parallel (fusion.triangulation.min_parallax_deg)",
+            ),
+            (
+                d(self.rays_miss, before.rays_miss),
+                "rays miss each other (fusion.triangulation.max_residual_deg)",
+            ),
+            (
+                d(self.rays_rejected, before.rays_rejected),
+                "rays dropped as outliers",
+            ),
+            (
+                d(self.filter_rejected, before.filter_rejected),
+                "fixes outside the filter's gate (fusion.gate_sigma)",
+            ),
+            (
+                d(self.single_rays_refused, before.single_rays_refused),
+                "single rays with no other camera recent",
+            ),
+            (
+                d(self.out_of_order, before.out_of_order),
+                "fixes older than the last",
+            ),
+            (
+                d(self.other_no_fix, before.other_no_fix),
+                "other triangulation failures",
+            ),
+        ];
+        let groups = d(self.groups, before.groups);
+        let parts = ranked(&mut reasons, |n, why| format!("{why} ({n})"));
+        if parts.is_empty() {
+            format!("{groups} groups of rays, none gave a reason")
+        } else {
+            format!("{groups} groups of rays: {}", parts.join(", "))
+        }
+    }
+}
+
+/// One estimate with the raw fix it came from (`None` for a single ray fused by the filter).
+#[derive(Debug, Clone)]
+pub struct FusedEstimate {
+    pub estimate: OutgoingEstimate,
+    pub fix: Option<Fix>,
+    pub cameras: Vec<usize>,
+}
+
+/// Rays of different cameras at most this far apart in capture time may start the filter when
+/// the cameras are not triggered together, microseconds.
+const INIT_WINDOW_US: u64 = 50_000;
+/// Speed assumed when initialising from rays taken at different times, m/s.
+const INIT_SPEED: f64 = 2.0;
+
+/// Grouping, triangulation and filtering.
+pub struct Fuser {
+    assoc: Associator,
+    filter: PositionFilter,
+    params: crate::fusion::TriangulationParams,
+    latest: Vec<Option<(u64, Ray)>>,
+    seq: u64,
+    pub stats: FusionStats,
+}
+
+impl Fuser {
+    pub fn new(setup: &PipelineSetup) -> Self {
+        let f = &setup.fusion;
+        let n = setup.cameras.len();
+        Self {
+            assoc: Associator::new(n, f.group_window_us, f.group_timeout_us, f.triangulation),
+            filter: PositionFilter::new(f.accel_noise, f.gate_sigma, setup.lost_timeout_us),
+            params: f.triangulation,
+            latest: vec![None; n],
+            seq: 0,
+            stats: FusionStats::default(),
+        }
+    }
+
+    /// The filter's epoch (its restarts so far).
+    pub fn epoch(&self) -> u32 {
+        self.filter.epoch()
+    }
+
+    /// Adds an observation; returns the estimates it completed.
+    pub fn push(&mut self, o: Observation, now_us: u64) -> Vec<FusedEstimate> {
+        let mut out = Vec::new();
+        for g in self.assoc.push(o) {
+            self.stats.groups += 1;
+            self.stats.rays_rejected += g.rejected as u64;
+            for (c, r) in &g.rays {
+                if let Some(slot) = self.latest.get_mut(*c) {
+                    *slot = Some((g.capture_us, *r));
+                }
+            }
+            let epoch_before = self.filter.epoch();
+            let (update, fix, cameras) = match g.fix {
+                Ok(fix) => {
+                    self.stats.fixes += 1;
+                    let u = self
+                        .filter
+                        .update(g.capture_us, &fix.position.0, &fix.covariance);
+                    (u, Some(fix), g.cameras)
+                }
+                Err(_) if g.rays.len() == 1 => {
+                    // A camera not triggered with the others: fuse its ray alone when the
+                    // filter has a state, else try to start it from every camera's latest ray.
+                    let (c, r) = g.rays[0];
+                    let max_gap_us = self.filter.max_gap_us();
+                    let others_recent = self.latest.iter().enumerate().any(|(i, l)| {
+                        i != c && l.is_some_and(|(t, _)| g.capture_us.abs_diff(t) <= max_gap_us)
+                    });
+                    if self.filter.is_initialised() && !others_recent {
+                        self.stats.single_rays_refused += 1;
+                        continue;
+                    }
+                    if self.filter.is_initialised() {
+                        self.stats.single_rays += 1;
+                        let u = self.filter.update_ray(
+                            g.capture_us,
+                            &r.origin.0,
+                            r.dir.as_vector(),
+                            r.sigma,
+                        );
+                        (u, None, vec![c])
+                    } else {
+                        let recent: Vec<(usize, Ray)> = self
+                            .latest
+                            .iter()
+                            .enumerate()
+                            .filter_map(|(i, l)| {
+                                l.filter(|(t, _)| g.capture_us.saturating_sub(*t) <= INIT_WINDOW_US)
+                                    .map(|(_, r)| (i, r))
+                            })
+                            .collect();
+                        let spread = self
+                            .latest
+                            .iter()
+                            .flatten()
+                            .map(|(t, _)| g.capture_us.saturating_sub(*t))
+                            .filter(|d| *d <= INIT_WINDOW_US)
+                            .max()
+                            .unwrap_or(0);
+                        match crate::fusion::associate::triangulate_rejecting(recent, &self.params)
+                        {
+                            (Ok(fix), cams, _) => {
+                                let blur = (INIT_SPEED * spread as f64 * 1e-6).powi(2);
+                                let cov = fix.covariance + nalgebra::Matrix3::identity() * blur;
+                                let u = self.filter.update(g.capture_us, &fix.position.0, &cov);
+                                (u, Some(fix), cams)
+                            }
+                            _ => {
+                                self.stats.no_fix += 1;
+                                self.stats.too_few_rays += 1;
+                                continue;
+                            }
+                        }
+                    }
+                }
+                Err(e) => {
+                    self.stats.no_fix += 1;
+                    use crate::fusion::TriangulationError as T;
+                    match e {
+                        T::InsufficientRays { .. } => self.stats.too_few_rays += 1,
+                        T::NearParallel { .. } => self.stats.near_parallel += 1,
+                        T::RaysMiss { .. } => self.stats.rays_miss += 1,
+                        _ => self.stats.other_no_fix += 1,
+                    }
+                    continue;
+                }
+            };
+            match update {
+                Update::Rejected { .. } => {
+                    self.stats.filter_rejected += 1;
+                    continue;
+                }
+                Update::OutOfOrder => {
+                    self.stats.out_of_order += 1;
+                    continue;
+                }
+                Update::Accepted | Update::Initialised => {}
+            }
+            if self.filter.epoch() != epoch_before {
+                self.stats.resets += 1;
+            }
+            self.seq += 1;
+            out.push(FusedEstimate {
+                estimate: OutgoingEstimate {
+                    seq: self.seq,
+                    capture_us: g.capture_us,
+                    made_us: now_us,
+                    arrival_us: g.arrival_us,
+                    position: RoomPoint(self.filter.position()),
+                    covariance: self.filter.position_covariance(),
+                    velocity: self.filter.velocity(),
+                    velocity_covariance: self.filter.velocity_covariance(),
+                    reset_epoch: self.filter.epoch(),
+                    cameras: cameras.len() as u8,
+                },
+                fix,
+                cameras,
+            });
+        }
+        out
+    }
+}
