@@ -25,23 +25,20 @@
 //! each adds a small measured variance. The same figure is used for a Gaussian-fitted
 //! centroid, which is never noisier than the weighted one on these spots.
 
-use nalgebra::{Matrix5, Vector5};
 use serde::{Deserialize, Serialize};
 
+use super::background::threshold_above;
+use super::background::QUANTISATION_SIGMA;
+pub use super::background::{auto_threshold, background, Background};
 use super::frame::Frame;
+use super::gaussian_fit::gaussian_fit;
+pub use super::roi::Roi;
 use crate::geometry::Pixel;
 
 /// Dark pixels are skipped this many at a time.
 const CHUNK: usize = 32;
 /// Pixel value that counts as saturated.
 pub const SATURATED: u8 = 255;
-/// Sampling step (rows and columns) of the automatic threshold's background estimate.
-const AUTO_SAMPLE_STEP: usize = 8;
-/// MAD to standard deviation for a Gaussian.
-const MAD_TO_SIGMA: f64 = 1.4826;
-/// Standard deviation of rounding to whole grey levels, DN.
-const QUANTISATION_SIGMA: f64 = 0.288_675_134_594_812_9;
-
 /// How the threshold is chosen. Pixels strictly above it are foreground.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
@@ -59,56 +56,6 @@ impl Default for Threshold {
             k: 8.0,
             min_delta: 12,
         }
-    }
-}
-
-/// A rectangle of the image: `x, y` top-left pixel, `w x h` pixels.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Roi {
-    pub x: u32,
-    pub y: u32,
-    pub w: u32,
-    pub h: u32,
-}
-
-impl Roi {
-    /// The rectangle clipped to a `width x height` image; `None` if nothing is left.
-    pub fn clip(&self, width: u32, height: u32) -> Option<Roi> {
-        let x0 = self.x.min(width);
-        let y0 = self.y.min(height);
-        let x1 = self.x.saturating_add(self.w).min(width);
-        let y1 = self.y.saturating_add(self.h).min(height);
-        (x1 > x0 && y1 > y0).then_some(Roi {
-            x: x0,
-            y: y0,
-            w: x1 - x0,
-            h: y1 - y0,
-        })
-    }
-
-    /// A square of side `side` centred on `c`, clipped to the image.
-    pub fn centred(c: Pixel, side: u32, width: u32, height: u32) -> Option<Roi> {
-        let half = f64::from(side) / 2.0;
-        let x0 = (c.u - half).round().max(0.0);
-        let y0 = (c.v - half).round().max(0.0);
-        if !(x0.is_finite() && y0.is_finite()) || x0 >= f64::from(width) || y0 >= f64::from(height)
-        {
-            return None;
-        }
-        Roi {
-            x: x0 as u32,
-            y: y0 as u32,
-            w: side,
-            h: side,
-        }
-        .clip(width, height)
-    }
-
-    pub fn contains(&self, p: Pixel) -> bool {
-        p.u >= f64::from(self.x) - 0.5
-            && p.v >= f64::from(self.y) - 0.5
-            && p.u < f64::from(self.x + self.w) - 0.5
-            && p.v < f64::from(self.y + self.h) - 0.5
     }
 }
 
@@ -206,19 +153,6 @@ struct Acc {
     syy: f64,
     peak: u8,
     sat: u32,
-}
-
-/// The background of a frame, from a sparse sample of its pixels.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Background {
-    /// Median grey level.
-    pub median: u8,
-    /// Robust standard deviation (1.4826 times the median absolute deviation, at least 0.5),
-    /// for the automatic threshold.
-    pub sigma: f64,
-    /// The pixels' noise, DN: the same robust sigma with the deviation interpolated within its
-    /// grey level (at least the quantisation's), for the centroids' noise.
-    pub noise_dn: f64,
 }
 
 /// Centroid variance per axis added for each saturated pixel, px^2: a clipped spot loses the
@@ -537,177 +471,6 @@ impl BlobDetector {
             self.blobs.push(blob);
         }
     }
-}
-
-/// The automatic threshold: median of a sparse sample plus `k` robust sigmas, at least
-/// `min_delta` above the median.
-pub fn auto_threshold(frame: &Frame, k: f64, min_delta: u8) -> u8 {
-    threshold_above(background(frame), k, min_delta)
-}
-
-/// `k` robust sigmas above the background's median, at least `min_delta` above it.
-fn threshold_above(bg: Background, k: f64, min_delta: u8) -> u8 {
-    let delta = (k * bg.sigma).max(f64::from(min_delta));
-    (f64::from(bg.median) + delta).round().clamp(0.0, 254.0) as u8
-}
-
-/// The background's median and robust sigma, from every 8th pixel of every 8th row.
-pub fn background(frame: &Frame) -> Background {
-    let mut hist = [0u32; 256];
-    let mut n = 0u32;
-    for y in (0..frame.height()).step_by(AUTO_SAMPLE_STEP) {
-        for &v in frame.row(y).iter().step_by(AUTO_SAMPLE_STEP) {
-            hist[v as usize] += 1;
-            n += 1;
-        }
-    }
-    let quantile = |h: &[u32; 256], q: u32| -> usize {
-        let mut acc = 0;
-        for (i, c) in h.iter().enumerate() {
-            acc += c;
-            if acc > q {
-                return i;
-            }
-        }
-        255
-    };
-    let med = quantile(&hist, n / 2);
-    let mut dev = [0u32; 256];
-    for (v, c) in hist.iter().enumerate() {
-        dev[v.abs_diff(med)] += c;
-    }
-    let mad = quantile(&dev, n / 2) as f64;
-    // The same median absolute deviation with the grey levels taken as the centres of bins one
-    // level wide (deviation 0 covers [0, 0.5)), interpolated within its bin: the integer MAD of
-    // a 1 DN noise is 1, which reads as 1.48 DN.
-    let half = f64::from(n) / 2.0;
-    let mut below = 0.0;
-    let mut mad_fine = mad;
-    for (k, &c) in dev.iter().enumerate() {
-        let c = f64::from(c);
-        if below + c > half {
-            let (lo, width) = if k == 0 {
-                (0.0, 0.5)
-            } else {
-                (k as f64 - 0.5, 1.0)
-            };
-            mad_fine = lo + width * (half - below) / c;
-            break;
-        }
-        below += c;
-    }
-    Background {
-        median: med.min(255) as u8,
-        sigma: (MAD_TO_SIGMA * mad).max(0.5),
-        noise_dn: (MAD_TO_SIGMA * mad_fine).max(QUANTISATION_SIGMA),
-    }
-}
-
-/// Least-squares fit of `A exp(-r^2 / (2 s^2)) + B` on the unsaturated pixels of a window around
-/// `start`; returns the fitted centre if the fit converged near the start.
-fn gaussian_fit(frame: &Frame, start: Pixel, spread: f64, threshold: u8) -> Option<Pixel> {
-    const MAX_ITER: usize = 15;
-    let half = (2.5 * spread.max(0.8)).ceil().clamp(2.0, 6.0) as i64;
-    let (cx, cy) = (start.u.round() as i64, start.v.round() as i64);
-    let (w, h) = (i64::from(frame.width()), i64::from(frame.height()));
-    if cx - half < 0 || cy - half < 0 || cx + half >= w || cy + half >= h {
-        return None;
-    }
-    let mut peak = 0u8;
-    let mut floor = 255u8;
-    for y in cy - half..=cy + half {
-        for &v in &frame.row(y as u32)[(cx - half) as usize..=(cx + half) as usize] {
-            peak = peak.max(v);
-            floor = floor.min(v);
-        }
-    }
-    // Parameters: A, x0, y0, s, B.
-    let mut q = Vector5::new(
-        f64::from(peak) - f64::from(floor),
-        start.u,
-        start.v,
-        spread.max(0.7),
-        f64::from(floor),
-    );
-    let mut lambda = 1e-3;
-    let cost = |q: &Vector5<f64>| -> f64 {
-        let mut c = 0.0;
-        for y in cy - half..=cy + half {
-            let row = frame.row(y as u32);
-            for x in cx - half..=cx + half {
-                let v = row[x as usize];
-                if v == SATURATED {
-                    continue;
-                }
-                let (dx, dy) = (x as f64 - q[1], y as f64 - q[2]);
-                let g = (-(dx * dx + dy * dy) / (2.0 * q[3] * q[3])).exp();
-                let r = q[0] * g + q[4] - f64::from(v);
-                c += r * r;
-            }
-        }
-        c
-    };
-    let mut c0 = cost(&q);
-    for _ in 0..MAX_ITER {
-        let mut jtj = Matrix5::zeros();
-        let mut jtr = Vector5::zeros();
-        let mut used = 0;
-        for y in cy - half..=cy + half {
-            let row = frame.row(y as u32);
-            for x in cx - half..=cx + half {
-                let v = row[x as usize];
-                if v == SATURATED {
-                    continue;
-                }
-                used += 1;
-                let (dx, dy) = (x as f64 - q[1], y as f64 - q[2]);
-                let s2 = q[3] * q[3];
-                let r2 = dx * dx + dy * dy;
-                let g = (-r2 / (2.0 * s2)).exp();
-                let r = q[0] * g + q[4] - f64::from(v);
-                let j = Vector5::new(
-                    g,
-                    q[0] * g * dx / s2,
-                    q[0] * g * dy / s2,
-                    q[0] * g * r2 / (s2 * q[3]),
-                    1.0,
-                );
-                jtj += j * j.transpose();
-                jtr += j * r;
-            }
-        }
-        if used < 8 {
-            return None;
-        }
-        let mut damped = jtj;
-        for i in 0..5 {
-            damped[(i, i)] *= 1.0 + lambda;
-        }
-        let step = damped.lu().solve(&(-jtr))?;
-        let next = q + step;
-        let c1 = if next[3] > 0.3 && next[0] > 0.0 {
-            cost(&next)
-        } else {
-            f64::INFINITY
-        };
-        if c1 < c0 {
-            let done = step.fixed_rows::<2>(1).norm() < 1e-6;
-            q = next;
-            c0 = c1;
-            lambda = (lambda * 0.3).max(1e-7);
-            if done {
-                break;
-            }
-        } else {
-            lambda *= 10.0;
-            if lambda > 1e6 {
-                break;
-            }
-        }
-    }
-    let _ = threshold;
-    let c = Pixel::new(q[1], q[2]);
-    (c.is_finite() && c.distance(&start) < 1.0 && q[3] < 3.0 * spread.max(0.8) + 1.0).then_some(c)
 }
 
 #[cfg(test)]

@@ -2,14 +2,19 @@
 //!
 //! * [`frame`]: the grey-scale frame with a reusable buffer, colour conversion;
 //! * [`blobs`]: threshold, run-length connected components with union-find (8-connectivity),
-//!   intensity-weighted sub-pixel centroids, optional 2D Gaussian refinement;
+//!   intensity-weighted sub-pixel centroids with their noise; `background.rs` (median and
+//!   robust sigma, the automatic threshold), `gaussian_fit.rs` (the optional 2D Gaussian
+//!   refinement) and `roi.rs` (the tracking window's rectangle) beside it;
 //! * [`tracker`]: the seed method's tracking window around a constant-pixel-velocity
 //!   prediction, with static lights handled by position;
 //! * [`static_lights`]: learning static lights (pattern, reflections) from frames with the
 //!   drone's light off.
 
+mod background;
 pub mod blobs;
 pub mod frame;
+mod gaussian_fit;
+mod roi;
 pub mod static_lights;
 pub mod tracker;
 
