@@ -10,15 +10,19 @@
 //!   future capture times, the reset counter), shared by the live link and `replay`;
 //! * [`timesync`]: the offset between our clock and the autopilot's from TIMESYNC exchanges;
 //! * [`task`]: the task that owns the connection: reconnects with back-off, sends heartbeats,
-//!   timesync requests and the newest estimate at the configured rate, reads HEARTBEAT,
-//!   ATTITUDE and TIMESYNC.
+//!   timesync requests and the newest estimate at the configured rate; beside it `reader.rs`
+//!   (HEARTBEAT, ATTITUDE and TIMESYNC from the autopilot), `signing.rs` (the signing key) and
+//!   `dry_run.rs` (what `--dry-run` prints).
 //!
 //! Message definitions follow the MAVLink common message set (mavlink.io).
 
 pub mod address;
+mod dry_run;
 pub mod messages;
 pub mod output;
+mod reader;
 pub mod settings;
+mod signing;
 pub mod task;
 pub mod timesync;
 

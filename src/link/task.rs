@@ -9,7 +9,6 @@
 //! never waits for the link:
 //! it only replaces the value in a watch channel.
 
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -19,9 +18,13 @@ use mavlink::{AsyncMavConnection, MavHeader, MavlinkVersion};
 use nalgebra::Vector3;
 use tokio::sync::watch;
 
+use super::dry_run::DryRun;
 use super::messages::{self, Attitude, ATTITUDE_ID};
 use super::output::{Decision, Output, OutputPolicy};
+use super::reader::read_loop;
+pub use super::reader::{on_message, ReaderState};
 use super::settings::{LeverArm, LinkSetup, OriginConfig, TimestampSource};
+pub use super::signing::{read_signing_key, KeyError};
 use super::timesync::TimeSync;
 use crate::clock;
 use crate::fusion::OutgoingEstimate;
@@ -96,60 +99,6 @@ pub struct SentVision {
     /// The sample as sent: NED position of the centre of gravity, its covariance, `usec`,
     /// reset counter.
     pub sample: super::messages::VisionSample,
-}
-
-/// Why a signing key was refused.
-#[derive(Debug, thiserror::Error)]
-pub enum KeyError {
-    #[error("{path}: cannot read signing key: {source}")]
-    Read {
-        path: String,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("{path}: signing key is readable by other users (mode {mode:o}); chmod 600 it")]
-    TooOpen { path: String, mode: u32 },
-    #[error("{path}: signing key must be 32 bytes, or 64 hexadecimal digits")]
-    BadLength { path: String },
-}
-
-/// Reads a 32-byte key (raw, or 64 hex digits), refusing files others can read.
-pub fn read_signing_key(path: &Path) -> Result<[u8; 32], KeyError> {
-    let p = path.display().to_string();
-    let meta = std::fs::metadata(path).map_err(|source| KeyError::Read {
-        path: p.clone(),
-        source,
-    })?;
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        let mode = meta.permissions().mode() & 0o777;
-        if mode & 0o077 != 0 {
-            return Err(KeyError::TooOpen { path: p, mode });
-        }
-    }
-    #[cfg(not(unix))]
-    let _ = meta;
-    let bytes = std::fs::read(path).map_err(|source| KeyError::Read {
-        path: p.clone(),
-        source,
-    })?;
-    if bytes.len() == 32 {
-        let mut k = [0u8; 32];
-        k.copy_from_slice(&bytes);
-        return Ok(k);
-    }
-    let text = String::from_utf8_lossy(&bytes);
-    let hex = text.trim();
-    if hex.len() != 64 {
-        return Err(KeyError::BadLength { path: p });
-    }
-    let mut k = [0u8; 32];
-    for (i, slot) in k.iter_mut().enumerate() {
-        *slot = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16)
-            .map_err(|_| KeyError::BadLength { path: p.clone() })?;
-    }
-    Ok(k)
 }
 
 impl LinkTask {
@@ -500,132 +449,11 @@ pub const MAX_RECONNECT_BACKOFF: Duration = Duration::from_secs(1);
 /// margin.
 /// Confirming the origin (GPS_GLOBAL_ORIGIN) and sending it again would not depend on one.
 pub const ORIGIN_SETTLE_US: u64 = 6_000_000;
-/// Heartbeat silence after which the autopilot counts as gone, microseconds.
-const AUTOPILOT_GONE_US: u64 = 3_000_000;
-
-/// What the reader remembers between messages.
-#[derive(Debug, Default)]
-pub struct ReaderState {
-    /// This connection's last heartbeat: the first one on a connection counts as (re)appearing.
-    last_heartbeat: Option<u64>,
-}
-
-/// Handles one message from the link at `now_us` / `now_ns` (our clock): heartbeats, ATTITUDE,
-/// TIMESYNC. Returns the answer to send, if any. Pure but for `stats`, so that anything a link
-/// can deliver can be thrown at it (tests/properties.rs).
-#[allow(clippy::too_many_arguments)]
-pub fn on_message(
-    state: &mut ReaderState,
-    stats: &LinkStats,
-    target: u8,
-    our_sys: u8,
-    our_comp: u8,
-    hdr: &MavHeader,
-    msg: &MavMessage,
-    now_us: u64,
-    now_ns: i64,
-) -> Option<(MavHeader, MavMessage)> {
-    if hdr.system_id != u32::from(target) {
-        return None;
-    }
-    match msg {
-        MavMessage::HEARTBEAT(h)
-            if h.autopilot != mavlink::dialects::common::MavAutopilot::MAV_AUTOPILOT_INVALID =>
-        {
-            stats.last_heartbeat_us.store(now_us, Ordering::Relaxed);
-            if state
-                .last_heartbeat
-                .is_none_or(|t| now_us.saturating_sub(t) > AUTOPILOT_GONE_US)
-            {
-                stats
-                    .origin_due_us
-                    .store(now_us.saturating_add(ORIGIN_SETTLE_US), Ordering::Relaxed);
-            }
-            state.last_heartbeat = Some(now_us);
-            None
-        }
-        MavMessage::ATTITUDE(a) => {
-            let att = Attitude {
-                roll: f64::from(a.roll),
-                pitch: f64::from(a.pitch),
-                yaw: f64::from(a.yaw),
-            };
-            if att.is_finite() {
-                if let Ok(mut s) = stats.attitude.lock() {
-                    *s = Some((att, now_us));
-                }
-            }
-            None
-        }
-        MavMessage::TIMESYNC(t) if t.tc1 == 0 => Some((
-            header(our_sys, our_comp),
-            messages::timesync_response(now_ns, t.ts1, hdr.system_id as u8, hdr.component_id),
-        )),
-        MavMessage::TIMESYNC(t) => {
-            if let Ok(mut ts) = stats.timesync.lock() {
-                if ts.on_response(now_ns, t.tc1, t.ts1) {
-                    tracing::warn!("the autopilot's clock restarted (TIMESYNC): it rebooted");
-                    stats
-                        .origin_due_us
-                        .store(now_us.saturating_add(ORIGIN_SETTLE_US), Ordering::Relaxed);
-                }
-            }
-            None
-        }
-        _ => None,
-    }
-}
-
-async fn read_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
-    conn: Arc<C>,
-    stats: Arc<LinkStats>,
-    target: u8,
-    our_sys: u8,
-    our_comp: u8,
-) {
-    let mut state = ReaderState::default();
-    loop {
-        match conn.recv().await {
-            Ok((hdr, msg)) => {
-                let reply = on_message(
-                    &mut state,
-                    &stats,
-                    target,
-                    our_sys,
-                    our_comp,
-                    &hdr,
-                    &msg,
-                    clock::now_us(),
-                    clock::now_ns(),
-                );
-                if let Some((h, m)) = reply {
-                    if conn.send(&h, &m).await.is_err() {
-                        return;
-                    }
-                }
-            }
-            Err(mavlink::error::MessageReadError::Io(e)) => {
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::UnexpectedEof
-                        | std::io::ErrorKind::ConnectionReset
-                        | std::io::ErrorKind::BrokenPipe
-                ) {
-                    tracing::warn!(error = %e, "MAVLink link closed by the other end");
-                    return;
-                }
-                tokio::time::sleep(Duration::from_millis(10)).await;
-            }
-            Err(_) => {}
-        }
-    }
-}
-
 /// The header of our system and component. Its sequence is left at 0: the connection numbers
 /// every message it writes from one counter (mavlink-core 0.21, `ConnectionState::next_header`),
 /// so the writer and the reader's TIMESYNC answers share one unbroken sequence, as MAVLink
 /// receivers expect (`one_sequence_counter_for_everything_the_daemon_sends` pins it).
-fn header(system_id: u8, component_id: u8) -> MavHeader {
+pub(super) fn header(system_id: u8, component_id: u8) -> MavHeader {
     MavHeader {
         system_id: u32::from(system_id),
         component_id,
@@ -633,75 +461,10 @@ fn header(system_id: u8, component_id: u8) -> MavHeader {
     }
 }
 
-/// A message as `--dry-run` prints it.
-#[derive(serde::Serialize)]
-struct DryRun {
-    message: &'static str,
-    usec: u64,
-    x: f32,
-    y: f32,
-    z: f32,
-    roll: f32,
-    pitch: f32,
-    yaw: f32,
-    var_x: f32,
-    var_y: f32,
-    var_z: f32,
-    reset_counter: u8,
-}
-
-impl From<&MavMessage> for DryRun {
-    fn from(m: &MavMessage) -> Self {
-        match m {
-            MavMessage::VISION_POSITION_ESTIMATE(v) => DryRun {
-                message: "VISION_POSITION_ESTIMATE",
-                usec: v.usec,
-                x: v.x,
-                y: v.y,
-                z: v.z,
-                roll: v.roll,
-                pitch: v.pitch,
-                yaw: v.yaw,
-                var_x: v.covariance[0],
-                var_y: v.covariance[6],
-                var_z: v.covariance[11],
-                reset_counter: v.reset_counter,
-            },
-            MavMessage::ODOMETRY(o) => DryRun {
-                message: "ODOMETRY",
-                usec: o.time_usec,
-                x: o.x,
-                y: o.y,
-                z: o.z,
-                roll: 0.0,
-                pitch: 0.0,
-                yaw: 0.0,
-                var_x: o.pose_covariance[0],
-                var_y: o.pose_covariance[6],
-                var_z: o.pose_covariance[11],
-                reset_counter: o.reset_counter,
-            },
-            _ => DryRun {
-                message: "other",
-                usec: 0,
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-                roll: 0.0,
-                pitch: 0.0,
-                yaw: 0.0,
-                var_x: 0.0,
-                var_y: 0.0,
-                var_z: 0.0,
-                reset_counter: 0,
-            },
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::link::reader::AUTOPILOT_GONE_US;
 
     fn task(timestamps: &str) -> LinkTask {
         let link: super::super::settings::LinkConfig = toml::from_str(&format!(
