@@ -21,7 +21,7 @@ fn poses_solved_from_the_pattern_at_start_then_the_drone_is_tracked() {
     .unwrap();
     let lenses = measure::true_lenses(&sc);
     let setup = measure::prepare(&sc, &lenses).unwrap();
-    let mut cfg = fisheye_mocap_sitl::closed_loop::daemon_config(
+    let mut cfg = fisheye_mocap_sitl::daemon_config::daemon_config(
         &sc,
         &lenses,
         &setup.calibrated.ours,
