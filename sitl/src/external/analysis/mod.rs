@@ -3,9 +3,6 @@
 //! mission phase, the covariance's consistency (NEES), the events, and the verdict against the
 //! acceptance bounds of the real-autopilot issue.
 
-use std::fmt::Write as _;
-
-use anyhow::Context;
 use fisheye_mocap::link::SentVision;
 use nalgebra::Vector3;
 use serde::Serialize;

@@ -1,0 +1,128 @@
+//! `fisheye-mocap-sitl run`: the main job: calibrate, fly the scenario open loop and closed
+//! loop on the built-in autopilot, write the tables and the report.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+
+use super::lenses_for;
+use fisheye_mocap_sitl::measure::{self, RunOptions};
+use fisheye_mocap_sitl::scenario::Scenario;
+
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// Scenario file, e.g. sitl/scenarios/paper.toml.
+    scenario: PathBuf,
+    /// Output directory (default: a new folder under runs/).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Fly only the first this many seconds.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// No progress lines.
+    #[arg(long)]
+    quiet: bool,
+    /// Only the open-loop measurement (the seed's tables), no closed loop.
+    #[arg(long)]
+    open_loop_only: bool,
+    /// Give the pipeline the true lens parameters instead of calibrating them from rendered
+    /// chessboards (faster; the report says so).
+    #[arg(long)]
+    true_intrinsics: bool,
+}
+
+pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
+    let RunArgs {
+        scenario,
+        out,
+        duration,
+        quiet,
+        open_loop_only,
+        true_intrinsics,
+    } = args;
+    if let Some(d) = duration {
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--duration must be a positive number of seconds, got {d}"
+        );
+    }
+    let sc = Scenario::load(&scenario)?;
+    let out = out.unwrap_or_else(|| {
+        let stamp = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0);
+        PathBuf::from("runs").join(format!("{}-{stamp}", sc.name))
+    });
+    let (lenses, note, checks) = lenses_for(&sc, true_intrinsics)?;
+    if !quiet {
+        eprintln!("{note}");
+    }
+    let setup = measure::prepare(&sc, &lenses)
+        .with_context(|| format!("scenario {}: calibration", scenario.display()))?;
+    let summary = measure::run(
+        &sc,
+        &RunOptions {
+            duration,
+            out: out.clone(),
+            progress: !quiet,
+        },
+        &lenses,
+        &setup,
+        &note,
+    )
+    .with_context(|| format!("scenario {}", scenario.display()))?;
+    let mut md = measure::markdown(&summary);
+    if !checks.is_empty() {
+        md.push_str("\n## Intrinsics from rendered chessboards (against the true lens)\n\n| camera | px | boards used | RMS px | focal error | principal point error px | worst ray error deg |\n|---|---|---|---|---|---|---|\n");
+        for c in &checks {
+            md.push_str(&format!(
+                "| {} | {} | {} | {:.3} | {:.4}% | {:.3} | {:.4} |\n",
+                c.camera,
+                c.resolution,
+                c.views - c.images_dropped,
+                c.rms_px,
+                c.focal_error_rel * 100.0,
+                c.principal_point_error_px,
+                c.max_ray_error_deg
+            ));
+        }
+    }
+    if !open_loop_only {
+        let cl = fisheye_mocap_sitl::closed_loop::run(
+            &sc,
+            &fisheye_mocap_sitl::closed_loop::ClosedLoopOptions {
+                duration,
+                out: out.clone(),
+                progress: !quiet,
+                faults: Default::default(),
+            },
+            &lenses,
+            &setup,
+        )
+        .with_context(|| format!("scenario {}: closed loop", scenario.display()))?;
+        md.push('\n');
+        md.push_str(&fisheye_mocap_sitl::closed_loop::markdown(&cl));
+        let json =
+            serde_json::json!({ "open_loop": summary, "closed_loop": cl, "intrinsics": checks });
+        std::fs::write(
+            out.join("summary.json"),
+            serde_json::to_string_pretty(&json)?,
+        )
+        .with_context(|| format!("{}: cannot write summary.json", out.display()))?;
+        std::fs::write(out.join("summary.md"), &md)
+            .with_context(|| format!("{}: cannot write summary.md", out.display()))?;
+    }
+    // The report of the run (issue 6's format): index.html with figures.
+    let report_dir = out.join("report");
+    let input = fisheye_mocap::report::from_run_dir(&out).map_err(anyhow::Error::msg)?;
+    fisheye_mocap::report::build(&input, &report_dir).map_err(anyhow::Error::msg)?;
+    print!("{md}");
+    println!(
+        "\nRun written to {}; report: {}",
+        out.display(),
+        report_dir.join("index.html").display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
