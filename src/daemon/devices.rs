@@ -1,6 +1,9 @@
 //! V4L2 cameras as frame sources (with the `v4l2` feature; without it, a clear error).
 
-use super::*;
+use std::sync::mpsc::SyncSender;
+use std::sync::Arc;
+
+use super::{DaemonError, DaemonStats, Job};
 
 /// A V4L2 camera's capture thread, feeding its camera's queue (a full queue drops the frame).
 #[cfg(feature = "v4l2")]

@@ -16,12 +16,11 @@
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{sync_channel, Receiver, Sender, SyncSender, TryRecvError, TrySendError};
+use std::sync::mpsc::{sync_channel, Receiver, Sender, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use tokio::io::{AsyncRead, AsyncWrite};
-use tokio::net::{TcpListener, UnixListener};
+use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
 
 use crate::clock;
@@ -31,7 +30,6 @@ use crate::fusion::Observation;
 use crate::fusion::OutgoingEstimate;
 use crate::link::{LinkStats, LinkTask};
 use crate::pipeline::{CameraStage, CameraStats, Fuser, FusionStats, PipelineSetup};
-use crate::source::stream;
 
 mod devices;
 mod status;

@@ -1,6 +1,11 @@
 //! The status line every few seconds: per camera, fusion and the link.
 
-use super::*;
+use std::sync::atomic::Ordering;
+
+use super::{DaemonStats, CAMERA_SILENT_US};
+use crate::clock;
+use crate::link::LinkStats;
+use crate::pipeline::{CameraStats, FusionStats};
 
 pub(super) fn percentile(v: &mut [u64], p: f64) -> u64 {
     if v.is_empty() {

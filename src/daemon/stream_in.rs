@@ -2,7 +2,20 @@
 //! `listen = "unix:PATH"`), one task per connection reading frames into the cameras' queues
 //! within the stream limits, and the acknowledgements.
 
-use super::*;
+use std::collections::HashMap;
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::{SyncSender, TryRecvError, TrySendError};
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::io::{AsyncRead, AsyncWrite};
+use tokio::net::{TcpListener, UnixListener};
+use tokio::sync::{mpsc, watch};
+
+use super::{DaemonError, DaemonStats, Job};
+use crate::clock;
+use crate::detect::Frame;
+use crate::source::stream;
 
 /// Acknowledgements waiting to be written on one connection. A lockstep sender waits for each
 /// before it sends more, so it never has more than a few outstanding; a sender that does not

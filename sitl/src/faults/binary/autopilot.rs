@@ -2,7 +2,25 @@
 //! answered from its boot clock, every VISION_POSITION_ESTIMATE checked against the light; the
 //! case can cut its link, fill it with garbage or reboot it.
 
-use super::*;
+use std::io::{ErrorKind, Read as _, Write as _};
+use std::net::{SocketAddr, TcpListener, TcpStream, UdpSocket};
+use std::os::fd::FromRawFd as _;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use fisheye_mocap::geometry::RoomToNed;
+use fisheye_mocap::link::messages;
+use mavlink::dialects::common::{
+    MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA, TIMESYNC_DATA,
+};
+use mavlink::{MavHeader, MavlinkVersion};
+use nalgebra::Vector3;
+use rand::{Rng as _, RngCore as _, SeedableRng as _};
+use rand_chacha::ChaCha8Rng;
+
+use super::{free_tcp_port, free_udp_port};
 
 /// One VISION_POSITION_ESTIMATE as the fake autopilot got it.
 #[derive(Debug, Clone, Copy)]

@@ -1,7 +1,10 @@
 //! Every numeric config field out of range: `fisheye-mocap check` exits 2 naming the file and
 //! the field.
 
-use super::*;
+use std::path::Path;
+use std::process::Command;
+
+use super::Rig;
 
 /// Every numeric field of the config, found by walking the TOML the harness writes: `nan` in
 /// each float, -1 in each integer, and each ranged field just outside its range. Each must be

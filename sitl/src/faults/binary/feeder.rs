@@ -1,7 +1,15 @@
 //! The good frame source of the binary cases: every camera's frame at the camera rate, each
 //! acknowledged before the next set.
 
-use super::*;
+use std::io::{Read as _, Write as _};
+use std::net::{SocketAddr, TcpStream};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use fisheye_mocap::detect::Frame;
+use fisheye_mocap::source::stream;
 
 /// What the good source saw.
 #[derive(Debug, Default)]

@@ -1,7 +1,10 @@
 //! The MAVLink link garbled, cut and restored on UDP, TCP and a serial line; the autopilot
 //! rebooting.
 
-use super::*;
+use std::sync::atomic::Ordering;
+
+use super::autopilot::{Got, Transport};
+use super::{secs, stream_gap_bound, with_daemon, Outcome, Rig};
 
 /// When the link goes down and for how long, seconds.
 const CUT_FROM_S: f64 = 2.0;
@@ -155,6 +158,11 @@ fn judge_reboot(o: &Outcome) -> Result<String, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::time::Duration;
+
+    use super::super::autopilot::Received;
+    use super::super::feeder::FeedStats;
+    use super::super::judge_stream;
 
     /// 30 Hz estimates for 11 s, arriving 30 ms after capture, none while the link is down.
     fn cut_outcome() -> Outcome {

@@ -8,28 +8,19 @@
 //! stops cleanly on SIGINT, nothing non-finite reached the autopilot, and no estimate was further
 //! than [`ERROR_BOUND_M`] from the light.
 
-use std::io::{ErrorKind, Read, Write};
+use std::io::{ErrorKind, Read};
 use std::net::{SocketAddr, TcpListener, TcpStream, UdpSocket};
-use std::os::fd::FromRawFd;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use fisheye_mocap::config::{Config, OriginConfig};
 use fisheye_mocap::detect::Frame;
-use fisheye_mocap::geometry::{CameraPose, RoomToNed};
-use fisheye_mocap::link::messages;
-use fisheye_mocap::source::stream::{self, Header, PixelFormat};
-use mavlink::dialects::common::{
-    MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA, TIMESYNC_DATA,
-};
-use mavlink::{MavHeader, MavlinkVersion};
+use fisheye_mocap::geometry::CameraPose;
 use nalgebra::Vector3;
-use rand::{Rng, RngCore, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::{Verdict, ERROR_BOUND_M};
@@ -49,7 +40,7 @@ mod feeder;
 mod link_cases;
 mod stream_cases;
 
-use autopilot::{FakeAutopilot, Got, Received, Transport};
+use autopilot::{FakeAutopilot, Received, Transport};
 use feeder::{FeedStats, Feeder};
 
 /// One case of this group.

@@ -1,6 +1,17 @@
 //! The frame stream attacked from other connections while the good source feeds it.
 
-use super::*;
+use std::io::Write as _;
+use std::net::TcpStream;
+use std::time::{Duration, Instant};
+
+use fisheye_mocap::detect::Frame;
+use fisheye_mocap::source::stream;
+use fisheye_mocap::source::stream::{Header, PixelFormat};
+use rand::{RngCore as _, SeedableRng as _};
+use rand_chacha::ChaCha8Rng;
+
+use super::autopilot::Transport;
+use super::{closed_within, judge_stream, secs, with_daemon, Rig};
 
 pub(super) fn stream_garbage(rig: &Rig) -> anyhow::Result<Result<String, String>> {
     let (o, note) = with_daemon(rig, "stream-garbage", Transport::Udp, |d, _| {
