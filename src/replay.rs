@@ -179,7 +179,7 @@ pub fn replay_with(
                 _ => output.reset_counter(),
             };
             previous = Some(at_capture);
-            let (p, v, c) = (est.position.0, est.velocity, est.covariance);
+            let (p, v, c) = (est.position.0, est.velocity.0, est.covariance);
             let _ = writeln!(
                 csv,
                 "{},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{},{},{:.5},{reset},{latency_us:.1}",

@@ -54,7 +54,7 @@ fn alternating_cameras_give_an_estimate_per_ray() {
         .collect();
     let worst = late.iter().copied().fold(0.0, f64::max);
     assert!(worst < 3e-3, "worst error {worst} m once settled");
-    assert!((estimates.last().unwrap().estimate.velocity - v).norm() < 0.05);
+    assert!((estimates.last().unwrap().estimate.velocity.0 - v).norm() < 0.05);
 }
 
 #[test]

@@ -9,7 +9,7 @@ use fisheye_mocap::fusion::OutgoingEstimate;
 use fisheye_mocap::geometry::{FrdVector, RoomPoint, RoomToNed};
 use fisheye_mocap::link::messages;
 use mavlink::MavHeader;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Matrix3;
 
 #[test]
 #[ignore = "needs pymavlink: pip install pymavlink && cargo test --test pymavlink_decode -- --ignored"]
@@ -21,7 +21,7 @@ fn pymavlink_decodes_our_messages() {
         arrival_us: 0,
         position: RoomPoint::new(1.25, -0.5, 1.1),
         covariance: Matrix3::new(1e-6, 2e-7, 0.0, 2e-7, 4e-6, 1e-7, 0.0, 1e-7, 9e-6),
-        velocity: Vector3::new(0.1, 0.2, -0.05),
+        velocity: fisheye_mocap::geometry::RoomVelocity::new(0.1, 0.2, -0.05),
         velocity_covariance: Matrix3::identity() * 1e-4,
         reset_epoch: 0,
         cameras: 2,

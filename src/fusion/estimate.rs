@@ -2,9 +2,9 @@
 //! covariance and velocity, its capture time, and the filter epoch that tells the link when the
 //! estimate jumped (the MAVLink `reset_counter` follows it).
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Matrix3;
 
-use crate::geometry::RoomPoint;
+use crate::geometry::{RoomPoint, RoomVelocity};
 
 /// What the fusion stage hands to the link: the filtered light position in the room frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -19,7 +19,7 @@ pub struct OutgoingEstimate {
     pub arrival_us: u64,
     pub position: RoomPoint,
     pub covariance: Matrix3<f64>,
-    pub velocity: Vector3<f64>,
+    pub velocity: RoomVelocity,
     pub velocity_covariance: Matrix3<f64>,
     /// Incremented whenever the estimate jumps (filter re-initialised after a loss).
     pub reset_epoch: u32,

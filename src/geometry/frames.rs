@@ -99,6 +99,18 @@ point_type!(
     /// offset from the centre of gravity.
     FrdVector
 );
+point_type!(
+    /// A velocity in the room frame, metres per second (the filter's, what fusion sends on).
+    RoomVelocity
+);
+point_type!(
+    /// A velocity in the autopilot's local NED frame, metres per second.
+    NedVelocity
+);
+point_type!(
+    /// A velocity in the vehicle's body frame FRD, metres per second (ODOMETRY's twist).
+    FrdVelocity
+);
 dir_type!(
     /// A unit direction in the room frame.
     RoomDir

@@ -11,5 +11,8 @@ pub mod math;
 pub mod ned;
 pub mod rotation;
 
-pub use frames::{CamDir, CamPoint, CameraPose, FrdVector, NedPoint, Pixel, RoomDir, RoomPoint};
+pub use frames::{
+    CamDir, CamPoint, CameraPose, FrdVector, FrdVelocity, NedPoint, NedVelocity, Pixel, RoomDir,
+    RoomPoint, RoomVelocity,
+};
 pub use ned::RoomToNed;

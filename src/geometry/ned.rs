@@ -49,6 +49,16 @@ impl RoomToNed {
         super::RoomPoint(self.vector_from_ned(&p.0))
     }
 
+    /// A room-frame velocity in NED.
+    pub fn velocity_to_ned(&self, v: &super::RoomVelocity) -> super::NedVelocity {
+        super::NedVelocity(self.vector_to_ned(&v.0))
+    }
+
+    /// A NED velocity in the room frame.
+    pub fn velocity_from_ned(&self, v: &super::NedVelocity) -> super::RoomVelocity {
+        super::RoomVelocity(self.vector_from_ned(&v.0))
+    }
+
     pub fn vector_to_ned(&self, v: &Vector3<f64>) -> Vector3<f64> {
         self.rot * v
     }

@@ -18,7 +18,7 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use super::settings::{LeverArm, OriginConfig};
 use crate::fusion::OutgoingEstimate;
-use crate::geometry::{FrdVector, NedPoint, RoomToNed};
+use crate::geometry::{FrdVector, FrdVelocity, NedPoint, NedVelocity, RoomToNed};
 
 /// Variance (rad^2) sent for the attitude fields, which echo the autopilot's own attitude
 /// (a single light observes none): (0.01 rad)^2. Not larger: PX4's EKF2 floors the vision
@@ -62,7 +62,7 @@ pub struct VisionSample {
     pub usec: u64,
     pub position_ned: NedPoint,
     pub covariance_ned: Matrix3<f64>,
-    pub velocity_ned: Vector3<f64>,
+    pub velocity_ned: NedVelocity,
     pub velocity_covariance_ned: Matrix3<f64>,
     pub attitude: Attitude,
     pub reset_counter: u8,
@@ -99,7 +99,6 @@ pub fn vision_sample(
     usec: u64,
     reset_counter: u8,
 ) -> Option<VisionSample> {
-    let r = room.rotation();
     let att = attitude
         .filter(Attitude::is_finite)
         .unwrap_or(Attitude::LEVEL);
@@ -112,7 +111,7 @@ pub fn vision_sample(
     if lever == LeverArm::Daemon && attitude.filter(Attitude::is_finite).is_none() {
         covariance_ned += unknown_attitude_covariance(&light_offset_frd.0);
     }
-    let velocity_ned = r * est.velocity;
+    let velocity_ned = room.velocity_to_ned(&est.velocity);
     let velocity_covariance_ned = room.covariance_to_ned(&est.velocity_covariance);
     let s = VisionSample {
         usec,
@@ -125,7 +124,7 @@ pub fn vision_sample(
     };
     let finite = s.position_ned.is_finite()
         && s.covariance_ned.iter().all(|v| v.is_finite())
-        && s.velocity_ned.iter().all(|v| v.is_finite());
+        && s.velocity_ned.is_finite();
     finite.then_some(s)
 }
 
@@ -193,7 +192,7 @@ pub fn vision_position_estimate(s: &VisionSample) -> Option<MavMessage> {
 pub fn odometry(s: &VisionSample) -> Option<MavMessage> {
     let pose_covariance = pose_covariance(&s.covariance_ned)?;
     let rb = s.attitude.body_to_ned();
-    let v_body = rb.inverse_transform_vector(&s.velocity_ned);
+    let v_body = FrdVelocity(rb.inverse_transform_vector(&s.velocity_ned.0));
     let vc = rb.matrix().transpose() * s.velocity_covariance_ned * rb.matrix();
     let mut velocity_covariance = [0.0f32; 21];
     for i in 0..3 {
@@ -211,9 +210,9 @@ pub fn odometry(s: &VisionSample) -> Option<MavMessage> {
         y: s.position_ned.0.y as f32,
         z: s.position_ned.0.z as f32,
         q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
-        vx: v_body.x as f32,
-        vy: v_body.y as f32,
-        vz: v_body.z as f32,
+        vx: v_body.0.x as f32,
+        vy: v_body.0.y as f32,
+        vz: v_body.0.z as f32,
         // Angular rates are not observed; zero with the angle variances above.
         rollspeed: 0.0,
         pitchspeed: 0.0,
@@ -316,7 +315,7 @@ mod tests {
             arrival_us: 10,
             position: RoomPoint(p),
             covariance: Matrix3::from_diagonal(&Vector3::new(1e-6, 4e-6, 9e-6)),
-            velocity: Vector3::new(0.1, 0.0, 0.0),
+            velocity: crate::geometry::RoomVelocity::new(0.1, 0.0, 0.0),
             velocity_covariance: Matrix3::identity() * 1e-4,
             reset_epoch: 0,
             cameras: 2,

@@ -115,7 +115,7 @@ impl Output {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Matrix3, Vector3};
+    use nalgebra::Matrix3;
 
     const POLICY: OutputPolicy = OutputPolicy {
         lost_timeout_us: 200_000,
@@ -131,7 +131,7 @@ mod tests {
             arrival_us: t_us,
             position: crate::geometry::RoomPoint::new(0.1, 0.2, 1.0),
             covariance: Matrix3::identity() * sigma_m * sigma_m,
-            velocity: Vector3::zeros(),
+            velocity: crate::geometry::RoomVelocity::new(0.0, 0.0, 0.0),
             velocity_covariance: Matrix3::identity(),
             reset_epoch: epoch,
             cameras: 2,

@@ -490,7 +490,7 @@ mod tests {
             arrival_us: now,
             position: crate::geometry::RoomPoint::new(1.0, 2.0, 1.0),
             covariance: nalgebra::Matrix3::identity() * sigma_m * sigma_m,
-            velocity: Vector3::zeros(),
+            velocity: crate::geometry::RoomVelocity::new(0.0, 0.0, 0.0),
             velocity_covariance: nalgebra::Matrix3::identity(),
             reset_epoch: 0,
             cameras: 2,

@@ -3,7 +3,7 @@
 
 use super::{ranked, PipelineSetup};
 use crate::fusion::{Associator, Fix, Observation, OutgoingEstimate, PositionFilter, Ray, Update};
-use crate::geometry::RoomPoint;
+use crate::geometry::{RoomPoint, RoomVelocity};
 
 /// Fusion counters.
 #[derive(Debug, Clone, Default)]
@@ -229,7 +229,7 @@ impl Fuser {
                     arrival_us: g.arrival_us,
                     position: RoomPoint(self.filter.position()),
                     covariance: self.filter.position_covariance(),
-                    velocity: self.filter.velocity(),
+                    velocity: RoomVelocity(self.filter.velocity()),
                     velocity_covariance: self.filter.velocity_covariance(),
                     reset_epoch: self.filter.epoch(),
                     cameras: cameras.len() as u8,

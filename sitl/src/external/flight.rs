@@ -379,7 +379,7 @@ pub fn run(
                     arrival_us: now_us,
                     position: fisheye_mocap::geometry::RoomPoint(light),
                     covariance: Matrix3::identity() * TRUTH_FEED_SIGMA_M.powi(2),
-                    velocity: vel,
+                    velocity: fisheye_mocap::geometry::RoomVelocity(vel),
                     velocity_covariance: Matrix3::identity() * 0.01,
                     reset_epoch: 0,
                     cameras: 2,
