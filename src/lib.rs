@@ -19,3 +19,4 @@ pub mod refine_flight;
 pub mod replay;
 pub mod report;
 pub mod source;
+pub mod ui;

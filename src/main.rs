@@ -87,7 +87,20 @@ fn main() -> ExitCode {
             out,
             realtime,
             link,
-        } => match run::replay(config, data, out, *realtime, link.clone()) {
+            ui,
+            forever,
+        } => match run::replay(
+            config,
+            data,
+            out,
+            fisheye_mocap::replay::ReplayOptions {
+                realtime: *realtime,
+                link: link.clone(),
+                ui: None,
+                forever: *forever,
+            },
+            ui.clone(),
+        ) {
             Ok(r) => r,
             Err(code) => return code,
         },

@@ -49,6 +49,12 @@ pub struct ReplayOptions {
     pub realtime: bool,
     /// Also send the estimates to this MAVLink address (the config's `[link]` otherwise).
     pub link: Option<String>,
+    /// Serve the live view while replaying (at the recorded pace); it stays up after the end
+    /// until Ctrl-C.
+    pub ui: Option<crate::ui::UiSettings>,
+    /// Play the recording again and again (capture times shifted by its length each lap), until
+    /// stopped.
+    pub forever: bool,
 }
 
 /// Replays `data` (a directory with `index.csv`) as fast as it goes and writes the estimates
@@ -70,6 +76,8 @@ pub enum ReplayError {
     Runtime(#[source] std::io::Error),
     #[error(transparent)]
     Stages(#[from] crate::config::SetupError),
+    #[error(transparent)]
+    Ui(#[from] crate::ui::UiError),
     #[error("{path}: cannot write: {source}")]
     Write {
         path: std::path::PathBuf,
@@ -90,9 +98,22 @@ pub fn replay_with(
     opts: &ReplayOptions,
 ) -> Result<ReplaySummary, ReplayError> {
     let index = sequence::read_index(data)?;
-    // The link, on its own runtime, fed the newest estimate as the daemon's is.
-    let link = match &opts.link {
-        Some(address) => {
+    // The link and the live view, on a runtime of their own; the link is fed the newest
+    // estimate as the daemon's is.
+    let rt = if opts.link.is_some() || opts.ui.is_some() {
+        Some(
+            tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(1)
+                .enable_all()
+                .build()
+                .map_err(ReplayError::Runtime)?,
+        )
+    } else {
+        None
+    };
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let link = match (&opts.link, &rt) {
+        (Some(address), Some(rt)) => {
             let mut c = cfg.clone();
             c.link.address = address.clone();
             crate::link::address::validate(address).map_err(|source| ReplayError::Link {
@@ -100,23 +121,40 @@ pub fn replay_with(
                 source,
             })?;
             let task = crate::link::LinkTask::new(&c.link_setup(), false)?;
-            let rt = tokio::runtime::Builder::new_multi_thread()
-                .worker_threads(1)
-                .enable_all()
-                .build()
-                .map_err(ReplayError::Runtime)?;
+            let stats = task.stats.clone();
             let (est_tx, est_rx) = watch::channel::<Option<OutgoingEstimate>>(None);
-            let (stop_tx, stop_rx) = watch::channel(false);
-            let handle = rt.spawn(task.run(est_rx, stop_rx));
-            Some((rt, est_tx, stop_tx, handle))
+            let handle = rt.spawn(task.run(est_rx, stop_rx.clone()));
+            Some((est_tx, handle, stats))
         }
-        None => None,
+        _ => None,
     };
-    let live = opts.realtime || link.is_some();
+    let setup = cfg.pipeline_setup()?;
+    let mut stages = CameraStage::all(&setup);
+    let mut fuser = Fuser::new(&setup);
+    let mut view = None;
+    if let (Some(settings), Some(rt)) = (&opts.ui, &rt) {
+        let hub = crate::ui::UiHub::new(&stages, &setup, cfg.room.heading_deg);
+        if let Some((_, _, stats)) = &link {
+            hub.set_link(stats.clone());
+        }
+        let bound = rt.block_on(crate::ui::bind(settings, hub.clone()))?;
+        let address = bound.address;
+        eprintln!("live view: http://{address}/");
+        view = Some((hub, address, rt.spawn(bound.serve(stop_rx.clone()))));
+    }
+    let hub = view.as_ref().map(|(h, _, _)| h.clone());
+    let live = opts.realtime || link.is_some() || hub.is_some();
     let wall0 = Instant::now();
     let t0 = index.iter().map(|e| e.timestamp_us).min().unwrap_or(0);
-    let mut stages = CameraStage::all(&cfg.pipeline_setup()?);
-    let mut fuser = Fuser::new(&cfg.pipeline_setup()?);
+    let t1 = index.iter().map(|e| e.timestamp_us).max().unwrap_or(0);
+    // One lap's length: the recording's span and one frame interval more.
+    let interval = index
+        .windows(2)
+        .filter_map(|w| w[1].timestamp_us.checked_sub(w[0].timestamp_us))
+        .filter(|d| *d > 0)
+        .min()
+        .unwrap_or(33_333);
+    let lap_us = t1 - t0 + interval;
     let mut frame = Frame::new();
     let mut s = ReplaySummary::default();
     let mut csv = String::from("capture_us,light_x_m,light_y_m,light_z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras,rms_residual_deg,reset_counter,latency_us\n");
@@ -130,74 +168,93 @@ pub fn replay_with(
     };
     let mut output = Output::default();
     let mut previous: Option<OutgoingEstimate> = None;
-    for e in &index {
-        let Some(stage) = stages.iter_mut().find(|st| st.id == e.camera) else {
-            s.unknown_camera += 1;
-            continue;
-        };
-        if let Err(err) = load_frame(&e.file, &mut frame) {
-            tracing::warn!("{err}");
-            s.unreadable += 1;
-            continue;
-        }
-        frame.camera = e.camera;
-        frame.seq = e.seq;
-        frame.timestamp_us = e.timestamp_us;
-        s.frames += 1;
-        if opts.realtime {
-            let due = wall0 + Duration::from_micros(e.timestamp_us.saturating_sub(t0));
-            if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
-            }
-        }
-        // Live, the link judges staleness on the local clock, as the daemon's does.
-        let now = if live {
-            clock::now_us()
-        } else {
-            e.timestamp_us
-        };
-        let in_memory = Instant::now();
-        let o = stage.process(&frame, now);
-        for f in fuser.push(o, now) {
-            if let Some((_, tx, _, _)) = &link {
-                tx.send_replace(Some(f.estimate));
-            }
-            let latency_us = in_memory.elapsed().as_secs_f64() * 1e6;
-            let est = f.estimate;
-            let at_capture = OutgoingEstimate {
-                made_us: est.capture_us,
-                ..est
+    let mut lap = 0u64;
+    loop {
+        let shift = lap * lap_us;
+        for e in &index {
+            let Some(stage) = stages.iter_mut().find(|st| st.id == e.camera) else {
+                s.unknown_camera += 1;
+                continue;
             };
-            if let Some(p) = &previous {
-                output.decide(&policy, Some(p), est.capture_us);
+            if let Err(err) = load_frame(&e.file, &mut frame) {
+                tracing::warn!("{err}");
+                s.unreadable += 1;
+                continue;
             }
-            let reset = match output.decide(&policy, Some(&at_capture), est.capture_us) {
-                Decision::Send { reset_counter, .. } => {
-                    output.sent();
-                    reset_counter
+            frame.camera = e.camera;
+            frame.seq = e.seq;
+            frame.timestamp_us = e.timestamp_us + shift;
+            s.frames += 1;
+            if opts.realtime || hub.is_some() {
+                let due = wall0 + Duration::from_micros(frame.timestamp_us.saturating_sub(t0));
+                if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(wait);
                 }
-                _ => output.reset_counter(),
+            }
+            // Live, the link judges staleness on the local clock, as the daemon's does.
+            let now = if live {
+                clock::now_us()
+            } else {
+                frame.timestamp_us
             };
-            previous = Some(at_capture);
-            let (p, v, c) = (est.position.0, est.velocity.0, est.covariance);
-            let _ = writeln!(
-                csv,
-                "{},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{},{},{:.5},{reset},{latency_us:.1}",
-                est.capture_us,
-                p.x,
-                p.y,
-                p.z,
-                v.x,
-                v.y,
-                v.z,
-                cov_upper_csv(&c),
-                est.cameras,
-                f.fix
-                    .as_ref()
-                    .map(|x| x.rms_residual().to_degrees())
-                    .unwrap_or(f64::NAN)
-            );
-            s.estimates += 1;
+            let in_memory = Instant::now();
+            let o = stage.process(&frame, now);
+            let fused = fuser.push(o, now);
+            if let Some(h) = &hub {
+                h.camera_frame(stage, &frame, &o, now);
+            }
+            for f in fused {
+                if let Some((tx, _, _)) = &link {
+                    tx.send_replace(Some(f.estimate));
+                }
+                if let Some(h) = &hub {
+                    h.estimate(&f.estimate, now);
+                }
+                let latency_us = in_memory.elapsed().as_secs_f64() * 1e6;
+                let est = f.estimate;
+                let at_capture = OutgoingEstimate {
+                    made_us: est.capture_us,
+                    ..est
+                };
+                if let Some(p) = &previous {
+                    output.decide(&policy, Some(p), est.capture_us);
+                }
+                let reset = match output.decide(&policy, Some(&at_capture), est.capture_us) {
+                    Decision::Send { reset_counter, .. } => {
+                        output.sent();
+                        reset_counter
+                    }
+                    _ => output.reset_counter(),
+                };
+                previous = Some(at_capture);
+                s.estimates += 1;
+                if lap > 0 {
+                    // A looping replay writes its first lap only.
+                    continue;
+                }
+                let (p, v, c) = (est.position.0, est.velocity.0, est.covariance);
+                let _ = writeln!(
+                    csv,
+                    "{},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{},{},{:.5},{reset},{latency_us:.1}",
+                    est.capture_us,
+                    p.x,
+                    p.y,
+                    p.z,
+                    v.x,
+                    v.y,
+                    v.z,
+                    cov_upper_csv(&c),
+                    est.cameras,
+                    f.fix
+                        .as_ref()
+                        .map(|x| x.rms_residual().to_degrees())
+                        .unwrap_or(f64::NAN)
+                );
+            }
+        }
+        lap += 1;
+        if !opts.forever {
+            break;
         }
     }
     // Say why, when frames went in and (almost) nothing came out.
@@ -212,11 +269,24 @@ pub fn replay_with(
             fuser.stats.why_no_estimate(&Default::default())
         ));
     }
-    if let Some((rt, _tx, stop, handle)) = link {
-        // Let the last estimate go out, then stop the link cleanly.
+    if let Some((_, address, _)) = &view {
+        eprintln!("replay finished; the live view stays up at http://{address}/ until Ctrl-C");
+        if let Some(rt) = &rt {
+            let _ = rt.block_on(tokio::signal::ctrl_c());
+        }
+    }
+    if let Some(rt) = rt {
+        // Let the last estimate go out, then stop the link and the view cleanly.
         std::thread::sleep(Duration::from_millis(100));
-        let _ = stop.send(true);
-        let _ = rt.block_on(async { tokio::time::timeout(Duration::from_secs(2), handle).await });
+        let _ = stop_tx.send(true);
+        if let Some((_, handle, _)) = link {
+            let _ =
+                rt.block_on(async { tokio::time::timeout(Duration::from_secs(2), handle).await });
+        }
+        if let Some((_, _, handle)) = view {
+            let _ =
+                rt.block_on(async { tokio::time::timeout(Duration::from_secs(2), handle).await });
+        }
         rt.shutdown_timeout(Duration::from_secs(1));
     }
     std::fs::write(out, csv).map_err(|source| ReplayError::Write {

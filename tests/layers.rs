@@ -11,6 +11,7 @@ const LAYERS: &[&[&str]] = &[
     &["camera", "detect", "fusion"],
     &["source", "link", "calib"],
     &["pipeline"],
+    &["ui"],
     &["config"],
     &["report"],
     &["daemon", "replay", "refine_flight"],

@@ -164,6 +164,7 @@ fn a_realtime_replay_plays_the_flight_into_an_autopilot_at_the_recorded_pace() {
             &fisheye_mocap::replay::ReplayOptions {
                 realtime: true,
                 link: Some(format!("udpout:127.0.0.1:{port}")),
+                ..Default::default()
             },
         )
         .unwrap()

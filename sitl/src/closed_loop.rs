@@ -56,6 +56,8 @@ pub struct ClosedLoopOptions {
     pub progress: bool,
     /// Faults injected into the cameras (`fisheye-mocap-sitl faults`); none for a normal run.
     pub faults: crate::faults::Injection,
+    /// Serve the daemon's live view on this loopback address (`--ui`).
+    pub ui: Option<String>,
 }
 
 /// What one frame time gave the autopilot, for the fault suite.
@@ -132,7 +134,7 @@ pub fn run(
 
     let room = RoomToNed::new(0.0);
     let mut endpoint = Endpoint::bind(room).context("autopilot UDP socket")?;
-    let cfg = daemon_config(
+    let mut cfg = daemon_config(
         sc,
         lenses,
         &setup.calibrated.ours,
@@ -140,6 +142,10 @@ pub fn run(
         endpoint.port()?,
     );
     std::fs::write(opts.out.join("daemon.toml"), toml::to_string(&cfg)?).context("daemon.toml")?;
+    cfg.ui = opts
+        .ui
+        .as_deref()
+        .map(fisheye_mocap::ui::UiSettings::loopback);
 
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -90,5 +90,6 @@ pub fn daemon_config(
             signing_key: None,
         },
         pattern: None,
+        ui: None,
     }
 }

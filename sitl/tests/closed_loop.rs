@@ -22,6 +22,7 @@ fn three_seconds_of_closed_loop_flight_meet_loose_bounds() {
             out: dir.path().to_owned(),
             progress: false,
             faults: Default::default(),
+            ui: None,
         },
         &fisheye_mocap_sitl::measure::true_lenses(&paper()),
         &fisheye_mocap_sitl::measure::prepare(

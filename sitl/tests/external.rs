@@ -128,6 +128,7 @@ fn the_daemon_reports_the_simulated_vehicle_to_the_autopilot() {
             mission: None,
             feed: external::Feed::Ours,
             out: dir.path().to_owned(),
+            ui: None,
         },
         &lenses,
         &setup,

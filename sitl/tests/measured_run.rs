@@ -63,7 +63,16 @@ fn paper_scenario_two_seconds_meets_loose_bounds() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
             .unwrap();
-    assert_eq!(json["cases"].as_array().unwrap().len(), 4);
+    // The four pose cases, and ours filtered as the link sends it: as good as its fixes.
+    assert_eq!(json["cases"].as_array().unwrap().len(), 5);
+    let filtered = by("pose from P3P as sent (filtered)");
+    assert_eq!(filtered.missing, 0);
+    assert!(
+        filtered.window.total.rms < 2.0 * ours.window.total.rms + 2e-4,
+        "filtered {} vs fixes {}",
+        filtered.window.total.rms,
+        ours.window.total.rms
+    );
 }
 
 #[test]

@@ -243,6 +243,14 @@ pub enum Command {
         /// tcpout:127.0.0.1:5762), through the config's link settings; needs --realtime.
         #[arg(long, requires = "realtime")]
         link: Option<String>,
+        /// Serve the live view on this address (e.g. 127.0.0.1:8080) while replaying at the
+        /// recorded pace; it stays up after the end until Ctrl-C. Beyond loopback the config's
+        /// `[ui] token` is required.
+        #[arg(long)]
+        ui: Option<String>,
+        /// Play the recording again and again until Ctrl-C (the CSV holds the first lap).
+        #[arg(long = "loop")]
+        forever: bool,
     },
     /// Print every light the detector finds in each image.
     Detect {

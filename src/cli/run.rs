@@ -50,38 +50,38 @@ pub fn replay(
     config: &Path,
     data: &Path,
     out: &Path,
-    realtime: bool,
-    link: Option<String>,
+    mut opts: fisheye_mocap::replay::ReplayOptions,
+    ui: Option<String>,
 ) -> Result<anyhow::Result<bool>, ExitCode> {
     init_logging();
     let cfg = load_config(config)?;
-    Ok(fisheye_mocap::replay::replay_with(
-        &cfg,
-        data,
-        out,
-        &fisheye_mocap::replay::ReplayOptions { realtime, link },
-    )
-    .map(|s| {
-        eprintln!(
-            "{} frames, {} estimates written to {}{}{}",
-            s.frames,
-            s.estimates,
-            out.display(),
-            if s.unreadable > 0 {
-                format!(", {} unreadable frames skipped", s.unreadable)
-            } else {
-                String::new()
-            },
-            if s.unknown_camera > 0 {
-                format!(", {} frames of unknown cameras skipped", s.unknown_camera)
-            } else {
-                String::new()
-            },
-        );
-        for why in &s.why {
-            eprintln!("  {why}");
-        }
-        s.unreadable == 0
-    })
-    .map_err(anyhow::Error::from))
+    // `--ui ADDR` takes the config's token, if it has one.
+    opts.ui = ui.map(|listen| fisheye_mocap::ui::UiSettings {
+        listen,
+        token: cfg.ui.as_ref().and_then(|u| u.token.clone()),
+    });
+    Ok(fisheye_mocap::replay::replay_with(&cfg, data, out, &opts)
+        .map(|s| {
+            eprintln!(
+                "{} frames, {} estimates written to {}{}{}",
+                s.frames,
+                s.estimates,
+                out.display(),
+                if s.unreadable > 0 {
+                    format!(", {} unreadable frames skipped", s.unreadable)
+                } else {
+                    String::new()
+                },
+                if s.unknown_camera > 0 {
+                    format!(", {} frames of unknown cameras skipped", s.unknown_camera)
+                } else {
+                    String::new()
+                },
+            );
+            for why in &s.why {
+                eprintln!("  {why}");
+            }
+            s.unreadable == 0
+        })
+        .map_err(anyhow::Error::from))
 }

@@ -239,4 +239,7 @@ pub struct Config {
     /// The floor pattern, needed by cameras with `pose = "from pattern"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pattern: Option<PatternConfig>,
+    /// The live view (`[ui] listen = "127.0.0.1:8080"`); off without the section.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ui: Option<crate::ui::UiSettings>,
 }

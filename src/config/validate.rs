@@ -11,6 +11,11 @@ impl Config {
             field,
             message,
         };
+        if let Some(ui) = &self.ui {
+            if let Err(e) = ui.address() {
+                return Err(bad(e.field().into(), e.to_string()));
+            }
+        }
         if !self.room.heading_deg.is_finite() {
             return Err(bad(
                 "room.heading_deg".into(),

@@ -30,6 +30,7 @@ use crate::fusion::Observation;
 use crate::fusion::OutgoingEstimate;
 use crate::link::{LinkStats, LinkTask};
 use crate::pipeline::{CameraStage, CameraStats, Fuser, FusionStats, PipelineSetup};
+use crate::ui::UiHub;
 
 mod devices;
 mod status;
@@ -121,6 +122,8 @@ pub enum DaemonError {
     Key(#[from] crate::link::task::KeyError),
     #[error("camera {camera}: {message}")]
     Device { camera: String, message: String },
+    #[error(transparent)]
+    Ui(#[from] crate::ui::UiError),
 }
 
 /// A running daemon.
@@ -128,6 +131,8 @@ pub struct Daemon {
     pub stats: Arc<DaemonStats>,
     pub link: Arc<LinkStats>,
     pub listening: Listening,
+    /// Where the live view is served, when `[ui]` is set.
+    pub ui_address: Option<std::net::SocketAddr>,
     shutdown: watch::Sender<bool>,
     capture_stop: Arc<std::sync::atomic::AtomicBool>,
     tasks: Vec<tokio::task::JoinHandle<()>>,
@@ -151,6 +156,15 @@ impl Daemon {
         }
         let (shutdown, shutdown_rx) = watch::channel(false);
         let (est_tx, est_rx) = watch::channel::<Option<OutgoingEstimate>>(None);
+        // The live view binds first, so that a busy port is an error before anything runs.
+        let ui = match &cfg.ui {
+            Some(settings) => {
+                let hub = crate::ui::UiHub::new(&stages, &setup, cfg.room.heading_deg);
+                Some((crate::ui::bind(settings, hub.clone()).await?, hub))
+            }
+            None => None,
+        };
+        let hub = ui.as_ref().map(|(_, h)| h.clone());
 
         // Fusion thread.
         let (obs_tx, obs_rx) = sync_channel::<Observation>(256);
@@ -158,11 +172,10 @@ impl Daemon {
         let fstats = stats.clone();
         let mut threads = Vec::new();
         stats.fusion_alive.store(true, Ordering::Relaxed);
-        threads.push(
-            std::thread::Builder::new()
-                .name("fusion".into())
-                .spawn(move || fusion_worker(&fuser_setup, obs_rx, est_tx, fstats))?,
-        );
+        threads.push(std::thread::Builder::new().name("fusion".into()).spawn({
+            let hub = hub.clone();
+            move || fusion_worker(&fuser_setup, obs_rx, est_tx, fstats, hub)
+        })?);
 
         // Camera threads.
         let capture_stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -172,11 +185,12 @@ impl Daemon {
             queues.insert(stage.id, tx);
             let obs_tx = obs_tx.clone();
             let st = stats.clone();
+            let hub = hub.clone();
             threads.push(
                 std::thread::Builder::new()
                     .name(format!("camera-{}", stage.name))
                     .spawn(move || {
-                        camera_worker(&mut stage, rx, obs_tx, st);
+                        camera_worker(&mut stage, rx, obs_tx, st, hub);
                     })?,
             );
         }
@@ -269,6 +283,15 @@ impl Daemon {
         let link_stats = link.stats.clone();
         tasks.push(tokio::spawn(link.run(est_rx, shutdown_rx.clone())));
 
+        // The live view.
+        let mut ui_address = None;
+        if let Some((bound, hub)) = ui {
+            hub.set_link(link_stats.clone());
+            ui_address = Some(bound.address);
+            tracing::info!(address = %format!("http://{}/", bound.address), "live view");
+            tasks.push(tokio::spawn(bound.serve(shutdown_rx.clone())));
+        }
+
         // Status line.
         let (st, ls) = (stats.clone(), link_stats.clone());
         let every = opts.status_interval;
@@ -290,6 +313,7 @@ impl Daemon {
             stats,
             link: link_stats,
             listening,
+            ui_address,
             shutdown,
             capture_stop,
             tasks,
@@ -345,6 +369,7 @@ fn fusion_worker(
     obs_rx: Receiver<Observation>,
     est_tx: watch::Sender<Option<OutgoingEstimate>>,
     stats: Arc<DaemonStats>,
+    hub: Option<Arc<UiHub>>,
 ) {
     let _alive = AliveGuard(stats.clone());
     let mut fuser = Fuser::new(setup);
@@ -359,6 +384,9 @@ fn fusion_worker(
                     let mut est = e.estimate;
                     est.reset_epoch = est.reset_epoch.wrapping_add(epoch_offset);
                     est_tx.send_replace(Some(est));
+                    if let Some(h) = &hub {
+                        h.estimate(&est, clock::now_us());
+                    }
                 }
                 if let Ok(mut s) = stats.fusion.lock() {
                     *s = fuser.stats.clone();
@@ -385,6 +413,7 @@ fn camera_worker(
     rx: Receiver<Job>,
     obs: SyncSender<Observation>,
     stats: Arc<DaemonStats>,
+    hub: Option<Arc<UiHub>>,
 ) {
     while let Ok(job) = rx.recv() {
         let o = stage.process(&job.frame, job.arrival_us);
@@ -395,6 +424,10 @@ fn camera_worker(
             send_ack(a, (job.frame.camera, job.frame.seq), &stats);
         }
         let tracked = o.ray.is_some();
+        // After the observation and the acknowledgement are out: the view never delays them.
+        if let Some(h) = &hub {
+            h.camera_frame(stage, &job.frame, &o, clock::now_us());
+        }
         let _ = job.recycle.send(job.frame);
         if let Ok(mut c) = stats.cameras.lock() {
             if let Some(slot) = c.get_mut(stage.index) {

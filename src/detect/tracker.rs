@@ -73,6 +73,8 @@ pub struct Tracker {
     candidates: Vec<(Pixel, Blob, bool)>,
     /// Blobs of the last frame that were static lights (the reason a frame has no candidate).
     statics_seen: usize,
+    /// The tracking window searched in the last frame (`None`: none, or the whole image).
+    window: Option<Roi>,
 }
 
 impl Tracker {
@@ -84,6 +86,7 @@ impl Tracker {
             state: None,
             candidates: Vec::with_capacity(16),
             statics_seen: 0,
+            window: None,
         }
     }
 
@@ -101,6 +104,16 @@ impl Tracker {
             let dt = t_us.saturating_sub(s.t_us) as f64;
             Pixel::new(s.pos.u + s.vel.0 * dt, s.pos.v + s.vel.1 * dt)
         })
+    }
+
+    /// The window the last frame was searched in first (`None` when there was no prediction).
+    pub fn window(&self) -> Option<Roi> {
+        self.window
+    }
+
+    /// The candidate blobs of the last frame (static lights left out), where they were found.
+    pub fn candidates(&self) -> impl Iterator<Item = Pixel> + '_ {
+        self.candidates.iter().map(|c| c.0)
     }
 
     /// Blobs of the last processed frame taken for static lights and left out.
@@ -158,9 +171,8 @@ impl Tracker {
         let mut full_search = false;
         // One background sample per frame, for both searches.
         let measured = self.detector.threshold_for(frame);
-        if let Some(roi) =
-            prediction.and_then(|p| Roi::centred(p, side, frame.width(), frame.height()))
-        {
+        self.window = prediction.and_then(|p| Roi::centred(p, side, frame.width(), frame.height()));
+        if let Some(roi) = self.window {
             self.gather(frame, Some(roi), measured);
         } else {
             self.candidates.clear();

@@ -25,7 +25,7 @@ pub struct ReaderState {
 }
 
 /// Handles one message from the link at `now_us` / `now_ns` (our clock): heartbeats, ATTITUDE,
-/// TIMESYNC. Returns the answer to send, if any. Pure but for `stats`, so that anything a link
+/// TIMESYNC, and LOCAL_POSITION_NED (the autopilot's own position, for the live view). Returns the answer to send, if any. Pure but for `stats`, so that anything a link
 /// can deliver can be thrown at it (tests/properties.rs).
 #[allow(clippy::too_many_arguments)]
 pub fn on_message(
@@ -67,6 +67,15 @@ pub fn on_message(
             if att.is_finite() {
                 if let Ok(mut s) = stats.attitude.lock() {
                     *s = Some((att, now_us));
+                }
+            }
+            None
+        }
+        MavMessage::LOCAL_POSITION_NED(l) => {
+            let p = [f64::from(l.x), f64::from(l.y), f64::from(l.z)];
+            if p.iter().all(|v| v.is_finite()) {
+                if let Ok(mut s) = stats.autopilot_local.lock() {
+                    *s = Some((p, now_us));
                 }
             }
             None

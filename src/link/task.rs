@@ -64,7 +64,15 @@ pub struct LinkStats {
     /// Every sent message's frame-arrival-to-write latency, microseconds, for the status line's
     /// percentiles (drained by it).
     pub latencies: Mutex<Vec<u64>>,
+    /// The last [`RECENT_LATENCIES`] latencies, microseconds, for the live view (not drained).
+    pub recent_latencies: Mutex<std::collections::VecDeque<u64>>,
+    /// The autopilot's own position (LOCAL_POSITION_NED, metres, NED) when it sends one, with
+    /// when it arrived (our clock, us).
+    pub autopilot_local: Mutex<Option<([f64; 3], u64)>>,
 }
+
+/// How many latencies the live view's percentiles are taken over.
+pub const RECENT_LATENCIES: usize = 512;
 
 /// Everything the task needs, taken from the config.
 pub struct LinkTask {
@@ -319,6 +327,12 @@ impl LinkTask {
                 if l.len() < 100_000 {
                     l.push(lat);
                 }
+            }
+            if let Ok(mut l) = self.stats.recent_latencies.lock() {
+                if l.len() >= RECENT_LATENCIES {
+                    l.pop_front();
+                }
+                l.push_back(lat);
             }
         }
         let sent = (!v.is_empty()).then_some(sent);

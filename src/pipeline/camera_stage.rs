@@ -232,6 +232,11 @@ impl CameraStage {
         &self.camera
     }
 
+    /// The tracker (its last window and candidates, its static lights), for the live view.
+    pub fn tracker(&self) -> &Tracker {
+        &self.tracker
+    }
+
     /// The ray through a pixel whose centroid noise is `blob_sigma_px` (the detector's, from
     /// the blob's own signal and noise), with its angular sigma: that noise and the camera's
     /// `centroid_sigma_px` floor added in quadrature, through the lens's local scale.

@@ -57,6 +57,9 @@ pub struct ExternalArgs {
     /// Give the pipeline the true lens parameters instead of calibrating them.
     #[arg(long)]
     true_intrinsics: bool,
+    /// Serve the daemon's live view on this loopback address, e.g. 127.0.0.1:8080.
+    #[arg(long)]
+    ui: Option<String>,
 }
 
 pub fn external(args: ExternalArgs) -> anyhow::Result<ExitCode> {
@@ -74,6 +77,7 @@ pub fn external(args: ExternalArgs) -> anyhow::Result<ExitCode> {
         duration,
         out,
         true_intrinsics,
+        ui,
     } = args;
     use fisheye_mocap_sitl::external::{analysis, flight, launch, pilot::Mission, Feed};
     let feeds = match feed.as_str() {
@@ -166,6 +170,7 @@ pub fn external(args: ExternalArgs) -> anyhow::Result<ExitCode> {
             mission: mission.clone(),
             feed: *f,
             out: fdir.clone(),
+            ui: ui.clone(),
         };
         let r = flight::run(&sc, &opts, &lenses, &setup);
         if let Some(a) = ap {

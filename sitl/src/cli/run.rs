@@ -30,6 +30,10 @@ pub struct RunArgs {
     /// chessboards (faster; the report says so).
     #[arg(long)]
     true_intrinsics: bool,
+    /// Serve the daemon's live view on this loopback address (e.g. 127.0.0.1:8080) during the
+    /// closed loop. Lockstep runs faster than real time, so the view moves fast.
+    #[arg(long)]
+    ui: Option<String>,
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
@@ -40,6 +44,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         quiet,
         open_loop_only,
         true_intrinsics,
+        ui,
     } = args;
     if let Some(d) = duration {
         anyhow::ensure!(
@@ -97,6 +102,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                 out: out.clone(),
                 progress: !quiet,
                 faults: Default::default(),
+                ui: ui.clone(),
             },
             &lenses,
             &setup,

@@ -72,6 +72,8 @@ pub struct ExternalOptions {
     pub feed: Feed,
     /// Where this flight's files go.
     pub out: PathBuf,
+    /// Serve the daemon's live view on this loopback address (`--ui`).
+    pub ui: Option<String>,
 }
 
 /// The latest truth and every sample, on our clock.
@@ -250,6 +252,10 @@ pub fn run(
         alt_m: 0.0,
     });
     std::fs::write(out.join("daemon.toml"), toml::to_string(&cfg)?).context("daemon.toml")?;
+    cfg.ui = opts
+        .ui
+        .as_deref()
+        .map(fisheye_mocap::ui::UiSettings::loopback);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

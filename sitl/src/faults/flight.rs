@@ -408,6 +408,7 @@ pub fn run_case(case: &Case, scenarios: &Path, out: &Path) -> anyhow::Result<Ver
             out: out.join(case.name),
             progress: false,
             faults: case.injection.clone(),
+            ui: None,
         },
         &lenses,
         &setup,

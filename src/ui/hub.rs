@@ -1,0 +1,228 @@
+//! What the live view shows, kept up to date by the pipeline without ever making it wait: each
+//! camera's newest state and thumbnail, the newest estimate and the track behind it. Writers
+//! use `try_lock` and skip an update rather than wait for a reader; the thumbnail is shrunk at
+//! most every [`THUMBNAIL_PERIOD_US`], after the frame's observation has gone to fusion.
+
+use std::collections::VecDeque;
+use std::sync::{Arc, Mutex};
+
+use crate::camera::Camera;
+use crate::detect::{Frame, Roi, TrackOutcome};
+use crate::fusion::{Observation, OutgoingEstimate, Ray};
+use crate::geometry::{Pixel, RoomPoint};
+use crate::link::LinkStats;
+use crate::pipeline::{CameraStage, PipelineSetup};
+
+use super::thumbnail::Thumbnail;
+
+/// A new thumbnail at most this often per camera, microseconds (5 per second).
+pub const THUMBNAIL_PERIOD_US: u64 = 200_000;
+/// The track shown: this many seconds of estimates.
+pub const TRACK_SECONDS: f64 = 10.0;
+/// Track points closer in capture time than this are thinned out, microseconds.
+const TRACK_SPACING_US: u64 = 20_000;
+/// At most this many candidate blobs are kept per camera.
+const MAX_BLOBS: usize = 16;
+
+/// How a camera's last frame went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Tracking {
+    /// No frame yet.
+    Waiting,
+    /// Its pose is being solved from the pattern.
+    PosePending,
+    Tracked,
+    Coasting,
+    Lost,
+}
+
+/// One camera as the view knows it.
+#[derive(Debug, Clone)]
+pub struct CameraView {
+    pub name: String,
+    pub width: u32,
+    pub height: u32,
+    /// The calibrated camera once its pose is known.
+    pub camera: Option<Camera>,
+    pub tracking: Tracking,
+    /// Why the last frame gave no ray, in words (`None` when it gave one).
+    pub why: Option<String>,
+    /// The candidate blobs of the last frame, the window searched, the static lights (centre,
+    /// radius), the tracked position.
+    pub blobs: Vec<Pixel>,
+    pub window: Option<Roi>,
+    pub statics: Vec<(Pixel, f64)>,
+    pub tracked_at: Option<Pixel>,
+    pub ray: Option<Ray>,
+    pub frames: u64,
+    pub detect_us_sum: u64,
+    /// Our clock at the last frame, microseconds.
+    pub last_frame_us: u64,
+    pub thumbnail: Thumbnail,
+    /// Bumped with every new thumbnail.
+    pub thumbnail_seq: u64,
+    pub thumbnail_us: u64,
+}
+
+/// One point of the track.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackPoint {
+    pub capture_us: u64,
+    pub position: RoomPoint,
+    /// The largest one-sigma axis, metres.
+    pub sigma_m: f64,
+}
+
+/// The shared state.
+pub struct UiHub {
+    pub cameras: Vec<Mutex<CameraView>>,
+    pub estimate: Mutex<Option<(OutgoingEstimate, u64)>>,
+    pub track: Mutex<VecDeque<TrackPoint>>,
+    pub link: Mutex<Option<Arc<LinkStats>>>,
+    /// The pattern's lights, room frame.
+    pub pattern: Vec<RoomPoint>,
+    /// `fusion.triangulation.min_parallax_deg`, radians, for the covered volume.
+    pub min_parallax_rad: f64,
+    /// The room's heading, degrees (for the autopilot's NED position beside ours).
+    pub heading_deg: f64,
+}
+
+impl UiHub {
+    /// The hub of these stages (their cameras as they start: a pose still to come from the
+    /// pattern appears once solved).
+    pub fn new(stages: &[CameraStage], setup: &PipelineSetup, heading_deg: f64) -> Arc<Self> {
+        let pattern = setup
+            .pattern
+            .as_ref()
+            .map(|(p, _)| p.lights().to_vec())
+            .unwrap_or_default();
+        let min_parallax_rad = setup.fusion.triangulation.min_parallax_deg.to_radians();
+        let cameras = stages
+            .iter()
+            .map(|s| {
+                let c = s.camera();
+                Mutex::new(CameraView {
+                    name: s.name.clone(),
+                    width: c.width,
+                    height: c.height,
+                    camera: s.pose_known().then(|| c.clone()),
+                    tracking: Tracking::Waiting,
+                    why: None,
+                    blobs: Vec::new(),
+                    window: None,
+                    statics: Vec::new(),
+                    tracked_at: None,
+                    ray: None,
+                    frames: 0,
+                    detect_us_sum: 0,
+                    last_frame_us: 0,
+                    thumbnail: Thumbnail::default(),
+                    thumbnail_seq: 0,
+                    thumbnail_us: 0,
+                })
+            })
+            .collect();
+        Arc::new(Self {
+            cameras,
+            estimate: Mutex::new(None),
+            track: Mutex::new(VecDeque::new()),
+            link: Mutex::new(None),
+            pattern,
+            min_parallax_rad,
+            heading_deg,
+        })
+    }
+
+    /// After `stage` processed `frame` into `obs` at `now_us` (our clock). Skipped when the
+    /// view is reading this camera.
+    pub fn camera_frame(&self, stage: &CameraStage, frame: &Frame, obs: &Observation, now_us: u64) {
+        let Some(slot) = self.cameras.get(stage.index) else {
+            return;
+        };
+        let Ok(mut v) = slot.try_lock() else {
+            return;
+        };
+        let tracker = stage.tracker();
+        v.frames = stage.stats.frames;
+        v.detect_us_sum = stage.stats.detect_us_sum;
+        v.last_frame_us = now_us;
+        v.ray = obs.ray;
+        v.window = tracker.window();
+        v.blobs.clear();
+        v.blobs.extend(tracker.candidates().take(MAX_BLOBS));
+        let (tracking, at) = match (stage.pose_known(), &stage.last_outcome) {
+            (false, _) => (Tracking::PosePending, None),
+            (true, Some(TrackOutcome::Tracked { position, .. })) => {
+                (Tracking::Tracked, Some(*position))
+            }
+            (true, Some(TrackOutcome::Coasting { .. })) => (Tracking::Coasting, None),
+            (true, Some(TrackOutcome::Lost)) | (true, None) => (Tracking::Lost, None),
+        };
+        v.tracking = tracking;
+        v.tracked_at = at;
+        v.why = match tracking {
+            Tracking::PosePending => {
+                Some("waiting for the pattern pose (the drone's light off)".into())
+            }
+            Tracking::Coasting => Some("light not found: coasting on the prediction".into()),
+            Tracking::Lost if tracker.static_lights_seen() > 0 => {
+                Some("only static lights seen".into())
+            }
+            Tracking::Lost => Some("no blob above the threshold".into()),
+            Tracking::Tracked if obs.ray.is_none() => Some("pixel outside the lens model".into()),
+            _ => None,
+        };
+        if v.camera.is_none() && stage.pose_known() {
+            v.camera = Some(stage.camera().clone());
+        }
+        if now_us.saturating_sub(v.thumbnail_us) >= THUMBNAIL_PERIOD_US || v.thumbnail_seq == 0 {
+            v.statics.clear();
+            v.statics.extend(
+                tracker
+                    .static_lights()
+                    .iter()
+                    .map(|s| (s.position(), s.radius)),
+            );
+            v.thumbnail.shrink_from(frame);
+            v.thumbnail_seq += 1;
+            v.thumbnail_us = now_us;
+        }
+    }
+
+    /// A new estimate, made at `now_us` (our clock).
+    pub fn estimate(&self, est: &OutgoingEstimate, now_us: u64) {
+        if let Ok(mut e) = self.estimate.try_lock() {
+            *e = Some((*est, now_us));
+        }
+        let Ok(mut t) = self.track.try_lock() else {
+            return;
+        };
+        if t.back().is_some_and(|b| {
+            est.capture_us > b.capture_us && est.capture_us - b.capture_us < TRACK_SPACING_US
+        }) {
+            return;
+        }
+        // A restart of the clock (a looping replay) starts the track again.
+        if t.back().is_some_and(|b| est.capture_us < b.capture_us) {
+            t.clear();
+        }
+        let sigma = est.covariance.diagonal().map(|v| v.max(0.0).sqrt()).max();
+        t.push_back(TrackPoint {
+            capture_us: est.capture_us,
+            position: est.position,
+            sigma_m: sigma,
+        });
+        let keep_from = est.capture_us.saturating_sub((TRACK_SECONDS * 1e6) as u64);
+        while t.front().is_some_and(|f| f.capture_us < keep_from) {
+            t.pop_front();
+        }
+    }
+
+    /// The link whose state the view shows.
+    pub fn set_link(&self, link: Arc<LinkStats>) {
+        if let Ok(mut l) = self.link.lock() {
+            *l = Some(link);
+        }
+    }
+}

@@ -1,0 +1,259 @@
+//! The page's server (axum, HTTP/1.1 and WebSocket on tokio): `GET /` (the page), `GET /app.js`,
+//! `GET /ws` (the live feed). Every asset is compiled into the binary; nothing is fetched from
+//! elsewhere. It only shows: no route changes the daemon, messages from the page are read and
+//! ignored. With a token set, every request must carry it (`?token=`).
+//!
+//! The feed sends the `room` message on connecting (again when a pose becomes known), then every
+//! [`STATE_PERIOD`] the newest `state`, and each camera's thumbnail when there is a new one, as a
+//! binary message: byte 0 = 1, byte 1 = camera index, then little-endian u16 width, u16 height,
+//! u16 shrink factor, u64 thumbnail sequence, and the grey pixels row by row. A client that
+//! reads slowly gets fewer states, never older ones: ticks it misses are skipped.
+
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{Query, State};
+use axum::http::{header, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use axum::Router;
+use tokio::sync::{watch, Semaphore};
+
+use super::hub::UiHub;
+use super::settings::UiSettings;
+use super::snapshot;
+
+/// A state this often, at most.
+pub const STATE_PERIOD: Duration = Duration::from_millis(50);
+/// Pages watching at once, at most.
+pub const MAX_VIEWERS: usize = 8;
+/// A send that takes longer than this ends the connection.
+const SEND_TIMEOUT: Duration = Duration::from_secs(2);
+
+const INDEX_HTML: &str = include_str!("assets/index.html");
+const APP_JS: &str = include_str!("assets/app.js");
+const CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self' 'unsafe-inline'; img-src 'self' data:; connect-src 'self'";
+
+/// Why the view could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum UiError {
+    #[error("ui.listen: {0}")]
+    Settings(#[from] super::settings::UiSettingsError),
+    #[error("ui.listen {listen}: cannot listen: {source}")]
+    Bind {
+        listen: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+#[derive(Clone)]
+struct AppState {
+    settings: Arc<UiSettings>,
+    hub: Arc<UiHub>,
+    viewers: Arc<Semaphore>,
+    room: Arc<Mutex<Option<(usize, Arc<String>)>>>,
+}
+
+/// A bound view, ready to serve.
+pub struct Bound {
+    listener: tokio::net::TcpListener,
+    pub address: SocketAddr,
+    state: AppState,
+}
+
+/// Binds the view's address (so that a busy port is an error at start).
+pub async fn bind(settings: &UiSettings, hub: Arc<UiHub>) -> Result<Bound, UiError> {
+    let addr = settings.address()?;
+    let listener = tokio::net::TcpListener::bind(addr)
+        .await
+        .map_err(|source| UiError::Bind {
+            listen: settings.listen.clone(),
+            source,
+        })?;
+    let address = listener.local_addr().map_err(|source| UiError::Bind {
+        listen: settings.listen.clone(),
+        source,
+    })?;
+    Ok(Bound {
+        listener,
+        address,
+        state: AppState {
+            settings: Arc::new(settings.clone()),
+            hub,
+            viewers: Arc::new(Semaphore::new(MAX_VIEWERS)),
+            room: Arc::new(Mutex::new(None)),
+        },
+    })
+}
+
+impl Bound {
+    /// Serves until `shutdown` turns true.
+    pub async fn serve(self, mut shutdown: watch::Receiver<bool>) {
+        let app = Router::new()
+            .route("/", get(index))
+            .route("/app.js", get(app_js))
+            .route("/ws", get(feed))
+            .with_state(self.state);
+        let stop = async move {
+            while !*shutdown.borrow() {
+                if shutdown.changed().await.is_err() {
+                    return;
+                }
+            }
+        };
+        if let Err(e) = axum::serve(self.listener, app)
+            .with_graceful_shutdown(stop)
+            .await
+        {
+            tracing::warn!(error = %e, "the live view stopped");
+        }
+    }
+}
+
+fn admitted(s: &AppState, q: &HashMap<String, String>) -> bool {
+    s.settings.admits(q.get("token").map(String::as_str))
+}
+
+fn asset(body: &'static str, kind: &'static str) -> Response {
+    let mut r = body.into_response();
+    let h = r.headers_mut();
+    h.insert(header::CONTENT_TYPE, HeaderValue::from_static(kind));
+    h.insert(
+        header::CONTENT_SECURITY_POLICY,
+        HeaderValue::from_static(CSP),
+    );
+    h.insert(
+        header::X_CONTENT_TYPE_OPTIONS,
+        HeaderValue::from_static("nosniff"),
+    );
+    h.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
+    r
+}
+
+async fn index(State(s): State<AppState>, Query(q): Query<HashMap<String, String>>) -> Response {
+    if !admitted(&s, &q) {
+        return (
+            StatusCode::UNAUTHORIZED,
+            "this view needs its token: ?token=...",
+        )
+            .into_response();
+    }
+    asset(INDEX_HTML, "text/html; charset=utf-8")
+}
+
+async fn app_js(State(s): State<AppState>, Query(q): Query<HashMap<String, String>>) -> Response {
+    if !admitted(&s, &q) {
+        return StatusCode::UNAUTHORIZED.into_response();
+    }
+    asset(APP_JS, "text/javascript; charset=utf-8")
+}
+
+async fn feed(
+    ws: WebSocketUpgrade,
+    State(s): State<AppState>,
+    Query(q): Query<HashMap<String, String>>,
+) -> Response {
+    if !admitted(&s, &q) {
+        return StatusCode::UNAUTHORIZED.into_response();
+    }
+    let Ok(permit) = s.viewers.clone().try_acquire_owned() else {
+        return (StatusCode::SERVICE_UNAVAILABLE, "too many viewers").into_response();
+    };
+    ws.on_upgrade(move |socket| async move {
+        watch_feed(socket, s).await;
+        drop(permit);
+    })
+}
+
+/// The room message, computed once per set of known poses (the covered volume costs a few
+/// milliseconds), on a blocking thread.
+async fn room_message(s: &AppState) -> Option<(usize, Arc<String>)> {
+    let known = s
+        .hub
+        .cameras
+        .iter()
+        .filter(|c| c.lock().is_ok_and(|v| v.camera.is_some()))
+        .count();
+    if let Some(cached) = s.room.lock().ok().and_then(|r| r.clone()) {
+        if cached.0 == known {
+            return Some(cached);
+        }
+    }
+    let hub = s.hub.clone();
+    let (room, version) = tokio::task::spawn_blocking(move || snapshot::room(&hub))
+        .await
+        .ok()?;
+    let text = Arc::new(serde_json::to_string(&room).ok()?);
+    if let Ok(mut r) = s.room.lock() {
+        *r = Some((version, text.clone()));
+    }
+    Some((version, text))
+}
+
+fn thumbnail_message(camera: usize, t: &super::thumbnail::Thumbnail, seq: u64) -> Vec<u8> {
+    let mut b = Vec::with_capacity(16 + t.pixels.len());
+    b.push(1u8);
+    b.push(camera.min(255) as u8);
+    b.extend_from_slice(&(t.width.min(u32::from(u16::MAX)) as u16).to_le_bytes());
+    b.extend_from_slice(&(t.height.min(u32::from(u16::MAX)) as u16).to_le_bytes());
+    b.extend_from_slice(&(t.factor.min(u32::from(u16::MAX)) as u16).to_le_bytes());
+    b.extend_from_slice(&seq.to_le_bytes());
+    b.extend_from_slice(&t.pixels);
+    b
+}
+
+async fn send(socket: &mut WebSocket, m: Message) -> bool {
+    matches!(
+        tokio::time::timeout(SEND_TIMEOUT, socket.send(m)).await,
+        Ok(Ok(()))
+    )
+}
+
+async fn watch_feed(mut socket: WebSocket, s: AppState) {
+    let mut tick = tokio::time::interval(STATE_PERIOD);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut rates = snapshot::Rates::default();
+    let mut room_version = None;
+    let mut thumbs_sent = vec![0u64; s.hub.cameras.len()];
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            m = socket.recv() => match m {
+                // What the page says is ignored; it only closes.
+                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => return,
+                Some(Ok(_)) => continue,
+            },
+        }
+        if let Some((v, text)) = room_message(&s).await {
+            if room_version != Some(v) {
+                room_version = Some(v);
+                if !send(&mut socket, Message::Text(text.as_str().into())).await {
+                    return;
+                }
+            }
+        }
+        let state = snapshot::state(&s.hub, &mut rates);
+        let Ok(text) = serde_json::to_string(&state) else {
+            continue;
+        };
+        if !send(&mut socket, Message::Text(text.into())).await {
+            return;
+        }
+        for (i, slot) in s.hub.cameras.iter().enumerate() {
+            let msg = match slot.lock() {
+                Ok(v) if v.thumbnail_seq != thumbs_sent[i] && v.thumbnail.width > 0 => {
+                    thumbs_sent[i] = v.thumbnail_seq;
+                    thumbnail_message(i, &v.thumbnail, v.thumbnail_seq)
+                }
+                _ => continue,
+            };
+            if !send(&mut socket, Message::Binary(msg.into())).await {
+                return;
+            }
+        }
+    }
+}

@@ -1,0 +1,349 @@
+//! The live view (issue 15) against a replay of the checked-in recording: the server's token
+//! and assets (always), and, with Chromium and ChromeDriver (`--ignored`, CI installs them), the
+//! page in headless Chromium: it must draw both cameras' thumbnails and the 3D view, keep
+//! updating, have no console errors, and leave a screenshot in `target/ui-screenshot.png`.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/replay-paper")
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap()
+}
+
+/// A child killed when dropped.
+struct Killed(Child);
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `fisheye-mocap replay --ui` of the fixture, looping, with `config` (the fixture's unless
+/// given); returns once the view answers.
+fn replay_with_view(config: &Path, port: u16) -> Killed {
+    let out = tempfile::tempdir().unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
+        .arg("replay")
+        .arg("--config")
+        .arg(config)
+        .arg("--data")
+        .arg(fixture())
+        .arg("--out")
+        .arg(out.path().join("r.csv"))
+        .arg("--ui")
+        .arg(format!("127.0.0.1:{port}"))
+        .arg("--loop")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let k = Killed(child);
+    let t0 = Instant::now();
+    while TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the view never answered"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::mem::forget(out);
+    k
+}
+
+/// One HTTP/1.1 request; the status and the body.
+fn http(port: u16, method: &str, path: &str, body: Option<&str>, extra: &str) -> (u16, String) {
+    let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    let body = body.unwrap_or("");
+    write!(
+        s,
+        "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n{extra}\r\n{body}",
+        body.len()
+    )
+    .unwrap();
+    let mut r = BufReader::new(s);
+    let mut status = String::new();
+    r.read_line(&mut status).unwrap();
+    let code: u16 = status.split_whitespace().nth(1).unwrap().parse().unwrap();
+    let mut len = None;
+    let mut chunked = false;
+    loop {
+        let mut h = String::new();
+        r.read_line(&mut h).unwrap();
+        let h = h.trim_end();
+        if h.is_empty() {
+            break;
+        }
+        let lower = h.to_ascii_lowercase();
+        if let Some(v) = lower.strip_prefix("content-length:") {
+            len = v.trim().parse::<usize>().ok();
+        }
+        if lower.starts_with("transfer-encoding:") && lower.contains("chunked") {
+            chunked = true;
+        }
+    }
+    let mut out = Vec::new();
+    if chunked {
+        loop {
+            let mut l = String::new();
+            r.read_line(&mut l).unwrap();
+            let n = usize::from_str_radix(l.trim(), 16).unwrap_or(0);
+            if n == 0 {
+                break;
+            }
+            let mut c = vec![0; n + 2];
+            r.read_exact(&mut c).unwrap();
+            out.extend_from_slice(&c[..n]);
+        }
+    } else if let Some(n) = len {
+        out.resize(n, 0);
+        r.read_exact(&mut out).unwrap();
+    } else {
+        r.read_to_end(&mut out).unwrap();
+    }
+    (code, String::from_utf8_lossy(&out).into_owned())
+}
+
+const WS_UPGRADE: &str = "Upgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n";
+
+/// The status of a WebSocket upgrade of `path`.
+fn upgrade_status(port: u16, path: &str) -> u16 {
+    let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n{WS_UPGRADE}\r\n"
+    )
+    .unwrap();
+    let mut line = String::new();
+    BufReader::new(s).read_line(&mut line).unwrap();
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+#[test]
+fn the_view_serves_its_embedded_page_and_asks_for_its_token() {
+    // Without a token: the page, its script and the feed.
+    let port = free_port();
+    let _r = replay_with_view(&fixture().join("daemon.toml"), port);
+    let (code, page) = http(port, "GET", "/", None, "");
+    assert_eq!(code, 200);
+    assert!(page.contains("<script src=\"app.js\">"));
+    let (code, js) = http(port, "GET", "/app.js", None, "");
+    assert_eq!(code, 200);
+    // Everything is served from here: no address elsewhere in the page or its script.
+    for asset in [&page, &js] {
+        for far in ["http://", "https://", "//cdn", "@import"] {
+            assert!(!asset.contains(far), "the page names {far}");
+        }
+    }
+    assert_eq!(upgrade_status(port, "/ws"), 101);
+    // Only GET: nothing on the page can change the daemon.
+    let (code, _) = http(port, "POST", "/ws", Some("{}"), "");
+    assert_eq!(code, 405);
+
+    // With a token in the config: refused without it, served with it.
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("daemon.toml");
+    let mut text = std::fs::read_to_string(fixture().join("daemon.toml")).unwrap();
+    text.push_str("\n[ui]\nlisten = \"127.0.0.1:1\"\ntoken = \"0123456789abcdef-view\"\n");
+    std::fs::write(&cfg, text).unwrap();
+    let port = free_port();
+    let _r = replay_with_view(&cfg, port);
+    assert_eq!(http(port, "GET", "/", None, "").0, 401);
+    assert_eq!(http(port, "GET", "/?token=wrong", None, "").0, 401);
+    assert_eq!(upgrade_status(port, "/ws"), 401);
+    assert_eq!(upgrade_status(port, "/ws?token=0123456789abcdef-vie"), 401);
+    assert_eq!(
+        http(port, "GET", "/?token=0123456789abcdef-view", None, "").0,
+        200
+    );
+    assert_eq!(upgrade_status(port, "/ws?token=0123456789abcdef-view"), 101);
+}
+
+#[test]
+fn a_view_beyond_loopback_without_a_token_is_refused_at_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
+        .args(["replay", "--config"])
+        .arg(fixture().join("daemon.toml"))
+        .arg("--data")
+        .arg(fixture())
+        .arg("--out")
+        .arg(dir.path().join("r.csv"))
+        .args(["--ui", "0.0.0.0:0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("ui.token"), "{err}");
+}
+
+fn json(s: &str) -> serde_json::Value {
+    serde_json::from_str(s).unwrap_or_else(|e| panic!("{e}: {s}"))
+}
+
+/// The page's own counters (`window.__ui`).
+fn counters(driver: u16, session: &str) -> serde_json::Value {
+    let (_, r) = http(
+        driver,
+        "POST",
+        &format!("/session/{session}/execute/sync"),
+        Some(r#"{"script":"return JSON.stringify(window.__ui || null)","args":[]}"#),
+        "",
+    );
+    json(json(&r)["value"].as_str().unwrap_or("null"))
+}
+
+#[test]
+#[ignore = "needs Chromium and ChromeDriver: apt-get install chromium chromium-driver && cargo test --test ui -- --ignored"]
+fn the_page_draws_both_cameras_and_the_room_in_headless_chromium() {
+    let port = free_port();
+    let _r = replay_with_view(&fixture().join("daemon.toml"), port);
+    let driver_port = free_port();
+    let driver =
+        std::env::var("FISHEYE_MOCAP_CHROMEDRIVER").unwrap_or_else(|_| "chromedriver".into());
+    let _d = Killed(
+        Command::new(&driver)
+            .arg(format!("--port={driver_port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot run {driver}: {e}")),
+    );
+    let t0 = Instant::now();
+    while TcpStream::connect(("127.0.0.1", driver_port)).is_err() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "chromedriver never answered"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let chromium =
+        std::env::var("FISHEYE_MOCAP_CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
+    let caps = serde_json::json!({"capabilities": {"alwaysMatch": {
+        "browserName": "chrome",
+        "goog:chromeOptions": {"binary": chromium, "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1500,1100"]},
+        "goog:loggingPrefs": {"browser": "ALL"}
+    }}});
+    let (code, r) = http(driver_port, "POST", "/session", Some(&caps.to_string()), "");
+    assert_eq!(code, 200, "{r}");
+    let v = json(&r);
+    let session = v["value"]["sessionId"].as_str().unwrap().to_string();
+    let url = serde_json::json!({ "url": format!("http://127.0.0.1:{port}/") });
+    let (code, r) = http(
+        driver_port,
+        "POST",
+        &format!("/session/{session}/url"),
+        Some(&url.to_string()),
+        "",
+    );
+    assert_eq!(code, 200, "{r}");
+    std::thread::sleep(Duration::from_secs(2));
+    let a = counters(driver_port, &session);
+    std::thread::sleep(Duration::from_secs(2));
+    let b = counters(driver_port, &session);
+    eprintln!("page counters after 2 s: {}", a);
+    let n = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(0.0);
+    assert!(n(&a, "rooms") >= 1.0, "no room message: {a}");
+    assert!(
+        n(&b, "states") > n(&a, "states") + 10.0,
+        "states stopped: {a} then {b}"
+    );
+    assert!(
+        n(&b, "draws3d") > n(&a, "draws3d"),
+        "the 3D view stopped: {a} then {b}"
+    );
+    for cam in ["0", "1"] {
+        let t = |v: &serde_json::Value| v["thumbs"][cam].as_f64().unwrap_or(0.0);
+        assert!(
+            t(&b) > t(&a),
+            "camera {cam}'s thumbnail stopped: {a} then {b}"
+        );
+    }
+    assert_eq!(b["errors"].as_array().map(|e| e.len()), Some(0), "{b}");
+    // How old a frame is when its state is on the page (the target: within 100 ms).
+    let mut lat: Vec<f64> = b["latencies"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|x| x.as_f64())
+        .collect();
+    lat.sort_by(|x, y| x.partial_cmp(y).unwrap());
+    if !lat.is_empty() {
+        let q = |p: f64| lat[((lat.len() - 1) as f64 * p).round() as usize];
+        eprintln!(
+            "frame to page: p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms over {} states",
+            q(0.5),
+            q(0.95),
+            q(1.0),
+            lat.len()
+        );
+    }
+    // The estimate's line is filled in.
+    let (_, r) = http(
+        driver_port,
+        "POST",
+        &format!("/session/{session}/execute/sync"),
+        Some(r#"{"script":"return document.getElementById('estimate').textContent","args":[]}"#),
+        "",
+    );
+    let est = json(&r)["value"].as_str().unwrap_or("").to_string();
+    assert!(est.starts_with("light at ("), "{est}");
+    // No console errors.
+    let (_, r) = http(
+        driver_port,
+        "POST",
+        &format!("/session/{session}/se/log"),
+        Some(r#"{"type":"browser"}"#),
+        "",
+    );
+    let logs = json(&r);
+    let severe: Vec<&serde_json::Value> = logs["value"]
+        .as_array()
+        .map(|v| v.iter().filter(|e| e["level"] == "SEVERE").collect())
+        .unwrap_or_default();
+    assert!(severe.is_empty(), "console errors: {severe:?}");
+    // The screenshot.
+    let (_, r) = http(
+        driver_port,
+        "GET",
+        &format!("/session/{session}/screenshot"),
+        None,
+        "",
+    );
+    use base64::Engine as _;
+    let png = base64::engine::general_purpose::STANDARD
+        .decode(json(&r)["value"].as_str().unwrap())
+        .unwrap();
+    let img = image::load_from_memory(&png).unwrap().to_rgb8();
+    let mut colours = std::collections::HashSet::new();
+    for p in img.pixels().step_by(7) {
+        colours.insert(p.0);
+    }
+    assert!(
+        colours.len() > 50,
+        "a nearly blank page: {} colours",
+        colours.len()
+    );
+    let shot = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/ui-screenshot.png");
+    std::fs::write(&shot, &png).unwrap();
+    eprintln!("screenshot: {}", shot.display());
+    let _ = http(
+        driver_port,
+        "DELETE",
+        &format!("/session/{session}"),
+        None,
+        "",
+    );
+}
