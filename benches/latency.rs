@@ -7,6 +7,10 @@
 //! reads from the daemon's status line its frame-arrival -> MAVLink-write latency (p50, p99),
 //! measures from outside the frame-written -> message-received time, and reads its peak RSS
 //! from /proc. Figures go to BENCHMARKS.md.
+//!
+//! It runs three times in one go: without the live view, with the live view served
+//! (`[ui]`) and headless Chromium watching it (skipped, saying so, without Chromium), and
+//! without it again, so that the view's cost is read as a ratio within one run.
 
 #[path = "../tests/common/spots.rs"]
 mod spots;
@@ -29,6 +33,16 @@ use rand_chacha::ChaCha8Rng;
 const RATE_HZ: f64 = 120.0;
 const SECONDS: f64 = 12.0;
 const FRAMES_PER_CAMERA: usize = 24;
+
+/// One run's figures: the outside view's latencies (us, sorted), the status lines, memory.
+struct Figures {
+    e2e: Vec<f64>,
+    status_lines: Vec<String>,
+    rss: String,
+    hwm: String,
+    groups: u64,
+    elapsed: f64,
+}
 
 fn main() {
     let ap = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -57,6 +71,10 @@ fn main() {
     let dir = tempfile::tempdir().unwrap();
     let cfg_path = dir.path().join("four.toml");
     std::fs::write(&cfg_path, &text).unwrap();
+    let mut with_ui = cfg.clone();
+    with_ui.ui = Some(fisheye_mocap::ui::UiSettings::loopback(UI_ADDRESS));
+    let ui_path = dir.path().join("four-ui.toml");
+    std::fs::write(&ui_path, toml::to_string(&with_ui).unwrap()).unwrap();
     let cfg = Config::load(&cfg_path).unwrap();
     assert_eq!(cfg.link.address, format!("udpout:127.0.0.1:{port}"));
     let cams = cfg.cameras().unwrap();
@@ -89,9 +107,115 @@ fn main() {
         }
     }
 
+    let chromium =
+        std::env::var("FISHEYE_MOCAP_CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
+    let have_browser = std::path::Path::new(&chromium).exists();
+    let mut runs: Vec<(&str, Figures)> = Vec::new();
+    runs.push((
+        "without the live view",
+        run(&cfg_path, &cams, &frames, &ap, None),
+    ));
+    // The daemon's own cost of the view: a client that reads every message and draws nothing
+    // (a browser on another machine).
+    runs.push((
+        "live view, a WebSocket reader watching (the daemon's own cost)",
+        run(&ui_path, &cams, &frames, &ap, Some(READER)),
+    ));
+    if have_browser {
+        runs.push((
+            "live view, headless Chromium watching",
+            run(&ui_path, &cams, &frames, &ap, Some(&chromium)),
+        ));
+        runs.push((
+            "without the live view, again",
+            run(&cfg_path, &cams, &frames, &ap, None),
+        ));
+    } else {
+        println!(
+            "no Chromium at {chromium} (FISHEYE_MOCAP_CHROMIUM): the live-view run is skipped"
+        );
+    }
+    println!("\n4 cameras x {RATE_HZ} Hz x 1280x800 for {SECONDS} s, link rate limit {limit} Hz");
+    for (name, f) in &runs {
+        let pct = |p: f64| f.e2e[((f.e2e.len() - 1) as f64 * p) as usize];
+        println!("\n{name} ({} groups sent in {:.2} s):", f.groups, f.elapsed);
+        println!("  daemon status lines (frame arrival -> MAVLink write, per 4 s interval):");
+        for l in &f.status_lines {
+            let i = l.find("south-west").unwrap_or(0);
+            println!("    {}", &l[i..]);
+        }
+        println!("  outside view, frame written -> VISION_POSITION_ESTIMATE received: {} messages, p50 {:.0} us, p99 {:.0} us, max {:.0} us", f.e2e.len(), pct(0.5), pct(0.99), pct(1.0));
+        println!("  daemon memory after the run: {}, peak {}", f.rss, f.hwm);
+    }
+}
+
+/// The live view's address in the run that serves it.
+const UI_ADDRESS: &str = "127.0.0.1:5712";
+/// `browser` for the run watched by [`read_feed`] instead of a browser.
+const READER: &str = "reader";
+
+/// Reads the view's feed until `stop`: the WebSocket handshake, then every frame's header and
+/// payload (RFC 6455 section 5.2; the server's frames are not masked). Returns the messages.
+fn read_feed(stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -> u64 {
+    use std::io::Read;
+    let mut s = loop {
+        match TcpStream::connect(UI_ADDRESS) {
+            Ok(s) => break s,
+            Err(_) => std::thread::sleep(Duration::from_millis(50)),
+        }
+    };
+    s.set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+    write!(s, "GET /ws HTTP/1.1\r\nHost: {UI_ADDRESS}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n\r\n").unwrap();
+    let mut r = BufReader::new(s);
+    loop {
+        let mut l = String::new();
+        if r.read_line(&mut l).is_err() || l == "\r\n" {
+            break;
+        }
+    }
+    let mut n = 0;
+    let mut head = [0u8; 2];
+    let mut sink = vec![0u8; 1 << 20];
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        if r.read_exact(&mut head).is_err() {
+            continue;
+        }
+        let mut len = u64::from(head[1] & 0x7f);
+        if len == 126 {
+            let mut b = [0u8; 2];
+            r.read_exact(&mut b).unwrap();
+            len = u64::from(u16::from_be_bytes(b));
+        } else if len == 127 {
+            let mut b = [0u8; 8];
+            r.read_exact(&mut b).unwrap();
+            len = u64::from_be_bytes(b);
+        }
+        let mut left = len as usize;
+        while left > 0 {
+            let k = left.min(sink.len());
+            if r.read_exact(&mut sink[..k]).is_err() {
+                break;
+            }
+            left -= k;
+        }
+        n += 1;
+    }
+    n
+}
+
+/// One run of the daemon on `cfg_path`; with `browser`, a headless Chromium watches its view.
+fn run(
+    cfg_path: &std::path::Path,
+    cams: &[fisheye_mocap::camera::Camera],
+    frames: &[Vec<Vec<u8>>],
+    ap: &UdpSocket,
+    browser: Option<&str>,
+) -> Figures {
+    let port = ap.local_addr().unwrap().port();
     let mut child = Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
         .args(["run", "--status-every", "4", "--config"])
-        .arg(&cfg_path)
+        .arg(cfg_path)
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -109,6 +233,31 @@ fn main() {
         }
     };
     sock.set_nodelay(true).unwrap();
+    let profile = tempfile::tempdir().unwrap();
+    let stop_reader = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let reader = (browser == Some(READER)).then(|| {
+        let stop = stop_reader.clone();
+        std::thread::spawn(move || read_feed(stop))
+    });
+    let mut watcher = browser.filter(|b| *b != READER).map(|b| {
+        Command::new(b)
+            .args([
+                "--headless=new",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--remote-debugging-port=0",
+            ])
+            .arg(format!("--user-data-dir={}", profile.path().display()))
+            .arg(format!("http://{UI_ADDRESS}/"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("cannot start Chromium")
+    });
+    if browser.is_some() {
+        // Let the page load and start drawing before the frames come.
+        std::thread::sleep(Duration::from_secs(3));
+    }
 
     let period = Duration::from_secs_f64(1.0 / RATE_HZ);
     let n = (SECONDS * RATE_HZ) as u64;
@@ -169,11 +318,34 @@ fn main() {
         .find(|l| l.starts_with("VmRSS"))
         .unwrap_or("VmRSS: ? kB")
         .to_string();
+    if let Some(w) = watcher.as_mut() {
+        let _ = w.kill();
+        let _ = w.wait();
+    }
+    stop_reader.store(true, std::sync::atomic::Ordering::Relaxed);
+    if let Some(r) = reader {
+        let n = r.join().unwrap();
+        println!("(the reader received {n} messages)");
+        assert!(
+            n > 100,
+            "the reader received only {n} messages from the view"
+        );
+    }
     // SAFETY: sending SIGTERM to our own child process.
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     let _ = child.wait();
     let lines = log.join().unwrap();
-    let status_lines: Vec<&String> = lines.iter().filter(|l| l.contains("latency p50")).collect();
+    let status_lines: Vec<String> = lines
+        .iter()
+        .filter(|l| l.contains("latency p50"))
+        .cloned()
+        .collect();
+    if browser.is_some() {
+        assert!(
+            lines.iter().any(|l| l.contains("a viewer connected")),
+            "Chromium never watched the live view"
+        );
+    }
     assert!(
         !e2e.is_empty(),
         "the bench's autopilot on UDP {port} received no VISION_POSITION_ESTIMATE: the setup does not hold"
@@ -183,21 +355,12 @@ fn main() {
         "no daemon status line with latencies: the daemon's log changed or it did not run"
     );
     e2e.sort_by(|a, b| a.total_cmp(b));
-    let pct = |p: f64| {
-        if e2e.is_empty() {
-            f64::NAN
-        } else {
-            e2e[((e2e.len() - 1) as f64 * p) as usize]
-        }
-    };
-    println!(
-        "\n4 cameras x {RATE_HZ} Hz x 1280x800 for {SECONDS} s ({n} groups sent in {elapsed:.2} s)"
-    );
-    println!("daemon status lines (frame arrival -> MAVLink write, per 4 s interval):");
-    for l in &status_lines {
-        let i = l.find("south-west").unwrap_or(0);
-        println!("  {}", &l[i..]);
+    Figures {
+        e2e,
+        status_lines,
+        rss,
+        hwm,
+        groups: n,
+        elapsed,
     }
-    println!("outside view, frame written -> VISION_POSITION_ESTIMATE received: {} messages, p50 {:.0} us, p99 {:.0} us, max {:.0} us", e2e.len(), pct(0.5), pct(0.99), pct(1.0));
-    println!("daemon memory after the run: {rss}, peak {hwm}");
 }

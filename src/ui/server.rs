@@ -50,12 +50,15 @@ pub enum UiError {
     },
 }
 
+/// The room message and the number of known poses it was made with.
+type RoomCache = Arc<Mutex<Option<(usize, Arc<String>)>>>;
+
 #[derive(Clone)]
 struct AppState {
     settings: Arc<UiSettings>,
     hub: Arc<UiHub>,
     viewers: Arc<Semaphore>,
-    room: Arc<Mutex<Option<(usize, Arc<String>)>>>,
+    room: RoomCache,
 }
 
 /// A bound view, ready to serve.
@@ -164,8 +167,11 @@ async fn feed(
         return (StatusCode::SERVICE_UNAVAILABLE, "too many viewers").into_response();
     };
     ws.on_upgrade(move |socket| async move {
+        let watching = MAX_VIEWERS - s.viewers.available_permits();
+        tracing::info!(watching, "live view: a viewer connected");
         watch_feed(socket, s).await;
         drop(permit);
+        tracing::info!("live view: a viewer left");
     })
 }
 

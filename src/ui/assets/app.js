@@ -80,7 +80,9 @@
     // Fit the room box (cameras, pattern) into the canvas, axes a (right) and b (up).
     let lo = [-1, -1], hi = [4, 4];
     if (room && room.cameras.length) {
-      const pts = room.cameras.map((c) => c.centre).concat(room.pattern, room.covered, state ? state.track : []);
+      // The room alone sets the scale (so that the static layer holds): cameras, pattern and
+      // the covered volume, whose margin holds the flights.
+      const pts = room.cameras.map((c) => c.centre).concat(room.pattern, room.covered);
       lo = [Infinity, 0]; hi = [-Infinity, -Infinity];
       for (const p of pts) {
         lo[0] = Math.min(lo[0], p[a]); lo[1] = Math.min(lo[1], p[b]);
@@ -105,8 +107,24 @@
   }
   const add = (p, d, s) => [p[0] + d[0] * s, p[1] + d[1] * s, p[2] + d[2] * s];
 
+  // What does not move (the floor, the covered volume, the pattern, the cameras) is drawn once
+  // per room and view into a layer of its own; each state only copies it and adds the rest.
+  const layers = new Map();
   function drawRoom(canvas, P, is3d) {
+    const key = [ui.rooms, is3d ? [view.yaw, view.pitch, view.dist].join() : ""].join("|");
+    let layer = layers.get(canvas.id);
+    if (!layer || layer.key !== key) {
+      const c = document.createElement("canvas");
+      c.width = canvas.width; c.height = canvas.height;
+      drawStatic(c.getContext("2d"), c, P, is3d);
+      layer = { key, canvas: c };
+      layers.set(canvas.id, layer);
+    }
     const ctx = canvas.getContext("2d");
+    ctx.drawImage(layer.canvas, 0, 0);
+    drawMoving(ctx, P);
+  }
+  function drawStatic(ctx, canvas, P, is3d) {
     ctx.fillStyle = "#151515"; ctx.fillRect(0, 0, canvas.width, canvas.height);
     if (is3d) {
       // The floor grid, 1 m.
@@ -122,7 +140,7 @@
     }
     if (room) {
       ctx.fillStyle = "rgba(60,170,100,0.22)";
-      for (const c of room.covered) dot(ctx, P, c, 1);
+      for (const c of room.covered) { const p = P(c); if (p) ctx.fillRect(p[0] - 0.75, p[1] - 0.75, 1.5, 1.5); }
       ctx.fillStyle = "#fa3";
       for (const p of room.pattern) dot(ctx, P, p, 3);
       for (const c of room.cameras) {
@@ -136,6 +154,8 @@
         if (p) { ctx.fillStyle = "#9cf"; ctx.fillText(c.name, p[0] + 6, p[1] - 6); }
       }
     }
+  }
+  function drawMoving(ctx, P) {
     if (state) {
       ctx.strokeStyle = "rgba(230,90,230,0.8)"; ctx.lineWidth = 1;
       for (const r of state.rays) line(ctx, P, r.origin, add(r.origin, r.dir, 8));
