@@ -3,6 +3,8 @@
 //! page in headless Chromium: it must draw both cameras' thumbnails and the 3D view, keep
 //! updating, have no console errors, and leave a screenshot in `target/ui-screenshot.png`.
 
+mod common;
+
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
@@ -346,4 +348,136 @@ fn the_page_draws_both_cameras_and_the_room_in_headless_chromium() {
         None,
         "",
     );
+}
+
+#[test]
+fn the_pipeline_does_not_wait_for_a_view_that_is_reading() {
+    use fisheye_mocap::pipeline::CameraStage;
+    let cfg = fisheye_mocap::config::Config::load(&fixture().join("daemon.toml")).unwrap();
+    let setup = cfg.pipeline_setup().unwrap();
+    let mut stages = CameraStage::all(&setup);
+    let hub = fisheye_mocap::ui::UiHub::new(&stages, &setup, 0.0);
+    let mut frame = fisheye_mocap::detect::Frame::new();
+    fisheye_mocap::source::load_frame(&fixture().join("cam0/000000.png"), &mut frame).unwrap();
+    let obs = stages[0].process(&frame, 1);
+    let stage = std::sync::Arc::new(stages.remove(0));
+    let frame = std::sync::Arc::new(frame);
+    // The view holds camera 0's state: the camera's update must return at once, not wait.
+    let guard = hub.cameras[0].lock().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let (h, st, f) = (hub.clone(), stage.clone(), frame.clone());
+    std::thread::spawn(move || {
+        h.camera_frame(&st, &f, &obs, 2);
+        let _ = tx.send(());
+    });
+    assert!(
+        rx.recv_timeout(Duration::from_secs(2)).is_ok(),
+        "the camera waited for the view"
+    );
+    assert_eq!(guard.frames, 0, "skipped while the view read it");
+    assert_eq!(guard.thumbnail_seq, 0);
+    drop(guard);
+    hub.camera_frame(&stage, &frame, &obs, 3);
+    let v = hub.cameras[0].lock().unwrap();
+    assert_eq!((v.frames, v.thumbnail_seq), (1, 1));
+    assert_eq!(v.thumbnail.width, 800 / 4);
+}
+
+/// Reads WebSocket messages (opcode, payload) from `addr`'s feed until `want` says stop or
+/// 10 s pass.
+fn read_ws(addr: std::net::SocketAddr, mut want: impl FnMut(u8, &[u8]) -> bool) -> bool {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    write!(s, "GET /ws HTTP/1.1\r\nHost: {addr}\r\n{WS_UPGRADE}\r\n").unwrap();
+    let mut r = BufReader::new(s);
+    let mut l = String::new();
+    r.read_line(&mut l).unwrap();
+    assert!(l.contains(" 101 "), "{l}");
+    loop {
+        l.clear();
+        r.read_line(&mut l).unwrap();
+        if l == "\r\n" {
+            break;
+        }
+    }
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(10) {
+        let mut head = [0u8; 2];
+        if r.read_exact(&mut head).is_err() {
+            return false;
+        }
+        let mut len = u64::from(head[1] & 0x7f);
+        if len == 126 {
+            let mut b = [0u8; 2];
+            r.read_exact(&mut b).unwrap();
+            len = u64::from(u16::from_be_bytes(b));
+        } else if len == 127 {
+            let mut b = [0u8; 8];
+            r.read_exact(&mut b).unwrap();
+            len = u64::from_be_bytes(b);
+        }
+        let mut payload = vec![0u8; len as usize];
+        r.read_exact(&mut payload).unwrap();
+        if want(head[0] & 0x0f, &payload) {
+            return true;
+        }
+    }
+    false
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_daemon_serves_the_view_and_its_state_follows_the_frames() {
+    let ap = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = ap.local_addr().unwrap().port();
+    let mut cfg = common::daemon::config("127.0.0.1:0", &format!("udpout:127.0.0.1:{port}"), "");
+    cfg.ui = Some(fisheye_mocap::ui::UiSettings::loopback("127.0.0.1:0"));
+    let cams = cfg.cameras().unwrap();
+    let d = fisheye_mocap::daemon::Daemon::start(&cfg, &Default::default())
+        .await
+        .unwrap();
+    let view = d.ui_address.expect("the view's address");
+    let sent = common::daemon::feed(d.listening.tcp().unwrap(), &cams, 0, 30, 3).await;
+    let last = sent.last().unwrap().1;
+    let (mut room, mut thumbs, mut tracked) = (false, 0, None);
+    let seen = tokio::task::spawn_blocking(move || {
+        read_ws(view, |op, payload| {
+            match op {
+                1 => {
+                    let m: serde_json::Value = serde_json::from_slice(payload).unwrap();
+                    if m["kind"] == "room" {
+                        room = m["cameras"].as_array().map(|c| c.len()) == Some(2)
+                            && !m["covered"].as_array().unwrap().is_empty();
+                    } else if m["estimate"].is_object()
+                        && m["cameras"]
+                            .as_array()
+                            .unwrap()
+                            .iter()
+                            .all(|c| c["tracking"] == "tracked" && c["reprojection"].is_array())
+                    {
+                        let p: Vec<f64> = m["estimate"]["position"]
+                            .as_array()
+                            .unwrap()
+                            .iter()
+                            .map(|v| v.as_f64().unwrap())
+                            .collect();
+                        tracked = Some(p);
+                    }
+                }
+                2 => {
+                    assert_eq!(payload[0], 1);
+                    thumbs += 1;
+                }
+                _ => {}
+            }
+            room && thumbs >= 2 && tracked.is_some()
+        })
+        .then(|| tracked.unwrap())
+    })
+    .await
+    .unwrap();
+    let p = seen.expect("room, thumbnails and a tracked state");
+    // The light, as the last frames showed it (the filter's estimate).
+    let err = ((p[0] - last.x).powi(2) + (p[1] - last.y).powi(2) + (p[2] - last.z).powi(2)).sqrt();
+    assert!(err < 5e-3, "the view's estimate is {err} m off the light");
+    d.stop().await;
 }
