@@ -4,18 +4,50 @@ use std::path::Path;
 
 use super::{Config, ConfigError, PoseSource};
 
+/// A field that is out of range, and why.
+type Invalid = (String, String);
+
+/// One section's check.
+type Check = fn(&Config) -> Result<(), Invalid>;
+
+fn bad(field: String, message: String) -> Invalid {
+    (field, message)
+}
+
 impl Config {
     pub(super) fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let bad = |field: String, message: String| ConfigError::Invalid {
-            path: path.to_owned(),
-            field,
-            message,
-        };
+        // Section by section, in the order the file is read; the first bad field is named.
+        let checks: [Check; 7] = [
+            Config::validate_ui,
+            Config::validate_room,
+            Config::validate_cameras,
+            Config::validate_vehicle,
+            Config::validate_link,
+            Config::validate_parameters,
+            Config::validate_stream,
+        ];
+        for check in checks {
+            check(self).map_err(|(field, message)| ConfigError::Invalid {
+                path: path.to_owned(),
+                field,
+                message,
+            })?;
+        }
+        Ok(())
+    }
+
+    /// `ui`: the live view.
+    fn validate_ui(&self) -> Result<(), Invalid> {
         if let Some(ui) = &self.ui {
             if let Err(e) = ui.address() {
                 return Err(bad(e.field().into(), e.to_string()));
             }
         }
+        Ok(())
+    }
+
+    /// `room`: the room.
+    fn validate_room(&self) -> Result<(), Invalid> {
         if !self.room.heading_deg.is_finite() {
             return Err(bad(
                 "room.heading_deg".into(),
@@ -40,6 +72,11 @@ impl Config {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// `cameras`: every camera.
+    fn validate_cameras(&self) -> Result<(), Invalid> {
         if self.cameras.len() < 2 {
             return Err(bad(
                 "cameras".into(),
@@ -150,6 +187,11 @@ impl Config {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// `vehicle`: the vehicle.
+    fn validate_vehicle(&self) -> Result<(), Invalid> {
         if !self
             .vehicle
             .light_offset_frd_m
@@ -161,6 +203,11 @@ impl Config {
                 "must be finite metres".into(),
             ));
         }
+        Ok(())
+    }
+
+    /// `link`: the link.
+    fn validate_link(&self) -> Result<(), Invalid> {
         let l = &self.link;
         if !(l.rate_hz.is_finite() && l.rate_hz > 0.0 && l.rate_hz <= 1000.0) {
             return Err(bad("link.rate_hz".into(), "must be in (0, 1000] Hz".into()));
@@ -185,7 +232,11 @@ impl Config {
                 format!("{} must be in 1..=60000 ms", l.lost_timeout_ms),
             ));
         }
-        self.validate_parameters().map_err(|(f, m)| bad(f, m))?;
+        Ok(())
+    }
+
+    /// `stream`: the frame stream.
+    fn validate_stream(&self) -> Result<(), Invalid> {
         let st = &self.stream;
         if !(1..=1024).contains(&st.max_connections) {
             return Err(bad(
@@ -229,7 +280,7 @@ impl Config {
 
     /// The detector, tracker, triangulation and fusion parameters: `(field, reason)` for the
     /// first out of range.
-    fn validate_parameters(&self) -> Result<(), (String, String)> {
+    fn validate_parameters(&self) -> Result<(), Invalid> {
         fn range<T: PartialOrd + std::fmt::Display + Copy>(
             field: &str,
             v: T,
