@@ -99,6 +99,14 @@ impl Config {
             l.timestamps,
             if l.signing_key.is_some() { "signed" } else { "unsigned" }
         ));
+        match &self.ui {
+            Some(u) => s.push_str(&format!(
+                "live view: http://{}/{}\n",
+                u.listen,
+                if u.token.is_some() { "?token=... (the config's token)" } else { "" }
+            )),
+            None => s.push_str("live view: off (no [ui])\n"),
+        }
         s
     }
 }

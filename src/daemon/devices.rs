@@ -13,6 +13,11 @@ pub(super) fn spawn_device(
     stats: Arc<DaemonStats>,
     stop: Arc<std::sync::atomic::AtomicBool>,
 ) -> Result<std::thread::JoinHandle<()>, DaemonError> {
+    use std::sync::atomic::Ordering;
+    use std::sync::mpsc::TrySendError;
+
+    use crate::clock;
+    use crate::detect::Frame;
     use crate::source::v4l2::{capture, PixelFormat};
     let device = |message: String| DaemonError::Device {
         camera: c.name.clone(),

@@ -57,8 +57,9 @@ pub struct CameraState {
     /// Where the current estimate projects.
     pub reprojection: Option<[f64; 2]>,
     pub thumbnail_seq: u64,
-    /// Unix time of its last frame, milliseconds (for the page's own latency figure).
-    pub frame_unix_ms: f64,
+    /// Unix time of its last frame, milliseconds (for the page's own latency figure); `None`
+    /// before the first.
+    pub frame_unix_ms: Option<f64>,
 }
 
 #[derive(Debug, Serialize)]
@@ -227,7 +228,8 @@ pub fn state(hub: &UiHub, rates: &mut Rates) -> State {
             tracked_at: v.tracked_at.map(|p| [p.u, p.v]),
             reprojection,
             thumbnail_seq: v.thumbnail_seq,
-            frame_unix_ms: unix - now.saturating_sub(v.last_frame_us) as f64 * 1e-3,
+            frame_unix_ms: (v.last_frame_us > 0)
+                .then(|| unix - now.saturating_sub(v.last_frame_us) as f64 * 1e-3),
         });
     }
     let estimate = est.map(|(e, made)| {

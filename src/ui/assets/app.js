@@ -194,13 +194,22 @@
         ` &middot; latency p50 ${fmt(l.latency_p50_ms, 2)} / p99 ${fmt(l.latency_p99_ms, 2)} ms` +
         (l.autopilot_position ? ` &middot; autopilot at (${fmt(l.autopilot_position[0], 3)}, ${fmt(l.autopilot_position[1], 3)}, ${fmt(l.autopilot_position[2], 3)})` : "");
     }
-    const v3 = $("view3d");
-    drawRoom(v3, project3d(v3, centre()), true);
-    ui.draws3d++;
-    const top = $("top"), side = $("side");
-    drawRoom(top, projectPlane(top, 0, 1), false);
-    drawRoom(side, projectPlane(side, 0, 2), false);
+    // The room views are the costly part of a redraw: at most every ROOM_PERIOD_MS, at once
+    // on a new room or when the view is turned.
+    const now = performance.now();
+    if (roomDirty || now - lastRoomDraw >= ROOM_PERIOD_MS) {
+      roomDirty = false;
+      lastRoomDraw = now;
+      const v3 = $("view3d");
+      drawRoom(v3, project3d(v3, centre()), true);
+      ui.draws3d++;
+      const top = $("top"), side = $("side");
+      drawRoom(top, projectPlane(top, 0, 1), false);
+      drawRoom(side, projectPlane(side, 0, 2), false);
+    }
   }
+  const ROOM_PERIOD_MS = 95;
+  let lastRoomDraw = -1e9, roomDirty = true;
 
   let pending = false;
   function schedule() {
@@ -229,7 +238,7 @@
     ui.states++;
     while (cams.length < s.cameras.length) cams.push(camCard(cams.length, s.cameras[cams.length]));
     // How old the newest frame is when its state reaches the page (same machine, same clock).
-    const newest = s.cameras.reduce((m, c) => Math.max(m, c.frame_unix_ms), -Infinity);
+    const newest = s.cameras.reduce((m, c) => (c.frame_unix_ms === null ? m : Math.max(m, c.frame_unix_ms)), -Infinity);
     if (isFinite(newest)) { ui.latencies.push(Date.now() - newest); if (ui.latencies.length > 1000) ui.latencies.shift(); }
     schedule();
   }
@@ -242,7 +251,7 @@
     ws.onmessage = (m) => {
       if (typeof m.data !== "string") return onThumbnail(m.data);
       const msg = JSON.parse(m.data);
-      if (msg.kind === "room") { room = msg; ui.rooms++; schedule(); }
+      if (msg.kind === "room") { room = msg; ui.rooms++; roomDirty = true; schedule(); }
       else if (msg.kind === "state") onState(msg);
     };
   }
@@ -257,9 +266,10 @@
     view.yaw += (e.clientX - drag[0]) * 0.01;
     view.pitch = Math.max(-1.4, Math.min(1.4, view.pitch + (e.clientY - drag[1]) * 0.01));
     drag = [e.clientX, e.clientY];
+    roomDirty = true;
     schedule();
   });
-  v3.addEventListener("wheel", (e) => { e.preventDefault(); view.dist = Math.max(1, Math.min(40, view.dist * (e.deltaY > 0 ? 1.1 : 0.9))); schedule(); }, { passive: false });
+  v3.addEventListener("wheel", (e) => { e.preventDefault(); view.dist = Math.max(1, Math.min(40, view.dist * (e.deltaY > 0 ? 1.1 : 0.9))); roomDirty = true; schedule(); }, { passive: false });
 
   connect();
   schedule();
