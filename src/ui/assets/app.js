@@ -49,6 +49,7 @@
       const [u, v] = [px(s.reprojection[0]), px(s.reprojection[1])];
       ctx.strokeStyle = "#e5e"; ctx.beginPath(); ctx.moveTo(u - 7, v); ctx.lineTo(u + 7, v); ctx.moveTo(u, v - 7); ctx.lineTo(u, v + 7); ctx.stroke();
     }
+    if (!textDue) return;
     const cls = s.tracking === "tracked" ? "ok" : s.tracking === "lost" ? "bad" : "warn";
     c.stats.innerHTML = `<span class="${cls}">${s.tracking.replace("_", " ")}</span> &middot; ${fmt(s.fps, 1)} fps &middot; detect ${fmt(s.detect_ms, 3)} ms<br>`;
     c.stats.appendChild(document.createTextNode(s.why || "\u00a0"));
@@ -180,9 +181,17 @@
     }
   }
 
+  // Text changes force a layout: at most every TEXT_PERIOD_MS (the canvases follow every state).
+  const TEXT_PERIOD_MS = 240;
+  let lastText = -1e9, textDue = true;
   function drawAll() {
+    const t = performance.now();
+    textDue = t - lastText >= TEXT_PERIOD_MS;
+    if (textDue) lastText = t;
     if (state) {
       state.cameras.forEach((_, i) => drawCamera(i));
+    }
+    if (state && textDue) {
       const e = state.estimate;
       $("estimate").textContent = e
         ? `light at (${fmt(e.position[0], 3)}, ${fmt(e.position[1], 3)}, ${fmt(e.position[2], 3)}) m, sigma (${fmt(e.sigma[0] * 1e3, 2)}, ${fmt(e.sigma[1] * 1e3, 2)}, ${fmt(e.sigma[2] * 1e3, 2)}) mm, ${e.cameras} cameras, resets ${e.reset_epoch}, ${fmt(e.age_ms, 0)} ms old`
@@ -194,7 +203,7 @@
         ` &middot; latency p50 ${fmt(l.latency_p50_ms, 2)} / p99 ${fmt(l.latency_p99_ms, 2)} ms` +
         (l.autopilot_position ? ` &middot; autopilot at (${fmt(l.autopilot_position[0], 3)}, ${fmt(l.autopilot_position[1], 3)}, ${fmt(l.autopilot_position[2], 3)})` : "");
     }
-    // The room views are the costly part of a redraw: at most every ROOM_PERIOD_MS, at once
+    // The room views are redrawn at most every ROOM_PERIOD_MS, at once
     // on a new room or when the view is turned.
     const now = performance.now();
     if (roomDirty || now - lastRoomDraw >= ROOM_PERIOD_MS) {
