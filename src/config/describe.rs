@@ -103,7 +103,11 @@ impl Config {
             Some(u) => s.push_str(&format!(
                 "live view: http://{}/{}\n",
                 u.listen,
-                if u.token.is_some() { "?token=... (the config's token)" } else { "" }
+                if u.token.is_some() {
+                    "?token=... (the config's token)"
+                } else {
+                    ""
+                }
             )),
             None => s.push_str("live view: off (no [ui])\n"),
         }
