@@ -8,9 +8,11 @@
 //! measures from outside the frame-written -> message-received time, and reads its peak RSS
 //! from /proc. Figures go to BENCHMARKS.md.
 //!
-//! It runs three times in one go: without the live view, with the live view served
-//! (`[ui]`) and headless Chromium watching it (skipped, saying so, without Chromium), and
-//! without it again, so that the view's cost is read as a ratio within one run.
+//! It runs the daemon several times in one go, so that the live view's cost is read as a
+//! ratio within one run: without the view; with the view served (`[ui]`) and a WebSocket client
+//! reading every message (the daemon's own cost: a browser elsewhere); with headless Chromium
+//! drawing the page on this machine, at normal priority and at `nice -n 19` (skipped, saying
+//! so, without Chromium); and without the view again.
 
 #[path = "../tests/common/spots.rs"]
 mod spots;
@@ -126,6 +128,13 @@ fn main() {
             "live view, headless Chromium watching",
             run(&ui_path, &cams, &frames, &ap, Some(&chromium)),
         ));
+        // The same browser at the lowest CPU priority, as a viewer beside the daemon on a
+        // small machine should run.
+        let niced = format!("nice:{chromium}");
+        runs.push((
+            "live view, headless Chromium at nice 19 watching",
+            run(&ui_path, &cams, &frames, &ap, Some(&niced)),
+        ));
         runs.push((
             "without the live view, again",
             run(&cfg_path, &cams, &frames, &ap, None),
@@ -240,19 +249,28 @@ fn run(
         std::thread::spawn(move || read_feed(stop))
     });
     let mut watcher = browser.filter(|b| *b != READER).map(|b| {
-        Command::new(b)
-            .args([
-                "--headless=new",
-                "--no-sandbox",
-                "--disable-gpu",
-                "--remote-debugging-port=0",
-            ])
-            .arg(format!("--user-data-dir={}", profile.path().display()))
-            .arg(format!("http://{UI_ADDRESS}/"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("cannot start Chromium")
+        // `nice:PATH` runs the browser through `nice -n 19` (which execs it: the child is the
+        // browser).
+        let mut cmd = match b.strip_prefix("nice:") {
+            Some(path) => {
+                let mut c = Command::new("nice");
+                c.args(["-n", "19", path]);
+                c
+            }
+            None => Command::new(b),
+        };
+        cmd.args([
+            "--headless=new",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--remote-debugging-port=0",
+        ])
+        .arg(format!("--user-data-dir={}", profile.path().display()))
+        .arg(format!("http://{UI_ADDRESS}/"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("cannot start Chromium")
     });
     if browser.is_some() {
         // Let the page load and start drawing before the frames come.
