@@ -16,6 +16,8 @@
 
 #[path = "../tests/common/spots.rs"]
 mod spots;
+#[path = "../tests/common/ws.rs"]
+mod ws;
 
 use std::io::{BufRead, BufReader, Write};
 use std::net::{TcpStream, UdpSocket};
@@ -163,52 +165,20 @@ const UI_ADDRESS: &str = "127.0.0.1:5712";
 /// `browser` for the run watched by [`read_feed`] instead of a browser.
 const READER: &str = "reader";
 
-/// Reads the view's feed until `stop`: the WebSocket handshake, then every frame's header and
-/// payload (RFC 6455 section 5.2; the server's frames are not masked). Returns the messages.
+/// Reads the view's feed until `stop`: every frame, payloads dropped. Returns the messages.
 fn read_feed(stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -> u64 {
-    use std::io::Read;
-    let mut s = loop {
-        match TcpStream::connect(UI_ADDRESS) {
-            Ok(s) => break s,
+    let (status, mut r) = loop {
+        match ws::connect(UI_ADDRESS, "/ws", Duration::from_millis(200)) {
+            Ok(c) => break c,
             Err(_) => std::thread::sleep(Duration::from_millis(50)),
         }
     };
-    s.set_read_timeout(Some(Duration::from_millis(200)))
-        .unwrap();
-    write!(s, "GET /ws HTTP/1.1\r\nHost: {UI_ADDRESS}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n\r\n").unwrap();
-    let mut r = BufReader::new(s);
-    loop {
-        let mut l = String::new();
-        if r.read_line(&mut l).is_err() || l == "\r\n" {
-            break;
-        }
-    }
+    assert_eq!(status, 101, "the view refused the reader");
     let mut n = 0;
-    let mut head = [0u8; 2];
-    let mut sink = vec![0u8; 1 << 20];
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-        if r.read_exact(&mut head).is_err() {
-            continue;
+        if ws::read_frame(&mut r).is_ok() {
+            n += 1;
         }
-        let mut len = u64::from(head[1] & 0x7f);
-        if len == 126 {
-            let mut b = [0u8; 2];
-            r.read_exact(&mut b).unwrap();
-            len = u64::from(u16::from_be_bytes(b));
-        } else if len == 127 {
-            let mut b = [0u8; 8];
-            r.read_exact(&mut b).unwrap();
-            len = u64::from_be_bytes(b);
-        }
-        let mut left = len as usize;
-        while left > 0 {
-            let k = left.min(sink.len());
-            if r.read_exact(&mut sink[..k]).is_err() {
-                break;
-            }
-            left -= k;
-        }
-        n += 1;
     }
     n
 }

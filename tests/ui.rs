@@ -117,20 +117,11 @@ fn http(port: u16, method: &str, path: &str, body: Option<&str>, extra: &str) ->
     (code, String::from_utf8_lossy(&out).into_owned())
 }
 
-const WS_UPGRADE: &str = "Upgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n";
-
 /// The status of a WebSocket upgrade of `path`.
 fn upgrade_status(port: u16, path: &str) -> u16 {
-    let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    write!(
-        s,
-        "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n{WS_UPGRADE}\r\n"
-    )
-    .unwrap();
-    let mut line = String::new();
-    BufReader::new(s).read_line(&mut line).unwrap();
-    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+    common::ws::connect(&format!("127.0.0.1:{port}"), path, Duration::from_secs(10))
+        .unwrap()
+        .0
 }
 
 #[test]
@@ -386,39 +377,15 @@ fn the_pipeline_does_not_wait_for_a_view_that_is_reading() {
 /// Reads WebSocket messages (opcode, payload) from `addr`'s feed until `want` says stop or
 /// 10 s pass.
 fn read_ws(addr: std::net::SocketAddr, mut want: impl FnMut(u8, &[u8]) -> bool) -> bool {
-    let mut s = TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    write!(s, "GET /ws HTTP/1.1\r\nHost: {addr}\r\n{WS_UPGRADE}\r\n").unwrap();
-    let mut r = BufReader::new(s);
-    let mut l = String::new();
-    r.read_line(&mut l).unwrap();
-    assert!(l.contains(" 101 "), "{l}");
-    loop {
-        l.clear();
-        r.read_line(&mut l).unwrap();
-        if l == "\r\n" {
-            break;
-        }
-    }
+    let (status, mut r) =
+        common::ws::connect(&addr.to_string(), "/ws", Duration::from_secs(10)).unwrap();
+    assert_eq!(status, 101);
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(10) {
-        let mut head = [0u8; 2];
-        if r.read_exact(&mut head).is_err() {
+        let Ok((op, payload)) = common::ws::read_frame(&mut r) else {
             return false;
-        }
-        let mut len = u64::from(head[1] & 0x7f);
-        if len == 126 {
-            let mut b = [0u8; 2];
-            r.read_exact(&mut b).unwrap();
-            len = u64::from(u16::from_be_bytes(b));
-        } else if len == 127 {
-            let mut b = [0u8; 8];
-            r.read_exact(&mut b).unwrap();
-            len = u64::from_be_bytes(b);
-        }
-        let mut payload = vec![0u8; len as usize];
-        r.read_exact(&mut payload).unwrap();
-        if want(head[0] & 0x0f, &payload) {
+        };
+        if want(op, &payload) {
             return true;
         }
     }

@@ -70,3 +70,4 @@ pub fn perturb_dir<R: Rng>(rng: &mut R, d: &CamDir, sigma: f64) -> CamDir {
 
 pub mod daemon;
 pub mod spots;
+pub mod ws;
