@@ -199,11 +199,7 @@ pub fn replay_with(
             };
             let in_memory = Instant::now();
             let o = stage.process(&frame, now);
-            let fused = fuser.push(o, now);
-            if let Some(h) = &hub {
-                h.camera_frame(stage, &frame, &o, now);
-            }
-            for f in fused {
+            for f in fuser.push(o, now) {
                 if let Some((tx, _, _)) = &link {
                     tx.send_replace(Some(f.estimate));
                 }
@@ -250,6 +246,10 @@ pub fn replay_with(
                         .map(|x| x.rms_residual().to_degrees())
                         .unwrap_or(f64::NAN)
                 );
+            }
+            // After the estimates and their latency: the view never adds to them.
+            if let Some(h) = &hub {
+                h.camera_frame(stage, &frame, &o, now);
             }
         }
         lap += 1;

@@ -45,24 +45,58 @@ impl CameraStats {
         let mut reasons = [
             (
                 self.pattern_pending.saturating_sub(before.pattern_pending),
-                "waiting for the pattern pose",
+                NoRay::PatternPending.why(),
             ),
             (
                 self.only_static_lights
                     .saturating_sub(before.only_static_lights),
-                "only static lights seen",
+                NoRay::OnlyStaticLights.why(),
             ),
-            (self.no_blob.saturating_sub(before.no_blob), "no blob"),
-            (self.coasting.saturating_sub(before.coasting), "coasting"),
+            (
+                self.no_blob.saturating_sub(before.no_blob),
+                NoRay::NoBlob.why(),
+            ),
+            (
+                self.coasting.saturating_sub(before.coasting),
+                NoRay::Coasting.why(),
+            ),
             (
                 self.no_ray.saturating_sub(before.no_ray),
-                "pixel outside the lens model",
+                NoRay::OutsideLens.why(),
             ),
         ];
         let parts = ranked(&mut reasons, |n, why| {
             format!("{why} in {n} of {frames} frames")
         });
         Some(parts.join(", "))
+    }
+}
+
+/// Why a frame gave no ray: the counters of [`CameraStats`] by reason, and the last frame's
+/// reason ([`CameraStage::last_no_ray`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NoRay {
+    /// The pose is still being solved from the pattern.
+    PatternPending,
+    /// Every blob was a static light.
+    OnlyStaticLights,
+    NoBlob,
+    /// The light was not found; the tracker coasts on its prediction.
+    Coasting,
+    /// Tracked, but the pixel is outside the lens model's domain.
+    OutsideLens,
+}
+
+impl NoRay {
+    /// The reason in words, as the status line and the live view say it.
+    pub fn why(self) -> &'static str {
+        match self {
+            NoRay::PatternPending => "waiting for the pattern pose",
+            NoRay::OnlyStaticLights => "only static lights seen",
+            NoRay::NoBlob => "no blob",
+            NoRay::Coasting => "coasting",
+            NoRay::OutsideLens => "pixel outside the lens model",
+        }
     }
 }
 
@@ -106,6 +140,8 @@ pub struct CameraStage {
     pending: Option<PatternFix>,
     pub stats: CameraStats,
     pub last_outcome: Option<TrackOutcome>,
+    /// Why the last frame gave no ray (`None` when it gave one).
+    pub last_no_ray: Option<NoRay>,
 }
 
 /// The pose being solved from the first frames that show exactly the pattern's five lights.
@@ -154,6 +190,7 @@ impl CameraStage {
                     pending,
                     stats: CameraStats::default(),
                     last_outcome: None,
+                    last_no_ray: None,
                 }
             })
             .collect()
@@ -258,6 +295,7 @@ impl CameraStage {
             self.stats.pattern_pending += 1;
             self.pattern_frame(frame);
             self.last_outcome = None;
+            self.last_no_ray = Some(NoRay::PatternPending);
             return Observation {
                 camera: self.index,
                 capture_us: frame.timestamp_us,
@@ -271,7 +309,7 @@ impl CameraStage {
         self.stats.frames += 1;
         self.stats.detect_us_sum += us;
         self.stats.detect_us_max = self.stats.detect_us_max.max(us);
-        let ray = match outcome {
+        let (ray, no_ray) = match outcome {
             TrackOutcome::Tracked {
                 position,
                 blob,
@@ -284,27 +322,30 @@ impl CameraStage {
                 let ray = self.ray(position, blob.sigma_px);
                 if ray.is_some() {
                     self.stats.tracked += 1;
+                    (ray, None)
                 } else {
                     self.stats.no_ray += 1;
+                    (ray, Some(NoRay::OutsideLens))
                 }
-                ray
             }
             TrackOutcome::Coasting { .. } => {
                 self.stats.lost += 1;
                 self.stats.coasting += 1;
-                None
+                (None, Some(NoRay::Coasting))
             }
             TrackOutcome::Lost => {
                 self.stats.lost += 1;
                 if self.tracker.static_lights_seen() > 0 {
                     self.stats.only_static_lights += 1;
+                    (None, Some(NoRay::OnlyStaticLights))
                 } else {
                     self.stats.no_blob += 1;
+                    (None, Some(NoRay::NoBlob))
                 }
-                None
             }
         };
         self.last_outcome = Some(outcome);
+        self.last_no_ray = no_ray;
         Observation {
             camera: self.index,
             capture_us: frame.timestamp_us,

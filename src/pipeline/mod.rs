@@ -9,7 +9,7 @@
 mod camera_stage;
 mod fuser;
 
-pub use camera_stage::{centroid_sigma, ray_sigma_rad, CameraStage, CameraStats};
+pub use camera_stage::{centroid_sigma, ray_sigma_rad, CameraStage, CameraStats, NoRay};
 pub use fuser::{FusedEstimate, Fuser, FusionStats};
 
 use crate::calib::LightPattern;

@@ -161,18 +161,7 @@ impl UiHub {
         };
         v.tracking = tracking;
         v.tracked_at = at;
-        v.why = match tracking {
-            Tracking::PosePending => {
-                Some("waiting for the pattern pose (the drone's light off)".into())
-            }
-            Tracking::Coasting => Some("light not found: coasting on the prediction".into()),
-            Tracking::Lost if tracker.static_lights_seen() > 0 => {
-                Some("only static lights seen".into())
-            }
-            Tracking::Lost => Some("no blob above the threshold".into()),
-            Tracking::Tracked if obs.ray.is_none() => Some("pixel outside the lens model".into()),
-            _ => None,
-        };
+        v.why = stage.last_no_ray.map(|r| r.why().to_string());
         if v.camera.is_none() && stage.pose_known() {
             v.camera = Some(stage.camera().clone());
         }
