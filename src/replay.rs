@@ -199,7 +199,7 @@ pub fn replay_with(
             };
             let in_memory = Instant::now();
             let o = stage.process(&frame, now);
-            for f in fuser.push(o, now) {
+            for f in fuser.push(o.clone(), now) {
                 if let Some((tx, _, _)) = &link {
                     tx.send_replace(Some(f.estimate));
                 }

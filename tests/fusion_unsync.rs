@@ -37,6 +37,7 @@ fn alternating_cameras_give_an_estimate_per_ray() {
             capture_us: t_us,
             arrival_us: t_us,
             ray: Some(ray),
+            lights: Vec::new(),
         };
         estimates.extend(fuser.push(o, t_us));
     }
@@ -88,6 +89,7 @@ fn one_camera_alone_does_not_hold_the_position_beyond_the_lost_timeout() {
                 dir: RoomDir::new_normalize(p - cams[cam]).unwrap(),
                 sigma: 2e-4,
             }),
+            lights: Vec::new(),
         };
         for e in fuser.push(o, t_us) {
             last_estimate_us = e.estimate.capture_us;

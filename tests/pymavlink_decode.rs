@@ -25,6 +25,7 @@ fn pymavlink_decodes_our_messages() {
         velocity_covariance: Matrix3::identity() * 1e-4,
         reset_epoch: 0,
         cameras: 2,
+        attitude: None,
     };
     let att = messages::Attitude {
         roll: 0.05,

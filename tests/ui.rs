@@ -356,9 +356,9 @@ fn the_pipeline_does_not_wait_for_a_view_that_is_reading() {
     // The view holds camera 0's state: the camera's update must return at once, not wait.
     let guard = hub.cameras[0].lock().unwrap();
     let (tx, rx) = std::sync::mpsc::channel();
-    let (h, st, f) = (hub.clone(), stage.clone(), frame.clone());
+    let (h, st, f, o) = (hub.clone(), stage.clone(), frame.clone(), obs.clone());
     std::thread::spawn(move || {
-        h.camera_frame(&st, &f, &obs, 2);
+        h.camera_frame(&st, &f, &o, 2);
         let _ = tx.send(());
     });
     assert!(

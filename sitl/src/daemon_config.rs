@@ -57,9 +57,13 @@ pub fn daemon_config(
             origin: None,
         },
         cameras,
-        vehicle: VehicleConfig {
-            light_offset_frd_m: sc.vehicle.light_offset_frd_m,
-            lever_arm: LeverArm::Daemon,
+        vehicle: match &sc.vehicle.lights_frd_m {
+            Some(lights) => VehicleConfig {
+                light_offset_frd_m: None,
+                lights_frd_m: Some(lights.clone()),
+                lever_arm: LeverArm::Daemon,
+            },
+            None => VehicleConfig::one_light(sc.vehicle.light_offset_frd_m, LeverArm::Daemon),
         },
         stream: StreamConfig {
             listen: "127.0.0.1:0".into(),

@@ -93,8 +93,14 @@ pub struct PatternSpec {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VehicleSpec {
-    /// The light's offset from the centre of gravity, body frame FRD (z down), metres.
+    /// The one light's offset from the centre of gravity, body frame FRD (z down), metres
+    /// (zero when absent; not used with `lights_frd_m`).
+    #[serde(default)]
     pub light_offset_frd_m: [f64; 3],
+    /// A constellation of LEDs instead of the one light, body FRD from the centre of gravity,
+    /// metres; each is rendered with the light's radius and flux.
+    #[serde(default)]
+    pub lights_frd_m: Option<Vec<[f64; 3]>>,
     pub light_radius_m: f64,
     pub light_flux_e_at_1m: f64,
 }

@@ -67,16 +67,25 @@ impl Config {
                 Err(e) => s.push_str(&format!("cameras: {e}\n")),
             }
         }
-        s.push_str(&format!(
-            "vehicle: light at ({:.3}, {:.3}, {:.3}) m FRD from the centre of gravity, lever arm removed by the {}\n",
-            self.vehicle.light_offset_frd_m[0],
-            self.vehicle.light_offset_frd_m[1],
-            self.vehicle.light_offset_frd_m[2],
-            match self.vehicle.lever_arm {
-                LeverArm::Daemon => "daemon",
-                LeverArm::Autopilot => "autopilot",
+        match &self.vehicle.lights_frd_m {
+            Some(lights) => s.push_str(&format!(
+                "vehicle: {} LEDs tracked as a rigid body (position of the centre of gravity and attitude)\n",
+                lights.len()
+            )),
+            None => {
+                let o = self.vehicle.lever_offset_frd_m();
+                s.push_str(&format!(
+                    "vehicle: light at ({:.3}, {:.3}, {:.3}) m FRD from the centre of gravity, lever arm removed by the {}\n",
+                    o[0],
+                    o[1],
+                    o[2],
+                    match self.vehicle.lever_arm {
+                        LeverArm::Daemon => "daemon",
+                        LeverArm::Autopilot => "autopilot",
+                    }
+                ));
             }
-        ));
+        }
         s.push_str(&format!(
             "frame stream: listening on {}{}\n",
             self.stream.listen,

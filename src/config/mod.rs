@@ -22,6 +22,7 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use crate::camera::{Camera, CameraError};
 use crate::detect::DetectorParams;
+use crate::fusion::Constellation;
 pub use crate::fusion::FusionConfig;
 use crate::geometry::{CameraPose, RoomPoint};
 pub use crate::link::settings::{LeverArm, LinkConfig, LinkSetup, OriginConfig, TimestampSource};
@@ -57,6 +58,8 @@ pub enum SetupError {
     Camera(#[from] CameraSetupError),
     #[error("camera {camera}: pose \"from pattern\" needs a [pattern] section")]
     NoPattern { camera: String },
+    #[error("vehicle.lights_frd_m: {0}")]
+    Constellation(crate::fusion::ConstellationError),
 }
 
 /// Why a camera of a (valid) config could not be built.
@@ -84,7 +87,7 @@ impl Config {
             heading_deg: self.room.heading_deg,
             origin: self.room.origin,
             lever_arm: self.vehicle.lever_arm,
-            light_offset_frd_m: self.vehicle.light_offset_frd_m,
+            light_offset_frd_m: self.vehicle.lever_offset_frd_m(),
         }
     }
 
@@ -199,6 +202,10 @@ impl Config {
             pattern,
             fusion: self.fusion.clone(),
             lost_timeout_us: self.link.lost_timeout_ms.saturating_mul(1000),
+            constellation: match &self.vehicle.lights_frd_m {
+                Some(l) => Some(Constellation::new(l).map_err(SetupError::Constellation)?),
+                None => None,
+            },
         })
     }
 

@@ -160,10 +160,37 @@ fn default_centroid_sigma() -> f64 {
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct VehicleConfig {
-    /// The light's offset from the centre of gravity, body frame FRD (z down), metres.
-    pub light_offset_frd_m: [f64; 3],
+    /// The one light's offset from the centre of gravity, body frame FRD (z down), metres.
+    /// Required unless `lights_frd_m` is given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub light_offset_frd_m: Option<[f64; 3]>,
+    /// A constellation of 3 to 5 LEDs instead of one light, each from the centre of gravity,
+    /// body frame FRD, metres: the daemon then estimates the attitude too
+    /// (`fusion::constellation`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lights_frd_m: Option<Vec<[f64; 3]>>,
     #[serde(default = "default_lever_arm")]
     pub lever_arm: LeverArm,
+}
+
+impl VehicleConfig {
+    /// One light at `offset_frd_m`.
+    pub fn one_light(offset_frd_m: [f64; 3], lever_arm: LeverArm) -> Self {
+        Self {
+            light_offset_frd_m: Some(offset_frd_m),
+            lights_frd_m: None,
+            lever_arm,
+        }
+    }
+
+    /// The offset the link removes: the one light's; none with a constellation, whose pose is
+    /// already that of the centre of gravity.
+    pub fn lever_offset_frd_m(&self) -> [f64; 3] {
+        match (&self.lights_frd_m, self.light_offset_frd_m) {
+            (Some(_), _) | (None, None) => [0.0; 3],
+            (None, Some(o)) => o,
+        }
+    }
 }
 
 fn default_lever_arm() -> LeverArm {

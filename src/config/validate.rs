@@ -192,18 +192,30 @@ impl Config {
 
     /// `vehicle`: the vehicle.
     fn validate_vehicle(&self) -> Result<(), Invalid> {
-        if !self
-            .vehicle
-            .light_offset_frd_m
-            .iter()
-            .all(|v| v.is_finite() && v.abs() < 10.0)
-        {
-            return Err(bad(
+        let v = &self.vehicle;
+        match (&v.light_offset_frd_m, &v.lights_frd_m) {
+            (Some(_), Some(_)) => Err(bad(
+                "vehicle.lights_frd_m".into(),
+                "give either light_offset_frd_m (one light) or lights_frd_m (a constellation), not both".into(),
+            )),
+            (None, None) => Err(bad(
                 "vehicle.light_offset_frd_m".into(),
-                "must be finite metres".into(),
-            ));
+                "missing: the light's offset from the centre of gravity (or lights_frd_m for a constellation)".into(),
+            )),
+            (Some(o), None) => {
+                if o.iter().all(|v| v.is_finite() && v.abs() < 10.0) {
+                    Ok(())
+                } else {
+                    Err(bad(
+                        "vehicle.light_offset_frd_m".into(),
+                        "must be finite metres".into(),
+                    ))
+                }
+            }
+            (None, Some(lights)) => crate::fusion::Constellation::new(lights)
+                .map(|_| ())
+                .map_err(|e| bad("vehicle.lights_frd_m".into(), e.to_string())),
         }
-        Ok(())
     }
 
     /// `link`: the link.

@@ -417,16 +417,17 @@ fn camera_worker(
 ) {
     while let Ok(job) = rx.recv() {
         let o = stage.process(&job.frame, job.arrival_us);
+        let tracked = o.ray.is_some() || !o.lights.is_empty();
+        let for_view = hub.as_ref().map(|_| o.clone());
         if let Err(TrySendError::Full(_)) = obs.try_send(o) {
             stats.observations_dropped.fetch_add(1, Ordering::Relaxed);
         }
         if let Some(a) = &job.ack {
             send_ack(a, (job.frame.camera, job.frame.seq), &stats);
         }
-        let tracked = o.ray.is_some();
         // After the observation and the acknowledgement are out: the view never delays them.
-        if let Some(h) = &hub {
-            h.camera_frame(stage, &job.frame, &o, clock::now_us());
+        if let (Some(h), Some(o)) = (&hub, &for_view) {
+            h.camera_frame(stage, &job.frame, o, clock::now_us());
         }
         let _ = job.recycle.send(job.frame);
         if let Ok(mut c) = stats.cameras.lock() {

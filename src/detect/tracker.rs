@@ -116,6 +116,14 @@ impl Tracker {
         self.candidates.iter().map(|c| c.0)
     }
 
+    /// The candidates of the last frame with their blobs (a constellation's LEDs: the stage
+    /// makes a ray of each), brightest first.
+    pub fn candidate_blobs(&self) -> Vec<(Pixel, Blob)> {
+        let mut v: Vec<(Pixel, Blob)> = self.candidates.iter().map(|c| (c.0, c.1)).collect();
+        v.sort_by(|a, b| b.1.flux.total_cmp(&a.1.flux));
+        v
+    }
+
     /// Blobs of the last processed frame taken for static lights and left out.
     pub fn static_lights_seen(&self) -> usize {
         self.statics_seen

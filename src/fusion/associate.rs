@@ -14,14 +14,18 @@
 use super::triangulate::{triangulate, Fix, Ray, TriangulationError, TriangulationParams};
 
 /// What one camera saw in one frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Observation {
     pub camera: usize,
     /// Capture time, microseconds, on the source's clock.
     pub capture_us: u64,
     /// The daemon's clock when the frame arrived, microseconds.
     pub arrival_us: u64,
+    /// The tracked light's ray (one light on the vehicle).
     pub ray: Option<Ray>,
+    /// With a constellation: the ray of every blob that is not a static light (which LED each
+    /// is, fusion finds out); empty otherwise.
+    pub lights: Vec<Ray>,
 }
 
 /// A closed group, triangulated or not.
@@ -36,6 +40,8 @@ pub struct GroupResult {
     pub rejected: usize,
     /// Every ray of the group, with its camera.
     pub rays: Vec<(usize, Ray)>,
+    /// With a constellation: each camera's rays of its blobs.
+    pub lights: Vec<super::CameraRays>,
 }
 
 #[derive(Debug, Clone)]
@@ -125,6 +131,7 @@ impl Associator {
     pub fn push(&mut self, o: Observation) -> Vec<GroupResult> {
         let mut out = Vec::new();
         self.note_clock(&o);
+        let newest = o.capture_us;
         match self.open.iter_mut().find(|g| {
             g.capture_us.abs_diff(o.capture_us) <= self.window_us
                 && !g.obs.iter().any(|x| x.camera == o.camera)
@@ -143,7 +150,6 @@ impl Associator {
         // group newer than it stays: this observation is a late one (out of order), and the
         // group's cameras are still coming. (A camera whose clock jumped ahead piles up no
         // groups: the others no longer await it, and its own groups go stale one by one.)
-        let newest = o.capture_us;
         let mut i = 0;
         while i < self.open.len() {
             let g = &self.open[i];
@@ -169,6 +175,16 @@ impl Associator {
             .filter_map(|o| o.ray.map(|r| (o.camera, r)))
             .collect();
         let (fix, cameras, rejected) = triangulate_rejecting(rays.clone(), &self.params);
+        let mut lights: Vec<super::CameraRays> = g
+            .obs
+            .into_iter()
+            .filter(|o| !o.lights.is_empty())
+            .map(|o| super::CameraRays {
+                camera: o.camera,
+                rays: o.lights,
+            })
+            .collect();
+        lights.sort_by_key(|c| c.camera);
         GroupResult {
             capture_us: g.capture_us,
             arrival_us: g.arrival_us,
@@ -176,6 +192,7 @@ impl Associator {
             fix,
             rejected,
             rays,
+            lights,
         }
     }
 }
@@ -253,6 +270,7 @@ mod tests {
             capture_us: t,
             arrival_us: t + 100,
             ray: r,
+            lights: Vec::new(),
         }
     }
 
@@ -385,6 +403,7 @@ mod tests {
             capture_us: t,
             arrival_us: t,
             ray: None,
+            lights: Vec::new(),
         };
         // Camera 2's clock is far ahead of the others (or at the end of the range).
         for k in 0..100u64 {

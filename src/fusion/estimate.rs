@@ -1,8 +1,9 @@
 //! The estimate fusion hands on: the filtered light position in the room frame with its
 //! covariance and velocity, its capture time, and the filter epoch that tells the link when the
-//! estimate jumped (the MAVLink `reset_counter` follows it).
+//! estimate jumped (the MAVLink `reset_counter` follows it); with a constellation, the
+//! attitude too.
 
-use nalgebra::Matrix3;
+use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use crate::geometry::{RoomPoint, RoomVelocity};
 
@@ -24,4 +25,18 @@ pub struct OutgoingEstimate {
     /// Incremented whenever the estimate jumps (filter re-initialised after a loss).
     pub reset_epoch: u32,
     pub cameras: u8,
+    /// With a constellation: the filtered attitude (and `position` is then the centre of
+    /// gravity's, not a light's).
+    pub attitude: Option<BodyAttitude>,
+}
+
+/// The attitude of a vehicle carrying a constellation, from the attitude filter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyAttitude {
+    /// Body FRD -> room.
+    pub body_to_room: Rotation3<f64>,
+    /// Covariance of its small rotation on the left (room frame), rad^2.
+    pub covariance: Matrix3<f64>,
+    /// Angular rate, room frame, rad/s.
+    pub rate_room: Vector3<f64>,
 }

@@ -214,6 +214,21 @@ impl PositionFilter {
         Update::Accepted
     }
 
+    /// Moves the state's origin by `d`: the position becomes `position - d` (the covariance is
+    /// unchanged). The attitude filter folds its small rotation into its reference this way.
+    pub fn shift(&mut self, d: &Vector3<f64>) {
+        for k in 0..3 {
+            self.x[k] -= d[k];
+        }
+    }
+
+    /// Restarts on the next fix, with a new epoch.
+    pub fn restart(&mut self) {
+        if self.t_us.is_some() {
+            self.rejections = MAX_REJECTIONS;
+        }
+    }
+
     pub fn position(&self) -> Vector3<f64> {
         self.x.fixed_rows::<3>(0).into_owned()
     }

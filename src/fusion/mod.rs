@@ -4,18 +4,26 @@
 //!   noise and range of each ray, with a covariance and clear refusals;
 //! * [`associate`]: grouping rays of several cameras by capture time, rejecting outlier rays;
 //! * [`filter`]: the constant-velocity Kalman filter on the position;
+//! * [`constellation`], [`pose6`], [`attitude_filter`]: a rigid body of several LEDs (which
+//!   ray sees which LED, the pose with its 6x6 covariance, the attitude filter);
 //! * [`estimate`]: what fusion hands to the link ([`OutgoingEstimate`]);
 //! * [`settings`]: `[fusion]` of the config ([`FusionConfig`]).
 
 pub mod associate;
+pub mod attitude_filter;
+pub mod constellation;
 pub mod estimate;
 pub mod filter;
+pub mod pose6;
 pub mod settings;
 pub mod triangulate;
 
 pub use associate::{Associator, GroupResult, Observation};
-pub use estimate::OutgoingEstimate;
+pub use attitude_filter::AttitudeFilter;
+pub use constellation::{AssociationParams, CameraRays, Constellation, ConstellationError};
+pub use estimate::{BodyAttitude, OutgoingEstimate};
 pub use filter::{PositionFilter, Update};
+pub use pose6::{LightRay, Pose6, PoseError};
 pub use settings::FusionConfig;
 
 pub use triangulate::{

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::TriangulationParams;
+use super::{AssociationParams, TriangulationParams};
 
 /// Fusion settings.
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -18,6 +18,11 @@ pub struct FusionConfig {
     pub accel_noise: f64,
     /// Fixes further than this many sigmas from the filter's prediction are rejected.
     pub gate_sigma: f64,
+    /// White angular-acceleration noise of the attitude filter (with `vehicle.lights_frd_m`),
+    /// rad/s^2 (one sigma).
+    pub angular_accel_noise: f64,
+    /// Matching the rays to the LEDs (with `vehicle.lights_frd_m`).
+    pub constellation: AssociationParams,
 }
 
 impl Default for FusionConfig {
@@ -28,6 +33,8 @@ impl Default for FusionConfig {
             triangulation: TriangulationParams::default(),
             accel_noise: 4.0,
             gate_sigma: 5.0,
+            angular_accel_noise: 20.0,
+            constellation: AssociationParams::default(),
         }
     }
 }

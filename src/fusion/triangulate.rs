@@ -216,7 +216,7 @@ pub fn triangulate(rays: &[Ray], params: &TriangulationParams) -> Result<Fix, Tr
 
 /// Inflation of the covariance: 1 while the residuals are consistent with the stated noise
 /// (chi-square per degree of freedom below its 99th percentile), their variance factor beyond.
-fn variance_factor_inflation(factor: f64, dof: usize) -> f64 {
+pub(crate) fn variance_factor_inflation(factor: f64, dof: usize) -> f64 {
     // Wilson-Hilferty approximation of the 99th percentile of chi2(dof) / dof.
     let k = dof as f64;
     let z = 2.326;

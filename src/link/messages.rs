@@ -2,9 +2,11 @@
 //!
 //! Positions go out in the autopilot's local NED frame (the room is rotated by its heading, see
 //! [`crate::geometry::RoomToNed`]), with the light's offset from the centre of gravity removed
-//! using the autopilot's own attitude when the daemon handles the lever arm. The attitude
-//! fields echo the autopilot's ATTITUDE (a single light observes none, and both ArduPilot and
-//! PX4 misbehave when the sent attitude disagrees with theirs). The covariance is the 6x6
+//! using the autopilot's own attitude when the daemon handles the lever arm. With one light the
+//! attitude fields echo the autopilot's ATTITUDE (a single light observes none, and both
+//! ArduPilot and PX4 misbehave when the sent attitude disagrees with theirs); with a
+//! constellation they are ours, with their covariance (the roll, pitch, yaw block from the
+//! attitude filter's, [`euler_with_covariance`]), and the position is the centre of gravity's. The covariance is the 6x6
 //! upper triangle (row-major): position variances at indices 0, 6 and 11 with their cross
 //! terms, and the angle variances at 15, 18 and 20 set to [`ECHOED_ANGLE_VAR`] (see there why
 //! it is not larger). Every builder returns `None` rather than put a non-finite
@@ -65,6 +67,11 @@ pub struct VisionSample {
     pub velocity_ned: NedVelocity,
     pub velocity_covariance_ned: Matrix3<f64>,
     pub attitude: Attitude,
+    /// With a constellation: the covariance of `attitude`'s roll, pitch and yaw (rad^2),
+    /// ours; `None` when the attitude echoes the autopilot's.
+    pub attitude_covariance: Option<Matrix3<f64>>,
+    /// With a constellation: the angular rate in the body frame FRD, rad/s.
+    pub rate_frd: Option<Vector3<f64>>,
     pub reset_counter: u8,
 }
 
@@ -86,10 +93,48 @@ pub fn unknown_attitude_covariance(offset_frd: &Vector3<f64>) -> Matrix3<f64> {
     ))
 }
 
+/// Roll, pitch, yaw (ZYX, radians) of a body FRD -> NED rotation, and the covariance of those
+/// angles given the covariance `cov_ned` of the rotation's small rotation on the left (NED
+/// frame): `J cov J^T`, with `J` the angles' derivative by central differences.
+pub fn euler_with_covariance(
+    body_to_ned: &Rotation3<f64>,
+    cov_ned: &Matrix3<f64>,
+) -> (Attitude, Matrix3<f64>) {
+    let euler = |r: &Rotation3<f64>| {
+        let (roll, pitch, yaw) = r.euler_angles();
+        Vector3::new(roll, pitch, yaw)
+    };
+    let e0 = euler(body_to_ned);
+    let h = 1e-6;
+    let mut j = Matrix3::zeros();
+    for k in 0..3 {
+        let mut d = Vector3::zeros();
+        d[k] = h;
+        let plus = euler(&(Rotation3::new(d) * body_to_ned));
+        let minus = euler(&(Rotation3::new(-d) * body_to_ned));
+        let mut col = plus - minus;
+        // Angles wrap at +-pi.
+        for v in col.iter_mut() {
+            *v = (*v + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
+                - std::f64::consts::PI;
+        }
+        j.set_column(k, &(col / (2.0 * h)));
+    }
+    (
+        Attitude {
+            roll: e0.x,
+            pitch: e0.y,
+            yaw: e0.z,
+        },
+        j * cov_ned * j.transpose(),
+    )
+}
+
 /// Converts an estimate to NED and removes the lever arm. Without the autopilot's attitude the
 /// lever arm is removed as if level and its doubt added to the covariance
 /// ([`unknown_attitude_covariance`]), so the sigma gate withholds the fix when that doubt is
-/// too large.
+/// too large. An estimate with its own attitude (a constellation) is the centre of gravity's
+/// already: it goes out with that attitude and its covariance, and the autopilot's is not used.
 pub fn vision_sample(
     est: &OutgoingEstimate,
     room: &RoomToNed,
@@ -99,6 +144,31 @@ pub fn vision_sample(
     usec: u64,
     reset_counter: u8,
 ) -> Option<VisionSample> {
+    if let Some(ours) = &est.attitude {
+        let r = room.rotation();
+        let body_to_ned = r * ours.body_to_room;
+        let cov_ned = r.matrix() * ours.covariance * r.matrix().transpose();
+        let (att, attitude_covariance) = euler_with_covariance(&body_to_ned, &cov_ned);
+        let rate_frd = ours.body_to_room.inverse_transform_vector(&ours.rate_room);
+        let s = VisionSample {
+            usec,
+            position_ned: room.point_to_ned(&est.position),
+            covariance_ned: room.covariance_to_ned(&est.covariance),
+            velocity_ned: room.velocity_to_ned(&est.velocity),
+            velocity_covariance_ned: room.covariance_to_ned(&est.velocity_covariance),
+            attitude: att,
+            attitude_covariance: Some(attitude_covariance),
+            rate_frd: Some(rate_frd),
+            reset_counter,
+        };
+        let finite = s.position_ned.is_finite()
+            && s.covariance_ned.iter().all(|v| v.is_finite())
+            && s.velocity_ned.is_finite()
+            && s.attitude.is_finite()
+            && attitude_covariance.iter().all(|v| v.is_finite())
+            && rate_frd.iter().all(|v| v.is_finite());
+        return finite.then_some(s);
+    }
     let att = attitude
         .filter(Attitude::is_finite)
         .unwrap_or(Attitude::LEVEL);
@@ -120,6 +190,8 @@ pub fn vision_sample(
         velocity_ned,
         velocity_covariance_ned,
         attitude: att,
+        attitude_covariance: None,
+        rate_frd: None,
         reset_counter,
     };
     let finite = s.position_ned.is_finite()
@@ -143,15 +215,29 @@ pub const fn upper_index(i: usize, j: usize) -> usize {
     i * 6 - i * (i.saturating_sub(1)) / 2 + (j - i)
 }
 
-fn pose_covariance(pos: &Matrix3<f64>) -> Option<[f32; 21]> {
+/// The 6x6 upper triangle: the position block, and the angles' block (ours with a
+/// constellation, else [`ECHOED_ANGLE_VAR`] on the diagonal). Position and attitude are
+/// filtered apart, so there are no cross terms.
+fn pose_covariance(pos: &Matrix3<f64>, angles: Option<&Matrix3<f64>>) -> Option<[f32; 21]> {
     let mut c = [0.0f32; 21];
     for i in 0..3 {
         for j in i..3 {
             c[upper_index(i, j)] = pos[(i, j)] as f32;
         }
     }
-    for k in 3..6 {
-        c[upper_index(k, k)] = ECHOED_ANGLE_VAR;
+    match angles {
+        Some(a) => {
+            for i in 0..3 {
+                for j in i..3 {
+                    c[upper_index(i + 3, j + 3)] = a[(i, j)] as f32;
+                }
+            }
+        }
+        None => {
+            for k in 3..6 {
+                c[upper_index(k, k)] = ECHOED_ANGLE_VAR;
+            }
+        }
     }
     c.iter().all(|v| v.is_finite()).then_some(c)
 }
@@ -172,7 +258,7 @@ pub fn decode_vision_position(
 
 /// VISION_POSITION_ESTIMATE.
 pub fn vision_position_estimate(s: &VisionSample) -> Option<MavMessage> {
-    let covariance = pose_covariance(&s.covariance_ned)?;
+    let covariance = pose_covariance(&s.covariance_ned, s.attitude_covariance.as_ref())?;
     let d = VISION_POSITION_ESTIMATE_DATA {
         usec: s.usec,
         x: s.position_ned.0.x as f32,
@@ -190,7 +276,7 @@ pub fn vision_position_estimate(s: &VisionSample) -> Option<MavMessage> {
 
 /// ODOMETRY in MAV_FRAME_LOCAL_FRD with body-frame (FRD) velocity.
 pub fn odometry(s: &VisionSample) -> Option<MavMessage> {
-    let pose_covariance = pose_covariance(&s.covariance_ned)?;
+    let pose_covariance = pose_covariance(&s.covariance_ned, s.attitude_covariance.as_ref())?;
     let rb = s.attitude.body_to_ned();
     let v_body = FrdVelocity(rb.inverse_transform_vector(&s.velocity_ned.0));
     let vc = rb.matrix().transpose() * s.velocity_covariance_ned * rb.matrix();
@@ -203,6 +289,7 @@ pub fn odometry(s: &VisionSample) -> Option<MavMessage> {
     for k in 3..6 {
         velocity_covariance[upper_index(k, k)] = ECHOED_ANGLE_VAR;
     }
+    let rate = s.rate_frd.unwrap_or_else(Vector3::zeros);
     let q = nalgebra::UnitQuaternion::from_rotation_matrix(&rb);
     let d = ODOMETRY_DATA {
         time_usec: s.usec,
@@ -213,10 +300,11 @@ pub fn odometry(s: &VisionSample) -> Option<MavMessage> {
         vx: v_body.0.x as f32,
         vy: v_body.0.y as f32,
         vz: v_body.0.z as f32,
-        // Angular rates are not observed; zero with the angle variances above.
-        rollspeed: 0.0,
-        pitchspeed: 0.0,
-        yawspeed: 0.0,
+        // Angular rates: ours with a constellation; else not observed, zero with the angle
+        // variances above.
+        rollspeed: rate.x as f32,
+        pitchspeed: rate.y as f32,
+        yawspeed: rate.z as f32,
         pose_covariance,
         velocity_covariance,
         frame_id: MavFrame::MAV_FRAME_LOCAL_FRD,
@@ -225,8 +313,17 @@ pub fn odometry(s: &VisionSample) -> Option<MavMessage> {
         estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_VISION,
         quality: -1,
     };
-    let ok = finite32(&[d.x, d.y, d.z, d.vx, d.vy, d.vz])
-        && finite32(&d.q)
+    let ok = finite32(&[
+        d.x,
+        d.y,
+        d.z,
+        d.vx,
+        d.vy,
+        d.vz,
+        d.rollspeed,
+        d.pitchspeed,
+        d.yawspeed,
+    ]) && finite32(&d.q)
         && finite32(&d.velocity_covariance);
     ok.then_some(MavMessage::ODOMETRY(d))
 }
@@ -297,6 +394,58 @@ pub fn set_gps_global_origin(target_system: u8, o: &OriginConfig) -> MavMessage 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn our_own_attitude_goes_out_in_ned_with_its_covariance() {
+        use crate::fusion::BodyAttitude;
+        // Level, heading 30 degrees from room +X toward room +Y; the room's X is north, so
+        // room +Y is west and the NED yaw is -30 degrees.
+        let flu_to_frd = Rotation3::from_matrix_unchecked(Matrix3::from_diagonal(&Vector3::new(
+            1.0, -1.0, -1.0,
+        )));
+        let body_to_room = Rotation3::from_euler_angles(0.0, 0.0, 30f64.to_radians()) * flu_to_frd;
+        let mut e = est(Vector3::new(1.0, 2.0, 0.5));
+        e.attitude = Some(BodyAttitude {
+            body_to_room,
+            covariance: Matrix3::from_diagonal(&Vector3::new(1e-6, 2e-6, 4e-6)),
+            rate_room: Vector3::new(0.0, 0.0, 0.5),
+        });
+        let room = RoomToNed::new(0.0);
+        let s = vision_sample(
+            &e,
+            &room,
+            None,
+            LeverArm::Daemon,
+            &FrdVector::new(0.0, 0.0, -0.03),
+            7,
+            0,
+        )
+        .unwrap();
+        assert!(
+            (s.attitude.yaw.to_degrees() + 30.0).abs() < 1e-9,
+            "{:?}",
+            s.attitude
+        );
+        assert!(s.attitude.roll.abs() < 1e-12 && s.attitude.pitch.abs() < 1e-12);
+        // No lever arm (the pose is the centre of gravity's) and no doubt added for it.
+        assert!((s.position_ned.0 - Vector3::new(1.0, -2.0, -0.5)).norm() < 1e-12);
+        assert!((s.covariance_ned - room.covariance_to_ned(&e.covariance)).norm() < 1e-18);
+        let c = s.attitude_covariance.unwrap();
+        assert!((c[(2, 2)] - 4e-6).abs() < 1e-12, "{c}");
+        // Roll and pitch take the room's x and y variances, rotated by the heading.
+        assert!((c[(0, 0)] + c[(1, 1)] - 3e-6).abs() < 1e-12, "{c}");
+        // Yawing left in the room is yawing left (negative) in NED: FRD rate z = -0.5.
+        assert!((s.rate_frd.unwrap() - Vector3::new(0.0, 0.0, -0.5)).norm() < 1e-12);
+        let Some(MavMessage::VISION_POSITION_ESTIMATE(v)) = vision_position_estimate(&s) else {
+            panic!("no message");
+        };
+        assert!((f64::from(v.covariance[upper_index(5, 5)]) - 4e-6).abs() < 1e-10);
+        assert!((f64::from(v.yaw) + 30f64.to_radians()).abs() < 1e-6);
+        let Some(MavMessage::ODOMETRY(o)) = odometry(&s) else {
+            panic!("no message");
+        };
+        assert!((f64::from(o.yawspeed) + 0.5).abs() < 1e-6);
+    }
     use crate::geometry::RoomPoint;
 
     #[test]
@@ -319,6 +468,7 @@ mod tests {
             velocity_covariance: Matrix3::identity() * 1e-4,
             reset_epoch: 0,
             cameras: 2,
+            attitude: None,
         }
     }
 

@@ -135,6 +135,7 @@ mod tests {
             velocity_covariance: Matrix3::identity(),
             reset_epoch: epoch,
             cameras: 2,
+            attitude: None,
         }
     }
 

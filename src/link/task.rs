@@ -508,6 +508,7 @@ mod tests {
             velocity_covariance: nalgebra::Matrix3::identity(),
             reset_epoch: 0,
             cameras: 2,
+            attitude: None,
         }
     }
 

@@ -136,6 +136,8 @@ pub struct CameraStage {
     tracker_params: TrackerParams,
     detector_params: DetectorParams,
     centroid_sigma_px: f64,
+    /// The vehicle carries a constellation: report the ray of every candidate blob.
+    body: bool,
     /// Solving the camera's pose from the pattern (`pose = "from pattern"`); no rays until done.
     pending: Option<PatternFix>,
     pub stats: CameraStats,
@@ -154,6 +156,9 @@ struct PatternFix {
     needed: usize,
     seen: u64,
 }
+
+/// Blobs of one frame made into rays at most with a constellation (the brightest).
+const MAX_LIGHT_RAYS: usize = 12;
 
 /// Frames kept to learn the pattern lights as static lights.
 const PATTERN_FRAMES_KEPT: usize = 5;
@@ -187,6 +192,7 @@ impl CameraStage {
                     tracker_params: c.tracker,
                     detector_params: c.detector,
                     centroid_sigma_px: c.centroid_sigma_px,
+                    body: setup.constellation.is_some(),
                     pending,
                     stats: CameraStats::default(),
                     last_outcome: None,
@@ -301,6 +307,7 @@ impl CameraStage {
                 capture_us: frame.timestamp_us,
                 arrival_us,
                 ray: None,
+                lights: Vec::new(),
             };
         }
         let t0 = Instant::now();
@@ -309,7 +316,24 @@ impl CameraStage {
         self.stats.frames += 1;
         self.stats.detect_us_sum += us;
         self.stats.detect_us_max = self.stats.detect_us_max.max(us);
+        let mut lights = Vec::new();
         let (ray, no_ray) = match outcome {
+            TrackOutcome::Tracked { .. } if self.body => {
+                lights = self
+                    .tracker
+                    .candidate_blobs()
+                    .into_iter()
+                    .take(MAX_LIGHT_RAYS)
+                    .filter_map(|(px, b)| self.ray(px, b.sigma_px))
+                    .collect();
+                if lights.is_empty() {
+                    self.stats.no_ray += 1;
+                    (None, Some(NoRay::OutsideLens))
+                } else {
+                    self.stats.tracked += 1;
+                    (None, None)
+                }
+            }
             TrackOutcome::Tracked {
                 position,
                 blob,
@@ -351,6 +375,7 @@ impl CameraStage {
             capture_us: frame.timestamp_us,
             arrival_us,
             ray,
+            lights,
         }
     }
 }

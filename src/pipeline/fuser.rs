@@ -1,8 +1,12 @@
 //! Grouping, triangulation and filtering of the cameras' rays (`fusion::associate`,
 //! `fusion::triangulate`, `fusion::filter`), with the counters that say why no estimate came.
 
+use super::body::{BodyFusion, BodyOutcome, BodyStats};
 use super::{ranked, PipelineSetup};
-use crate::fusion::{Associator, Fix, Observation, OutgoingEstimate, PositionFilter, Ray, Update};
+use crate::fusion::{
+    Associator, AttitudeFilter, BodyAttitude, Fix, GroupResult, Observation, OutgoingEstimate,
+    Pose6, PositionFilter, Ray, Update,
+};
 use crate::geometry::{RoomPoint, RoomVelocity};
 
 /// Fusion counters.
@@ -76,11 +80,13 @@ impl FusionStats {
     }
 }
 
-/// One estimate with the raw fix it came from (`None` for a single ray fused by the filter).
+/// One estimate with the raw fix it came from (`None` for a single ray fused by the filter),
+/// or with a constellation the raw pose.
 #[derive(Debug, Clone)]
 pub struct FusedEstimate {
     pub estimate: OutgoingEstimate,
     pub fix: Option<Fix>,
+    pub pose: Option<Box<Pose6>>,
     pub cameras: Vec<usize>,
 }
 
@@ -97,6 +103,8 @@ pub struct Fuser {
     params: crate::fusion::TriangulationParams,
     latest: Vec<Option<(u64, Ray)>>,
     seq: u64,
+    /// With a constellation: the pose path and the attitude filter.
+    body: Option<BodyFusion>,
     pub stats: FusionStats,
 }
 
@@ -110,8 +118,83 @@ impl Fuser {
             params: f.triangulation,
             latest: vec![None; n],
             seq: 0,
+            body: setup.constellation.clone().map(|c| {
+                BodyFusion::new(
+                    c,
+                    f.constellation,
+                    f.triangulation,
+                    AttitudeFilter::new(f.angular_accel_noise, f.gate_sigma, setup.lost_timeout_us),
+                )
+            }),
             stats: FusionStats::default(),
         }
+    }
+
+    /// The rigid-body path's counters (`None` with one light).
+    pub fn body_stats(&self) -> Option<&BodyStats> {
+        self.body.as_ref().map(|b| &b.stats)
+    }
+
+    /// The estimate of the filters' state at the group's time.
+    fn estimate(&mut self, g: &GroupResult, now_us: u64, cameras: usize) -> OutgoingEstimate {
+        self.seq += 1;
+        let attitude = self.body.as_ref().map(|b| BodyAttitude {
+            body_to_room: b.attitude.attitude(),
+            covariance: b.attitude.attitude_covariance(),
+            rate_room: b.attitude.rate(),
+        });
+        let attitude_epoch = self.body.as_ref().map_or(0, |b| b.attitude.epoch());
+        OutgoingEstimate {
+            seq: self.seq,
+            capture_us: g.capture_us,
+            made_us: now_us,
+            arrival_us: g.arrival_us,
+            position: RoomPoint(self.filter.position()),
+            covariance: self.filter.position_covariance(),
+            velocity: RoomVelocity(self.filter.velocity()),
+            velocity_covariance: self.filter.velocity_covariance(),
+            reset_epoch: self.filter.epoch() + attitude_epoch,
+            cameras: cameras.min(255) as u8,
+            attitude,
+        }
+    }
+
+    /// A group of a constellation's rays: the pose, both filters, the estimate.
+    fn push_body(&mut self, g: &GroupResult, now_us: u64) -> Option<FusedEstimate> {
+        let body = self.body.as_mut()?;
+        let before = self.filter.epoch() + body.attitude.epoch();
+        let (pose, u) = match body.fuse(g, &mut self.filter) {
+            BodyOutcome::Nothing => {
+                self.stats.no_fix += 1;
+                self.stats.too_few_rays += 1;
+                return None;
+            }
+            BodyOutcome::Pose(p, u) => (p, u),
+        };
+        self.stats.fixes += 1;
+        match u {
+            Update::Rejected { .. } => {
+                self.stats.filter_rejected += 1;
+                return None;
+            }
+            Update::OutOfOrder => {
+                self.stats.out_of_order += 1;
+                return None;
+            }
+            Update::Accepted | Update::Initialised => {}
+        }
+        if self.filter.epoch() + body.attitude.epoch() != before {
+            self.stats.resets += 1;
+        }
+        let mut cameras: Vec<usize> = g.lights.iter().map(|c| c.camera).collect();
+        cameras.dedup();
+        let estimate = self.estimate(g, now_us, pose.cameras);
+        Some(FusedEstimate {
+            estimate,
+            fix: None,
+            pose: Some(pose),
+            cameras,
+        })
     }
 
     /// The filter's epoch (its restarts so far).
@@ -124,6 +207,10 @@ impl Fuser {
         let mut out = Vec::new();
         for g in self.assoc.push(o) {
             self.stats.groups += 1;
+            if self.body.is_some() {
+                out.extend(self.push_body(&g, now_us));
+                continue;
+            }
             self.stats.rays_rejected += g.rejected as u64;
             for (c, r) in &g.rays {
                 if let Some(slot) = self.latest.get_mut(*c) {
@@ -131,13 +218,13 @@ impl Fuser {
                 }
             }
             let epoch_before = self.filter.epoch();
-            let (update, fix, cameras) = match g.fix {
+            let (update, fix, cameras) = match &g.fix {
                 Ok(fix) => {
                     self.stats.fixes += 1;
                     let u = self
                         .filter
                         .update(g.capture_us, &fix.position.0, &fix.covariance);
-                    (u, Some(fix), g.cameras)
+                    (u, Some(fix.clone()), g.cameras.clone())
                 }
                 Err(_) if g.rays.len() == 1 => {
                     // A camera not triggered with the others: fuse its ray alone when the
@@ -220,21 +307,11 @@ impl Fuser {
             if self.filter.epoch() != epoch_before {
                 self.stats.resets += 1;
             }
-            self.seq += 1;
+            let estimate = self.estimate(&g, now_us, cameras.len());
             out.push(FusedEstimate {
-                estimate: OutgoingEstimate {
-                    seq: self.seq,
-                    capture_us: g.capture_us,
-                    made_us: now_us,
-                    arrival_us: g.arrival_us,
-                    position: RoomPoint(self.filter.position()),
-                    covariance: self.filter.position_covariance(),
-                    velocity: RoomVelocity(self.filter.velocity()),
-                    velocity_covariance: self.filter.velocity_covariance(),
-                    reset_epoch: self.filter.epoch(),
-                    cameras: cameras.len() as u8,
-                },
+                estimate,
                 fix,
+                pose: None,
                 cameras,
             });
         }

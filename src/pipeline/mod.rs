@@ -3,19 +3,23 @@
 //! [`CameraStage`] (`camera_stage.rs`): one camera's tracker, and the pixel -> room-frame ray
 //! through the calibrated lens (never a pinhole approximation), with the ray's angular noise
 //! from the centroid noise and the lens' local scale. [`Fuser`] (`fuser.rs`): rays grouped by
-//! capture time, triangulated, filtered; its output is what the link sends. Both are built from
+//! capture time, triangulated, filtered; its output is what the link sends. With a
+//! constellation (`body.rs`) the fuser solves the vehicle's pose instead and filters its
+//! attitude too. Both are built from
 //! a [`PipelineSetup`] that the config assembles.
 
+mod body;
 mod camera_stage;
 mod fuser;
 
+pub use body::BodyStats;
 pub use camera_stage::{centroid_sigma, ray_sigma_rad, CameraStage, CameraStats, NoRay};
 pub use fuser::{FusedEstimate, Fuser, FusionStats};
 
 use crate::calib::LightPattern;
 use crate::camera::Camera;
 use crate::detect::{DetectorParams, StaticLight, TrackerParams};
-use crate::fusion::FusionConfig;
+use crate::fusion::{Constellation, FusionConfig};
 
 /// The reasons with a non-zero count, the most frequent first, each worded by `say`.
 fn ranked(reasons: &mut [(u64, &str)], say: impl Fn(u64, &str) -> String) -> Vec<String> {
@@ -51,4 +55,7 @@ pub struct PipelineSetup {
     pub fusion: FusionConfig,
     /// The link's lost-track timeout: the filter restarts after a silence this long.
     pub lost_timeout_us: u64,
+    /// The vehicle's LEDs when it carries a constellation (`vehicle.lights_frd_m`): every
+    /// camera then reports the rays of all its blobs and the fuser solves the pose.
+    pub constellation: Option<Constellation>,
 }

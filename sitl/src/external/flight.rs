@@ -389,6 +389,7 @@ pub fn run(
                     velocity_covariance: Matrix3::identity() * 0.01,
                     reset_epoch: 0,
                     cameras: 2,
+                    attitude: None,
                 }));
             }
         }

@@ -75,10 +75,10 @@ impl CasePipeline {
             return;
         };
         let o = stage.process(frame, t_us);
-        self.observations.push(o);
         if let Some(f) = self.fuser.as_mut() {
-            self.fused.extend(f.push(o, t_us));
+            self.fused.extend(f.push(o.clone(), t_us));
         }
+        self.observations.push(o);
     }
 
     /// The frame's raw fix: the seed's nearest point of the rays, or the Fuser's triangulation.

@@ -79,7 +79,7 @@ impl Rig {
         let statics = learn_static_lights(&cams, &fixed, &mut renderer, &mut rng);
         let mut base = daemon_config(&sc, &lenses, &poses, &statics, 9);
         // The light is where the estimate is judged: no lever arm (no ATTITUDE is sent).
-        base.vehicle.light_offset_frd_m = [0.0; 3];
+        base.vehicle.light_offset_frd_m = Some([0.0; 3]);
         base.room.origin = Some(OriginConfig {
             lat_deg: 47.397742,
             lon_deg: 8.545594,

@@ -1,0 +1,126 @@
+//! Constant-angular-rate filter on the body's attitude (room frame).
+//!
+//! An error-state filter in the manner of the multiplicative extended Kalman filter (Markley,
+//! "Attitude error representations for Kalman filtering", J. Guidance 26(2), 2003): the
+//! attitude is a reference rotation `R_ref` (body FRD -> room) and a small rotation vector
+//! `theta` on the left, `R = exp([theta]x) R_ref`; `theta` and the room-frame angular rate
+//! `omega` follow the same white-acceleration constant-velocity model as the position
+//! ([`super::PositionFilter`], which this reuses on `theta`), with the angular acceleration
+//! noise `angular_accel_noise`. A measured attitude `R_m` enters as
+//! `log(R_m R_ref^T)`. After each update `theta` is folded into `R_ref` and zeroed, so it
+//! stays small through any number of turns.
+
+use nalgebra::{Matrix3, Rotation3, Vector3};
+
+use super::filter::{PositionFilter, Update};
+
+/// The attitude filter.
+#[derive(Debug, Clone)]
+pub struct AttitudeFilter {
+    inner: PositionFilter,
+    reference: Rotation3<f64>,
+}
+
+impl AttitudeFilter {
+    pub fn new(angular_accel_sigma: f64, gate_sigma: f64, max_gap_us: u64) -> Self {
+        Self {
+            inner: PositionFilter::new(angular_accel_sigma, gate_sigma, max_gap_us),
+            reference: Rotation3::identity(),
+        }
+    }
+
+    pub fn is_initialised(&self) -> bool {
+        self.inner.is_initialised()
+    }
+
+    /// The filter's restarts so far.
+    pub fn epoch(&self) -> u32 {
+        self.inner.epoch()
+    }
+
+    /// Fuses a measured attitude (body FRD -> room) taken at `t_us`, with the covariance `r`
+    /// of its small rotation on the left (room frame, rad^2).
+    pub fn update(&mut self, t_us: u64, measured: &Rotation3<f64>, r: &Matrix3<f64>) -> Update {
+        if !self.inner.is_initialised() {
+            self.reference = *measured;
+        }
+        let z = (measured * self.reference.inverse()).scaled_axis();
+        let u = self.inner.update(t_us, &z, r);
+        self.fold();
+        u
+    }
+
+    /// Moves `theta` into the reference.
+    fn fold(&mut self) {
+        let theta = self.inner.position();
+        if theta.iter().all(|v| v.is_finite()) {
+            self.reference = Rotation3::new(theta) * self.reference;
+            self.inner.shift(&theta);
+        }
+    }
+
+    /// Restarts on the next measurement.
+    pub fn restart(&mut self) {
+        self.inner.restart();
+    }
+
+    /// Body FRD -> room.
+    pub fn attitude(&self) -> Rotation3<f64> {
+        Rotation3::new(self.inner.position()) * self.reference
+    }
+
+    /// Covariance of the attitude's small rotation on the left, room frame, rad^2.
+    pub fn attitude_covariance(&self) -> Matrix3<f64> {
+        self.inner.position_covariance()
+    }
+
+    /// Angular rate, room frame, rad/s.
+    pub fn rate(&self) -> Vector3<f64> {
+        self.inner.velocity()
+    }
+
+    pub fn rate_covariance(&self) -> Matrix3<f64> {
+        self.inner.velocity_covariance()
+    }
+
+    /// The attitude predicted to `t_us` (not stored).
+    pub fn predicted(&self, t_us: u64) -> Rotation3<f64> {
+        let (x, _) = self.inner.predicted(t_us);
+        Rotation3::new(x.fixed_rows::<3>(0).into_owned()) * self.reference
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::rotation::rotation_angle;
+
+    #[test]
+    fn follows_full_yaw_turns_and_estimates_the_rate() {
+        let mut f = AttitudeFilter::new(5.0, 5.0, 500_000);
+        let rate = Vector3::new(0.0, 0.0, 2.0); // rad/s about room Z: a turn in 3.1 s
+        let tilt = Rotation3::from_euler_angles(0.1, -0.05, 0.0);
+        let r = Matrix3::identity() * 1e-6;
+        let mut worst: f64 = 0.0;
+        for k in 0..400u64 {
+            let t_us = k * 10_000;
+            let truth = Rotation3::new(rate * (t_us as f64 * 1e-6)) * tilt;
+            let u = f.update(t_us, &truth, &r);
+            assert!(
+                matches!(u, Update::Accepted | Update::Initialised),
+                "{k}: {u:?}"
+            );
+            if k > 50 {
+                worst = worst.max(rotation_angle(&(f.attitude() * truth.inverse())));
+            }
+        }
+        // Four seconds: more than a full turn.
+        assert!(worst < 1e-3, "worst {worst} rad");
+        assert!((f.rate() - rate).norm() < 0.01, "{:?}", f.rate());
+        assert!(f.attitude_covariance()[(2, 2)] < 1e-6);
+        // A 90-degree jump is an outlier, not followed.
+        let t = 400 * 10_000;
+        let jump = Rotation3::new(Vector3::z() * 1.57) * f.predicted(t);
+        assert!(matches!(f.update(t, &jump, &r), Update::Rejected { .. }));
+    }
+}

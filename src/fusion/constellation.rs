@@ -1,0 +1,502 @@
+//! The vehicle's LED constellation (`[vehicle] lights_frd_m`), and which ray sees which LED.
+//!
+//! Checked at load ([`Constellation::new`]): 3 to 5 LEDs, at least [`MIN_SEPARATION_M`] apart,
+//! not on one line, and every pairwise distance differing from every other by at least
+//! [`MIN_DISTANCE_GAP_M`]: such a constellation has no rotational or mirror symmetry, so
+//! the distances alone say which triangulated point is which LED.
+//!
+//! Association of the cameras' rays to the LEDs, two ways:
+//! * [`associate_predicted`]: with the filter's predicted pose, each LED is projected into
+//!   each camera as a direction and takes the nearest ray within a gate narrower than half the
+//!   angle to its nearest neighbour in that camera. This is what runs while tracking, and it
+//!   works with one camera alone (a pose from one camera's PnP, held by the filter).
+//! * [`associate_cold`]: without a pose (start, after a loss): every pair of rays from two
+//!   cameras that meet is a candidate point (with the rays of other cameras that pass through
+//!   it); the largest set of candidates whose pairwise distances match the LEDs' (within
+//!   `match_tolerance_m`), at least three, gives the labels (the classic interpretation-tree
+//!   search of Grimson and Lozano-Perez, "Localizing overlapping parts by searching the
+//!   interpretation tree", IEEE PAMI 9(4), 1987, with the pairwise-distance constraint).
+
+use nalgebra::{Rotation3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::pose6::LightRay;
+use super::triangulate::{triangulate, Ray, TriangulationParams};
+
+/// LEDs closer than this cannot be told apart at range, metres.
+pub const MIN_SEPARATION_M: f64 = 0.02;
+/// Two pairwise distances closer than this make the constellation ambiguous, metres.
+pub const MIN_DISTANCE_GAP_M: f64 = 0.005;
+/// Candidate points considered at most in a cold association.
+const MAX_CANDIDATES: usize = 24;
+
+/// Why a constellation is refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConstellationError {
+    #[error("{actual} LEDs given; a constellation has 3 to 5")]
+    Count { actual: usize },
+    #[error("LED {index} is not finite metres within 2 m of the centre of gravity")]
+    NotFinite { index: usize },
+    #[error("LEDs {a} and {b} are {distance_m:.4} m apart (at least {MIN_SEPARATION_M} m needed)")]
+    TooClose { a: usize, b: usize, distance_m: f64 },
+    #[error(
+        "the distances {a:?} and {b:?} are {difference_m:.4} m apart: every pair of LEDs needs \
+         its own distance (by {MIN_DISTANCE_GAP_M} m or more) so that the constellation has no symmetry"
+    )]
+    Symmetric {
+        a: (usize, usize),
+        b: (usize, usize),
+        difference_m: f64,
+    },
+    #[error("the LEDs lie on one line: no attitude about it")]
+    Collinear,
+}
+
+/// Association settings (`[fusion.constellation]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AssociationParams {
+    /// Largest difference between a measured and a known LED distance, metres.
+    pub match_tolerance_m: f64,
+    /// Largest angle between a predicted LED and its ray while tracking, degrees.
+    pub predicted_gate_deg: f64,
+}
+
+impl Default for AssociationParams {
+    fn default() -> Self {
+        Self {
+            match_tolerance_m: 0.004,
+            predicted_gate_deg: 1.0,
+        }
+    }
+}
+
+/// The LEDs in the body frame (FRD, from the centre of gravity).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Constellation {
+    lights: Vec<Vector3<f64>>,
+}
+
+impl Constellation {
+    pub fn new(lights_frd_m: &[[f64; 3]]) -> Result<Self, ConstellationError> {
+        if !(3..=5).contains(&lights_frd_m.len()) {
+            return Err(ConstellationError::Count {
+                actual: lights_frd_m.len(),
+            });
+        }
+        let lights: Vec<Vector3<f64>> = lights_frd_m.iter().map(|l| Vector3::from(*l)).collect();
+        for (index, l) in lights.iter().enumerate() {
+            if !(l.iter().all(|v| v.is_finite()) && l.norm() <= 2.0) {
+                return Err(ConstellationError::NotFinite { index });
+            }
+        }
+        let mut pairs = Vec::new();
+        for a in 0..lights.len() {
+            for b in a + 1..lights.len() {
+                let distance_m = (lights[a] - lights[b]).norm();
+                if distance_m < MIN_SEPARATION_M {
+                    return Err(ConstellationError::TooClose { a, b, distance_m });
+                }
+                pairs.push(((a, b), distance_m));
+            }
+        }
+        for (i, (a, da)) in pairs.iter().enumerate() {
+            for (b, db) in &pairs[i + 1..] {
+                if (da - db).abs() < MIN_DISTANCE_GAP_M {
+                    return Err(ConstellationError::Symmetric {
+                        a: *a,
+                        b: *b,
+                        difference_m: (da - db).abs(),
+                    });
+                }
+            }
+        }
+        let mean = lights.iter().sum::<Vector3<f64>>() / lights.len() as f64;
+        let spread = lights.iter().fold(nalgebra::Matrix3::zeros(), |m, l| {
+            m + (l - mean) * (l - mean).transpose()
+        });
+        let mut ev: Vec<f64> = spread.symmetric_eigenvalues().iter().copied().collect();
+        ev.sort_by(|a, b| b.total_cmp(a));
+        if ev[1].max(0.0).sqrt() < MIN_SEPARATION_M / 2.0 {
+            return Err(ConstellationError::Collinear);
+        }
+        Ok(Self { lights })
+    }
+
+    /// The LEDs, body FRD, metres.
+    pub fn lights(&self) -> &[Vector3<f64>] {
+        &self.lights
+    }
+
+    pub fn len(&self) -> usize {
+        self.lights.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.lights.is_empty()
+    }
+
+    fn distance(&self, a: usize, b: usize) -> f64 {
+        (self.lights[a] - self.lights[b]).norm()
+    }
+}
+
+/// The rays of one camera in one frame (every blob that is not a static light).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraRays {
+    pub camera: usize,
+    pub rays: Vec<Ray>,
+}
+
+/// Angle between a ray and the direction from its origin to `p`, radians.
+fn angle_to(ray: &Ray, p: &Vector3<f64>) -> f64 {
+    let v = p - ray.origin.0;
+    v.cross(ray.dir.as_vector())
+        .norm()
+        .atan2(v.dot(ray.dir.as_vector()))
+}
+
+/// Labels the rays from a predicted pose (`body_to_room`, centre of gravity `position`).
+pub fn associate_predicted(
+    cams: &[CameraRays],
+    c: &Constellation,
+    body_to_room: &Rotation3<f64>,
+    position: &Vector3<f64>,
+    params: &AssociationParams,
+) -> Vec<LightRay> {
+    let leds: Vec<Vector3<f64>> = c
+        .lights
+        .iter()
+        .map(|b| position + body_to_room * b)
+        .collect();
+    let mut out = Vec::new();
+    for cr in cams {
+        let Some(origin) = cr.rays.first().map(|r| r.origin.0) else {
+            continue;
+        };
+        let dirs: Vec<Vector3<f64>> = leds.iter().map(|p| (p - origin).normalize()).collect();
+        // Every (LED, ray) pair within the gate, nearest first; each LED and ray used once.
+        let mut pairs = Vec::new();
+        for (i, d) in dirs.iter().enumerate() {
+            let nearest = dirs
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, e)| d.angle(e))
+                .fold(f64::INFINITY, f64::min);
+            let gate = params.predicted_gate_deg.to_radians().min(nearest / 2.0);
+            for (k, r) in cr.rays.iter().enumerate() {
+                let a = angle_to(r, &leds[i]);
+                if a <= gate {
+                    pairs.push((a, i, k));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let (mut led_used, mut ray_used) = (vec![false; leds.len()], vec![false; cr.rays.len()]);
+        for (_, i, k) in pairs {
+            if !led_used[i] && !ray_used[k] {
+                led_used[i] = true;
+                ray_used[k] = true;
+                out.push(LightRay {
+                    camera: cr.camera,
+                    ray: cr.rays[k],
+                    light: i,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// A point two cameras' rays agree on, with the rays (camera, ray index) through it.
+#[derive(Debug, Clone)]
+struct Candidate {
+    point: Vector3<f64>,
+    rays: Vec<(usize, usize)>,
+    chi2: f64,
+}
+
+/// Labels the rays without a prior pose; empty when no three candidate points match the LEDs.
+pub fn associate_cold(
+    cams: &[CameraRays],
+    c: &Constellation,
+    tri: &TriangulationParams,
+    params: &AssociationParams,
+) -> Vec<LightRay> {
+    let mut cands: Vec<Candidate> = Vec::new();
+    for (ai, a) in cams.iter().enumerate() {
+        for b in &cams[ai + 1..] {
+            for (ka, ra) in a.rays.iter().enumerate() {
+                for (kb, rb) in b.rays.iter().enumerate() {
+                    // Rays that meet within their noise only (ghost pairs of two LEDs rarely do).
+                    let Ok(fix) = triangulate(&[*ra, *rb], tri) else {
+                        continue;
+                    };
+                    if fix.chi2 > tri.outlier_sigma * tri.outlier_sigma {
+                        continue;
+                    }
+                    let p = fix.position.0;
+                    let mut rays = vec![(a.camera, ka), (b.camera, kb)];
+                    // The rays of the other cameras through the point.
+                    for o in cams
+                        .iter()
+                        .filter(|o| o.camera != a.camera && o.camera != b.camera)
+                    {
+                        let best = o
+                            .rays
+                            .iter()
+                            .enumerate()
+                            .map(|(k, r)| (k, angle_to(r, &p) / r.sigma))
+                            .min_by(|x, y| x.1.total_cmp(&y.1));
+                        if let Some((k, s)) = best {
+                            if s <= tri.outlier_sigma {
+                                rays.push((o.camera, k));
+                            }
+                        }
+                    }
+                    rays.sort_unstable();
+                    if cands.iter().any(|x| x.rays == rays) {
+                        continue;
+                    }
+                    cands.push(Candidate {
+                        point: p,
+                        rays,
+                        chi2: fix.chi2,
+                    });
+                }
+            }
+        }
+    }
+    // Points seen by more cameras, then the more consistent, first.
+    cands.sort_by(|x, y| {
+        y.rays
+            .len()
+            .cmp(&x.rays.len())
+            .then(x.chi2.total_cmp(&y.chi2))
+    });
+    cands.truncate(MAX_CANDIDATES);
+    let mut search = Search {
+        c,
+        cands: &cands,
+        tol: params.match_tolerance_m,
+        chosen: vec![None; c.len()],
+        best: (0, f64::INFINITY, vec![None; c.len()]),
+    };
+    search.step(0, 0, 0.0);
+    let (n, _, labels) = search.best;
+    if n < super::pose6::MIN_LIGHTS {
+        return Vec::new();
+    }
+    let mut out = Vec::new();
+    for (light, cand) in labels.iter().enumerate() {
+        let Some(ci) = cand else { continue };
+        for (camera, k) in &cands[*ci].rays {
+            if let Some(ray) = cams
+                .iter()
+                .find(|cr| cr.camera == *camera)
+                .and_then(|cr| cr.rays.get(*k))
+            {
+                out.push(LightRay {
+                    camera: *camera,
+                    ray: *ray,
+                    light,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// The interpretation tree: LED by LED, a candidate or none.
+struct Search<'a> {
+    c: &'a Constellation,
+    cands: &'a [Candidate],
+    tol: f64,
+    chosen: Vec<Option<usize>>,
+    /// Most LEDs labelled, smallest sum of squared distance errors, the labels.
+    best: (usize, f64, Vec<Option<usize>>),
+}
+
+impl Search<'_> {
+    fn step(&mut self, light: usize, n: usize, err: f64) {
+        if light == self.c.len() {
+            if n > self.best.0 || (n == self.best.0 && err < self.best.1) {
+                self.best = (n, err, self.chosen.clone());
+            }
+            return;
+        }
+        // Even labelling every remaining LED cannot beat the best: stop.
+        if n + (self.c.len() - light) < self.best.0 {
+            return;
+        }
+        for ci in 0..self.cands.len() {
+            let cand = &self.cands[ci];
+            let mut e = 0.0;
+            let mut ok = true;
+            for (other, chosen) in self.chosen.iter().enumerate().take(light) {
+                let Some(oi) = chosen else { continue };
+                let o = &self.cands[*oi];
+                // The same ray cannot see two LEDs.
+                if *oi == ci || cand.rays.iter().any(|r| o.rays.contains(r)) {
+                    ok = false;
+                    break;
+                }
+                let d = (cand.point - o.point).norm() - self.c.distance(light, other);
+                if d.abs() > self.tol {
+                    ok = false;
+                    break;
+                }
+                e += d * d;
+            }
+            if ok {
+                self.chosen[light] = Some(ci);
+                self.step(light + 1, n + 1, err + e);
+                self.chosen[light] = None;
+            }
+        }
+        self.step(light + 1, n, err);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{RoomDir, RoomPoint};
+
+    pub(crate) const LEDS: [[f64; 3]; 4] = [
+        [0.12, 0.0, -0.02],
+        [-0.05, 0.10, -0.02],
+        [-0.07, -0.08, -0.03],
+        [0.03, 0.02, -0.09],
+    ];
+
+    fn cams() -> Vec<Vector3<f64>> {
+        vec![
+            Vector3::new(-3.0, 0.2, 1.0),
+            Vector3::new(0.1, -4.0, 1.2),
+            Vector3::new(2.5, 2.5, 2.0),
+        ]
+    }
+
+    fn rays(rot: &Rotation3<f64>, p: &Vector3<f64>, extra: &[Vector3<f64>]) -> Vec<CameraRays> {
+        let c = Constellation::new(&LEDS).unwrap();
+        cams()
+            .iter()
+            .enumerate()
+            .map(|(camera, o)| {
+                let mut pts: Vec<Vector3<f64>> = c.lights().iter().map(|b| p + rot * b).collect();
+                pts.extend_from_slice(extra);
+                // Blob order is the image's, not the LEDs'.
+                pts.reverse();
+                CameraRays {
+                    camera,
+                    rays: pts
+                        .iter()
+                        .map(|x| Ray {
+                            origin: RoomPoint(*o),
+                            dir: RoomDir::new_normalize(x - o).unwrap(),
+                            sigma: 1e-4,
+                        })
+                        .collect(),
+                }
+            })
+            .collect()
+    }
+
+    fn labels_right(labelled: &[LightRay], rot: &Rotation3<f64>, p: &Vector3<f64>) -> bool {
+        let c = Constellation::new(&LEDS).unwrap();
+        labelled.iter().all(|lr| {
+            let x = p + rot * c.lights()[lr.light];
+            angle_to(&lr.ray, &x) < 1e-9
+        })
+    }
+
+    #[test]
+    fn a_symmetric_or_degenerate_constellation_is_refused() {
+        assert!(Constellation::new(&LEDS).is_ok());
+        let square = [
+            [0.1, 0.0, 0.0],
+            [0.0, 0.1, 0.0],
+            [-0.1, 0.0, 0.0],
+            [0.0, -0.1, 0.0],
+        ];
+        assert!(matches!(
+            Constellation::new(&square),
+            Err(ConstellationError::Symmetric { .. })
+        ));
+        let line = [[0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [0.13, 0.0, 0.0]];
+        assert_eq!(
+            Constellation::new(&line),
+            Err(ConstellationError::Collinear)
+        );
+        assert!(matches!(
+            Constellation::new(&LEDS[..2]),
+            Err(ConstellationError::Count { actual: 2 })
+        ));
+        let close = [[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.0, 0.13, 0.0]];
+        assert!(matches!(
+            Constellation::new(&close),
+            Err(ConstellationError::TooClose { a: 0, b: 1, .. })
+        ));
+    }
+
+    #[test]
+    fn cold_association_labels_every_ray_despite_a_stray_light() {
+        let c = Constellation::new(&LEDS).unwrap();
+        let rot = Rotation3::from_euler_angles(0.2, -0.1, 2.9);
+        let p = Vector3::new(0.3, -0.2, 1.1);
+        let stray = [Vector3::new(0.5, 0.4, 0.0)];
+        let cams = rays(&rot, &p, &stray);
+        let l = associate_cold(
+            &cams,
+            &c,
+            &TriangulationParams::default(),
+            &AssociationParams::default(),
+        );
+        assert_eq!(l.len(), 12, "{l:?}");
+        assert!(labels_right(&l, &rot, &p));
+        // With one LED hidden from every camera the other three still give the labels.
+        let mut hidden = cams.clone();
+        for cr in &mut hidden {
+            // The reversed order puts LED 3 right after the stray light.
+            cr.rays.remove(1);
+        }
+        let l = associate_cold(
+            &hidden,
+            &c,
+            &TriangulationParams::default(),
+            &AssociationParams::default(),
+        );
+        assert_eq!(l.len(), 9);
+        assert!(labels_right(&l, &rot, &p));
+    }
+
+    #[test]
+    fn predicted_association_follows_the_pose_and_works_for_one_camera() {
+        let c = Constellation::new(&LEDS).unwrap();
+        let rot = Rotation3::from_euler_angles(0.0, 0.1, 1.0);
+        let p = Vector3::new(0.0, 0.0, 1.0);
+        let cams = rays(&rot, &p, &[]);
+        // The prediction 1 cm and 1 degree off.
+        let pred = Rotation3::from_euler_angles(0.0, 0.0, 0.0175) * rot;
+        let l = associate_predicted(
+            &cams[..1],
+            &c,
+            &pred,
+            &(p + Vector3::new(0.01, 0.0, 0.0)),
+            &AssociationParams::default(),
+        );
+        assert_eq!(l.len(), 4);
+        assert!(labels_right(&l, &rot, &p));
+        // A prediction far off labels nothing rather than the wrong LEDs.
+        let l = associate_predicted(
+            &cams,
+            &c,
+            &rot,
+            &(p + Vector3::new(0.0, 0.0, 0.3)),
+            &AssociationParams::default(),
+        );
+        assert!(l.is_empty());
+    }
+}

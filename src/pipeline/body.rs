@@ -1,0 +1,156 @@
+//! The rigid-body path of the fuser, with a constellation (`vehicle.lights_frd_m`): which ray
+//! sees which LED (`fusion::constellation`: from the predicted pose while tracking, from the
+//! LEDs' distances otherwise), the pose with its 6x6 covariance (`fusion::pose6`: Horn's
+//! registration, then Levenberg-Marquardt on the rays), then the position filter on the
+//! centre of gravity and the attitude filter (`fusion::attitude_filter`).
+
+use nalgebra::Vector3;
+
+use crate::fusion::constellation::{associate_cold, associate_predicted};
+use crate::fusion::pose6::{refine, register};
+use crate::fusion::{
+    triangulate, AssociationParams, AttitudeFilter, Constellation, GroupResult, LightRay, Pose6,
+    PoseError, PositionFilter, Ray, TriangulationParams, Update,
+};
+
+/// Counters of the rigid-body path.
+#[derive(Debug, Clone, Default)]
+pub struct BodyStats {
+    /// Poses solved.
+    pub poses: u64,
+    /// Of them, labelled from the LEDs' distances (no usable prediction).
+    pub cold: u64,
+    /// Groups where fewer than three LEDs could be labelled.
+    pub too_few_lights: u64,
+    /// Poses refused by the refinement (rays missing their LEDs, not observable).
+    pub pose_failed: u64,
+    /// Attitudes outside the attitude filter's gate.
+    pub attitude_rejected: u64,
+}
+
+/// What the body path made of one group.
+pub(super) enum BodyOutcome {
+    /// A pose, and the position filter's answer to it.
+    Pose(Box<Pose6>, Update),
+    /// No pose; counted.
+    Nothing,
+}
+
+/// The rigid-body state of the fuser.
+pub(super) struct BodyFusion {
+    constellation: Constellation,
+    association: AssociationParams,
+    triangulation: TriangulationParams,
+    pub(super) attitude: AttitudeFilter,
+    pub(super) stats: BodyStats,
+}
+
+impl BodyFusion {
+    pub(super) fn new(
+        constellation: Constellation,
+        association: AssociationParams,
+        triangulation: TriangulationParams,
+        attitude: AttitudeFilter,
+    ) -> Self {
+        Self {
+            constellation,
+            association,
+            triangulation,
+            attitude,
+            stats: BodyStats::default(),
+        }
+    }
+
+    /// The pose from labelled rays, started from the LEDs' triangulated positions.
+    fn pose_cold(&self, labelled: &[LightRay]) -> Result<Pose6, PoseError> {
+        let (mut body, mut room, mut w) = (Vec::new(), Vec::new(), Vec::new());
+        for (i, b) in self.constellation.lights().iter().enumerate() {
+            let rays: Vec<Ray> = labelled
+                .iter()
+                .filter(|l| l.light == i)
+                .map(|l| l.ray)
+                .collect();
+            if let Ok(fix) = triangulate(&rays, &self.triangulation) {
+                body.push(*b);
+                room.push(fix.position.0);
+                w.push(1.0 / fix.covariance.trace().max(1e-12));
+            }
+        }
+        let start = register(&body, &room, &w).ok_or(PoseError::TooFewLights {
+            required: crate::fusion::pose6::MIN_LIGHTS,
+            actual: body.len(),
+        })?;
+        refine(
+            labelled,
+            self.constellation.lights(),
+            start,
+            self.triangulation.max_residual_deg,
+        )
+    }
+
+    /// Solves the group's pose and feeds both filters.
+    pub(super) fn fuse(&mut self, g: &GroupResult, position: &mut PositionFilter) -> BodyOutcome {
+        let t = g.capture_us;
+        let lights = self.constellation.lights();
+        let predicted = (position.is_initialised() && self.attitude.is_initialised()).then(|| {
+            let (x, _) = position.predicted(t);
+            (self.attitude.predicted(t), Vector3::new(x[0], x[1], x[2]))
+        });
+        let mut pose = None;
+        if let Some((r, p)) = predicted {
+            let labelled =
+                associate_predicted(&g.lights, &self.constellation, &r, &p, &self.association);
+            if let Ok(s) = refine(
+                &labelled,
+                lights,
+                (r, p),
+                self.triangulation.max_residual_deg,
+            ) {
+                pose = Some(s);
+            }
+        }
+        if pose.is_none() {
+            let labelled = associate_cold(
+                &g.lights,
+                &self.constellation,
+                &self.triangulation,
+                &self.association,
+            );
+            if labelled.is_empty() {
+                self.stats.too_few_lights += 1;
+                return BodyOutcome::Nothing;
+            }
+            match self.pose_cold(&labelled) {
+                Ok(s) => {
+                    self.stats.cold += 1;
+                    pose = Some(s);
+                }
+                Err(_) => {
+                    self.stats.pose_failed += 1;
+                    return BodyOutcome::Nothing;
+                }
+            }
+        }
+        let Some(pose) = pose else {
+            return BodyOutcome::Nothing;
+        };
+        self.stats.poses += 1;
+        let epoch = position.epoch();
+        let u = position.update(t, &pose.position.0, &pose.position_covariance());
+        match u {
+            Update::Accepted | Update::Initialised => {
+                if position.epoch() != epoch {
+                    self.attitude.restart();
+                }
+                let a = self
+                    .attitude
+                    .update(t, &pose.body_to_room, &pose.attitude_covariance());
+                if matches!(a, Update::Rejected { .. }) {
+                    self.stats.attitude_rejected += 1;
+                }
+            }
+            Update::Rejected { .. } | Update::OutOfOrder => {}
+        }
+        BodyOutcome::Pose(Box::new(pose), u)
+    }
+}

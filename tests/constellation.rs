@@ -1,0 +1,129 @@
+//! A vehicle carrying four LEDs: the fuser labels the rays, solves the pose and filters the
+//! attitude; it starts cold, keeps the pose with LEDs hidden in one camera, and from one
+//! camera alone (PnP, held by the filter).
+
+mod common;
+
+use fisheye_mocap::fusion::{Observation, Ray};
+use fisheye_mocap::geometry::rotation::rotation_angle;
+use fisheye_mocap::geometry::{RoomDir, RoomPoint};
+use fisheye_mocap::pipeline::Fuser;
+use nalgebra::{Matrix3, Rotation3, Vector3};
+
+const LEDS: [[f64; 3]; 4] = [
+    [0.12, 0.0, -0.02],
+    [-0.05, 0.10, -0.02],
+    [-0.07, -0.08, -0.03],
+    [0.03, 0.02, -0.09],
+];
+
+/// Body FRD -> room at `t`: yawing at 1 rad/s, tilted 10 degrees.
+fn attitude(t: f64) -> Rotation3<f64> {
+    let flu_to_frd =
+        Rotation3::from_matrix_unchecked(Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0)));
+    Rotation3::from_euler_angles(0.17, 0.0, t) * flu_to_frd
+}
+
+fn position(t: f64) -> Vector3<f64> {
+    Vector3::new(0.3 * (0.5 * t).cos(), 0.3 * (0.5 * t).sin(), 1.0)
+}
+
+#[test]
+fn the_pose_is_solved_and_kept_with_hidden_leds_and_one_camera() {
+    let mut cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:14550", "");
+    cfg.vehicle.light_offset_frd_m = None;
+    cfg.vehicle.lights_frd_m = Some(LEDS.to_vec());
+    let cams: Vec<Vector3<f64>> = cfg
+        .cameras()
+        .unwrap()
+        .iter()
+        .map(|c| c.pose.centre.0)
+        .collect();
+    let mut fuser = Fuser::new(&cfg.pipeline_setup().unwrap());
+    let mut worst = [0.0f64; 3];
+    let mut estimates = [0usize; 3];
+    let n = 300u64;
+    for k in 0..n {
+        let t_us = k * 8_333;
+        let t = t_us as f64 * 1e-6;
+        let (r, p) = (attitude(t), position(t));
+        // Phase 0: every LED in both cameras (and a stray light); phase 1: LEDs 1 and 2 hidden
+        // from camera 1; phase 2: camera 1 sees nothing.
+        let phase = (k * 3 / n) as usize;
+        for (c, o) in cams.iter().enumerate() {
+            let mut pts: Vec<Vector3<f64>> = LEDS
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| c == 0 || phase == 0 || (phase == 1 && (*i == 0 || *i == 3)))
+                .map(|(_, b)| p + r * Vector3::from(*b))
+                .collect();
+            if c == 0 {
+                pts.push(Vector3::new(1.0, 1.0, 0.0));
+            }
+            let lights = pts
+                .iter()
+                .rev()
+                .map(|x| Ray {
+                    origin: RoomPoint(*o),
+                    dir: RoomDir::new_normalize(x - o).unwrap(),
+                    sigma: 2e-4,
+                })
+                .collect();
+            let o = Observation {
+                camera: c,
+                capture_us: t_us,
+                arrival_us: t_us,
+                ray: None,
+                lights,
+            };
+            for e in fuser.push(o, t_us) {
+                let a = e
+                    .estimate
+                    .attitude
+                    .expect("an attitude with a constellation");
+                assert_eq!(e.estimate.capture_us, t_us);
+                let dp = (e.estimate.position.0 - p).norm();
+                let da = rotation_angle(&(a.body_to_room * r.inverse())).to_degrees();
+                // The first estimates of each phase settle the filter.
+                if k % (n / 3) > 20 {
+                    worst[phase] = worst[phase].max(dp.max(da * 1e-3));
+                    estimates[phase] += 1;
+                }
+                let sigma = e.estimate.covariance.diagonal().map(f64::sqrt).max();
+                assert!(
+                    dp < 6.0 * sigma.max(1e-4),
+                    "frame {k}: {dp} m, sigma {sigma}"
+                );
+            }
+        }
+    }
+    for (phase, (w, n)) in worst.iter().zip(&estimates).enumerate() {
+        assert!(*n >= 70, "phase {phase}: {n} estimates");
+        // Exact rays: the only error is the filter's lag behind the turn.
+        assert!(*w < 1e-3, "phase {phase}: worst {w} (m, or degrees / 1000)");
+    }
+    let b = fuser.body_stats().unwrap();
+    assert_eq!(b.cold, 1, "{b:?}");
+}
+
+#[test]
+fn a_config_with_a_symmetric_constellation_is_refused_naming_the_field() {
+    let mut cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:14550", "");
+    cfg.vehicle.light_offset_frd_m = None;
+    cfg.vehicle.lights_frd_m = Some(vec![
+        [0.1, 0.0, 0.0],
+        [0.0, 0.1, 0.0],
+        [-0.1, 0.0, 0.0],
+        [0.0, -0.1, 0.0],
+    ]);
+    let text = toml::to_string(&cfg).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("square.toml");
+    std::fs::write(&path, text).unwrap();
+    let e = fisheye_mocap::config::Config::load(&path)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("vehicle.lights_frd_m"), "{e}");
+    assert!(e.contains("no symmetry"), "{e}");
+    assert!(e.contains("square.toml"), "{e}");
+}
