@@ -10,11 +10,12 @@ use fisheye_mocap::geometry::{RoomDir, RoomPoint};
 use fisheye_mocap::pipeline::Fuser;
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
+/// The LEDs of `sitl/scenarios/paper-6dof.toml` (a 450 mm quadrotor).
 const LEDS: [[f64; 3]; 4] = [
-    [0.12, 0.0, -0.02],
-    [-0.05, 0.10, -0.02],
-    [-0.07, -0.08, -0.03],
-    [0.03, 0.02, -0.09],
+    [0.224, 0.0, -0.032],
+    [-0.112, 0.16, 0.096],
+    [-0.144, -0.16, -0.064],
+    [0.032, 0.048, -0.224],
 ];
 
 /// Body FRD -> room at `t`: yawing at 1 rad/s, tilted 10 degrees.

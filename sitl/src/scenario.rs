@@ -117,6 +117,10 @@ pub enum TrajectorySpec {
         z_end_m: f64,
         duration_s: f64,
         yaw_deg: f64,
+        /// The heading turns at this rate (degrees per second, counter-clockwise from above);
+        /// 0: a fixed heading.
+        #[serde(default)]
+        yaw_rate_deg_s: f64,
     },
 }
 
@@ -331,6 +335,17 @@ impl Scenario {
                 "period_s and duration_s must be positive",
             ));
         }
+        Ok(())
+    }
+
+    /// Refuses a scenario with an LED constellation for `what`, which renders one light only
+    /// (the closed loop, `external`, `record` so far).
+    pub fn one_light(&self, what: &str) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.vehicle.lights_frd_m.is_none(),
+            "scenario {}: {what} flies one light only so far; vehicle.lights_frd_m is for `run` (the 6-DoF open loop)",
+            self.name
+        );
         Ok(())
     }
 

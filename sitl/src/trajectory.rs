@@ -38,6 +38,7 @@ impl TrajectorySpec {
                 z_end_m,
                 duration_s,
                 yaw_deg,
+                yaw_rate_deg_s,
             } => {
                 let w = 2.0 * std::f64::consts::PI / period_s;
                 let climb = (z_end_m - z_start_m) / duration_s;
@@ -54,7 +55,7 @@ impl TrajectorySpec {
                     pos,
                     vel,
                     acc,
-                    att: attitude_for(&acc, yaw_deg.to_radians()),
+                    att: attitude_for(&acc, (yaw_deg + yaw_rate_deg_s * t).to_radians()),
                 }
             }
         }

@@ -8,8 +8,10 @@
 //! Association of the cameras' rays to the LEDs, two ways:
 //! * [`associate_predicted`]: with the filter's predicted pose, each LED is projected into
 //!   each camera as a direction and takes the nearest ray within a gate narrower than half the
-//!   angle to its nearest neighbour in that camera. This is what runs while tracking, and it
-//!   works with one camera alone (a pose from one camera's PnP, held by the filter).
+//!   angle to its nearest neighbour in that camera; two LEDs predicted closer than
+//!   `resolve_deg` are not labelled in that camera at all (their blobs merge). This is what
+//!   runs while tracking, and it works with one camera alone (a pose from one camera's PnP,
+//!   held by the filter).
 //! * [`associate_cold`]: without a pose (start, after a loss): every pair of rays from two
 //!   cameras that meet is a candidate point (with the rays of other cameras that pass through
 //!   it); the largest set of candidates whose pairwise distances match the LEDs' (within
@@ -60,6 +62,9 @@ pub struct AssociationParams {
     pub match_tolerance_m: f64,
     /// Largest angle between a predicted LED and its ray while tracking, degrees.
     pub predicted_gate_deg: f64,
+    /// Two LEDs predicted closer than this in a camera are not labelled there: their blobs
+    /// merge or pull on each other (about 6 pixels of an 800 px fisheye), degrees.
+    pub resolve_deg: f64,
 }
 
 impl Default for AssociationParams {
@@ -67,6 +72,7 @@ impl Default for AssociationParams {
         Self {
             match_tolerance_m: 0.004,
             predicted_gate_deg: 1.0,
+            resolve_deg: 1.5,
         }
     }
 }
@@ -184,6 +190,9 @@ pub fn associate_predicted(
                 .filter(|(j, _)| *j != i)
                 .map(|(_, e)| d.angle(e))
                 .fold(f64::INFINITY, f64::min);
+            if nearest < params.resolve_deg.to_radians() {
+                continue;
+            }
             let gate = params.predicted_gate_deg.to_radians().min(nearest / 2.0);
             for (k, r) in cr.rays.iter().enumerate() {
                 let a = angle_to(r, &leds[i]);
@@ -285,6 +294,7 @@ pub fn associate_cold(
     };
     search.step(0, 0, 0.0);
     let (n, _, labels) = search.best;
+
     if n < super::pose6::MIN_LIGHTS {
         return Vec::new();
     }

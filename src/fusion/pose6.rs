@@ -94,6 +94,8 @@ pub enum PoseError {
     },
     #[error("the pose is not observable from these rays (singular normal equations)")]
     Singular,
+    #[error("ray {ray} misses its LED by {sigmas:.1} of its sigmas (limit {limit}) and no other ray can be spared")]
+    Inconsistent { ray: usize, sigmas: f64, limit: f64 },
 }
 
 /// LEDs needed for an attitude.
@@ -335,6 +337,67 @@ pub fn refine(
     })
 }
 
+/// [`refine`], dropping the ray that fits worst while any misses its LED by more than
+/// `outlier_sigma` of its own sigmas (two LEDs merged into one blob, a reflection, a stray
+/// light labelled by mistake) or beyond `max_residual_deg`, as long as three LEDs and
+/// [`MIN_RAYS`] rays remain; when none can be spared the pose is refused
+/// ([`PoseError::Inconsistent`]): a wrong labelling fits three LEDs only this way, and a
+/// filter fed it would follow it. Returns the pose and the number of rays dropped.
+pub fn refine_rejecting(
+    rays: &[LightRay],
+    leds: &[Vector3<f64>],
+    start: (Rotation3<f64>, Vector3<f64>),
+    max_residual_deg: f64,
+    outlier_sigma: f64,
+) -> Result<(Pose6, usize), PoseError> {
+    let mut kept = rays.to_vec();
+    let mut start = start;
+    let mut dropped = 0;
+    loop {
+        let worst = match refine(&kept, leds, start, max_residual_deg) {
+            Ok(pose) => {
+                let worst = pose
+                    .residuals
+                    .iter()
+                    .zip(&kept)
+                    .map(|(r, lr)| r / lr.ray.sigma)
+                    .enumerate()
+                    .max_by(|a, b| a.1.total_cmp(&b.1));
+                match worst {
+                    Some((i, z)) if z > outlier_sigma => {
+                        start = (pose.body_to_room, pose.position.0);
+                        i
+                    }
+                    _ => return Ok((pose, dropped)),
+                }
+            }
+            Err(PoseError::RaysMiss { ray, .. }) => ray,
+            Err(e) => return Err(e),
+        };
+        let mut rest = kept.clone();
+        rest.remove(worst);
+        let mut lights: Vec<usize> = rest.iter().map(|r| r.light).collect();
+        lights.sort_unstable();
+        lights.dedup();
+        if rest.len() < MIN_RAYS || lights.len() < MIN_LIGHTS {
+            // Nothing left to drop and still a ray far beyond its noise: these labels are
+            // wrong (or two LEDs merged with too few others to tell); no pose.
+            let r = &kept[worst];
+            let residual = refine(&kept, leds, start, 180.0)
+                .ok()
+                .and_then(|p| p.residuals.get(worst).copied())
+                .unwrap_or(f64::NAN);
+            return Err(PoseError::Inconsistent {
+                ray: worst,
+                sigmas: residual / r.ray.sigma,
+                limit: outlier_sigma,
+            });
+        }
+        kept = rest;
+        dropped += 1;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -442,6 +505,22 @@ mod tests {
         }
         let mean = nees / n as f64;
         assert!((4.8..7.2).contains(&mean), "mean NEES {mean}");
+    }
+
+    #[test]
+    fn a_ray_through_two_merged_leds_is_dropped() {
+        let rot = Rotation3::from_euler_angles(0.0, 0.0, 0.4);
+        let p = Vector3::new(0.1, 0.0, 1.0);
+        let mut rays = rays_of(&rot, &p, 1e-4);
+        // Camera 0's ray of LED 0 passes between LEDs 0 and 1 (a merged blob).
+        let mid = p + rot * ((leds()[0] + leds()[1]) * 0.5);
+        rays[0].ray.dir = RoomDir::new_normalize(mid - rays[0].ray.origin.0).unwrap();
+        let (pose, dropped) = refine_rejecting(&rays, &leds(), (rot, p), 5.0, 8.0).unwrap();
+        assert_eq!(dropped, 1);
+        assert!((pose.position.0 - p).norm() < 1e-9);
+        // Without the rejection the pose is pulled off.
+        let pulled = refine(&rays, &leds(), (rot, p), 5.0).unwrap();
+        assert!((pulled.position.0 - p).norm() > 1e-3);
     }
 
     #[test]

@@ -7,7 +7,7 @@
 use nalgebra::Vector3;
 
 use crate::fusion::constellation::{associate_cold, associate_predicted};
-use crate::fusion::pose6::{refine, register};
+use crate::fusion::pose6::{refine_rejecting, register};
 use crate::fusion::{
     triangulate, AssociationParams, AttitudeFilter, Constellation, GroupResult, LightRay, Pose6,
     PoseError, PositionFilter, Ray, TriangulationParams, Update,
@@ -26,6 +26,8 @@ pub struct BodyStats {
     pub pose_failed: u64,
     /// Attitudes outside the attitude filter's gate.
     pub attitude_rejected: u64,
+    /// Rays dropped from poses as outliers (merged LEDs, stray lights).
+    pub rays_dropped: u64,
 }
 
 /// What the body path made of one group.
@@ -62,7 +64,7 @@ impl BodyFusion {
     }
 
     /// The pose from labelled rays, started from the LEDs' triangulated positions.
-    fn pose_cold(&self, labelled: &[LightRay]) -> Result<Pose6, PoseError> {
+    fn pose_cold(&mut self, labelled: &[LightRay]) -> Result<Pose6, PoseError> {
         let (mut body, mut room, mut w) = (Vec::new(), Vec::new(), Vec::new());
         for (i, b) in self.constellation.lights().iter().enumerate() {
             let rays: Vec<Ray> = labelled
@@ -80,18 +82,29 @@ impl BodyFusion {
             required: crate::fusion::pose6::MIN_LIGHTS,
             actual: body.len(),
         })?;
-        refine(
+        self.refine(labelled, start)
+    }
+
+    /// The refinement with the merged or stray rays dropped.
+    fn refine(
+        &mut self,
+        labelled: &[LightRay],
+        start: (nalgebra::Rotation3<f64>, Vector3<f64>),
+    ) -> Result<Pose6, PoseError> {
+        let (pose, dropped) = refine_rejecting(
             labelled,
             self.constellation.lights(),
             start,
             self.triangulation.max_residual_deg,
-        )
+            self.triangulation.outlier_sigma,
+        )?;
+        self.stats.rays_dropped += dropped as u64;
+        Ok(pose)
     }
 
     /// Solves the group's pose and feeds both filters.
     pub(super) fn fuse(&mut self, g: &GroupResult, position: &mut PositionFilter) -> BodyOutcome {
         let t = g.capture_us;
-        let lights = self.constellation.lights();
         let predicted = (position.is_initialised() && self.attitude.is_initialised()).then(|| {
             let (x, _) = position.predicted(t);
             (self.attitude.predicted(t), Vector3::new(x[0], x[1], x[2]))
@@ -100,12 +113,7 @@ impl BodyFusion {
         if let Some((r, p)) = predicted {
             let labelled =
                 associate_predicted(&g.lights, &self.constellation, &r, &p, &self.association);
-            if let Ok(s) = refine(
-                &labelled,
-                lights,
-                (r, p),
-                self.triangulation.max_residual_deg,
-            ) {
+            if let Ok(s) = self.refine(&labelled, (r, p)) {
                 pose = Some(s);
             }
         }
@@ -120,7 +128,15 @@ impl BodyFusion {
                 self.stats.too_few_lights += 1;
                 return BodyOutcome::Nothing;
             }
-            match self.pose_cold(&labelled) {
+            // The first pose labels every ray again as tracking would (the 4th LED seen by one
+            // camera only, LEDs merged in a camera left out), and is solved once more.
+            let relabelled = self.pose_cold(&labelled).and_then(|first| {
+                let (r, p) = (first.body_to_room, first.position.0);
+                let again =
+                    associate_predicted(&g.lights, &self.constellation, &r, &p, &self.association);
+                self.refine(&again, (r, p))
+            });
+            match relabelled {
                 Ok(s) => {
                     self.stats.cold += 1;
                     pose = Some(s);

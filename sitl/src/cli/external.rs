@@ -119,6 +119,7 @@ pub fn external(args: ExternalArgs) -> anyhow::Result<ExitCode> {
         eprintln!("not root: the SITL runs in this network namespace, on its default ports");
     }
     let sc = Scenario::load(&scenario)?;
+    sc.one_light("external")?;
     let (lenses, setup) = if feeds.contains(&Feed::Ours) {
         let (lenses, note, _) = lenses_for(&sc, true_intrinsics)?;
         eprintln!("{note}");

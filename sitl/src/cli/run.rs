@@ -66,6 +66,32 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     let setup = measure::prepare(&sc, &lenses)
         .with_context(|| format!("scenario {}: calibration", scenario.display()))?;
+    if sc.vehicle.lights_frd_m.is_some() {
+        // A constellation: the 6-DoF open-loop measurement.
+        let summary = measure::body::run(
+            &sc,
+            &RunOptions {
+                duration,
+                out: out.clone(),
+                progress: !quiet,
+            },
+            &lenses,
+            &setup,
+            &note,
+        )
+        .with_context(|| format!("scenario {}", scenario.display()))?;
+        print!("{}", measure::body::markdown(&summary));
+        if !open_loop_only {
+            println!("
+(The closed loop on the built-in autopilot flies one-light scenarios only so far; this run is the open loop.)");
+        }
+        println!(
+            "
+Run written to {}",
+            out.display()
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
     let summary = measure::run(
         &sc,
         &RunOptions {

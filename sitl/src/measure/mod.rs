@@ -6,6 +6,7 @@
 //! This is the open-loop part of the SITL: the vehicle follows the reference exactly. The
 //! closed loop (`closed_loop.rs`, the built-in autopilot on the daemon's MAVLink) is separate.
 
+pub mod body;
 mod case;
 mod markdown;
 mod setup;
@@ -14,7 +15,7 @@ use case::{CasePipeline, CasePoses, FILTERED_DESCRIPTION, FILTERED_NAME, P3P_CAS
 pub use markdown::markdown;
 pub use setup::{
     calibrate, flight_pattern_lights, learn_static_lights, pattern_lights, pipeline_lens, prepare,
-    scene_lights, seen_by, true_lenses, Calibrated, CameraCalibration, Setup,
+    scene_lights, scene_lights_of, seen_by, true_lenses, Calibrated, CameraCalibration, Setup,
 };
 
 use std::fmt::Write as _;

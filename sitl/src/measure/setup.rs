@@ -152,24 +152,36 @@ pub fn scene_lights(
     drone_start: Vector3<f64>,
     drone_end: Vector3<f64>,
 ) -> Vec<LightInstance> {
+    scene_lights_of(sc, fixed, &[(drone_start, drone_end)])
+}
+
+/// [`scene_lights`] with several lights on the drone (a constellation), each `(start, end)`
+/// of the exposure.
+pub fn scene_lights_of(
+    sc: &Scenario,
+    fixed: &[LightInstance],
+    drone: &[(Vector3<f64>, Vector3<f64>)],
+) -> Vec<LightInstance> {
     let mut v = fixed.to_vec();
-    let drone = LightInstance {
-        start: drone_start,
-        end: drone_end,
-        radius: sc.vehicle.light_radius_m,
-        flux_e_at_1m: sc.vehicle.light_flux_e_at_1m,
-    };
-    let r = sc.disturbances.floor_reflectance;
-    if r > 0.0 {
-        let mirror = |p: Vector3<f64>| Vector3::new(p.x, p.y, -p.z);
-        v.push(LightInstance {
-            start: mirror(drone.start),
-            end: mirror(drone.end),
-            radius: drone.radius,
-            flux_e_at_1m: drone.flux_e_at_1m * r,
-        });
+    for (start, end) in drone {
+        let light = LightInstance {
+            start: *start,
+            end: *end,
+            radius: sc.vehicle.light_radius_m,
+            flux_e_at_1m: sc.vehicle.light_flux_e_at_1m,
+        };
+        let r = sc.disturbances.floor_reflectance;
+        if r > 0.0 {
+            let mirror = |p: Vector3<f64>| Vector3::new(p.x, p.y, -p.z);
+            v.push(LightInstance {
+                start: mirror(light.start),
+                end: mirror(light.end),
+                radius: light.radius,
+                flux_e_at_1m: light.flux_e_at_1m * r,
+            });
+        }
+        v.push(light);
     }
-    v.push(drone);
     v
 }
 

@@ -1,0 +1,341 @@
+//! The open-loop measurement of a vehicle carrying a constellation (`vehicle.lights_frd_m`,
+//! `sitl/scenarios/paper-6dof.toml`): every LED rendered in every camera, the shipped pipeline
+//! (`CameraStage`s and the `Fuser`'s rigid-body path) built from the daemon config the
+//! calibrated poses (P3P + LM on the pattern) give, and its poses against the truth:
+//! the centre of gravity's position error, the roll, pitch and yaw errors as the autopilot
+//! sees them (NED), and the NEES of the 6-DoF covariance (6 when it is right), both for each
+//! frame's raw pose and for the filtered estimate the link sends.
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Context;
+use fisheye_mocap::camera::Lens;
+use fisheye_mocap::detect::Frame;
+use fisheye_mocap::geometry::RoomToNed;
+use fisheye_mocap::pipeline::{CameraStage, Fuser};
+use fisheye_mocap::report::metrics::{ErrorTable, Moments};
+use nalgebra::{Matrix3, Matrix6, Rotation3, Vector3, Vector6};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use super::{
+    flight_pattern_lights, scene_lights_of, seen_by, CameraCalibration, RunOptions, Setup,
+};
+use crate::daemon_config::daemon_config;
+use crate::render::Renderer;
+use crate::scenario::Scenario;
+use crate::trajectory::{frd_to_flu, State};
+
+/// Errors of one series of poses over one span.
+#[derive(Debug, Clone, Serialize)]
+pub struct PoseErrors {
+    pub position: ErrorTable,
+    /// Of roll, pitch and yaw (NED, as the autopilot has them), degrees.
+    pub roll_deg: Moments,
+    pub pitch_deg: Moments,
+    pub yaw_deg: Moments,
+    pub yaw_max_abs_deg: f64,
+    /// Mean NEES of the 6-DoF covariance (6 when it is right).
+    pub mean_nees: f64,
+}
+
+/// A series over the seed's window and the whole flight.
+#[derive(Debug, Clone, Serialize)]
+pub struct PoseSeries {
+    pub name: String,
+    pub description: String,
+    pub window: PoseErrors,
+    pub flight: PoseErrors,
+    /// Frames without a pose.
+    pub missing: usize,
+}
+
+/// Everything the run measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct BodyRunSummary {
+    pub scenario: String,
+    pub notes: Vec<String>,
+    pub flight_s: f64,
+    pub frames: usize,
+    pub window_s: f64,
+    pub leds: usize,
+    pub calibration: Vec<CameraCalibration>,
+    pub series: Vec<PoseSeries>,
+    /// Poses labelled from the LEDs' distances (no usable prediction).
+    pub cold_starts: u64,
+    pub wall_s: f64,
+}
+
+/// One frame's error of a pose: position (m), roll/pitch/yaw (rad) and the NEES.
+#[derive(Debug, Clone, Copy)]
+struct FrameError {
+    t: f64,
+    position: Vector3<f64>,
+    euler: Vector3<f64>,
+    nees: f64,
+}
+
+/// Body FRD -> room of the trajectory's state (its attitude is body FLU -> room).
+fn body_to_room(s: &State) -> Rotation3<f64> {
+    let flu_to_frd = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
+    Rotation3::from_matrix_unchecked(s.att.matrix() * flu_to_frd)
+}
+
+/// Roll, pitch, yaw (NED) of a body FRD -> room rotation, radians.
+fn euler_ned(ned: &RoomToNed, r: &Rotation3<f64>) -> Vector3<f64> {
+    let (roll, pitch, yaw) = (ned.rotation() * r).euler_angles();
+    Vector3::new(roll, pitch, yaw)
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
+}
+
+fn frame_error(
+    t: f64,
+    truth: &State,
+    position: &Vector3<f64>,
+    attitude: &Rotation3<f64>,
+    covariance: &Matrix6<f64>,
+    ned: &RoomToNed,
+) -> FrameError {
+    let r_true = body_to_room(truth);
+    let dp = position - truth.pos;
+    let theta = (attitude * r_true.inverse()).scaled_axis();
+    let e6 = Vector6::new(dp.x, dp.y, dp.z, theta.x, theta.y, theta.z);
+    let nees = covariance
+        .try_inverse()
+        .map_or(f64::NAN, |inv| e6.dot(&(inv * e6)));
+    let (a, b) = (euler_ned(ned, attitude), euler_ned(ned, &r_true));
+    FrameError {
+        t,
+        position: dp,
+        euler: (a - b).map(wrap),
+        nees,
+    }
+}
+
+fn errors_of(e: &[FrameError]) -> PoseErrors {
+    let col = |k: usize| -> Vec<f64> { e.iter().map(|f| f.euler[k].to_degrees()).collect() };
+    let nees: Vec<f64> = e.iter().map(|f| f.nees).filter(|v| v.is_finite()).collect();
+    PoseErrors {
+        position: ErrorTable::of(&e.iter().map(|f| f.position).collect::<Vec<_>>()),
+        roll_deg: Moments::of(&col(0)),
+        pitch_deg: Moments::of(&col(1)),
+        yaw_deg: Moments::of(&col(2)),
+        yaw_max_abs_deg: col(2).iter().fold(0.0, |a: f64, v| a.max(v.abs())),
+        mean_nees: nees.iter().sum::<f64>() / nees.len().max(1) as f64,
+    }
+}
+
+/// Runs the scenario's constellation open loop and writes the run directory.
+pub fn run(
+    sc: &Scenario,
+    opts: &RunOptions,
+    lenses: &[Lens],
+    setup: &Setup,
+    intrinsics_note: &str,
+) -> anyhow::Result<BodyRunSummary> {
+    let wall = Instant::now();
+    let leds_frd: Vec<Vector3<f64>> = sc
+        .vehicle
+        .lights_frd_m
+        .as_ref()
+        .context("the scenario has no vehicle.lights_frd_m")?
+        .iter()
+        .map(|l| Vector3::from(*l))
+        .collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(sc.seed);
+    let mut renderer = Renderer::new(sc.sensor, &mut rng);
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("{}: cannot create", opts.out.display()))?;
+    let cfg = daemon_config(sc, lenses, &setup.calibrated.ours, &setup.statics, 14550);
+    let pipeline = cfg
+        .pipeline_setup()
+        .context("the daemon config of the calibrated poses")?;
+    let mut stages = CameraStage::all(&pipeline);
+    let mut fuser = Fuser::new(&pipeline);
+    let ned = RoomToNed::new(cfg.room.heading_deg);
+
+    let track_cams = sc.tracking_cameras();
+    let rate = sc.cameras[0].rate_hz;
+    let exposure = sc.cameras[0].exposure_ms * 1e-3;
+    let duration = opts
+        .duration
+        .unwrap_or_else(|| sc.trajectory.duration())
+        .min(sc.trajectory.duration());
+    let n_frames = (duration * rate).floor() as usize;
+    let fixed = flight_pattern_lights(sc);
+    let mut frame = Frame::new();
+    let (mut raw, mut filtered) = (Vec::new(), Vec::new());
+    let (mut raw_missing, mut filtered_missing) = (0usize, 0usize);
+    let mut csv = String::from(
+        "t_s,series,x_m,y_m,z_m,roll_deg,pitch_deg,yaw_deg,true_roll_deg,true_pitch_deg,true_yaw_deg,nees\n",
+    );
+    let mut progress = crate::progress::Progress::new("open loop (6 DoF)", duration, opts.progress);
+    for k in 0..n_frames {
+        let t = k as f64 / rate;
+        let t_us = (t * 1e6).round() as u64;
+        let st = sc.trajectory.state(t);
+        let (s0, s1) = (
+            sc.trajectory.state(t - exposure / 2.0),
+            sc.trajectory.state(t + exposure / 2.0),
+        );
+        let at = |s: &State, b: &Vector3<f64>| s.pos + s.att * frd_to_flu(b);
+        let drone: Vec<(Vector3<f64>, Vector3<f64>)> =
+            leds_frd.iter().map(|b| (at(&s0, b), at(&s1, b))).collect();
+        let lights = scene_lights_of(sc, &fixed, &drone);
+        let mut fused = Vec::new();
+        for (ci, cam) in track_cams.iter().enumerate() {
+            renderer.render(cam, seen_by(sc, ci, t, &lights), &mut rng, &mut frame);
+            frame.seq = k as u64;
+            frame.timestamp_us = t_us;
+            let o = stages[ci].process(&frame, t_us);
+            fused.extend(fuser.push(o, t_us));
+        }
+        let this = fused.iter().find(|f| f.estimate.capture_us == t_us);
+        let truth_euler = euler_ned(&ned, &body_to_room(&st));
+        let mut row = |series: &str, e: &FrameError, p: &Vector3<f64>| {
+            let eu = (e.euler + truth_euler).map(wrap);
+            let _ = writeln!(
+                csv,
+                "{t:.6},{series},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3}",
+                p.x,
+                p.y,
+                p.z,
+                eu.x.to_degrees(),
+                eu.y.to_degrees(),
+                eu.z.to_degrees(),
+                truth_euler.x.to_degrees(),
+                truth_euler.y.to_degrees(),
+                truth_euler.z.to_degrees(),
+                e.nees
+            );
+        };
+        match this.and_then(|f| f.pose.as_ref()) {
+            Some(pose) => {
+                let e = frame_error(
+                    t,
+                    &st,
+                    &pose.position.0,
+                    &pose.body_to_room,
+                    &pose.covariance,
+                    &ned,
+                );
+                row("raw", &e, &pose.position.0);
+                raw.push(e);
+            }
+            None => raw_missing += 1,
+        }
+        match this.and_then(|f| f.estimate.attitude.map(|a| (f.estimate, a))) {
+            Some((est, a)) => {
+                let mut cov = Matrix6::zeros();
+                cov.fixed_view_mut::<3, 3>(0, 0).copy_from(&est.covariance);
+                cov.fixed_view_mut::<3, 3>(3, 3).copy_from(&a.covariance);
+                let e = frame_error(t, &st, &est.position.0, &a.body_to_room, &cov, &ned);
+                row("filtered", &e, &est.position.0);
+                filtered.push(e);
+            }
+            None => filtered_missing += 1,
+        }
+        if k % 15 == 0 {
+            let rms = (raw.iter().map(|e| e.position.norm_squared()).sum::<f64>()
+                / raw.len().max(1) as f64)
+                .sqrt();
+            progress.update(t, "position RMS (raw pose)", rms);
+        }
+    }
+    progress.finish();
+    let window_s = sc.evaluation.window_s;
+    let series = |name: &str, description: &str, e: &[FrameError], missing: usize| {
+        let win: Vec<FrameError> = e.iter().filter(|f| f.t <= window_s).copied().collect();
+        PoseSeries {
+            name: name.into(),
+            description: description.into(),
+            window: errors_of(&win),
+            flight: errors_of(e),
+            missing,
+        }
+    };
+    let summary = BodyRunSummary {
+        scenario: sc.name.clone(),
+        notes: vec![
+            intrinsics_note.to_string(),
+            "Open loop: the vehicle follows the reference trajectory exactly; every LED is rendered in every camera; the pipeline is the daemon's (its config from the calibrated lenses and the camera poses from the pattern, P3P + LM).".into(),
+        ],
+        flight_s: duration,
+        frames: n_frames,
+        window_s,
+        leds: leds_frd.len(),
+        calibration: setup.calibrated.report.clone(),
+        series: vec![
+            series("pose per frame", "each frame's pose: labelled rays, Horn, LM; its 6x6 covariance", &raw, raw_missing),
+            series("as sent (filtered)", "the position and attitude filters' estimate the link sends", &filtered, filtered_missing),
+        ],
+        cold_starts: fuser.body_stats().map_or(0, |b| b.cold),
+        wall_s: wall.elapsed().as_secs_f64(),
+    };
+    write(&opts.out, &summary, &csv)?;
+    Ok(summary)
+}
+
+fn write(dir: &Path, s: &BodyRunSummary, csv: &str) -> anyhow::Result<()> {
+    let w = |name: &str, text: &str| -> anyhow::Result<()> {
+        let p = dir.join(name);
+        std::fs::write(&p, text).with_context(|| format!("{}: cannot write", p.display()))
+    };
+    w("poses.csv", csv)?;
+    w("summary.json", &serde_json::to_string_pretty(s)?)?;
+    w("summary.md", &markdown(s))
+}
+
+/// The summary as Markdown.
+pub fn markdown(s: &BodyRunSummary) -> String {
+    let mut m = String::new();
+    for n in &s.notes {
+        let _ = writeln!(m, "> {n}");
+    }
+    let _ = writeln!(
+        m,
+        "\n# Scenario `{}`: {} LEDs, {} frames over {:.2} s\n",
+        s.scenario, s.leds, s.frames, s.flight_s
+    );
+    for (label, window) in [
+        (format!("first {:.2} s", s.window_s), true),
+        ("whole flight".to_string(), false),
+    ] {
+        let _ = writeln!(m, "## Pose error, {label}\n");
+        let _ = writeln!(m, "| series | n | position RMS mm | x / y / z mean mm | roll RMS deg | pitch RMS deg | yaw RMS deg | yaw max abs deg | mean NEES (6 DoF) | no pose |");
+        let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|---|");
+        for c in &s.series {
+            let e = if window { &c.window } else { &c.flight };
+            let mm = |v: f64| v * 1e3;
+            let _ = writeln!(
+                m,
+                "| {} | {} | {:.3} | {:.3} / {:.3} / {:.3} | {:.4} | {:.4} | {:.4} | {:.4} | {:.2} | {} |",
+                c.name,
+                e.position.n,
+                mm(e.position.total.rms),
+                mm(e.position.x.mean),
+                mm(e.position.y.mean),
+                mm(e.position.z.mean),
+                e.roll_deg.rms,
+                e.pitch_deg.rms,
+                e.yaw_deg.rms,
+                e.yaw_max_abs_deg,
+                e.mean_nees,
+                c.missing
+            );
+        }
+        let _ = writeln!(m);
+    }
+    let _ = writeln!(
+        m,
+        "Poses labelled from the LEDs' distances (no prediction): {}. Wall clock {:.1} s.",
+        s.cold_starts, s.wall_s
+    );
+    m
+}
