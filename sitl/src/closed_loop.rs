@@ -34,7 +34,7 @@ use crate::autopilot::control::Controller;
 use crate::autopilot::endpoint::Endpoint;
 use crate::autopilot::estimator::Estimator;
 use crate::daemon_config::daemon_config;
-use crate::measure::{flight_pattern_lights, scene_lights, seen_by, Setup};
+use crate::measure::{flight_pattern_lights, scene_lights_of, seen_by, Setup};
 use crate::render::Renderer;
 use crate::scenario::Scenario;
 use crate::trajectory::frd_to_flu;
@@ -46,6 +46,10 @@ use fisheye_mocap::report::metrics::ErrorTable;
 pub const PHYSICS_HZ: u64 = 600;
 /// How long to wait for the daemon's estimate of a frame, wall-clock.
 const ESTIMATE_TIMEOUT: Duration = Duration::from_millis(60);
+/// The AHRS's heading error at start when no compass aligns it, degrees.
+const UNALIGNED_HEADING_DEG: f64 = 10.0;
+/// The AHRS's heading gain on our yaw, 1/s.
+const VISION_HEADING_GAIN: f64 = 3.0;
 /// Heading sensor noise, radians.
 const HEADING_NOISE: f64 = 0.005;
 
@@ -58,6 +62,32 @@ pub struct ClosedLoopOptions {
     pub faults: crate::faults::Injection,
     /// Serve the daemon's live view on this loopback address (`--ui`).
     pub ui: Option<String>,
+    /// Where the autopilot's heading comes from.
+    pub heading: HeadingSource,
+}
+
+/// The autopilot's heading reference.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeadingSource {
+    /// A compass: the true heading with 0.005 rad of noise.
+    #[default]
+    Compass,
+    /// The yaw in the daemon's VISION_POSITION_ESTIMATE (an LED constellation), no compass:
+    /// each message's yaw corrects the AHRS against its own yaw at the capture time. The AHRS
+    /// starts 10 degrees off (nothing aligns it before the first message).
+    Vision,
+}
+
+/// The yaw (room frame, from +X toward +Y) in a VISION_POSITION_ESTIMATE of ours, when it
+/// carries our own (its yaw variance far below the echoed one's).
+fn vision_yaw_room(v: &crate::autopilot::endpoint::Vision) -> Option<f64> {
+    let echoed = f64::from(fisheye_mocap::link::messages::ECHOED_ANGLE_VAR);
+    (v.yaw_var.is_finite() && v.yaw_var < echoed / 10.0).then_some(-v.yaw_ned)
+}
+
+fn wrap_angle(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
 }
 
 /// What one frame time gave the autopilot, for the fault suite.
@@ -90,6 +120,10 @@ pub struct ClosedLoopSummary {
     pub autopilot_estimate: ErrorTable,
     /// The daemon's estimates (as received, centre of gravity) against the truth at capture time.
     pub daemon_estimate: ErrorTable,
+    /// The autopilot's heading source, and its yaw against the truth (degrees, after the
+    /// first second).
+    pub heading: HeadingSource,
+    pub autopilot_yaw_deg: fisheye_mocap::report::metrics::Moments,
     pub failsafe_s: f64,
     pub wall_s: f64,
     pub real_time_factor: f64,
@@ -177,14 +211,34 @@ pub fn run(
     let steps_per_frame = ((PHYSICS_HZ as f64 / rate).round() as u64).max(1);
     let dt = 1.0 / PHYSICS_HZ as f64;
     let exposure = sc.cameras[0].exposure_ms * 1e-3;
-    let offset_flu = frd_to_flu(&Vector3::from(sc.vehicle.light_offset_frd_m));
-    let start = sc.trajectory.state(0.0);
-    let yaw = match sc.trajectory {
-        crate::scenario::TrajectorySpec::Spiral { yaw_deg, .. } => yaw_deg.to_radians(),
+    // The vehicle's lights (body FLU): the one light, or every LED of the constellation.
+    let lights_flu: Vec<Vector3<f64>> = match &sc.vehicle.lights_frd_m {
+        Some(l) => l.iter().map(|b| frd_to_flu(&Vector3::from(*b))).collect(),
+        None => vec![frd_to_flu(&Vector3::from(sc.vehicle.light_offset_frd_m))],
     };
-    let mut quad = Quad::hovering(QuadParams::default(), start.pos, yaw);
+    let start = sc.trajectory.state(0.0);
+    let mut quad = Quad::hovering(QuadParams::default(), start.pos, sc.trajectory.yaw(0.0));
+    // The AHRS's yaw over the last second (capture times come back delayed), and the heading
+    // correction the latest vision yaw gave.
+    let mut yaw_history: std::collections::VecDeque<(u64, f64)> =
+        std::collections::VecDeque::with_capacity(PHYSICS_HZ as usize);
+    let mut heading_offset = 0.0;
+    let mut yaw_err = Vec::new();
     let imu = ImuParams::default();
-    let mut ahrs = Ahrs::new(quad.s.att);
+    // Without a compass nothing aligns the heading at start: the AHRS starts
+    // `UNALIGNED_HEADING_DEG` off and our yaw must bring it in.
+    // Our yaw is some ten times less noisy than the compass: the AHRS trusts it more.
+    let mut ahrs = match opts.heading {
+        HeadingSource::Compass => Ahrs::new(quad.s.att),
+        HeadingSource::Vision => Ahrs::new(
+            nalgebra::UnitQuaternion::from_euler_angles(
+                0.0,
+                0.0,
+                UNALIGNED_HEADING_DEG.to_radians(),
+            ) * quad.s.att,
+        )
+        .with_heading_gain(VISION_HEADING_GAIN),
+    };
     let mut est = Estimator::new(start.pos, 0);
     let mut ctl = Controller::default();
     let mut frame = Frame::new();
@@ -232,16 +286,43 @@ pub fn run(
         let s = imu_sample(&quad, &imu, &mut rng);
         let (_, _, true_yaw) = quad.s.att.euler_angles();
         let noise: f64 = StandardNormal.sample(&mut rng);
-        ahrs.update(&s.gyro, &s.accel, true_yaw + HEADING_NOISE * noise, dt);
+        let (_, _, ahrs_yaw) = ahrs.q.euler_angles();
+        let heading = match opts.heading {
+            HeadingSource::Compass => true_yaw + HEADING_NOISE * noise,
+            HeadingSource::Vision => ahrs_yaw + heading_offset,
+        };
+        ahrs.update(&s.gyro, &s.accel, heading, dt);
+        if yaw_history.len() == PHYSICS_HZ as usize {
+            yaw_history.pop_front();
+        }
+        yaw_history.push_back((t_us, ahrs.q.euler_angles().2));
+        let mut on_vision = |v: &crate::autopilot::endpoint::Vision| {
+            if opts.heading != HeadingSource::Vision {
+                return;
+            }
+            let Some(measured) = vision_yaw_room(v) else {
+                return;
+            };
+            if let Some((_, then)) = yaw_history.iter().min_by_key(|(t, _)| t.abs_diff(v.usec)) {
+                heading_offset = wrap_angle(measured - then);
+            }
+        };
         est.predict(t_us, &s.accel, &ahrs.q.to_rotation_matrix());
         endpoint.cut = opts.faults.link_cut(t);
 
         let mut vision_now = None;
         if k % steps_per_frame == 0 {
-            // The cameras expose around t; the light moves with the vehicle.
-            let light = quad.s.pos + quad.s.att * offset_flu;
-            let half = quad.s.vel * (exposure / 2.0);
-            let mut lights = scene_lights(sc, &pattern_lights, light - half, light + half);
+            // The cameras expose around t; the lights move and turn with the vehicle.
+            let drone: Vec<(Vector3<f64>, Vector3<f64>)> = lights_flu
+                .iter()
+                .map(|b| {
+                    let light = quad.s.pos + quad.s.att * b;
+                    let v = quad.s.vel + quad.s.att * quad.s.rates.cross(b);
+                    let half = v * (exposure / 2.0);
+                    (light - half, light + half)
+                })
+                .collect();
+            let mut lights = scene_lights_of(sc, &pattern_lights, &drone);
             lights.extend(opts.faults.extra_lights(t, sc.vehicle.light_flux_e_at_1m));
             let mut acks = 0usize;
             for (i, cam) in track_cams.iter().enumerate() {
@@ -298,6 +379,7 @@ pub fn run(
                     if v.usec == t_us {
                         vision_now = Some(v);
                     }
+                    on_vision(&v);
                     est.fuse_position(v.usec, &v.pos_room, &v.cov_room);
                 }
                 if vision_now.is_some() {
@@ -309,6 +391,7 @@ pub fn run(
             for v in endpoint.poll(t_us) {
                 received += 1;
                 log_received(&v, &sent);
+                on_vision(&v);
                 est.fuse_position(v.usec, &v.pos_room, &v.cov_room);
             }
         }
@@ -326,7 +409,7 @@ pub fn run(
         let cmd = ctl.update(
             &quad,
             &reference,
-            yaw,
+            sc.trajectory.yaw(t),
             &est.position(),
             &est.velocity(),
             &ahrs.q,
@@ -351,6 +434,8 @@ pub fn run(
                 failsafe: ctl.failsafe,
             });
             if t >= 1.0 {
+                let (_, _, ay) = ahrs.q.euler_angles();
+                yaw_err.push(wrap_angle(ay - quad.s.att.euler_angles().2).to_degrees());
                 track_err.push(p - reference.pos);
                 est_err.push(e - p);
                 if let Some(v) = &vision_now {
@@ -392,6 +477,8 @@ pub fn run(
         tracking: ErrorTable::of(&track_err),
         autopilot_estimate: ErrorTable::of(&est_err),
         daemon_estimate: ErrorTable::of(&vis_err),
+        heading: opts.heading,
+        autopilot_yaw_deg: fisheye_mocap::report::metrics::Moments::of(&yaw_err),
         failsafe_s: failsafe_steps as f64 / PHYSICS_HZ as f64,
         wall_s,
         real_time_factor: duration / wall_s,
@@ -424,5 +511,15 @@ pub fn markdown(s: &ClosedLoopSummary) -> String {
     m.push_str(&row("true path vs reference (tracking)", &s.tracking));
     m.push_str(&row("autopilot estimate vs truth", &s.autopilot_estimate));
     m.push_str(&row("daemon estimate vs truth", &s.daemon_estimate));
+    let _ = writeln!(
+        m,
+        "\nAutopilot heading from {}: its yaw against the truth, mean {:.4} deg, RMS {:.4} deg.",
+        match s.heading {
+            HeadingSource::Compass => "a compass (truth with 0.005 rad of noise)",
+            HeadingSource::Vision => "our VISION_POSITION_ESTIMATE (no compass)",
+        },
+        s.autopilot_yaw_deg.mean,
+        s.autopilot_yaw_deg.rms
+    );
     m
 }

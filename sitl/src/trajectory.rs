@@ -28,6 +28,17 @@ impl TrajectorySpec {
         }
     }
 
+    /// The reference heading at `t`, radians from room +X toward +Y.
+    pub fn yaw(&self, t: f64) -> f64 {
+        match *self {
+            TrajectorySpec::Spiral {
+                yaw_deg,
+                yaw_rate_deg_s,
+                ..
+            } => (yaw_deg + yaw_rate_deg_s * t).to_radians(),
+        }
+    }
+
     pub fn state(&self, t: f64) -> State {
         match *self {
             TrajectorySpec::Spiral {
@@ -37,8 +48,7 @@ impl TrajectorySpec {
                 z_start_m,
                 z_end_m,
                 duration_s,
-                yaw_deg,
-                yaw_rate_deg_s,
+                ..
             } => {
                 let w = 2.0 * std::f64::consts::PI / period_s;
                 let climb = (z_end_m - z_start_m) / duration_s;
@@ -55,7 +65,7 @@ impl TrajectorySpec {
                     pos,
                     vel,
                     acc,
-                    att: attitude_for(&acc, (yaw_deg + yaw_rate_deg_s * t).to_radians()),
+                    att: attitude_for(&acc, self.yaw(t)),
                 }
             }
         }

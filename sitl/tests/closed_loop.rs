@@ -18,6 +18,7 @@ fn three_seconds_of_closed_loop_flight_meet_loose_bounds() {
     let s = closed_loop::run(
         &paper(),
         &ClosedLoopOptions {
+            heading: Default::default(),
             duration: Some(3.0),
             out: dir.path().to_owned(),
             progress: false,

@@ -56,3 +56,48 @@ fn paper_6dof_six_seconds_gives_the_pose_within_the_targets() {
         assert!(dir.path().join(f).exists(), "{f}");
     }
 }
+
+#[test]
+fn the_built_in_autopilot_flies_on_our_yaw_as_well_as_on_a_compass() {
+    use fisheye_mocap_sitl::closed_loop::{self, ClosedLoopOptions, HeadingSource};
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper-6dof.toml");
+    let sc = Scenario::load(std::path::Path::new(path)).unwrap();
+    let lenses = measure::true_lenses(&sc);
+    let setup = measure::prepare(&sc, &lenses).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let fly = |heading| {
+        closed_loop::run(
+            &sc,
+            &ClosedLoopOptions {
+                heading,
+                duration: Some(4.0),
+                out: dir.path().join(format!("{heading:?}")),
+                progress: false,
+                faults: Default::default(),
+                ui: None,
+            },
+            &lenses,
+            &setup,
+        )
+        .unwrap()
+    };
+    let (compass, ours) = (fly(HeadingSource::Compass), fly(HeadingSource::Vision));
+    assert_eq!(ours.failsafe_s, 0.0);
+    assert!(
+        ours.estimates_fused >= 110,
+        "{} fused",
+        ours.estimates_fused
+    );
+    // Half a turn in four seconds: the AHRS follows our yaw within a degree.
+    assert!(
+        ours.autopilot_yaw_deg.rms < 1.0,
+        "yaw RMS {} deg",
+        ours.autopilot_yaw_deg.rms
+    );
+    assert!(
+        ours.tracking.total.rms < 1.15 * compass.tracking.total.rms,
+        "tracking {} m on our yaw, {} m on a compass",
+        ours.tracking.total.rms,
+        compass.tracking.total.rms
+    );
+}

@@ -23,6 +23,12 @@ impl Ahrs {
         }
     }
 
+    /// The gain of the heading correction, 1/s (0.5 by default, for a noisy compass).
+    pub fn with_heading_gain(mut self, k: f64) -> Self {
+        self.k_yaw = k;
+        self
+    }
+
     /// One step with body-frame (FLU) gyro and accelerometer and a heading measurement
     /// (radians, from room +X toward +Y).
     pub fn update(&mut self, gyro: &Vector3<f64>, accel: &Vector3<f64>, heading: f64, dt: f64) {

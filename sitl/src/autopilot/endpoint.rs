@@ -21,6 +21,9 @@ pub struct Vision {
     pub pos_room: Vector3<f64>,
     pub cov_room: Matrix3<f64>,
     pub reset_counter: u8,
+    /// The message's yaw (NED, radians) and its variance (rad^2).
+    pub yaw_ned: f64,
+    pub yaw_var: f64,
 }
 
 pub struct Endpoint {
@@ -123,6 +126,8 @@ impl Endpoint {
                                 pos_room: self.room.vector_from_ned(&ned),
                                 cov_room: self.room.covariance_from_ned(&cov_ned),
                                 reset_counter: v.reset_counter,
+                                yaw_ned: f64::from(v.yaw),
+                                yaw_var: f64::from(v.covariance[messages::upper_index(5, 5)]),
                             });
                         }
                     }

@@ -80,16 +80,44 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             &note,
         )
         .with_context(|| format!("scenario {}", scenario.display()))?;
-        print!("{}", measure::body::markdown(&summary));
+        let mut md = measure::body::markdown(&summary);
+        let mut closed = Vec::new();
         if !open_loop_only {
-            println!("
-(The closed loop on the built-in autopilot flies one-light scenarios only so far; this run is the open loop.)");
+            // The built-in autopilot twice: with a compass, and on our yaw alone.
+            use fisheye_mocap_sitl::closed_loop::{self, ClosedLoopOptions, HeadingSource};
+            for (heading, dir) in [
+                (HeadingSource::Compass, "closed-loop-compass"),
+                (HeadingSource::Vision, "closed-loop-our-yaw"),
+            ] {
+                let cl = closed_loop::run(
+                    &sc,
+                    &ClosedLoopOptions {
+                        heading,
+                        duration,
+                        out: out.join(dir),
+                        progress: !quiet,
+                        faults: Default::default(),
+                        ui: ui.clone(),
+                    },
+                    &lenses,
+                    &setup,
+                )
+                .with_context(|| format!("scenario {}: closed loop", scenario.display()))?;
+                md.push('\n');
+                md.push_str(&closed_loop::markdown(&cl));
+                closed.push(cl);
+            }
+            let json = serde_json::json!({ "open_loop": summary, "closed_loop": closed });
+            std::fs::write(
+                out.join("summary.json"),
+                serde_json::to_string_pretty(&json)?,
+            )
+            .with_context(|| format!("{}: cannot write summary.json", out.display()))?;
+            std::fs::write(out.join("summary.md"), &md)
+                .with_context(|| format!("{}: cannot write summary.md", out.display()))?;
         }
-        println!(
-            "
-Run written to {}",
-            out.display()
-        );
+        print!("{md}");
+        println!("\nRun written to {}", out.display());
         return Ok(ExitCode::SUCCESS);
     }
     let summary = measure::run(
@@ -124,6 +152,7 @@ Run written to {}",
         let cl = fisheye_mocap_sitl::closed_loop::run(
             &sc,
             &fisheye_mocap_sitl::closed_loop::ClosedLoopOptions {
+                heading: Default::default(),
                 duration,
                 out: out.clone(),
                 progress: !quiet,

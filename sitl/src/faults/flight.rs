@@ -404,6 +404,7 @@ pub fn run_case(case: &Case, scenarios: &Path, out: &Path) -> anyhow::Result<Ver
     let s = crate::closed_loop::run(
         &sc,
         &ClosedLoopOptions {
+            heading: Default::default(),
             duration: Some(case.duration_s),
             out: out.join(case.name),
             progress: false,
