@@ -8,8 +8,8 @@
 //! measures from outside the frame-written -> message-received time, and reads its peak RSS
 //! from /proc. Figures go to BENCHMARKS.md.
 //!
-//! It runs the daemon several times in one go, so that the live view's cost is read as a
-//! ratio within one run: without the view; with the view served (`[ui]`) and a WebSocket client
+//! It runs the daemon several times in one go, so that costs are read as ratios within one
+//! run: without the view; tracking a vehicle with four LEDs (issue 14) instead of one light; with the view served (`[ui]`) and a WebSocket client
 //! reading every message (the daemon's own cost: a browser elsewhere); with headless Chromium
 //! drawing the page on this machine, at normal priority and at `nice -n 19` (skipped, saying
 //! so, without Chromium); and without the view again.
@@ -111,6 +111,53 @@ fn main() {
         }
     }
 
+    // The same daemon tracking a vehicle with four LEDs (issue 14: every blob's ray, the
+    // labelling, the pose and the attitude filter), frames pre-rendered the same way: the
+    // constellation of sitl/scenarios/paper-6dof.toml moving as above while it turns slowly.
+    let leds: [[f64; 3]; 4] = [
+        [0.224, 0.0, -0.032],
+        [-0.112, 0.16, 0.096],
+        [-0.144, -0.16, -0.064],
+        [0.032, 0.048, -0.224],
+    ];
+    let mut body = cfg.clone();
+    body.vehicle.light_offset_frd_m = None;
+    body.vehicle.lights_frd_m = Some(leds.to_vec());
+    let body_path = dir.path().join("four-leds.toml");
+    std::fs::write(&body_path, toml::to_string(&body).unwrap()).unwrap();
+    let mut body_frames: Vec<Vec<Vec<u8>>> = vec![Vec::new(); cams.len()];
+    for k in 0..FRAMES_PER_CAMERA {
+        let f = k as f64 / (FRAMES_PER_CAMERA - 1) as f64;
+        let p = Vector3::new(-0.01 + 0.02 * f, 0.1, 1.0);
+        // Body FRD -> room: level, heading 0.3 rad plus 2 degrees over the loop.
+        let flu_to_frd = nalgebra::Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
+        let r =
+            nalgebra::Rotation3::from_euler_angles(0.0, 0.0, 0.3 + 0.035 * f).matrix() * flu_to_frd;
+        for (i, cam) in cams.iter().enumerate() {
+            let spots_here: Vec<spots::Spot> = leds
+                .iter()
+                .filter_map(|b| cam.project_room(&RoomPoint(p + r * Vector3::from(*b))))
+                .map(|px| spots::Spot {
+                    u: px.u,
+                    v: px.v,
+                    sigma: 1.2,
+                    peak: 200.0,
+                })
+                .collect();
+            let mut fr = Frame::new();
+            spots::render(
+                &mut fr,
+                cam.width,
+                cam.height,
+                &spots_here,
+                5.0,
+                1.0,
+                &mut rng,
+            );
+            body_frames[i].push(fr.packed());
+        }
+    }
+
     let chromium =
         std::env::var("FISHEYE_MOCAP_CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
     let have_browser = std::path::Path::new(&chromium).exists();
@@ -118,6 +165,10 @@ fn main() {
     runs.push((
         "without the live view",
         run(&cfg_path, &cams, &frames, &ap, None),
+    ));
+    runs.push((
+        "a vehicle with four LEDs (pose and attitude), without the live view",
+        run(&body_path, &cams, &body_frames, &ap, None),
     ));
     // The daemon's own cost of the view: a client that reads every message and draws nothing
     // (a browser on another machine).

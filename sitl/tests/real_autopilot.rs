@@ -18,6 +18,9 @@
 //! come back), then take off, hold, land, within the same bounds. PX4 flies after them, alone
 //! (see the test).
 //!
+//! Then each autopilot once more with the LED constellation of `paper-6dof.toml` and no
+//! compass, on our yaw alone, flying the square with a full turn in place.
+//!
 //! Skips (with the reason) when the archives are absent (a user's machine), when not root (no
 //! network namespaces), or in a debug build (the frames are rendered in real time):
 //! `cargo test --release -p fisheye-mocap-sitl --test real_autopilot -- --nocapture`.
@@ -61,12 +64,17 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
         return;
     }
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let scenario = root.join("sitl/scenarios/paper.toml");
     let out = root.join("target/real-autopilot");
     let _ = std::fs::remove_dir_all(&out);
-    // A run of the harness: (name, simulator, archive, feed, mission).
+    // A run of the harness: (name, simulator, archive, feed, mission), on the paper scenario,
+    // or on paper-6dof (the LED constellation, no compass) for a name ending in "-6dof".
     let spawn = |(name, sim, archive, feed, mission): (&'static str, &str, &str, &str, &str)| {
         let dir = out.join(name);
+        let scenario = root.join(if name.ends_with("-6dof") {
+            "sitl/scenarios/paper-6dof.toml"
+        } else {
+            "sitl/scenarios/paper.toml"
+        });
         let child = Command::new(env!("CARGO_BIN_EXE_fisheye-mocap-sitl"))
             .arg("external")
             .arg(&scenario)
@@ -104,6 +112,22 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
         &out,
         &mut failed,
     );
+    // Issue 14: the vehicle with four LEDs, each autopilot without its compass on our yaw
+    // alone (ArduPilot EK3_SRC1_YAW 6 with COMPASS_USE 0; PX4 EKF2_EV_CTRL 11 with
+    // SYS_HAS_MAG 0), the square with a full turn in place after the hold; the autopilot's
+    // yaw against the truth is judged too (RMS <= 0.5 deg).
+    for run in [
+        (
+            "ardupilot-6dof",
+            "ardupilot",
+            ARDUPILOT,
+            "ours",
+            "square-turn",
+        ),
+        ("px4-6dof", "px4", PX4, "ours", "square-turn"),
+    ] {
+        judge(spawn(run), &out, &mut failed);
+    }
     assert!(
         failed.is_empty(),
         "the real-autopilot verdict failed for {failed:?} (see above)"

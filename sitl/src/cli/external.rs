@@ -119,7 +119,6 @@ pub fn external(args: ExternalArgs) -> anyhow::Result<ExitCode> {
         eprintln!("not root: the SITL runs in this network namespace, on its default ports");
     }
     let sc = Scenario::load(&scenario)?;
-    sc.one_light("external")?;
     let (lenses, setup) = if feeds.contains(&Feed::Ours) {
         let (lenses, note, _) = lenses_for(&sc, true_intrinsics)?;
         eprintln!("{note}");
@@ -147,7 +146,12 @@ pub fn external(args: ExternalArgs) -> anyhow::Result<ExitCode> {
             launch::isolate_network()?;
         }
         let ap = match &dir {
-            Some(d) => Some(launch::start(sim, d, &fdir.join("autopilot"))?),
+            Some(d) => Some(launch::start(
+                sim,
+                d,
+                &fdir.join("autopilot"),
+                sc.vehicle.lights_frd_m.is_some(),
+            )?),
             None => None,
         };
         if let Some(a) = &ap {

@@ -29,7 +29,7 @@ use super::{
 };
 use crate::closed_loop::{read_ack, send_frame};
 use crate::daemon_config::daemon_config;
-use crate::measure::{flight_pattern_lights, scene_lights, seen_by, Setup};
+use crate::measure::{flight_pattern_lights, scene_lights_of, seen_by, Setup};
 use crate::render::Renderer;
 use crate::scenario::Scenario;
 use crate::trajectory::frd_to_flu;
@@ -181,6 +181,7 @@ pub fn run(
                             cog_ned: cog,
                             light_ned: light,
                             vel_ned: g.vel_ned,
+                            yaw_ned: g.att.euler_angles().2,
                         });
                         t.latest = Some((g, cog, now));
                     }
@@ -318,6 +319,11 @@ pub fn run(
     let cams: Vec<_> = sc.tracking_cameras();
     let fixed = flight_pattern_lights(sc);
     let offset_flu = frd_to_flu(&offset_frd);
+    // The vehicle's lights (body FLU): the one light, or every LED of a constellation.
+    let lights_flu: Vec<Vector3<f64>> = match &sc.vehicle.lights_frd_m {
+        Some(l) => l.iter().map(|b| frd_to_flu(&Vector3::from(*b))).collect(),
+        None => vec![offset_flu],
+    };
     let period = Duration::from_secs_f64(1.0 / sc.cameras[0].rate_hz);
     let exposure = sc.cameras[0].exposure_ms * 1e-3;
     let start = Instant::now();
@@ -357,7 +363,14 @@ pub fn run(
             Feed::Ours => {
                 let Some(sock) = sock.as_mut() else { break };
                 let half = vel * (exposure / 2.0);
-                let lights = scene_lights(sc, &fixed, light - half, light + half);
+                let drone: Vec<(Vector3<f64>, Vector3<f64>)> = lights_flu
+                    .iter()
+                    .map(|b| {
+                        let p = pos + r * b;
+                        (p - half, p + half)
+                    })
+                    .collect();
+                let lights = scene_lights_of(sc, &fixed, &drone);
                 let t = elapsed;
                 for (i, cam) in cams.iter().enumerate() {
                     renderer.render(cam, seen_by(sc, i, t, &lights), &mut rng, &mut frame);
@@ -371,6 +384,7 @@ pub fn run(
                     cog_ned: ned,
                     light_ned: room.vector_to_ned(&light),
                     vel_ned: g.vel_ned,
+                    yaw_ned: g.att.euler_angles().2,
                 });
                 for _ in 0..cams.len() {
                     read_ack(sock).context("waiting for the daemon's acknowledgement")?;
@@ -455,6 +469,8 @@ pub fn run(
         withheld_future: link_stats
             .withheld_future
             .load(std::sync::atomic::Ordering::Relaxed),
+        attitude: obs.attitude,
+        yaw_from_vision: sc.vehicle.lights_frd_m.is_some(),
     };
     analysis::write_csvs(&record, out)?;
     Ok(record)

@@ -81,6 +81,46 @@ pub fn simulator_parameters(sim: Simulator) -> &'static [(&'static str, &'static
     }
 }
 
+/// With an LED constellation: our yaw replaces the compass (README, "Yaw from an LED
+/// constellation"). ArduPilot: EKF3 takes its yaw from ExternalNav, the compasses are not
+/// used, and AP_VisualOdom floors the yaw error it hands EKF3 at VISO_YAW_M_NSE (0.2 rad by
+/// default; ours is about 0.001). PX4: EKF2 fuses vision yaw too (EV_CTRL bit 3) and has no
+/// magnetometer.
+pub fn yaw_parameters(sim: Simulator) -> &'static [(&'static str, &'static str)] {
+    match sim {
+        Simulator::ArduPilot => &[
+            ("EK3_SRC1_YAW", "6"),
+            ("COMPASS_USE", "0"),
+            ("COMPASS_USE2", "0"),
+            ("COMPASS_USE3", "0"),
+            ("VISO_YAW_M_NSE", "0.01"),
+        ],
+        Simulator::Px4 => &[
+            ("EKF2_EV_CTRL", "11"),
+            ("SYS_HAS_MAG", "0"),
+            ("EKF2_MAG_TYPE", "5"),
+        ],
+    }
+}
+
+/// Every parameter a flight starts with: the vision ones, the simulator's, and with `yaw`
+/// (an LED constellation) [`yaw_parameters`] over them.
+pub fn parameters(sim: Simulator, yaw: bool) -> Vec<(&'static str, &'static str)> {
+    let mut out: Vec<(&str, &str)> = Vec::new();
+    let extra: &[(&str, &str)] = if yaw { yaw_parameters(sim) } else { &[] };
+    for (k, v) in vision_parameters(sim)
+        .iter()
+        .chain(simulator_parameters(sim))
+        .chain(extra)
+    {
+        match out.iter_mut().find(|(n, _)| n == k) {
+            Some(slot) => slot.1 = v,
+            None => out.push((k, v)),
+        }
+    }
+    out
+}
+
 /// A running SITL.
 pub struct Autopilot {
     child: Child,
@@ -185,7 +225,7 @@ fn find(dir: &Path, candidates: &[&str]) -> Option<PathBuf> {
 }
 
 /// Starts the autopilot found in `dir` with its working files in `work` (emptied first).
-pub fn start(sim: Simulator, dir: &Path, work: &Path) -> anyhow::Result<Autopilot> {
+pub fn start(sim: Simulator, dir: &Path, work: &Path, yaw: bool) -> anyhow::Result<Autopilot> {
     if work.exists() {
         std::fs::remove_dir_all(work)
             .with_context(|| format!("{}: cannot empty", work.display()))?;
@@ -202,9 +242,8 @@ pub fn start(sim: Simulator, dir: &Path, work: &Path) -> anyhow::Result<Autopilo
                 })?;
             let parm = bin.with_file_name("copter.parm");
             let vision = work.join("vision.parm");
-            let text: String = vision_parameters(sim)
+            let text: String = parameters(sim, yaw)
                 .iter()
-                .chain(simulator_parameters(sim))
                 .map(|(k, v)| format!("{k} {v}\n"))
                 .collect();
             std::fs::write(&vision, text)?;
@@ -239,10 +278,7 @@ pub fn start(sim: Simulator, dir: &Path, work: &Path) -> anyhow::Result<Autopilo
                 .stderr(err);
             // A PX4_PARAM_<NAME> already in the harness's environment wins: that is how a
             // user tries other settings without rebuilding.
-            for (k, v) in vision_parameters(sim)
-                .iter()
-                .chain(simulator_parameters(sim))
-            {
+            for (k, v) in parameters(sim, yaw) {
                 let name = format!("PX4_PARAM_{k}");
                 if std::env::var_os(&name).is_none() {
                     c.env(name, v);

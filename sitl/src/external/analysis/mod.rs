@@ -22,6 +22,8 @@ pub struct TruthSample {
     pub cog_ned: Vector3<f64>,
     pub light_ned: Vector3<f64>,
     pub vel_ned: Vector3<f64>,
+    /// The vehicle's yaw (body FRD -> NED), radians.
+    pub yaw_ned: f64,
 }
 
 /// Everything one flight recorded.
@@ -49,6 +51,54 @@ pub struct FlightRecord {
     pub under_floor_m: f64,
     pub withheld_uncertain: u64,
     pub withheld_future: u64,
+    /// The autopilot's yaw (ATTITUDE) as it arrived: (our clock us, radians).
+    pub attitude: Vec<(u64, f64)>,
+    /// The vehicle carries an LED constellation: the autopilot flies on our yaw, no compass.
+    pub yaw_from_vision: bool,
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
+}
+
+/// The truth's yaw (NED, radians) at `t_us`, between the samples around it (across the
+/// wrap at +-pi); `None` as for [`truth_at`].
+pub fn truth_yaw_at(truth: &[TruthSample], t_us: u64) -> Option<f64> {
+    let i = truth.partition_point(|s| s.t_us <= t_us);
+    if i == 0 || i >= truth.len() {
+        return None;
+    }
+    let (a, b) = (&truth[i - 1], &truth[i]);
+    if b.t_us - a.t_us > 200_000 {
+        return None;
+    }
+    let f = (t_us - a.t_us) as f64 / (b.t_us - a.t_us).max(1) as f64;
+    Some(wrap(a.yaw_ned + wrap(b.yaw_ned - a.yaw_ned) * f))
+}
+
+/// Yaw errors, degrees: how many, their mean, RMS and largest magnitude.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct YawStats {
+    pub n: usize,
+    pub mean_deg: f64,
+    pub rms_deg: f64,
+    pub max_deg: f64,
+}
+
+impl YawStats {
+    pub fn of(errors_rad: &[f64]) -> YawStats {
+        let n = errors_rad.len();
+        if n == 0 {
+            return YawStats::default();
+        }
+        let d: Vec<f64> = errors_rad.iter().map(|e| e.to_degrees()).collect();
+        YawStats {
+            n,
+            mean_deg: d.iter().sum::<f64>() / n as f64,
+            rms_deg: (d.iter().map(|x| x * x).sum::<f64>() / n as f64).sqrt(),
+            max_deg: d.iter().fold(0.0, |m: f64, x| m.max(x.abs())),
+        }
+    }
 }
 
 /// The truth (centre of gravity, NED) at `t_us`, linearly between the samples around it;
@@ -153,6 +203,13 @@ pub struct FlightSummary {
     pub failsafes: Vec<String>,
     pub reset_counters: Vec<u8>,
     pub wall_s: f64,
+    /// See [`FlightRecord::yaw_from_vision`].
+    pub yaw_from_vision: bool,
+    /// The autopilot's yaw against the truth in flight (hold, turn, square).
+    pub autopilot_yaw: YawStats,
+    /// Our messages' yaw against the truth at their capture time, in flight (with a
+    /// constellation).
+    pub daemon_yaw: YawStats,
 }
 
 fn by_phase(rows: &[(Phase, Vector3<f64>)]) -> Vec<(String, ErrorStats)> {
@@ -263,7 +320,33 @@ pub fn summarize(r: &FlightRecord) -> FlightSummary {
         .filter(|e| e.text.to_ascii_lowercase().contains("failsafe"))
         .map(|e| e.text.clone())
         .collect();
+    let airborne = |t: u64| {
+        r.autopilot
+            .iter()
+            .rev()
+            .find(|(ta, ..)| *ta <= t)
+            .is_some_and(|(.., phase)| phase.is_cruise())
+    };
+    let ap_yaw: Vec<f64> = r
+        .attitude
+        .iter()
+        .filter(|(t, _)| airborne(*t))
+        .filter_map(|(t, y)| truth_yaw_at(&r.truth, *t).map(|ty| wrap(y - ty)))
+        .collect();
+    let our_yaw: Vec<f64> = r
+        .sent
+        .iter()
+        .filter(|(m, phase)| phase.is_cruise() && m.sample.attitude_covariance.is_some())
+        .filter_map(|(m, _)| {
+            let i = r.rendered.partition_point(|s| s.t_us < m.capture_us);
+            let s = r.rendered.get(i).filter(|s| s.t_us == m.capture_us)?;
+            Some(wrap(m.sample.attitude.yaw - s.yaw_ned))
+        })
+        .collect();
     FlightSummary {
+        yaw_from_vision: r.yaw_from_vision,
+        autopilot_yaw: YawStats::of(&ap_yaw),
+        daemon_yaw: YawStats::of(&our_yaw),
         simulator: r.simulator,
         feed: r.feed,
         mission_completed: r.outcome.as_ref().is_some_and(|o| o.completed),
@@ -310,6 +393,8 @@ pub mod bounds {
     pub const MESSAGE_RMS_M: f64 = 0.002;
     /// Mean NEES of the sent covariance.
     pub const NEES: (f64, f64) = (1.0, 5.0);
+    /// The autopilot's yaw against the truth in flight, RMS, degrees (on our yaw alone).
+    pub const YAW_RMS_DEG: f64 = 0.5;
 }
 
 /// One checked bound.
@@ -417,6 +502,20 @@ pub fn verdict(ours: &FlightSummary, baseline: Option<&FlightSummary>) -> Vec<Ch
             ours.nees_all >= bounds::NEES.0 && ours.nees_all <= bounds::NEES.1,
         );
     }
+    if ours.yaw_from_vision {
+        let y = ours.autopilot_yaw;
+        add(
+            format!(
+                "autopilot yaw vs truth in flight RMS <= {} deg (no compass, our yaw)",
+                bounds::YAW_RMS_DEG
+            ),
+            format!(
+                "{:.3} deg RMS, mean {:.3}, max {:.2} ({} samples); ours as sent {:.3} deg RMS",
+                y.rms_deg, y.mean_deg, y.max_deg, y.n, ours.daemon_yaw.rms_deg
+            ),
+            y.n > 0 && y.rms_deg <= bounds::YAW_RMS_DEG,
+        );
+    }
     // Once at the start and once per boot of the autopilot: it forgets the origin.
     add(
         if ours.reboots == 0 {
@@ -443,6 +542,7 @@ mod tests {
             t_us,
             cog_ned: Vector3::new(0.0, 0.0, z),
             light_ned: Vector3::zeros(),
+            yaw_ned: 0.0,
             vel_ned: Vector3::zeros(),
         };
         let truth = [s(1_000, 0.0), s(2_000, -1.0), s(500_000, -2.0)];
@@ -486,6 +586,9 @@ mod tests {
             failsafes: Vec::new(),
             reset_counters: vec![0],
             wall_s: 1.0,
+            yaw_from_vision: false,
+            autopilot_yaw: YawStats::default(),
+            daemon_yaw: YawStats::default(),
         };
         let base = flight(0.008);
         assert!(verdict(&flight(0.010), Some(&base)).iter().all(|c| c.pass));
@@ -516,5 +619,37 @@ mod tests {
         assert!(!origin_ok(&twice));
         twice.origins_sent = 3;
         assert!(!origin_ok(&twice));
+        // On our yaw the autopilot's heading is judged too; no samples is a failure.
+        let mut turn = flight(0.01);
+        turn.yaw_from_vision = true;
+        let yaw_ok = |f: &FlightSummary| {
+            verdict(f, None)
+                .iter()
+                .find(|c| c.what.contains("yaw"))
+                .unwrap()
+                .pass
+        };
+        assert!(!yaw_ok(&turn));
+        turn.autopilot_yaw = YawStats::of(&[0.004, -0.006]);
+        assert!(yaw_ok(&turn));
+        turn.autopilot_yaw = YawStats::of(&[0.02, -0.006]);
+        assert!(!yaw_ok(&turn));
+    }
+
+    #[test]
+    fn the_truth_yaw_is_interpolated_across_the_wrap() {
+        let s = |t_us, yaw_ned| TruthSample {
+            t_us,
+            cog_ned: Vector3::zeros(),
+            light_ned: Vector3::zeros(),
+            vel_ned: Vector3::zeros(),
+            yaw_ned,
+        };
+        let pi = std::f64::consts::PI;
+        let truth = [s(0, pi - 0.1), s(100, -pi + 0.1)];
+        let mid = truth_yaw_at(&truth, 50).unwrap();
+        assert!((mid.abs() - pi).abs() < 1e-9, "{mid}");
+        assert!((truth_yaw_at(&truth, 25).unwrap() - (pi - 0.05)).abs() < 1e-9);
+        assert!(truth_yaw_at(&truth, 100).is_none());
     }
 }

@@ -17,19 +17,25 @@ fn ned_csv(v: &Vector3<f64>) -> String {
 pub fn write_csvs(r: &FlightRecord, dir: &Path) -> anyhow::Result<()> {
     let t = |us: u64| us.saturating_sub(r.start_us) as f64 * 1e-6;
     let mut s = String::from(
-        "t_s,north_m,east_m,down_m,light_north_m,light_east_m,light_down_m,vn_mps,ve_mps,vd_mps\n",
+        "t_s,north_m,east_m,down_m,light_north_m,light_east_m,light_down_m,vn_mps,ve_mps,vd_mps,yaw_deg\n",
     );
     for x in &r.truth {
         let _ = writeln!(
             s,
-            "{:.6},{},{},{}",
+            "{:.6},{},{},{},{:.4}",
             t(x.t_us),
             ned_csv(&x.cog_ned),
             ned_csv(&x.light_ned),
-            ned_csv(&x.vel_ned)
+            ned_csv(&x.vel_ned),
+            x.yaw_ned.to_degrees()
         );
     }
     std::fs::write(dir.join("truth.csv"), s).context("truth.csv")?;
+    let mut s = String::from("t_s,yaw_deg\n");
+    for (us, yaw) in &r.attitude {
+        let _ = writeln!(s, "{:.6},{:.4}", t(*us), yaw.to_degrees());
+    }
+    std::fs::write(dir.join("attitude.csv"), s).context("attitude.csv")?;
     let mut s = String::from("t_s,written_s,phase,usec,north_m,east_m,down_m,cnn,cne,cnd,cee,ced,cdd,reset_counter,truth_north_m,truth_east_m,truth_down_m,error_m\n");
     for (m, phase) in &r.sent {
         let c = m.sample.covariance_ned;
@@ -169,6 +175,25 @@ pub fn markdown(flights: &[(String, FlightSummary)], checks: &[(String, Vec<Chec
         }
         if !f.failsafes.is_empty() {
             let _ = writeln!(s, "failsafes: {}\n", f.failsafes.join("; "));
+        }
+        if f.autopilot_yaw.n > 0 {
+            let _ = writeln!(
+                s,
+                "yaw against the truth in flight (degrees, mean / RMS / max): autopilot {:.3} / {:.3} / {:.2} ({} ATTITUDE samples, heading from {}){}\n",
+                f.autopilot_yaw.mean_deg,
+                f.autopilot_yaw.rms_deg,
+                f.autopilot_yaw.max_deg,
+                f.autopilot_yaw.n,
+                if f.yaw_from_vision { "our messages, no compass" } else { "its compass" },
+                if f.daemon_yaw.n > 0 {
+                    format!(
+                        "; ours as sent {:.3} / {:.3} / {:.2} ({} messages)",
+                        f.daemon_yaw.mean_deg, f.daemon_yaw.rms_deg, f.daemon_yaw.max_deg, f.daemon_yaw.n
+                    )
+                } else {
+                    String::new()
+                }
+            );
         }
     }
     s.push_str("## Verdict\n\n| flight | bound | measured | pass |\n|---|---|---|---|\n");

@@ -31,7 +31,15 @@ pub struct Mission {
     /// user does after changing its parameters, with the daemon running throughout.
     #[serde(default)]
     pub reboot_on_ground: bool,
+    /// Turn the heading through this many degrees (clockwise seen from above) at
+    /// [`YAW_TURN_RATE_DEG_S`] after the hold, in place: with an LED constellation, a full
+    /// turn on our yaw alone.
+    #[serde(default)]
+    pub yaw_turn_deg: f64,
 }
+
+/// The rate of the mission's yaw turn, degrees per second.
+pub const YAW_TURN_RATE_DEG_S: f64 = 30.0;
 
 fn default_ground() -> f64 {
     5.0
@@ -55,6 +63,7 @@ impl Mission {
             dwell_s: 0.0,
             after_s: default_after(),
             reboot_on_ground: false,
+            yaw_turn_deg: 0.0,
         }
     }
 
@@ -77,11 +86,22 @@ impl Mission {
         }
     }
 
-    /// `hover`, `square`, `reboot`, or a TOML file with the fields of [`Mission`].
+    /// `square` with a full turn of the heading in place after the hold (the mission of a
+    /// vehicle with an LED constellation, flown without a compass).
+    pub fn square_turn() -> Mission {
+        Mission {
+            yaw_turn_deg: 360.0,
+            ..Mission::square()
+        }
+    }
+
+    /// `hover`, `square`, `square-turn`, `reboot`, or a TOML file with the fields of
+    /// [`Mission`].
     pub fn parse(s: &str) -> Result<Mission, String> {
         let m = match s {
             "hover" => Mission::hover(),
             "square" => Mission::square(),
+            "square-turn" => Mission::square_turn(),
             "reboot" => Mission::reboot(),
             path => {
                 let text = std::fs::read_to_string(Path::new(path))
@@ -107,6 +127,7 @@ impl Mission {
         pos("speed_mps", self.speed_mps, 0.05, 3.0)?;
         pos("dwell_s", self.dwell_s, 0.0, 600.0)?;
         pos("after_s", self.after_s, 0.0, 600.0)?;
+        pos("yaw_turn_deg", self.yaw_turn_deg, -3600.0, 3600.0)?;
         for (i, w) in self.waypoints.iter().enumerate() {
             pos(&format!("waypoints[{i}] north"), w[0], -5.0, 5.0)?;
             pos(&format!("waypoints[{i}] east"), w[1], -5.0, 5.0)?;
@@ -130,6 +151,7 @@ impl Mission {
                 0.0
             }
             + self.hold_s
+            + self.yaw_turn_deg.abs() / YAW_TURN_RATE_DEG_S
             + len / self.speed_mps
             + self.dwell_s * self.waypoints.len() as f64
     }

@@ -111,6 +111,8 @@ pub struct AutopilotView {
     pub custom_mode: u32,
     /// The autopilot's own estimate: LOCAL_POSITION_NED, with when it arrived (our clock, us).
     pub local: Option<(Vector3<f64>, Vector3<f64>, u64)>,
+    /// The autopilot's yaw (ATTITUDE), radians.
+    pub yaw: Option<f64>,
     pub last_statustext: Option<String>,
     /// (command, result) of the last COMMAND_ACK.
     pub last_ack: Option<(MavCmd, MavResult)>,
@@ -130,6 +132,8 @@ pub struct Observed {
     pub view: AutopilotView,
     /// (arrival us, position NED, velocity NED, phase)
     pub local: Vec<(u64, Vector3<f64>, Vector3<f64>, Phase)>,
+    /// (arrival us, yaw) of ATTITUDE: the autopilot's heading, radians.
+    pub attitude: Vec<(u64, f64)>,
     /// (arrival us, flags, pos_horiz_ratio, pos_vert_ratio) of ESTIMATOR_STATUS (PX4).
     pub estimator: Vec<(u64, u16, f32, f32)>,
     pub events: Vec<Event>,
@@ -249,11 +253,19 @@ impl Pilot {
     }
 
     fn setpoint(&self, p: &Vector3<f64>, v: &Vector3<f64>) {
-        let ignore = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE
+        self.setpoint_turning(p, v, None);
+    }
+
+    /// A setpoint that also turns the heading at `yaw_rate` (rad/s, clockwise seen from above,
+    /// as NED yaw grows) when given.
+    fn setpoint_turning(&self, p: &Vector3<f64>, v: &Vector3<f64>, yaw_rate: Option<f64>) {
+        let mut ignore = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE
             | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AY_IGNORE
             | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AZ_IGNORE
-            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE
-            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE;
+        if yaw_rate.is_none() {
+            ignore |= PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+        }
         self.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
             SET_POSITION_TARGET_LOCAL_NED_DATA {
                 time_boot_ms: 0,
@@ -264,6 +276,7 @@ impl Pilot {
                 vy: v.y as f32,
                 vz: v.z as f32,
                 type_mask: ignore,
+                yaw_rate: yaw_rate.unwrap_or(0.0) as f32,
                 target_system: 1,
                 target_component: 1,
                 coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,

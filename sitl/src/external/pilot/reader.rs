@@ -1,5 +1,5 @@
-//! The pilot's reader: what the autopilot says (HEARTBEAT, LOCAL_POSITION_NED, STATUSTEXT,
-//! COMMAND_ACK, ESTIMATOR_STATUS), kept for the pilot and the recorder; it connects again when
+//! The pilot's reader: what the autopilot says (HEARTBEAT, LOCAL_POSITION_NED, ATTITUDE,
+//! STATUSTEXT, COMMAND_ACK, ESTIMATOR_STATUS), kept for the pilot and the recorder; it connects again when
 //! the link drops (an autopilot reboot), until the mission is over.
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -89,6 +89,13 @@ pub(super) fn read_loop(
                 if sane {
                     o.view.local = Some((p, v, now));
                     o.local.push((now, p, v, phase.get()));
+                }
+            }
+            MavMessage::ATTITUDE(a) if h.component_id == 1 => {
+                let yaw = f64::from(a.yaw);
+                if yaw.is_finite() {
+                    o.view.yaw = Some(yaw);
+                    o.attitude.push((now, yaw));
                 }
             }
             MavMessage::ESTIMATOR_STATUS(e) => {

@@ -134,6 +134,24 @@ impl Pilot {
             |_, t| t >= m.hold_s,
         )?;
         self.check_armed("hold")?;
+        if m.yaw_turn_deg != 0.0 {
+            let rate = super::mission::YAW_TURN_RATE_DEG_S.to_radians() * m.yaw_turn_deg.signum();
+            let turn_s = m.yaw_turn_deg.abs() / super::mission::YAW_TURN_RATE_DEG_S;
+            self.event(format!("turning {:.0} degrees in place", m.yaw_turn_deg));
+            self.wait(
+                "yaw turn",
+                turn_s + 3.0,
+                |p, t| {
+                    if t < turn_s {
+                        p.setpoint_turning(&sp, &Vector3::zeros(), Some(rate));
+                    } else {
+                        p.setpoint(&sp, &Vector3::zeros());
+                    }
+                },
+                |_, t| t >= turn_s + 2.0,
+            )?;
+            self.check_armed("yaw turn")?;
+        }
         if !m.waypoints.is_empty() {
             self.phase.set(Phase::Square);
             let mut from = sp;
@@ -192,7 +210,8 @@ impl Pilot {
     /// Asks for the autopilot's own estimate to be streamed to us (LOCAL_POSITION_NED,
     /// ESTIMATOR_STATUS, EXTENDED_SYS_STATE), and waits for the first one.
     pub(super) fn await_estimate(&self, what: &str) -> Result<(), String> {
-        for (id, hz) in [(32u32, 50.0f64), (230, 10.0), (245, 5.0)] {
+        // LOCAL_POSITION_NED, ATTITUDE, ESTIMATOR_STATUS, EXTENDED_SYS_STATE.
+        for (id, hz) in [(32u32, 50.0f64), (30, 50.0), (230, 10.0), (245, 5.0)] {
             self.send(&fisheye_mocap::link::messages::set_message_interval(
                 1, id, hz,
             ));
