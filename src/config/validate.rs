@@ -380,6 +380,35 @@ impl Config {
             1e3,
             " sigmas",
         )?;
+        range(
+            "fusion.angular_accel_noise",
+            f.angular_accel_noise,
+            1e-3,
+            1e4,
+            " rad/s^2",
+        )?;
+        let c = &f.constellation;
+        range(
+            "fusion.constellation.match_tolerance_m",
+            c.match_tolerance_m,
+            1e-4,
+            0.1,
+            " m",
+        )?;
+        range(
+            "fusion.constellation.predicted_gate_deg",
+            c.predicted_gate_deg,
+            1e-3,
+            30.0,
+            " degrees",
+        )?;
+        range(
+            "fusion.constellation.resolve_deg",
+            c.resolve_deg,
+            0.0,
+            30.0,
+            " degrees",
+        )?;
         Ok(())
     }
 }

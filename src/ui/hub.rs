@@ -54,7 +54,8 @@ pub struct CameraView {
     pub window: Option<Roi>,
     pub statics: Vec<(Pixel, f64)>,
     pub tracked_at: Option<Pixel>,
-    pub ray: Option<Ray>,
+    /// The rays of the last frame: the tracked light's, or with a constellation every blob's.
+    pub rays: Vec<Ray>,
     pub frames: u64,
     pub detect_us_sum: u64,
     /// Our clock at the last frame, microseconds.
@@ -113,7 +114,7 @@ impl UiHub {
                     window: None,
                     statics: Vec::new(),
                     tracked_at: None,
-                    ray: None,
+                    rays: Vec::new(),
                     frames: 0,
                     detect_us_sum: 0,
                     last_frame_us: 0,
@@ -147,7 +148,9 @@ impl UiHub {
         v.frames = stage.stats.frames;
         v.detect_us_sum = stage.stats.detect_us_sum;
         v.last_frame_us = now_us;
-        v.ray = obs.ray;
+        v.rays.clear();
+        v.rays.extend(obs.ray);
+        v.rays.extend(obs.lights.iter().take(MAX_BLOBS).copied());
         v.window = tracker.window();
         v.blobs.clear();
         v.blobs.extend(tracker.candidates().take(MAX_BLOBS));

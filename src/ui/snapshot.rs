@@ -203,7 +203,7 @@ pub fn state(hub: &UiHub, rates: &mut Rates) -> State {
         if t0 == 0 || dt >= 1.0 {
             rates.last[i] = (v.frames, v.detect_us_sum, now);
         }
-        if let Some(r) = &v.ray {
+        for r in &v.rays {
             rays.push(RayState {
                 camera: i,
                 origin: v3(&r.origin.0),

@@ -71,6 +71,16 @@ pub(super) fn config_out_of_range(rig: &Rig) -> anyhow::Result<Result<String, St
             "fusion.triangulation.outlier_sigma",
             toml::Value::Float(0.5),
         ),
+        ("fusion.angular_accel_noise", toml::Value::Float(0.0)),
+        (
+            "fusion.constellation.match_tolerance_m",
+            toml::Value::Float(0.0),
+        ),
+        (
+            "fusion.constellation.predicted_gate_deg",
+            toml::Value::Float(0.0),
+        ),
+        ("fusion.constellation.resolve_deg", toml::Value::Float(45.0)),
         ("cameras[0].width", toml::Value::Integer(0)),
         ("cameras[0].centroid_sigma_px", toml::Value::Float(0.0)),
         ("room.origin.lat_deg", toml::Value::Float(91.0)),
