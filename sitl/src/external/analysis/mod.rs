@@ -64,6 +64,13 @@ fn wrap(a: f64) -> f64 {
 /// The truth's yaw (NED, radians) at `t_us`, between the samples around it (across the
 /// wrap at +-pi); `None` as for [`truth_at`].
 pub fn truth_yaw_at(truth: &[TruthSample], t_us: u64) -> Option<f64> {
+    let (a, b, f) = bracket(truth, t_us)?;
+    Some(wrap(a.yaw_ned + wrap(b.yaw_ned - a.yaw_ned) * f))
+}
+
+/// The samples around `t_us` and how far between them it lies; `None` outside the recorded
+/// span or across a gap of more than 0.2 s.
+fn bracket(truth: &[TruthSample], t_us: u64) -> Option<(&TruthSample, &TruthSample, f64)> {
     let i = truth.partition_point(|s| s.t_us <= t_us);
     if i == 0 || i >= truth.len() {
         return None;
@@ -72,8 +79,11 @@ pub fn truth_yaw_at(truth: &[TruthSample], t_us: u64) -> Option<f64> {
     if b.t_us - a.t_us > 200_000 {
         return None;
     }
-    let f = (t_us - a.t_us) as f64 / (b.t_us - a.t_us).max(1) as f64;
-    Some(wrap(a.yaw_ned + wrap(b.yaw_ned - a.yaw_ned) * f))
+    Some((
+        a,
+        b,
+        (t_us - a.t_us) as f64 / (b.t_us - a.t_us).max(1) as f64,
+    ))
 }
 
 /// Yaw errors, degrees: how many, their mean, RMS and largest magnitude.
@@ -104,15 +114,7 @@ impl YawStats {
 /// The truth (centre of gravity, NED) at `t_us`, linearly between the samples around it;
 /// `None` outside the recorded span or across a gap of more than 0.2 s.
 pub fn truth_at(truth: &[TruthSample], t_us: u64) -> Option<Vector3<f64>> {
-    let i = truth.partition_point(|s| s.t_us <= t_us);
-    if i == 0 || i >= truth.len() {
-        return None;
-    }
-    let (a, b) = (&truth[i - 1], &truth[i]);
-    if b.t_us - a.t_us > 200_000 {
-        return None;
-    }
-    let f = (t_us - a.t_us) as f64 / (b.t_us - a.t_us).max(1) as f64;
+    let (a, b, f) = bracket(truth, t_us)?;
     Some(a.cog_ned + (b.cog_ned - a.cog_ned) * f)
 }
 
