@@ -21,6 +21,7 @@ use anyhow::Context;
 use fisheye_mocap::camera::Lens;
 use fisheye_mocap::daemon::{Daemon, DaemonOptions};
 use fisheye_mocap::detect::Frame;
+use fisheye_mocap::geometry::math::wrap_angle;
 use fisheye_mocap::geometry::RoomToNed;
 use fisheye_mocap::source::stream;
 use nalgebra::Vector3;
@@ -84,10 +85,6 @@ pub enum HeadingSource {
 fn vision_yaw_room(v: &crate::autopilot::endpoint::Vision) -> Option<f64> {
     let echoed = f64::from(fisheye_mocap::link::messages::ECHOED_ANGLE_VAR);
     (v.yaw_var.is_finite() && v.yaw_var < echoed / 10.0).then_some(-v.yaw_ned)
-}
-
-fn wrap_angle(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
 }
 
 /// What one frame time gave the autopilot, for the fault suite.

@@ -15,6 +15,11 @@ pub fn tangent_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     (e1, n.cross(&e1))
 }
 
+/// An angle brought into `[-pi, pi)`, radians (a difference of headings across the wrap).
+pub fn wrap_angle(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
 /// The error function, Abramowitz and Stegun 7.1.26 (absolute error below 1.5e-7).
 pub fn erf(x: f64) -> f64 {
     let sign = x.signum();
@@ -31,6 +36,15 @@ pub fn erf(x: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn angles_wrap_into_minus_pi_to_pi() {
+        let pi = std::f64::consts::PI;
+        assert!((wrap_angle(pi - 0.1 + 0.2) - (-pi + 0.1)).abs() < 1e-12);
+        assert!((wrap_angle(-pi - 0.1) - (pi - 0.1)).abs() < 1e-12);
+        assert!((wrap_angle(0.3 + 4.0 * pi) - 0.3).abs() < 1e-12);
+        assert_eq!(wrap_angle(pi), -pi);
+    }
 
     #[test]
     fn tangent_basis_is_orthonormal_and_right_handed() {

@@ -112,12 +112,8 @@ pub fn euler_with_covariance(
         d[k] = h;
         let plus = euler(&(Rotation3::new(d) * body_to_ned));
         let minus = euler(&(Rotation3::new(-d) * body_to_ned));
-        let mut col = plus - minus;
         // Angles wrap at +-pi.
-        for v in col.iter_mut() {
-            *v = (*v + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
-                - std::f64::consts::PI;
-        }
+        let col = (plus - minus).map(crate::geometry::math::wrap_angle);
         j.set_column(k, &(col / (2.0 * h)));
     }
     (

@@ -39,9 +39,7 @@ impl Ahrs {
             e += a.cross(&up);
         }
         let (_, _, yaw) = self.q.euler_angles();
-        let mut dy = heading - yaw;
-        dy = (dy + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
-            - std::f64::consts::PI;
+        let dy = fisheye_mocap::geometry::math::wrap_angle(heading - yaw);
         e += self
             .q
             .inverse_transform_vector(&Vector3::new(0.0, 0.0, dy * self.k_yaw));

@@ -13,6 +13,7 @@ use std::time::Instant;
 use anyhow::Context;
 use fisheye_mocap::camera::Lens;
 use fisheye_mocap::detect::Frame;
+use fisheye_mocap::geometry::math::wrap_angle;
 use fisheye_mocap::geometry::RoomToNed;
 use fisheye_mocap::pipeline::{CameraStage, Fuser};
 use fisheye_mocap::report::metrics::{ErrorTable, Moments};
@@ -90,10 +91,6 @@ fn euler_ned(ned: &RoomToNed, r: &Rotation3<f64>) -> Vector3<f64> {
     Vector3::new(roll, pitch, yaw)
 }
 
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
-}
-
 fn frame_error(
     t: f64,
     truth: &State,
@@ -113,7 +110,7 @@ fn frame_error(
     FrameError {
         t,
         position: dp,
-        euler: (a - b).map(wrap),
+        euler: (a - b).map(wrap_angle),
         nees,
     }
 }
@@ -199,7 +196,7 @@ pub fn run(
         let this = fused.iter().find(|f| f.estimate.capture_us == t_us);
         let truth_euler = euler_ned(&ned, &body_to_room(&st));
         let mut row = |series: &str, e: &FrameError, p: &Vector3<f64>| {
-            let eu = (e.euler + truth_euler).map(wrap);
+            let eu = (e.euler + truth_euler).map(wrap_angle);
             let _ = writeln!(
                 csv,
                 "{t:.6},{series},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3}",

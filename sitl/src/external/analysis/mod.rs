@@ -3,6 +3,7 @@
 //! mission phase, the covariance's consistency (NEES), the events, and the verdict against the
 //! acceptance bounds of the real-autopilot issue.
 
+use fisheye_mocap::geometry::math::wrap_angle;
 use fisheye_mocap::link::SentVision;
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -57,15 +58,13 @@ pub struct FlightRecord {
     pub yaw_from_vision: bool,
 }
 
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
-}
-
 /// The truth's yaw (NED, radians) at `t_us`, between the samples around it (across the
 /// wrap at +-pi); `None` as for [`truth_at`].
 pub fn truth_yaw_at(truth: &[TruthSample], t_us: u64) -> Option<f64> {
     let (a, b, f) = bracket(truth, t_us)?;
-    Some(wrap(a.yaw_ned + wrap(b.yaw_ned - a.yaw_ned) * f))
+    Some(wrap_angle(
+        a.yaw_ned + wrap_angle(b.yaw_ned - a.yaw_ned) * f,
+    ))
 }
 
 /// The samples around `t_us` and how far between them it lies; `None` outside the recorded
@@ -333,7 +332,7 @@ pub fn summarize(r: &FlightRecord) -> FlightSummary {
         .attitude
         .iter()
         .filter(|(t, _)| airborne(*t))
-        .filter_map(|(t, y)| truth_yaw_at(&r.truth, *t).map(|ty| wrap(y - ty)))
+        .filter_map(|(t, y)| truth_yaw_at(&r.truth, *t).map(|ty| wrap_angle(y - ty)))
         .collect();
     let our_yaw: Vec<f64> = r
         .sent
@@ -342,7 +341,7 @@ pub fn summarize(r: &FlightRecord) -> FlightSummary {
         .filter_map(|(m, _)| {
             let i = r.rendered.partition_point(|s| s.t_us < m.capture_us);
             let s = r.rendered.get(i).filter(|s| s.t_us == m.capture_us)?;
-            Some(wrap(m.sample.attitude.yaw - s.yaw_ned))
+            Some(wrap_angle(m.sample.attitude.yaw - s.yaw_ned))
         })
         .collect();
     FlightSummary {
