@@ -6,11 +6,11 @@
 //! attitude fields echo the autopilot's ATTITUDE (a single light observes none, and both
 //! ArduPilot and PX4 misbehave when the sent attitude disagrees with theirs); with a
 //! constellation they are ours, with their covariance (the roll, pitch, yaw block from the
-//! attitude filter's, [`euler_with_covariance`]), and the position is the centre of gravity's. The covariance is the 6x6
-//! upper triangle (row-major): position variances at indices 0, 6 and 11 with their cross
-//! terms, and the angle variances at 15, 18 and 20 set to [`ECHOED_ANGLE_VAR`] (see there why
-//! it is not larger). Every builder returns `None` rather than put a non-finite
-//! number on the wire.
+//! attitude filter's, [`euler_with_covariance`]), and the position is the centre of gravity's.
+//! The covariance is the 6x6 upper triangle (row-major): position variances at indices 0, 6
+//! and 11 with their cross terms, and the angle variances at 15, 18 and 20 (ours, or
+//! [`ECHOED_ANGLE_VAR`] when echoed: see there why it is not larger). Every builder returns
+//! `None` rather than put a non-finite number on the wire.
 
 use mavlink::dialects::common::{
     MavAutopilot, MavCmd, MavEstimatorType, MavFrame, MavMessage, MavModeFlag, MavState, MavType,
@@ -140,59 +140,49 @@ pub fn vision_sample(
     usec: u64,
     reset_counter: u8,
 ) -> Option<VisionSample> {
-    if let Some(ours) = &est.attitude {
-        let r = room.rotation();
-        let body_to_ned = r * ours.body_to_room;
-        let cov_ned = r.matrix() * ours.covariance * r.matrix().transpose();
-        let (att, attitude_covariance) = euler_with_covariance(&body_to_ned, &cov_ned);
-        let rate_frd = ours.body_to_room.inverse_transform_vector(&ours.rate_room);
-        let s = VisionSample {
-            usec,
-            position_ned: room.point_to_ned(&est.position),
-            covariance_ned: room.covariance_to_ned(&est.covariance),
-            velocity_ned: room.velocity_to_ned(&est.velocity),
-            velocity_covariance_ned: room.covariance_to_ned(&est.velocity_covariance),
-            attitude: att,
-            attitude_covariance: Some(attitude_covariance),
-            rate_frd: Some(rate_frd),
-            reset_counter,
-        };
-        let finite = s.position_ned.is_finite()
-            && s.covariance_ned.iter().all(|v| v.is_finite())
-            && s.velocity_ned.is_finite()
-            && s.attitude.is_finite()
-            && attitude_covariance.iter().all(|v| v.is_finite())
-            && rate_frd.iter().all(|v| v.is_finite());
-        return finite.then_some(s);
-    }
-    let att = attitude
-        .filter(Attitude::is_finite)
-        .unwrap_or(Attitude::LEVEL);
-    let light_ned = room.point_to_ned(&est.position);
-    let position_ned = match lever {
-        LeverArm::Daemon => NedPoint(light_ned.0 - att.body_to_ned() * light_offset_frd.0),
-        LeverArm::Autopilot => light_ned,
-    };
     let mut covariance_ned = room.covariance_to_ned(&est.covariance);
-    if lever == LeverArm::Daemon && attitude.filter(Attitude::is_finite).is_none() {
-        covariance_ned += unknown_attitude_covariance(&light_offset_frd.0);
-    }
-    let velocity_ned = room.velocity_to_ned(&est.velocity);
-    let velocity_covariance_ned = room.covariance_to_ned(&est.velocity_covariance);
+    let (position_ned, att, attitude_covariance, rate_frd) = match &est.attitude {
+        Some(ours) => {
+            // The centre of gravity's already, with our attitude.
+            let r = room.rotation();
+            let cov_ned = r.matrix() * ours.covariance * r.matrix().transpose();
+            let (att, cov) = euler_with_covariance(&(r * ours.body_to_room), &cov_ned);
+            let rate = ours.body_to_room.inverse_transform_vector(&ours.rate_room);
+            (room.point_to_ned(&est.position), att, Some(cov), Some(rate))
+        }
+        None => {
+            let known = attitude.filter(Attitude::is_finite);
+            let att = known.unwrap_or(Attitude::LEVEL);
+            let light_ned = room.point_to_ned(&est.position);
+            let position_ned = match lever {
+                LeverArm::Daemon => {
+                    if known.is_none() {
+                        covariance_ned += unknown_attitude_covariance(&light_offset_frd.0);
+                    }
+                    NedPoint(light_ned.0 - att.body_to_ned() * light_offset_frd.0)
+                }
+                LeverArm::Autopilot => light_ned,
+            };
+            (position_ned, att, None, None)
+        }
+    };
     let s = VisionSample {
         usec,
         position_ned,
         covariance_ned,
-        velocity_ned,
-        velocity_covariance_ned,
+        velocity_ned: room.velocity_to_ned(&est.velocity),
+        velocity_covariance_ned: room.covariance_to_ned(&est.velocity_covariance),
         attitude: att,
-        attitude_covariance: None,
-        rate_frd: None,
+        attitude_covariance,
+        rate_frd,
         reset_counter,
     };
     let finite = s.position_ned.is_finite()
         && s.covariance_ned.iter().all(|v| v.is_finite())
-        && s.velocity_ned.is_finite();
+        && s.velocity_ned.is_finite()
+        && s.attitude.is_finite()
+        && attitude_covariance.is_none_or(|c| c.iter().all(|v| v.is_finite()))
+        && rate_frd.is_none_or(|r| r.iter().all(|v| v.is_finite()));
     finite.then_some(s)
 }
 
@@ -390,6 +380,7 @@ pub fn set_gps_global_origin(target_system: u8, o: &OriginConfig) -> MavMessage 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::RoomPoint;
 
     #[test]
     fn our_own_attitude_goes_out_in_ned_with_its_covariance() {
@@ -442,7 +433,6 @@ mod tests {
         };
         assert!((f64::from(o.yawspeed) + 0.5).abs() < 1e-6);
     }
-    use crate::geometry::RoomPoint;
 
     #[test]
     fn largest_sigma_is_that_of_the_longest_axis() {
