@@ -235,6 +235,14 @@ impl LeastSquaresProblem<f64, Dyn, U6> for BodyProblem<'_> {
     }
 }
 
+/// How many different LEDs the rays see.
+fn distinct_lights(rays: &[LightRay]) -> usize {
+    let mut lights: Vec<usize> = rays.iter().map(|r| r.light).collect();
+    lights.sort_unstable();
+    lights.dedup();
+    lights.len()
+}
+
 /// Refines a pose from rays matched to the LEDs `leds` (body FRD, metres), starting at
 /// `(rotation, position)`; refuses rays that miss their LED by more than `max_residual_deg`.
 pub fn refine(
@@ -243,13 +251,11 @@ pub fn refine(
     start: (Rotation3<f64>, Vector3<f64>),
     max_residual_deg: f64,
 ) -> Result<Pose6, PoseError> {
-    let mut lights: Vec<usize> = rays.iter().map(|r| r.light).collect();
-    lights.sort_unstable();
-    lights.dedup();
-    if lights.len() < MIN_LIGHTS {
+    let lights = distinct_lights(rays);
+    if lights < MIN_LIGHTS {
         return Err(PoseError::TooFewLights {
             required: MIN_LIGHTS,
-            actual: lights.len(),
+            actual: lights,
         });
     }
     if rays.len() < MIN_RAYS {
@@ -332,7 +338,7 @@ pub fn refine(
         chi2: cost,
         dof,
         residuals,
-        lights: lights.len(),
+        lights,
         cameras: cams.len(),
     })
 }
@@ -354,7 +360,8 @@ pub fn refine_rejecting(
     let mut start = start;
     let mut dropped = 0;
     loop {
-        let worst = match refine(&kept, leds, start, max_residual_deg) {
+        // The ray that fits worst, and by how many of its sigmas.
+        let (worst, sigmas) = match refine(&kept, leds, start, max_residual_deg) {
             Ok(pose) => {
                 let worst = pose
                     .residuals
@@ -366,30 +373,24 @@ pub fn refine_rejecting(
                 match worst {
                     Some((i, z)) if z > outlier_sigma => {
                         start = (pose.body_to_room, pose.position.0);
-                        i
+                        (i, z)
                     }
                     _ => return Ok((pose, dropped)),
                 }
             }
-            Err(PoseError::RaysMiss { ray, .. }) => ray,
+            Err(PoseError::RaysMiss {
+                ray, residual_deg, ..
+            }) => (ray, residual_deg.to_radians() / kept[ray].ray.sigma),
             Err(e) => return Err(e),
         };
         let mut rest = kept.clone();
         rest.remove(worst);
-        let mut lights: Vec<usize> = rest.iter().map(|r| r.light).collect();
-        lights.sort_unstable();
-        lights.dedup();
-        if rest.len() < MIN_RAYS || lights.len() < MIN_LIGHTS {
+        if rest.len() < MIN_RAYS || distinct_lights(&rest) < MIN_LIGHTS {
             // Nothing left to drop and still a ray far beyond its noise: these labels are
             // wrong (or two LEDs merged with too few others to tell); no pose.
-            let r = &kept[worst];
-            let residual = refine(&kept, leds, start, 180.0)
-                .ok()
-                .and_then(|p| p.residuals.get(worst).copied())
-                .unwrap_or(f64::NAN);
             return Err(PoseError::Inconsistent {
                 ray: worst,
-                sigmas: residual / r.ray.sigma,
+                sigmas,
                 limit: outlier_sigma,
             });
         }
