@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 
 use super::lenses_for;
+use fisheye_mocap_sitl::closed_loop::{self, ClosedLoopOptions, HeadingSource};
 use fisheye_mocap_sitl::measure::{self, RunOptions};
 use fisheye_mocap_sitl::scenario::Scenario;
 
@@ -66,72 +67,65 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     let setup = measure::prepare(&sc, &lenses)
         .with_context(|| format!("scenario {}: calibration", scenario.display()))?;
-    if sc.vehicle.lights_frd_m.is_some() {
-        // A constellation: the 6-DoF open-loop measurement.
-        let summary = measure::body::run(
+    let opts = RunOptions {
+        duration,
+        out: out.clone(),
+        progress: !quiet,
+    };
+    // The built-in autopilot in closed loop, its run written to `dir`.
+    let fly = |heading: HeadingSource, dir: PathBuf| {
+        closed_loop::run(
             &sc,
-            &RunOptions {
+            &ClosedLoopOptions {
+                heading,
                 duration,
-                out: out.clone(),
+                out: dir,
                 progress: !quiet,
+                faults: Default::default(),
+                ui: ui.clone(),
             },
             &lenses,
             &setup,
-            &note,
         )
-        .with_context(|| format!("scenario {}", scenario.display()))?;
+        .with_context(|| format!("scenario {}: closed loop", scenario.display()))
+    };
+    let write_summary = |json: serde_json::Value, md: &str| -> anyhow::Result<()> {
+        std::fs::write(
+            out.join("summary.json"),
+            serde_json::to_string_pretty(&json)?,
+        )
+        .with_context(|| format!("{}: cannot write summary.json", out.display()))?;
+        std::fs::write(out.join("summary.md"), md)
+            .with_context(|| format!("{}: cannot write summary.md", out.display()))
+    };
+    if sc.vehicle.lights_frd_m.is_some() {
+        // A constellation: the 6-DoF open-loop measurement.
+        let summary = measure::body::run(&sc, &opts, &lenses, &setup, &note)
+            .with_context(|| format!("scenario {}", scenario.display()))?;
         let mut md = measure::body::markdown(&summary);
-        let mut closed = Vec::new();
         if !open_loop_only {
             // The built-in autopilot twice: with a compass, and on our yaw alone.
-            use fisheye_mocap_sitl::closed_loop::{self, ClosedLoopOptions, HeadingSource};
+            let mut closed = Vec::new();
             for (heading, dir) in [
                 (HeadingSource::Compass, "closed-loop-compass"),
                 (HeadingSource::Vision, "closed-loop-our-yaw"),
             ] {
-                let cl = closed_loop::run(
-                    &sc,
-                    &ClosedLoopOptions {
-                        heading,
-                        duration,
-                        out: out.join(dir),
-                        progress: !quiet,
-                        faults: Default::default(),
-                        ui: ui.clone(),
-                    },
-                    &lenses,
-                    &setup,
-                )
-                .with_context(|| format!("scenario {}: closed loop", scenario.display()))?;
+                let cl = fly(heading, out.join(dir))?;
                 md.push('\n');
                 md.push_str(&closed_loop::markdown(&cl));
                 closed.push(cl);
             }
-            let json = serde_json::json!({ "open_loop": summary, "closed_loop": closed });
-            std::fs::write(
-                out.join("summary.json"),
-                serde_json::to_string_pretty(&json)?,
-            )
-            .with_context(|| format!("{}: cannot write summary.json", out.display()))?;
-            std::fs::write(out.join("summary.md"), &md)
-                .with_context(|| format!("{}: cannot write summary.md", out.display()))?;
+            write_summary(
+                serde_json::json!({ "open_loop": summary, "closed_loop": closed }),
+                &md,
+            )?;
         }
         print!("{md}");
         println!("\nRun written to {}", out.display());
         return Ok(ExitCode::SUCCESS);
     }
-    let summary = measure::run(
-        &sc,
-        &RunOptions {
-            duration,
-            out: out.clone(),
-            progress: !quiet,
-        },
-        &lenses,
-        &setup,
-        &note,
-    )
-    .with_context(|| format!("scenario {}", scenario.display()))?;
+    let summary = measure::run(&sc, &opts, &lenses, &setup, &note)
+        .with_context(|| format!("scenario {}", scenario.display()))?;
     let mut md = measure::markdown(&summary);
     if !checks.is_empty() {
         md.push_str("\n## Intrinsics from rendered chessboards (against the true lens)\n\n| camera | px | boards used | RMS px | focal error | principal point error px | worst ray error deg |\n|---|---|---|---|---|---|---|\n");
@@ -149,31 +143,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         }
     }
     if !open_loop_only {
-        let cl = fisheye_mocap_sitl::closed_loop::run(
-            &sc,
-            &fisheye_mocap_sitl::closed_loop::ClosedLoopOptions {
-                heading: Default::default(),
-                duration,
-                out: out.clone(),
-                progress: !quiet,
-                faults: Default::default(),
-                ui: ui.clone(),
-            },
-            &lenses,
-            &setup,
-        )
-        .with_context(|| format!("scenario {}: closed loop", scenario.display()))?;
+        let cl = fly(HeadingSource::Compass, out.clone())?;
         md.push('\n');
-        md.push_str(&fisheye_mocap_sitl::closed_loop::markdown(&cl));
-        let json =
-            serde_json::json!({ "open_loop": summary, "closed_loop": cl, "intrinsics": checks });
-        std::fs::write(
-            out.join("summary.json"),
-            serde_json::to_string_pretty(&json)?,
-        )
-        .with_context(|| format!("{}: cannot write summary.json", out.display()))?;
-        std::fs::write(out.join("summary.md"), &md)
-            .with_context(|| format!("{}: cannot write summary.md", out.display()))?;
+        md.push_str(&closed_loop::markdown(&cl));
+        write_summary(
+            serde_json::json!({ "open_loop": summary, "closed_loop": cl, "intrinsics": checks }),
+            &md,
+        )?;
     }
     // The report of the run (issue 6's format): index.html with figures.
     let report_dir = out.join("report");
