@@ -200,10 +200,7 @@ pub fn run(
     sock.set_nodelay(true)?;
     sock.set_read_timeout(Some(Duration::from_secs(5)))?;
 
-    let duration = opts
-        .duration
-        .unwrap_or_else(|| sc.trajectory.duration())
-        .min(sc.trajectory.duration());
+    let duration = sc.trajectory.flown(opts.duration);
     let rate = sc.cameras[0].rate_hz;
     let steps_per_frame = ((PHYSICS_HZ as f64 / rate).round() as u64).max(1);
     let dt = 1.0 / PHYSICS_HZ as f64;

@@ -48,9 +48,7 @@ pub fn record(
 
     let rate = sc.cameras[0].rate_hz;
     let exposure = sc.cameras[0].exposure_ms * 1e-3;
-    let duration = duration
-        .unwrap_or_else(|| sc.trajectory.duration())
-        .min(sc.trajectory.duration());
+    let duration = sc.trajectory.flown(duration);
     let n = (duration * rate).floor() as usize;
     let offset = frd_to_flu(&Vector3::from(sc.vehicle.light_offset_frd_m));
     let mut index = Vec::new();

@@ -28,6 +28,14 @@ impl TrajectorySpec {
         }
     }
 
+    /// How long a run flies: `requested` seconds (the whole trajectory when `None`), never
+    /// beyond the trajectory's end.
+    pub fn flown(&self, requested: Option<f64>) -> f64 {
+        requested
+            .unwrap_or_else(|| self.duration())
+            .min(self.duration())
+    }
+
     /// The reference heading at `t`, radians from room +X toward +Y.
     pub fn yaw(&self, t: f64) -> f64 {
         match *self {

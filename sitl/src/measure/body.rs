@@ -160,10 +160,7 @@ pub fn run(
     let track_cams = sc.tracking_cameras();
     let rate = sc.cameras[0].rate_hz;
     let exposure = sc.cameras[0].exposure_ms * 1e-3;
-    let duration = opts
-        .duration
-        .unwrap_or_else(|| sc.trajectory.duration())
-        .min(sc.trajectory.duration());
+    let duration = sc.trajectory.flown(opts.duration);
     let n_frames = (duration * rate).floor() as usize;
     let fixed = flight_pattern_lights(sc);
     let mut frame = Frame::new();

@@ -138,10 +138,7 @@ pub fn run(
     let track_cams: Vec<Camera> = sc.tracking_cameras();
     let rate = sc.cameras[0].rate_hz;
     let exposure = sc.cameras[0].exposure_ms * 1e-3;
-    let duration = opts
-        .duration
-        .unwrap_or_else(|| sc.trajectory.duration())
-        .min(sc.trajectory.duration());
+    let duration = sc.trajectory.flown(opts.duration);
     let n_frames = (duration * rate).floor() as usize;
 
     let pattern_lights = flight_pattern_lights(sc);
