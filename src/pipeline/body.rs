@@ -4,7 +4,7 @@
 //! registration, then Levenberg-Marquardt on the rays), then the position filter on the
 //! centre of gravity and the attitude filter (`fusion::attitude_filter`).
 
-use nalgebra::Vector3;
+use nalgebra::{Rotation3, Vector3};
 
 use crate::fusion::constellation::{associate_cold, associate_predicted};
 use crate::fusion::pose6::{refine_rejecting, register};
@@ -64,7 +64,7 @@ impl BodyFusion {
     }
 
     /// The pose from labelled rays, started from the LEDs' triangulated positions.
-    fn pose_cold(&mut self, labelled: &[LightRay]) -> Result<Pose6, PoseError> {
+    fn pose_registered(&mut self, labelled: &[LightRay]) -> Result<Pose6, PoseError> {
         let (mut body, mut room, mut w) = (Vec::new(), Vec::new(), Vec::new());
         for (i, b) in self.constellation.lights().iter().enumerate() {
             let rays: Vec<Ray> = labelled
@@ -85,11 +85,51 @@ impl BodyFusion {
         self.refine(labelled, start)
     }
 
+    /// The pose with the rays labelled from a predicted pose `(r, p)`.
+    fn pose_predicted(
+        &mut self,
+        g: &GroupResult,
+        (r, p): (Rotation3<f64>, Vector3<f64>),
+    ) -> Result<Pose6, PoseError> {
+        let labelled =
+            associate_predicted(&g.lights, &self.constellation, &r, &p, &self.association);
+        self.refine(&labelled, (r, p))
+    }
+
+    /// The pose without a prediction: labelled from the LEDs' distances, then labelled again
+    /// from that first pose as tracking would (the 4th LED seen by one camera only, LEDs merged
+    /// in a camera left out) and solved once more. Counts why when there is none.
+    fn pose_cold(&mut self, g: &GroupResult) -> Option<Pose6> {
+        let labelled = associate_cold(
+            &g.lights,
+            &self.constellation,
+            &self.triangulation,
+            &self.association,
+        );
+        if labelled.is_empty() {
+            self.stats.too_few_lights += 1;
+            return None;
+        }
+        let pose = self
+            .pose_registered(&labelled)
+            .and_then(|first| self.pose_predicted(g, (first.body_to_room, first.position.0)));
+        match pose {
+            Ok(p) => {
+                self.stats.cold += 1;
+                Some(p)
+            }
+            Err(_) => {
+                self.stats.pose_failed += 1;
+                None
+            }
+        }
+    }
+
     /// The refinement with the merged or stray rays dropped.
     fn refine(
         &mut self,
         labelled: &[LightRay],
-        start: (nalgebra::Rotation3<f64>, Vector3<f64>),
+        start: (Rotation3<f64>, Vector3<f64>),
     ) -> Result<Pose6, PoseError> {
         let (pose, dropped) = refine_rejecting(
             labelled,
@@ -109,45 +149,8 @@ impl BodyFusion {
             let (x, _) = position.predicted(t);
             (self.attitude.predicted(t), Vector3::new(x[0], x[1], x[2]))
         });
-        let mut pose = None;
-        if let Some((r, p)) = predicted {
-            let labelled =
-                associate_predicted(&g.lights, &self.constellation, &r, &p, &self.association);
-            if let Ok(s) = self.refine(&labelled, (r, p)) {
-                pose = Some(s);
-            }
-        }
-        if pose.is_none() {
-            let labelled = associate_cold(
-                &g.lights,
-                &self.constellation,
-                &self.triangulation,
-                &self.association,
-            );
-            if labelled.is_empty() {
-                self.stats.too_few_lights += 1;
-                return BodyOutcome::Nothing;
-            }
-            // The first pose labels every ray again as tracking would (the 4th LED seen by one
-            // camera only, LEDs merged in a camera left out), and is solved once more.
-            let relabelled = self.pose_cold(&labelled).and_then(|first| {
-                let (r, p) = (first.body_to_room, first.position.0);
-                let again =
-                    associate_predicted(&g.lights, &self.constellation, &r, &p, &self.association);
-                self.refine(&again, (r, p))
-            });
-            match relabelled {
-                Ok(s) => {
-                    self.stats.cold += 1;
-                    pose = Some(s);
-                }
-                Err(_) => {
-                    self.stats.pose_failed += 1;
-                    return BodyOutcome::Nothing;
-                }
-            }
-        }
-        let Some(pose) = pose else {
+        let tracked = predicted.and_then(|rp| self.pose_predicted(g, rp).ok());
+        let Some(pose) = tracked.or_else(|| self.pose_cold(g)) else {
             return BodyOutcome::Nothing;
         };
         self.stats.poses += 1;

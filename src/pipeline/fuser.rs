@@ -186,8 +186,8 @@ impl Fuser {
         if self.filter.epoch() + body.attitude.epoch() != before {
             self.stats.resets += 1;
         }
-        let mut cameras: Vec<usize> = g.lights.iter().map(|c| c.camera).collect();
-        cameras.dedup();
+        // One entry per camera, in camera order (the associator's).
+        let cameras: Vec<usize> = g.lights.iter().map(|c| c.camera).collect();
         let estimate = self.estimate(g, now_us, pose.cameras);
         Some(FusedEstimate {
             estimate,
