@@ -38,7 +38,6 @@ use crate::daemon_config::daemon_config;
 use crate::measure::{flight_pattern_lights, scene_lights_of, seen_by, Setup};
 use crate::render::Renderer;
 use crate::scenario::Scenario;
-use crate::trajectory::frd_to_flu;
 use crate::vehicle::{imu_sample, ImuParams, Quad, QuadParams};
 use fisheye_mocap::report::inputs::cov_upper_csv;
 use fisheye_mocap::report::metrics::ErrorTable;
@@ -205,11 +204,7 @@ pub fn run(
     let steps_per_frame = ((PHYSICS_HZ as f64 / rate).round() as u64).max(1);
     let dt = 1.0 / PHYSICS_HZ as f64;
     let exposure = sc.cameras[0].exposure_ms * 1e-3;
-    // The vehicle's lights (body FLU): the one light, or every LED of the constellation.
-    let lights_flu: Vec<Vector3<f64>> = match &sc.vehicle.lights_frd_m {
-        Some(l) => l.iter().map(|b| frd_to_flu(&Vector3::from(*b))).collect(),
-        None => vec![frd_to_flu(&Vector3::from(sc.vehicle.light_offset_frd_m))],
-    };
+    let lights_flu = sc.vehicle.lights_flu();
     let start = sc.trajectory.state(0.0);
     let mut quad = Quad::hovering(QuadParams::default(), start.pos, sc.trajectory.yaw(0.0));
     // The AHRS's yaw over the last second (capture times come back delayed), and the heading

@@ -203,6 +203,20 @@ pub fn max_euler_to_cam_to_room(euler_deg: [f64; 3]) -> Rotation3<f64> {
     Rotation3::from_matrix_unchecked(r_max.matrix() * flip)
 }
 
+impl VehicleSpec {
+    /// The vehicle's lights in the body frame FLU (the trajectory's and the renderer's):
+    /// every LED of the constellation, or the one light.
+    pub fn lights_flu(&self) -> Vec<Vector3<f64>> {
+        let frd: Vec<[f64; 3]> = match &self.lights_frd_m {
+            Some(l) => l.clone(),
+            None => vec![self.light_offset_frd_m],
+        };
+        frd.iter()
+            .map(|b| crate::trajectory::frd_to_flu(&Vector3::from(*b)))
+            .collect()
+    }
+}
+
 impl CameraSpec {
     pub fn pose(&self) -> CameraPose {
         CameraPose::new(

@@ -319,11 +319,7 @@ pub fn run(
     let cams: Vec<_> = sc.tracking_cameras();
     let fixed = flight_pattern_lights(sc);
     let offset_flu = frd_to_flu(&offset_frd);
-    // The vehicle's lights (body FLU): the one light, or every LED of a constellation.
-    let lights_flu: Vec<Vector3<f64>> = match &sc.vehicle.lights_frd_m {
-        Some(l) => l.iter().map(|b| frd_to_flu(&Vector3::from(*b))).collect(),
-        None => vec![offset_flu],
-    };
+    let lights_flu = sc.vehicle.lights_flu();
     let period = Duration::from_secs_f64(1.0 / sc.cameras[0].rate_hz);
     let exposure = sc.cameras[0].exposure_ms * 1e-3;
     let start = Instant::now();

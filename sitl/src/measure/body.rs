@@ -28,7 +28,7 @@ use super::{
 use crate::daemon_config::daemon_config;
 use crate::render::Renderer;
 use crate::scenario::Scenario;
-use crate::trajectory::{frd_to_flu, State};
+use crate::trajectory::State;
 
 /// Errors of one series of poses over one span.
 #[derive(Debug, Clone, Serialize)]
@@ -137,14 +137,12 @@ pub fn run(
     intrinsics_note: &str,
 ) -> anyhow::Result<BodyRunSummary> {
     let wall = Instant::now();
-    let leds_frd: Vec<Vector3<f64>> = sc
-        .vehicle
-        .lights_frd_m
-        .as_ref()
-        .context("the scenario has no vehicle.lights_frd_m")?
-        .iter()
-        .map(|l| Vector3::from(*l))
-        .collect();
+    anyhow::ensure!(
+        sc.vehicle.lights_frd_m.is_some(),
+        "scenario {}: no vehicle.lights_frd_m",
+        sc.name
+    );
+    let leds_flu = sc.vehicle.lights_flu();
     let mut rng = ChaCha8Rng::seed_from_u64(sc.seed);
     let mut renderer = Renderer::new(sc.sensor, &mut rng);
     std::fs::create_dir_all(&opts.out)
@@ -178,9 +176,9 @@ pub fn run(
             sc.trajectory.state(t - exposure / 2.0),
             sc.trajectory.state(t + exposure / 2.0),
         );
-        let at = |s: &State, b: &Vector3<f64>| s.pos + s.att * frd_to_flu(b);
+        let at = |s: &State, b: &Vector3<f64>| s.pos + s.att * b;
         let drone: Vec<(Vector3<f64>, Vector3<f64>)> =
-            leds_frd.iter().map(|b| (at(&s0, b), at(&s1, b))).collect();
+            leds_flu.iter().map(|b| (at(&s0, b), at(&s1, b))).collect();
         let lights = scene_lights_of(sc, &fixed, &drone);
         let mut fused = Vec::new();
         for (ci, cam) in track_cams.iter().enumerate() {
@@ -263,7 +261,7 @@ pub fn run(
         flight_s: duration,
         frames: n_frames,
         window_s,
-        leds: leds_frd.len(),
+        leds: leds_flu.len(),
         calibration: setup.calibrated.report.clone(),
         series: vec![
             series("pose per frame", "each frame's pose: labelled rays, Horn, LM; its 6x6 covariance", &raw, raw_missing),
