@@ -61,6 +61,10 @@ struct CameraClock {
     latest_us: Option<u64>,
     /// Its last positive interval between successive capture times.
     interval_us: Option<u64>,
+    /// Its clock jumped (ahead beyond its frame interval and the timeout, or back beyond the
+    /// timeout) and it has not shared a group with another camera since: its capture times do
+    /// not age the other cameras' groups.
+    out_of_step: bool,
 }
 
 /// Collects observations into groups.
@@ -117,11 +121,20 @@ impl Associator {
         };
         match k.latest_us {
             Some(l) if o.capture_us > l => {
-                k.interval_us = Some(o.capture_us - l);
+                let step = o.capture_us - l;
+                if let Some(i) = k.interval_us {
+                    if step as f64 > AWAIT_PERIODS * i as f64 + self.timeout_us as f64 {
+                        k.out_of_step = true;
+                    }
+                }
+                k.interval_us = Some(step);
                 k.latest_us = Some(o.capture_us);
             }
             // Its clock went back further than any reordering: a restart, follow it.
-            Some(l) if l - o.capture_us > self.timeout_us => k.latest_us = Some(o.capture_us),
+            Some(l) if l - o.capture_us > self.timeout_us => {
+                k.latest_us = Some(o.capture_us);
+                k.out_of_step = true;
+            }
             Some(_) => {}
             None => k.latest_us = Some(o.capture_us),
         }
@@ -131,6 +144,7 @@ impl Associator {
     pub fn push(&mut self, o: Observation) -> Vec<GroupResult> {
         let mut out = Vec::new();
         self.note_clock(&o);
+        let o_camera = o.camera;
         let newest = o.capture_us;
         match self.open.iter_mut().find(|g| {
             g.capture_us.abs_diff(o.capture_us) <= self.window_us
@@ -139,6 +153,12 @@ impl Associator {
             Some(g) => {
                 g.arrival_us = g.arrival_us.max(o.arrival_us);
                 g.obs.push(o);
+                // Cameras grouped together keep one clock.
+                for x in &g.obs {
+                    if let Some(k) = self.clocks.get_mut(x.camera) {
+                        k.out_of_step = false;
+                    }
+                }
             }
             None => self.open.push(Group {
                 capture_us: o.capture_us,
@@ -149,14 +169,18 @@ impl Associator {
         // Close complete groups, and those older than the timeout before this observation. A
         // group newer than it stays: this observation is a late one (out of order), and the
         // group's cameras are still coming. (A camera whose clock jumped ahead piles up no
-        // groups: the others no longer await it, and its own groups go stale one by one.)
+        // groups: the others no longer await it, and its own groups go stale one by one; its
+        // capture times, out of step, close none of the others' groups, which would otherwise
+        // be closed before their cameras are in.)
+        let ages_others = self.clocks.get(o_camera).is_some_and(|k| !k.out_of_step);
         let mut i = 0;
         while i < self.open.len() {
             let g = &self.open[i];
             let complete = g.obs.len() >= self.cameras
                 || (0..self.cameras)
                     .all(|c| g.obs.iter().any(|x| x.camera == c) || !self.awaited(c, g.capture_us));
-            let stale = newest.saturating_sub(g.capture_us) > self.timeout_us;
+            let stale = newest.saturating_sub(g.capture_us) > self.timeout_us
+                && (ages_others || g.obs.iter().any(|x| x.camera == o_camera));
             if complete || stale {
                 let g = self.open.remove(i);
                 out.push(self.close(g));
@@ -419,5 +443,53 @@ mod tests {
         }
         let _ = a.push(at(0, u64::MAX));
         let _ = a.push(at(1, 0));
+    }
+
+    /// The fault suite's camera-clock-jumps, in every arrival order: camera 0 of 4 stamps its
+    /// frames 1 s early, then 1 s late. Whichever camera's observation the fusion thread gets
+    /// first, each instant's group closes, with a fix, as soon as the others are in (a camera
+    /// 1 s ahead once closed a group "stale" before its cameras were in, and the group of
+    /// those that came after waited for a camera that had already reported).
+    #[test]
+    fn a_jumped_clock_closes_no_group_early_in_any_arrival_order() {
+        let p = [0.2, 0.1, 1.0];
+        let cams = [
+            [-3.0, 0.0, 1.0],
+            [0.0, -4.0, 1.0],
+            [3.0, 3.0, 2.5],
+            [-2.0, 2.0, 2.5],
+        ];
+        let mut orders = Vec::new();
+        for a in 0..4 {
+            for b in (0..4).filter(|b| *b != a) {
+                for c in (0..4).filter(|c| *c != a && *c != b) {
+                    orders.push([a, b, c, 6 - a - b - c]);
+                }
+            }
+        }
+        for run in 0..orders.len() {
+            let mut a = Associator::new(4, 2_000, 20_000, TriangulationParams::default());
+            for k in 0..300u64 {
+                let t = k * 1_000_000 / 30;
+                // Each instant in another order, each run starting from another.
+                let order = orders[(run + k as usize * 7) % orders.len()];
+                let mut closed = false;
+                for &c in &order {
+                    let tc = match (c, t) {
+                        (0, 3_000_000..5_000_000) => t - 1_000_000,
+                        (0, 6_000_000..8_000_000) => t + 1_000_000,
+                        _ => t,
+                    };
+                    for g in a.push(obs(c, tc, Some(ray(cams[c], p)))) {
+                        closed |= g.capture_us == t && g.fix.is_ok() && g.cameras.len() >= 3;
+                    }
+                }
+                assert!(
+                    closed || k == 0,
+                    "run {run}: the group at {t} us did not close with its order {order:?}"
+                );
+                assert!(a.open.len() <= 4, "{} open groups at {t} us", a.open.len());
+            }
+        }
     }
 }
