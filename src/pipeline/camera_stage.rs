@@ -4,6 +4,7 @@
 
 use std::time::Instant;
 
+use super::detections::{DetectedBlob, Detections, TrackStatus, MAX_BLOBS};
 use super::{ranked, PipelineSetup};
 
 use crate::calib::{extrinsics, LightPattern};
@@ -157,9 +158,6 @@ struct PatternFix {
     seen: u64,
 }
 
-/// Blobs of one frame made into rays at most with a constellation (the brightest).
-const MAX_LIGHT_RAYS: usize = 12;
-
 /// Frames kept to learn the pattern lights as static lights.
 const PATTERN_FRAMES_KEPT: usize = 5;
 
@@ -294,37 +292,85 @@ impl CameraStage {
     }
 
     /// Tracks the light in a frame and reports it (no ray while the pose is being solved from
-    /// the pattern).
+    /// the pattern): [`Self::detect`], then [`Self::observe`].
     pub fn process(&mut self, frame: &Frame, arrival_us: u64) -> Observation {
+        let d = self.detect(frame);
+        self.observe(&d, arrival_us)
+    }
+
+    /// The tracker on a frame: what it found, before the lens (a camera node publishes this).
+    pub fn detect(&mut self, frame: &Frame) -> Detections {
         if self.pending.is_some() {
-            self.stats.frames += 1;
-            self.stats.pattern_pending += 1;
             self.pattern_frame(frame);
             self.last_outcome = None;
-            self.last_no_ray = Some(NoRay::PatternPending);
-            return Observation {
-                camera: self.index,
-                capture_us: frame.timestamp_us,
-                arrival_us,
-                ray: None,
-                lights: Vec::new(),
-            };
+            return Detections::empty(
+                frame.camera,
+                frame.seq,
+                frame.timestamp_us,
+                TrackStatus::PatternPending,
+            );
         }
         let t0 = Instant::now();
         let outcome = self.tracker.update(frame);
-        let us = t0.elapsed().as_micros() as u64;
-        self.stats.frames += 1;
-        self.stats.detect_us_sum += us;
-        self.stats.detect_us_max = self.stats.detect_us_max.max(us);
-        let mut lights = Vec::new();
-        let (ray, no_ray) = match outcome {
+        let detect_us = t0.elapsed().as_micros().min(u32::MAX as u128) as u32;
+        let mut d = Detections::empty(
+            frame.camera,
+            frame.seq,
+            frame.timestamp_us,
+            TrackStatus::Lost,
+        );
+        d.detect_us = detect_us;
+        d.static_lights_seen = self.tracker.static_lights_seen().min(u32::MAX as usize) as u32;
+        match outcome {
             TrackOutcome::Tracked { .. } if self.body => {
-                lights = self
+                d.status = TrackStatus::Tracked;
+                d.blobs = self
                     .tracker
                     .candidate_blobs()
                     .into_iter()
-                    .take(MAX_LIGHT_RAYS)
-                    .filter_map(|(px, b)| self.ray(px, b.sigma_px))
+                    .take(MAX_BLOBS)
+                    .map(|(px, b)| DetectedBlob::isotropic(px, b.sigma_px, b.flux, b.area))
+                    .collect();
+                d.candidates = d.blobs.len() as u32;
+            }
+            TrackOutcome::Tracked {
+                position,
+                blob,
+                candidates,
+                ..
+            } => {
+                d.status = TrackStatus::Tracked;
+                d.blobs = vec![DetectedBlob::isotropic(
+                    position,
+                    blob.sigma_px,
+                    blob.flux,
+                    blob.area,
+                )];
+                d.candidates = candidates.min(u32::MAX as usize) as u32;
+            }
+            TrackOutcome::Coasting { .. } => d.status = TrackStatus::Coasting,
+            TrackOutcome::Lost => d.status = TrackStatus::Lost,
+        }
+        self.last_outcome = Some(outcome);
+        d
+    }
+
+    /// Detections made into rays through the lens, with the counters kept: the same whether
+    /// `d` came from [`Self::detect`] here or from a camera node on another host.
+    pub fn observe(&mut self, d: &Detections, arrival_us: u64) -> Observation {
+        self.stats.frames += 1;
+        let mut lights = Vec::new();
+        let (ray, no_ray) = match d.status {
+            TrackStatus::PatternPending => {
+                self.stats.pattern_pending += 1;
+                (None, Some(NoRay::PatternPending))
+            }
+            TrackStatus::Tracked if self.body => {
+                lights = d
+                    .blobs
+                    .iter()
+                    .take(MAX_BLOBS)
+                    .filter_map(|b| self.ray(b.centroid, b.sigma_px()))
                     .collect();
                 if lights.is_empty() {
                     self.stats.no_ray += 1;
@@ -334,16 +380,14 @@ impl CameraStage {
                     (None, None)
                 }
             }
-            TrackOutcome::Tracked {
-                position,
-                blob,
-                candidates,
-                ..
-            } => {
-                if candidates > 1 {
+            TrackStatus::Tracked => {
+                if d.candidates > 1 {
                     self.stats.ambiguous += 1;
                 }
-                let ray = self.ray(position, blob.sigma_px);
+                let ray = d
+                    .blobs
+                    .first()
+                    .and_then(|b| self.ray(b.centroid, b.sigma_px()));
                 if ray.is_some() {
                     self.stats.tracked += 1;
                     (ray, None)
@@ -352,14 +396,14 @@ impl CameraStage {
                     (ray, Some(NoRay::OutsideLens))
                 }
             }
-            TrackOutcome::Coasting { .. } => {
+            TrackStatus::Coasting => {
                 self.stats.lost += 1;
                 self.stats.coasting += 1;
                 (None, Some(NoRay::Coasting))
             }
-            TrackOutcome::Lost => {
+            TrackStatus::Lost => {
                 self.stats.lost += 1;
-                if self.tracker.static_lights_seen() > 0 {
+                if d.static_lights_seen > 0 {
                     self.stats.only_static_lights += 1;
                     (None, Some(NoRay::OnlyStaticLights))
                 } else {
@@ -368,11 +412,15 @@ impl CameraStage {
                 }
             }
         };
-        self.last_outcome = Some(outcome);
+        if d.status != TrackStatus::PatternPending {
+            let us = u64::from(d.detect_us);
+            self.stats.detect_us_sum += us;
+            self.stats.detect_us_max = self.stats.detect_us_max.max(us);
+        }
         self.last_no_ray = no_ray;
         Observation {
             camera: self.index,
-            capture_us: frame.timestamp_us,
+            capture_us: d.capture_us,
             arrival_us,
             ray,
             lights,

@@ -10,10 +10,12 @@
 
 mod body;
 mod camera_stage;
+pub mod detections;
 mod fuser;
 
 pub use body::BodyStats;
 pub use camera_stage::{centroid_sigma, ray_sigma_rad, CameraStage, CameraStats, NoRay};
+pub use detections::{DetectedBlob, Detections, TrackStatus};
 pub use fuser::{FusedEstimate, Fuser, FusionStats};
 
 use crate::calib::LightPattern;
