@@ -14,6 +14,7 @@ pub mod detect;
 pub mod fusion;
 pub mod geometry;
 pub mod link;
+pub mod net;
 pub mod pipeline;
 pub mod refine_flight;
 pub mod replay;

@@ -1,0 +1,317 @@
+//! `[zenoh]` of the config: the session that camera nodes and the fusion node share
+//! (issue 16), checked so that nothing beyond loopback goes without TLS and client
+//! certificates.
+
+use std::net::IpAddr;
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+/// `[zenoh]`: needed by `camera-node` and by a daemon with `source = "zenoh"` cameras.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZenohSettings {
+    /// The rig's name: keys are `fisheye-mocap/<rig>/<camera>/...`, so two rigs can share a
+    /// network.
+    #[serde(default = "default_rig")]
+    pub rig: String,
+    /// Endpoints the fusion node (`run`) listens on, e.g. `"tcp/127.0.0.1:7447"` or
+    /// `"tls/0.0.0.0:7447"`.
+    #[serde(default)]
+    pub listen: Vec<String>,
+    /// Endpoints to connect to, e.g. `"tls/fusion.lab:7447"`: camera nodes connect to these
+    /// (and do not listen), the fusion node to those it does not listen on.
+    #[serde(default)]
+    pub connect: Vec<String>,
+    /// A camera node's capture times differ from the fusion node's clock by at most this much
+    /// (measured over Zenoh every 2 s), milliseconds; a node beyond it is out of sync and its
+    /// detections are refused until it is back within. Only for the shared time base.
+    #[serde(default = "default_max_clock_offset_ms")]
+    pub max_clock_offset_ms: f64,
+    /// What a camera node stamps its detections with: `"shared"` (its capture times,
+    /// CLOCK_MONOTONIC, mapped to CLOCK_REALTIME, which chrony or PTP keeps in step across the
+    /// hosts) or `"source"` (the frames' own stamps as they come: a simulator's stream).
+    #[serde(default)]
+    pub time_base: TimeBaseSetting,
+    /// TLS with client certificates: required for any endpoint beyond loopback.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tls: Option<TlsSettings>,
+}
+
+/// `zenoh.time_base`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TimeBaseSetting {
+    #[default]
+    Shared,
+    Source,
+}
+
+/// `[zenoh.tls]`: every node has a certificate signed by the rig's CA and checks the other
+/// side's against it (mutual TLS); a node without one is refused at the handshake.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TlsSettings {
+    /// The rig's certificate authority (PEM).
+    pub ca: PathBuf,
+    /// This host's certificate (PEM), signed by `ca`.
+    pub certificate: PathBuf,
+    /// Its private key (PEM).
+    pub private_key: PathBuf,
+    /// Check that the certificate of the host connected to names it (its DNS name or IP in
+    /// the subject alternative names); default true.
+    #[serde(default = "default_true")]
+    pub verify_name: bool,
+}
+
+fn default_rig() -> String {
+    "default".into()
+}
+
+fn default_max_clock_offset_ms() -> f64 {
+    2.0
+}
+
+fn default_true() -> bool {
+    true
+}
+
+/// Why `[zenoh]` was refused; [`ZenohSettingsError::field`] names the config field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ZenohSettingsError {
+    #[error("{rig:?}: a rig name is letters, digits, '-' and '_' (it is part of every key)")]
+    Rig { rig: String },
+    #[error("{endpoint:?}: an endpoint is tcp/HOST:PORT or tls/HOST:PORT")]
+    Endpoint {
+        field: &'static str,
+        endpoint: String,
+    },
+    #[error("{endpoint} is beyond loopback: use tls/ with [zenoh.tls] (client certificates), positions that fly a vehicle must not be injectable")]
+    Plaintext {
+        field: &'static str,
+        endpoint: String,
+    },
+    #[error("{endpoint}: tls/ needs [zenoh.tls] (ca, certificate, private_key)")]
+    TlsMissing {
+        field: &'static str,
+        endpoint: String,
+    },
+    #[error("{path}: cannot read: {why}")]
+    TlsFile {
+        field: &'static str,
+        path: String,
+        why: String,
+    },
+    #[error("{0} must be a positive number of milliseconds")]
+    Offset(f64),
+    #[error("neither listen nor connect has an endpoint: the session would find no one")]
+    NoEndpoint,
+}
+
+impl ZenohSettingsError {
+    pub fn field(&self) -> &'static str {
+        match self {
+            Self::Rig { .. } => "zenoh.rig",
+            Self::Endpoint { field, .. }
+            | Self::Plaintext { field, .. }
+            | Self::TlsMissing { field, .. }
+            | Self::TlsFile { field, .. } => field,
+            Self::Offset(_) => "zenoh.max_clock_offset_ms",
+            Self::NoEndpoint => "zenoh.listen",
+        }
+    }
+}
+
+/// An endpoint split: protocol (`tcp`, `tls`), host, port.
+fn split(endpoint: &str) -> Option<(&str, &str, u16)> {
+    let (proto, rest) = endpoint.split_once('/')?;
+    let (host, port) = rest.rsplit_once(':')?;
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    let port: u16 = port.parse().ok()?;
+    if host.is_empty() || !matches!(proto, "tcp" | "tls") {
+        return None;
+    }
+    Some((proto, host, port))
+}
+
+/// Whether `host` is a loopback address (or `localhost`).
+fn loopback(host: &str) -> bool {
+    host == "localhost" || host.parse::<IpAddr>().is_ok_and(|a| a.is_loopback())
+}
+
+impl ZenohSettings {
+    /// On loopback: the fusion node listening on `listen`, or a node connecting to it.
+    pub fn loopback(rig: &str, listen: Option<&str>, connect: Option<&str>) -> Self {
+        Self {
+            rig: rig.into(),
+            listen: listen.map(|l| vec![l.to_string()]).unwrap_or_default(),
+            connect: connect.map(|c| vec![c.to_string()]).unwrap_or_default(),
+            max_clock_offset_ms: default_max_clock_offset_ms(),
+            time_base: TimeBaseSetting::Shared,
+            tls: None,
+        }
+    }
+
+    /// Checks every field (the TLS files are read, not just named).
+    pub fn validate(&self) -> Result<(), ZenohSettingsError> {
+        if self.rig.is_empty()
+            || !self
+                .rig
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
+            return Err(ZenohSettingsError::Rig {
+                rig: self.rig.clone(),
+            });
+        }
+        if !(self.max_clock_offset_ms.is_finite() && self.max_clock_offset_ms > 0.0) {
+            return Err(ZenohSettingsError::Offset(self.max_clock_offset_ms));
+        }
+        if self.listen.is_empty() && self.connect.is_empty() {
+            return Err(ZenohSettingsError::NoEndpoint);
+        }
+        let all = self
+            .listen
+            .iter()
+            .map(|e| ("zenoh.listen", e))
+            .chain(self.connect.iter().map(|e| ("zenoh.connect", e)));
+        for (field, e) in all {
+            let Some((proto, host, _)) = split(e) else {
+                return Err(ZenohSettingsError::Endpoint {
+                    field,
+                    endpoint: e.clone(),
+                });
+            };
+            if proto == "tcp" && !loopback(host) {
+                return Err(ZenohSettingsError::Plaintext {
+                    field,
+                    endpoint: e.clone(),
+                });
+            }
+            if proto == "tls" && self.tls.is_none() {
+                return Err(ZenohSettingsError::TlsMissing {
+                    field,
+                    endpoint: e.clone(),
+                });
+            }
+        }
+        if let Some(t) = &self.tls {
+            for (field, path) in [
+                ("zenoh.tls.ca", &t.ca),
+                ("zenoh.tls.certificate", &t.certificate),
+                ("zenoh.tls.private_key", &t.private_key),
+            ] {
+                if let Err(e) = std::fs::metadata(path).and_then(|m| {
+                    if m.is_file() {
+                        Ok(())
+                    } else {
+                        Err(std::io::Error::other("not a file"))
+                    }
+                }) {
+                    return Err(ZenohSettingsError::TlsFile {
+                        field,
+                        path: path.display().to_string(),
+                        why: e.to_string(),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The Zenoh session's configuration: peer mode, these endpoints, no multicast scouting
+    /// (nothing is sent beyond the endpoints named), TLS with mutual authentication when set.
+    ///
+    /// The fusion node (`listen` true) listens on `listen` and connects to the `connect`
+    /// endpoints it does not listen on itself; a camera node only connects, so that one config
+    /// serves every host (and several nodes on one host do not fight over a port).
+    pub fn zenoh_config(&self, listen: bool) -> Result<zenoh::Config, zenoh::Error> {
+        let (listen, connect): (Vec<&String>, Vec<&String>) = if listen {
+            (
+                self.listen.iter().collect(),
+                self.connect
+                    .iter()
+                    .filter(|c| !self.listen.contains(c))
+                    .collect(),
+            )
+        } else {
+            (Vec::new(), self.connect.iter().collect())
+        };
+        let mut c = serde_json::json!({
+            "mode": "peer",
+            "scouting": { "multicast": { "enabled": false } },
+            "listen": { "endpoints": listen },
+            // Keep trying a fusion node that is not up yet, or restarts.
+            "connect": {
+                "endpoints": connect,
+                "timeout_ms": 0,
+                "exit_on_failure": false,
+                "retry": { "period_init_ms": 200, "period_max_ms": 1000 },
+            },
+        });
+        if let Some(t) = &self.tls {
+            let path = |p: &PathBuf| p.display().to_string();
+            c["transport"] = serde_json::json!({ "link": { "tls": {
+                "root_ca_certificate": path(&t.ca),
+                "listen_certificate": path(&t.certificate),
+                "listen_private_key": path(&t.private_key),
+                "connect_certificate": path(&t.certificate),
+                "connect_private_key": path(&t.private_key),
+                "enable_mtls": true,
+                "verify_name_on_connect": t.verify_name,
+            } } });
+        }
+        zenoh::Config::from_json5(&c.to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn beyond_loopback_only_tls_with_certificates() {
+        let mut s = ZenohSettings::loopback("lab", Some("tcp/127.0.0.1:7447"), None);
+        assert_eq!(s.validate(), Ok(()));
+        s.connect = vec!["tcp/[::1]:7447".into(), "tcp/localhost:7000".into()];
+        assert_eq!(s.validate(), Ok(()));
+        s.connect = vec!["tcp/192.168.1.20:7447".into()];
+        let e = s.validate().unwrap_err();
+        assert_eq!(e.field(), "zenoh.connect");
+        assert!(e.to_string().contains("use tls/"), "{e}");
+        s.connect = vec!["tls/192.168.1.20:7447".into()];
+        assert!(matches!(
+            s.validate(),
+            Err(ZenohSettingsError::TlsMissing { .. })
+        ));
+        s.tls = Some(TlsSettings {
+            ca: "/nonexistent/ca.pem".into(),
+            certificate: "/nonexistent/c.pem".into(),
+            private_key: "/nonexistent/k.pem".into(),
+            verify_name: true,
+        });
+        let e = s.validate().unwrap_err();
+        assert_eq!(e.field(), "zenoh.tls.ca");
+        s.connect = vec!["udp/1.2.3.4:5".into()];
+        assert_eq!(s.validate().unwrap_err().field(), "zenoh.connect");
+        let mut s = ZenohSettings::loopback("lab rig", Some("tcp/127.0.0.1:7447"), None);
+        assert_eq!(s.validate().unwrap_err().field(), "zenoh.rig");
+        s.rig = "lab".into();
+        s.max_clock_offset_ms = f64::NAN;
+        assert_eq!(
+            s.validate().unwrap_err().field(),
+            "zenoh.max_clock_offset_ms"
+        );
+        s.max_clock_offset_ms = 1.0;
+        s.listen.clear();
+        assert_eq!(s.validate(), Err(ZenohSettingsError::NoEndpoint));
+    }
+
+    #[test]
+    fn the_session_config_has_what_was_asked() {
+        let s = ZenohSettings::loopback("lab", Some("tcp/127.0.0.1:7447"), None);
+        let c = s.zenoh_config(true).unwrap();
+        let json = format!("{c}");
+        assert!(json.contains("127.0.0.1:7447"), "{json}");
+    }
+}
