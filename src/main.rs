@@ -59,7 +59,26 @@ fn main() -> ExitCode {
             config,
             dry_run,
             status_every,
-        } => match run::run(config, *dry_run, *status_every) {
+            estimates,
+        } => match run::run(config, *dry_run, *status_every, estimates.clone()) {
+            Ok(r) => r,
+            Err(code) => return code,
+        },
+        Command::CameraNode {
+            config,
+            cameras,
+            replay,
+            start_at_unix_ms,
+            stream_listen,
+            status_every,
+        } => match run::camera_node(
+            config,
+            cameras,
+            replay.as_deref(),
+            *start_at_unix_ms,
+            stream_listen.clone(),
+            *status_every,
+        ) {
             Ok(r) => r,
             Err(code) => return code,
         },

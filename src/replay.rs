@@ -27,7 +27,7 @@ use crate::fusion::OutgoingEstimate;
 use crate::link::output::{Decision, Output, OutputPolicy};
 use crate::link::settings::TimestampSource;
 use crate::pipeline::{CameraStage, Fuser};
-use crate::report::inputs::cov_upper_csv;
+use crate::report::inputs::{estimate_csv_fields, ESTIMATE_CSV_COLUMNS};
 use crate::source::{load_frame, sequence};
 
 /// What a replay did.
@@ -84,6 +84,12 @@ pub enum ReplayError {
         #[source]
         source: std::io::Error,
     },
+    #[error(transparent)]
+    Net(#[from] crate::net::NetError),
+    #[error("a camera node needs a [zenoh] section in the config")]
+    NoZenoh,
+    #[error("--camera {name}: the config has no such camera")]
+    NoSuchCamera { name: String },
 }
 
 pub fn replay(cfg: &Config, data: &Path, out: &Path) -> Result<ReplaySummary, ReplayError> {
@@ -157,7 +163,7 @@ pub fn replay_with(
     let lap_us = t1 - t0 + interval;
     let mut frame = Frame::new();
     let mut s = ReplaySummary::default();
-    let mut csv = String::from("capture_us,light_x_m,light_y_m,light_z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras,rms_residual_deg,reset_counter,latency_us\n");
+    let mut csv = format!("{ESTIMATE_CSV_COLUMNS},rms_residual_deg,reset_counter,latency_us\n");
     // The reset counter as the live link would send it: the same output policy, judged in
     // capture time (an estimate is made at its capture time, and the silence between two
     // estimates is what the link's ticks would see).
@@ -228,19 +234,10 @@ pub fn replay_with(
                     // A looping replay writes its first lap only.
                     continue;
                 }
-                let (p, v, c) = (est.position.0, est.velocity.0, est.covariance);
                 let _ = writeln!(
                     csv,
-                    "{},{:.6},{:.6},{:.6},{:.5},{:.5},{:.5},{},{},{:.5},{reset},{latency_us:.1}",
-                    est.capture_us,
-                    p.x,
-                    p.y,
-                    p.z,
-                    v.x,
-                    v.y,
-                    v.z,
-                    cov_upper_csv(&c),
-                    est.cameras,
+                    "{},{:.5},{reset},{latency_us:.1}",
+                    estimate_csv_fields(&est),
                     f.fix
                         .as_ref()
                         .map(|x| x.rms_residual().to_degrees())
@@ -293,5 +290,101 @@ pub fn replay_with(
         path: out.to_owned(),
         source,
     })?;
+    Ok(s)
+}
+
+/// A camera node playing a recording skips a frame due longer ago than this (it was not
+/// running then).
+const MISSED_AFTER: Duration = Duration::from_millis(50);
+
+/// A camera node playing a recording (`camera-node --replay`): the frames of `cameras` in
+/// `data`, at their recorded pace from `start_at_unix_ms` (CLOCK_REALTIME; now without it),
+/// through the same stages as [`replay`], each frame's detections published over Zenoh with
+/// their recorded capture times (the source time base). Several nodes started at one time play
+/// one recording together, as its cameras did.
+pub fn publish_recording(
+    cfg: &Config,
+    data: &Path,
+    cameras: &[String],
+    start_at_unix_ms: Option<u64>,
+) -> Result<ReplaySummary, ReplayError> {
+    use crate::net::{CameraPublisher, TimeBase};
+    let index = sequence::read_index(data)?;
+    let z = cfg.zenoh.as_ref().ok_or(ReplayError::NoZenoh)?;
+    for name in cameras {
+        if !cfg.cameras.iter().any(|c| &c.name == name) {
+            return Err(ReplayError::NoSuchCamera { name: name.clone() });
+        }
+    }
+    let setup = cfg.pipeline_setup()?;
+    let mut stages: Vec<CameraStage> = CameraStage::all(&setup)
+        .into_iter()
+        .filter(|s| cameras.contains(&s.name))
+        .collect();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .map_err(ReplayError::Runtime)?;
+    let session = rt.block_on(crate::net::open(z, false))?;
+    let mut publishers = Vec::new();
+    for st in &stages {
+        publishers.push(rt.block_on(CameraPublisher::declare(
+            &session,
+            &z.rig,
+            &st.name,
+            TimeBase::Source,
+        ))?);
+    }
+    // The recording's start on this process's clock: `start_at_unix_ms`, which may have passed
+    // (a node restarted to join the others where they are: the frames it missed are skipped,
+    // as a live camera's are while it is off).
+    let wall0 = match start_at_unix_ms {
+        Some(ms) => {
+            let ahead_us = ms as i64 * 1000 - clock::realtime_us();
+            if ahead_us >= 0 {
+                Instant::now() + Duration::from_micros(ahead_us as u64)
+            } else {
+                Instant::now()
+                    .checked_sub(Duration::from_micros(ahead_us.unsigned_abs()))
+                    .unwrap_or_else(Instant::now)
+            }
+        }
+        None => Instant::now(),
+    };
+    // The whole recording's start, so that nodes playing different cameras keep in step.
+    let t0 = index.iter().map(|e| e.timestamp_us).min().unwrap_or(0);
+    let mut frame = Frame::new();
+    let mut s = ReplaySummary::default();
+    for e in &index {
+        let Some(k) = stages.iter().position(|st| st.id == e.camera) else {
+            continue;
+        };
+        let due = wall0 + Duration::from_micros(e.timestamp_us.saturating_sub(t0));
+        match due.checked_duration_since(Instant::now()) {
+            Some(wait) => std::thread::sleep(wait),
+            None if Instant::now().duration_since(due) > MISSED_AFTER => continue,
+            None => {}
+        }
+        if let Err(err) = load_frame(&e.file, &mut frame) {
+            tracing::warn!("{err}");
+            s.unreadable += 1;
+            continue;
+        }
+        frame.camera = e.camera;
+        frame.seq = e.seq;
+        frame.timestamp_us = e.timestamp_us;
+        s.frames += 1;
+        let d = stages[k].detect(&frame);
+        if let Err(err) = publishers[k].publish(&d) {
+            tracing::warn!(camera = %stages[k].name, "{err}");
+        }
+    }
+    // Let the last messages leave before the session (and the liveliness tokens) go.
+    std::thread::sleep(Duration::from_millis(200));
+    drop(publishers);
+    let _ =
+        rt.block_on(async { tokio::time::timeout(Duration::from_secs(2), session.close()).await });
+    rt.shutdown_timeout(Duration::from_secs(1));
     Ok(s)
 }

@@ -200,6 +200,36 @@ pub enum Command {
         /// Seconds between status lines.
         #[arg(long, default_value_t = 5.0)]
         status_every: f64,
+        /// Also write every estimate to this CSV (the columns `replay` writes, positions to the
+        /// last bit), row by row.
+        #[arg(long)]
+        estimates: Option<PathBuf>,
+    },
+    /// Run cameras on this host for a fusion node elsewhere: their frames in (the frame stream,
+    /// V4L2, or a recording), detection and tracking here, each frame's detections published
+    /// over Zenoh (`[zenoh]`); the fusion node runs `run` with these cameras as
+    /// `source = "zenoh"`.
+    CameraNode {
+        #[arg(long)]
+        config: PathBuf,
+        /// A camera of the config this node runs (repeat for several).
+        #[arg(long = "camera", required = true)]
+        cameras: Vec<String>,
+        /// Play these cameras' frames from a recording (a directory with index.csv) at their
+        /// recorded pace instead of the live sources, with their recorded capture times.
+        #[arg(long)]
+        replay: Option<PathBuf>,
+        /// With --replay: start playing at this time (CLOCK_REALTIME, milliseconds since the
+        /// Unix epoch), so that several nodes play one recording together.
+        #[arg(long, requires = "replay")]
+        start_at_unix_ms: Option<u64>,
+        /// Listen for frames here instead of the config's `[stream] listen` (several camera
+        /// nodes on one host, each with its own port).
+        #[arg(long, conflicts_with = "replay")]
+        stream_listen: Option<String>,
+        /// Seconds between status lines.
+        #[arg(long, default_value_t = 5.0)]
+        status_every: f64,
     },
     /// Build the accuracy report (index.html, summary.json, summary.md) of a run.
     Report {

@@ -18,30 +18,86 @@ pub fn run(
     config: &Path,
     dry_run: bool,
     status_every: f64,
+    estimates: Option<std::path::PathBuf>,
 ) -> Result<anyhow::Result<bool>, ExitCode> {
     init_logging();
     let cfg = load_config(config)?;
-    if !(status_every.is_finite() && status_every > 0.0) {
+    let opts = fisheye_mocap::daemon::DaemonOptions {
+        dry_run,
+        status_interval: status_interval(status_every)?,
+        estimates_csv: estimates,
+        ..Default::default()
+    };
+    Ok(until_signal(&cfg, &opts))
+}
+
+/// `--status-every`, checked.
+fn status_interval(seconds: f64) -> Result<std::time::Duration, ExitCode> {
+    if !(seconds.is_finite() && seconds > 0.0 && seconds < 1e6) {
         eprintln!("error: --status-every must be a positive number of seconds");
         return Err(ExitCode::from(2));
     }
-    let opts = fisheye_mocap::daemon::DaemonOptions {
-        dry_run,
-        status_interval: std::time::Duration::from_secs_f64(status_every),
-        sent_tap: None,
-    };
-    Ok(
-        match tokio::runtime::Builder::new_multi_thread()
-            .enable_all()
-            .build()
-        {
-            Ok(rt) => rt
-                .block_on(fisheye_mocap::daemon::run_until_signal(&cfg, &opts))
-                .map(|()| true)
+    Ok(std::time::Duration::from_secs_f64(seconds))
+}
+
+/// The daemon (or a camera node) on a runtime of its own until SIGINT or SIGTERM.
+fn until_signal(
+    cfg: &fisheye_mocap::config::Config,
+    opts: &fisheye_mocap::daemon::DaemonOptions,
+) -> anyhow::Result<bool> {
+    match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt
+            .block_on(fisheye_mocap::daemon::run_until_signal(cfg, opts))
+            .map(|()| true)
+            .map_err(anyhow::Error::from),
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// `camera-node`: these cameras' detections published over Zenoh, from their live sources
+/// until SIGINT or SIGTERM, or from a recording until its end.
+pub fn camera_node(
+    config: &Path,
+    cameras: &[String],
+    replay: Option<&Path>,
+    start_at_unix_ms: Option<u64>,
+    stream_listen: Option<String>,
+    status_every: f64,
+) -> Result<anyhow::Result<bool>, ExitCode> {
+    init_logging();
+    let mut cfg = load_config(config)?;
+    if let Some(listen) = stream_listen {
+        cfg.stream.listen = listen;
+    }
+    let interval = status_interval(status_every)?;
+    if let Some(data) = replay {
+        return Ok(
+            fisheye_mocap::replay::publish_recording(&cfg, data, cameras, start_at_unix_ms)
+                .map(|s| {
+                    eprintln!(
+                        "{} frames of {} published{}",
+                        s.frames,
+                        cameras.join(", "),
+                        if s.unreadable > 0 {
+                            format!(", {} unreadable frames skipped", s.unreadable)
+                        } else {
+                            String::new()
+                        }
+                    );
+                    s.unreadable == 0
+                })
                 .map_err(anyhow::Error::from),
-            Err(e) => Err(e.into()),
-        },
-    )
+        );
+    }
+    let opts = fisheye_mocap::daemon::DaemonOptions {
+        status_interval: interval,
+        camera_node: Some(cameras.to_vec()),
+        ..Default::default()
+    };
+    Ok(until_signal(&cfg, &opts))
 }
 
 /// `replay`: a recorded sequence through the daemon's stages into a CSV (and, with `link`,

@@ -118,6 +118,15 @@ impl Config {
             }
         })?;
         c.resolve_lens_files(path)?;
+        // The TLS files, like lens files, are relative to the config's directory.
+        if let Some(t) = c.zenoh.as_mut().and_then(|z| z.tls.as_mut()) {
+            let base = path.parent().unwrap_or(Path::new("."));
+            for f in [&mut t.ca, &mut t.certificate, &mut t.private_key] {
+                if f.is_relative() {
+                    *f = base.join(&*f);
+                }
+            }
+        }
         c.validate(path)?;
         Ok(c)
     }

@@ -151,6 +151,27 @@ pub struct CameraConfig {
     /// The device's pixel format: GREY (default), YUYV or MJPG.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pixel_format: Option<String>,
+    /// Where the daemon gets the camera's detections: `"local"` (default: its frames come to
+    /// this process, over the frame stream or from `device`) or `"zenoh"` (a camera node on
+    /// another host runs the camera and publishes its detections, `[zenoh]`; the camera node
+    /// itself reads the frames as `"local"` would).
+    #[serde(default, skip_serializing_if = "CameraSource::is_local")]
+    pub source: CameraSource,
+}
+
+/// `cameras[].source`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CameraSource {
+    #[default]
+    Local,
+    Zenoh,
+}
+
+impl CameraSource {
+    pub fn is_local(&self) -> bool {
+        *self == CameraSource::Local
+    }
 }
 
 fn default_centroid_sigma() -> f64 {
@@ -269,4 +290,7 @@ pub struct Config {
     /// The live view (`[ui] listen = "127.0.0.1:8080"`); off without the section.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ui: Option<crate::ui::UiSettings>,
+    /// Camera nodes on other hosts (`cameras[].source = "zenoh"`, `fisheye-mocap camera-node`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zenoh: Option<crate::net::ZenohSettings>,
 }

@@ -17,8 +17,9 @@ fn bad(field: String, message: String) -> Invalid {
 impl Config {
     pub(super) fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         // Section by section, in the order the file is read; the first bad field is named.
-        let checks: [Check; 7] = [
+        let checks: [Check; 8] = [
             Config::validate_ui,
+            Config::validate_zenoh,
             Config::validate_room,
             Config::validate_cameras,
             Config::validate_vehicle,
@@ -41,6 +42,34 @@ impl Config {
         if let Some(ui) = &self.ui {
             if let Err(e) = ui.address() {
                 return Err(bad(e.field().into(), e.to_string()));
+            }
+        }
+        Ok(())
+    }
+
+    /// `zenoh`: camera nodes; needed when a camera's detections come from one, whose pose must
+    /// then be in the file (a pose from the pattern is solved where the frames are).
+    fn validate_zenoh(&self) -> Result<(), Invalid> {
+        if let Some(z) = &self.zenoh {
+            if let Err(e) = z.validate() {
+                return Err(bad(e.field().into(), e.to_string()));
+            }
+        }
+        for (i, c) in self.cameras.iter().enumerate() {
+            if c.source != super::CameraSource::Zenoh {
+                continue;
+            }
+            if self.zenoh.is_none() {
+                return Err(bad(
+                    format!("cameras[{i}].source"),
+                    "\"zenoh\" needs a [zenoh] section (rig, listen or connect)".into(),
+                ));
+            }
+            if c.pose == PoseSource::FromPattern {
+                return Err(bad(
+                    format!("cameras[{i}].pose"),
+                    "a camera on a camera node needs its pose in the file (\"from pattern\" is solved where the frames are: run `calibrate` and write the pose)".into(),
+                ));
             }
         }
         Ok(())

@@ -11,8 +11,13 @@
 //!   never back-pressures the cameras;
 //! * a status line every few seconds; clean shutdown on SIGINT/SIGTERM.
 //!
+//! As a camera node (`fisheye-mocap camera-node`, [`DaemonOptions::camera_node`]) it runs only
+//! its own cameras' sources and stages and publishes their detections over Zenoh; as the fusion
+//! node it takes the `source = "zenoh"` cameras' detections from there (`remote.rs`).
+//!
 //! Files: `stream_in.rs` (the listener, connections, stream limits, acknowledgements),
-//! `devices.rs` (V4L2 cameras), `status.rs` (the status line); this one starts and stops it all.
+//! `devices.rs` (V4L2 cameras), `remote.rs` (cameras on camera nodes), `status.rs` (the status
+//! line); this one starts and stops it all.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -33,11 +38,14 @@ use crate::pipeline::{CameraStage, CameraStats, Fuser, FusionStats, PipelineSetu
 use crate::ui::UiHub;
 
 mod devices;
+mod remote;
 mod status;
 mod stream_in;
 
+pub use remote::RemoteStatus;
+
 use devices::spawn_device;
-use status::{status_line, StatusMemory};
+use status::{node_status_line, status_line, StatusMemory};
 pub use stream_in::Listening;
 use stream_in::{bind_unix, send_ack, serve_connection, Listener, StreamLimits};
 
@@ -49,6 +57,11 @@ pub struct DaemonOptions {
     pub status_interval: Duration,
     /// Every vision message the link writes, as written (the SITL harness records them).
     pub sent_tap: Option<std::sync::mpsc::Sender<crate::link::SentVision>>,
+    /// Run as a camera node for these cameras (names in the config): their sources and stages
+    /// only, their detections published over Zenoh; no fusion, no link.
+    pub camera_node: Option<Vec<String>>,
+    /// Write every estimate the fuser makes to this CSV (the columns `replay` writes first).
+    pub estimates_csv: Option<std::path::PathBuf>,
 }
 
 impl Default for DaemonOptions {
@@ -57,6 +70,8 @@ impl Default for DaemonOptions {
             dry_run: false,
             status_interval: Duration::from_secs(5),
             sent_tap: None,
+            camera_node: None,
+            estimates_csv: None,
         }
     }
 }
@@ -100,6 +115,11 @@ pub struct DaemonStats {
     pub fusion_alive: std::sync::atomic::AtomicBool,
     /// Times the fuser panicked and was started afresh.
     pub fusion_restarts: AtomicU64,
+    /// Cameras on camera nodes (the fusion node's view of them).
+    pub remote: Mutex<Vec<RemoteStatus>>,
+    /// A camera node: detections published, and publications that failed.
+    pub published: AtomicU64,
+    pub publish_failed: AtomicU64,
 }
 
 /// Why the daemon could not start.
@@ -124,6 +144,18 @@ pub enum DaemonError {
     Device { camera: String, message: String },
     #[error(transparent)]
     Ui(#[from] crate::ui::UiError),
+    #[error(transparent)]
+    Net(#[from] crate::net::NetError),
+    #[error("--camera {name}: the config has no such camera (it has {have})")]
+    NoSuchCamera { name: String, have: String },
+    #[error("cameras on camera nodes, or a camera node, need a [zenoh] section")]
+    NoZenoh,
+    #[error("{path}: cannot write the estimates: {source}")]
+    Estimates {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// A running daemon.
@@ -135,6 +167,7 @@ pub struct Daemon {
     pub ui_address: Option<std::net::SocketAddr>,
     shutdown: watch::Sender<bool>,
     capture_stop: Arc<std::sync::atomic::AtomicBool>,
+    zenoh: Option<zenoh::Session>,
     tasks: Vec<tokio::task::JoinHandle<()>>,
     threads: Vec<std::thread::JoinHandle<()>>,
 }
@@ -143,10 +176,26 @@ impl Daemon {
     /// Starts every stage on the current tokio runtime.
     pub async fn start(cfg: &Config, opts: &DaemonOptions) -> Result<Daemon, DaemonError> {
         let setup = cfg.pipeline_setup()?;
-        let stages = CameraStage::all(&setup);
+        let all = CameraStage::all(&setup);
+        let node = opts.camera_node.as_ref();
+        if let Some(names) = node {
+            for name in names {
+                if !cfg.cameras.iter().any(|c| &c.name == name) {
+                    return Err(DaemonError::NoSuchCamera {
+                        name: name.clone(),
+                        have: cfg
+                            .cameras
+                            .iter()
+                            .map(|c| c.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", "),
+                    });
+                }
+            }
+        }
         let stats = Arc::new(DaemonStats::default());
         if let Ok(mut c) = stats.cameras.lock() {
-            *c = stages
+            *c = all
                 .iter()
                 .map(|s| CameraStatus {
                     name: s.name.clone(),
@@ -154,45 +203,106 @@ impl Daemon {
                 })
                 .collect();
         }
+        // Which cameras run here, and which come from camera nodes.
+        let (mut stages, mut remote_stages) = (Vec::new(), Vec::new());
+        for stage in all {
+            let c = &cfg.cameras[stage.index];
+            match node {
+                Some(names) if names.contains(&c.name) => stages.push(stage),
+                Some(_) => {}
+                None if c.source == crate::config::CameraSource::Zenoh => remote_stages.push(stage),
+                None => stages.push(stage),
+            }
+        }
+        let zenoh = if node.is_some() || !remote_stages.is_empty() {
+            let z = cfg.zenoh.as_ref().ok_or(DaemonError::NoZenoh)?;
+            Some((crate::net::open(z, node.is_none()).await?, z.clone()))
+        } else {
+            None
+        };
+        if let Ok(mut r) = stats.remote.lock() {
+            *r = remote_stages
+                .iter()
+                .map(|s| RemoteStatus {
+                    camera: s.index,
+                    name: s.name.clone(),
+                    ..RemoteStatus::default()
+                })
+                .collect();
+        }
         let (shutdown, shutdown_rx) = watch::channel(false);
         let (est_tx, est_rx) = watch::channel::<Option<OutgoingEstimate>>(None);
         // The live view binds first, so that a busy port is an error before anything runs.
         let ui = match &cfg.ui {
-            Some(settings) => {
+            Some(settings) if node.is_none() => {
                 let hub = crate::ui::UiHub::new(&stages, &setup, cfg.room.heading_deg);
                 Some((crate::ui::bind(settings, hub.clone()).await?, hub))
             }
-            None => None,
+            _ => None,
         };
         let hub = ui.as_ref().map(|(_, h)| h.clone());
 
-        // Fusion thread.
+        // Fusion thread (not on a camera node).
         let (obs_tx, obs_rx) = sync_channel::<Observation>(256);
-        let fuser_setup = setup.clone();
-        let fstats = stats.clone();
         let mut threads = Vec::new();
-        stats.fusion_alive.store(true, Ordering::Relaxed);
-        threads.push(std::thread::Builder::new().name("fusion".into()).spawn({
-            let hub = hub.clone();
-            move || fusion_worker(&fuser_setup, obs_rx, est_tx, fstats, hub)
-        })?);
+        if node.is_none() {
+            let csv = match &opts.estimates_csv {
+                Some(path) => Some(EstimatesCsv::create(path)?),
+                None => None,
+            };
+            let fuser_setup = setup.clone();
+            let fstats = stats.clone();
+            stats.fusion_alive.store(true, Ordering::Relaxed);
+            threads.push(std::thread::Builder::new().name("fusion".into()).spawn({
+                let hub = hub.clone();
+                move || fusion_worker(&fuser_setup, obs_rx, est_tx, fstats, hub, csv)
+            })?);
+        } else {
+            drop(obs_rx);
+        }
 
-        // Camera threads.
+        // Camera threads: to the fusion thread, or published from a camera node.
         let capture_stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let mut queues: HashMap<u32, SyncSender<Job>> = HashMap::new();
         for mut stage in stages {
+            let out = match &zenoh {
+                Some((session, z)) if node.is_some() => {
+                    let base = match z.time_base {
+                        crate::net::TimeBaseSetting::Shared => crate::net::TimeBase::Shared,
+                        crate::net::TimeBaseSetting::Source => crate::net::TimeBase::Source,
+                    };
+                    StageOut::Publish(
+                        crate::net::CameraPublisher::declare(session, &z.rig, &stage.name, base)
+                            .await?,
+                    )
+                }
+                _ => StageOut::Fusion(obs_tx.clone()),
+            };
             let (tx, rx) = sync_channel::<Job>(2);
             queues.insert(stage.id, tx);
-            let obs_tx = obs_tx.clone();
             let st = stats.clone();
             let hub = hub.clone();
             threads.push(
                 std::thread::Builder::new()
                     .name(format!("camera-{}", stage.name))
                     .spawn(move || {
-                        camera_worker(&mut stage, rx, obs_tx, st, hub);
+                        camera_worker(&mut stage, rx, out, st, hub);
                     })?,
             );
+        }
+
+        // Cameras on camera nodes.
+        let mut tasks = Vec::new();
+        if let (Some((session, z)), false) = (&zenoh, remote_stages.is_empty()) {
+            tasks.push(tokio::spawn(remote::run(
+                session.clone(),
+                z.rig.clone(),
+                remote_stages,
+                obs_tx.clone(),
+                stats.clone(),
+                z.max_clock_offset_ms * 1e3,
+                shutdown_rx.clone(),
+            )));
         }
         drop(obs_tx);
 
@@ -208,7 +318,6 @@ impl Daemon {
         }
 
         // Frame stream.
-        let mut tasks = Vec::new();
         let ack = cfg.stream.ack;
         let limits = Arc::new(StreamLimits {
             sizes: cfg
@@ -275,13 +384,19 @@ impl Daemon {
         }));
         tracing::info!(address = %listening, "frame stream listening");
 
-        // Link.
-        let mut link = LinkTask::new(&cfg.link_setup(), opts.dry_run)?;
-        if let Some(tap) = &opts.sent_tap {
-            link = link.with_tap(tap.clone());
-        }
-        let link_stats = link.stats.clone();
-        tasks.push(tokio::spawn(link.run(est_rx, shutdown_rx.clone())));
+        // Link (not on a camera node).
+        let link_stats = if node.is_none() {
+            let mut link = LinkTask::new(&cfg.link_setup(), opts.dry_run)?;
+            if let Some(tap) = &opts.sent_tap {
+                link = link.with_tap(tap.clone());
+            }
+            let link_stats = link.stats.clone();
+            tasks.push(tokio::spawn(link.run(est_rx, shutdown_rx.clone())));
+            link_stats
+        } else {
+            drop(est_rx);
+            Arc::new(LinkStats::default())
+        };
 
         // The live view.
         let mut ui_address = None;
@@ -295,6 +410,7 @@ impl Daemon {
         // Status line.
         let (st, ls) = (stats.clone(), link_stats.clone());
         let every = opts.status_interval;
+        let is_node = node.is_some();
         let mut sd = shutdown_rx;
         tasks.push(tokio::spawn(async move {
             let mut tick = tokio::time::interval(every);
@@ -305,7 +421,11 @@ impl Daemon {
                     _ = tick.tick() => {}
                     _ = sd.changed() => return,
                 }
-                status_line(&st, &ls, every.as_secs_f64(), &mut mem);
+                if is_node {
+                    node_status_line(&st, every.as_secs_f64(), &mut mem);
+                } else {
+                    status_line(&st, &ls, every.as_secs_f64(), &mut mem);
+                }
             }
         }));
 
@@ -316,6 +436,7 @@ impl Daemon {
             ui_address,
             shutdown,
             capture_stop,
+            zenoh: zenoh.map(|(s, _)| s),
             tasks,
             threads,
         })
@@ -335,6 +456,10 @@ impl Daemon {
         let mut threads = self.threads;
         while !threads.iter().all(|t| t.is_finished()) && std::time::Instant::now() < deadline {
             tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        if let Some(z) = self.zenoh {
+            // Undeclares the node's keys (its liveliness token goes: the fusion node sees it).
+            let _ = tokio::time::timeout(Duration::from_secs(2), z.close()).await;
         }
         let mut running = 0;
         for t in threads.drain(..) {
@@ -370,6 +495,7 @@ fn fusion_worker(
     est_tx: watch::Sender<Option<OutgoingEstimate>>,
     stats: Arc<DaemonStats>,
     hub: Option<Arc<UiHub>>,
+    mut csv: Option<EstimatesCsv>,
 ) {
     let _alive = AliveGuard(stats.clone());
     let mut fuser = Fuser::new(setup);
@@ -386,6 +512,9 @@ fn fusion_worker(
                     est_tx.send_replace(Some(est));
                     if let Some(h) = &hub {
                         h.estimate(&est, clock::now_us());
+                    }
+                    if let Some(c) = &mut csv {
+                        c.write(&est, e.fix.as_ref());
                     }
                 }
                 if let Ok(mut s) = stats.fusion.lock() {
@@ -408,19 +537,42 @@ fn fusion_worker(
     }
 }
 
+/// Where a camera thread's results go.
+enum StageOut {
+    /// To the fusion thread in this process.
+    Fusion(SyncSender<Observation>),
+    /// Published over Zenoh (a camera node).
+    Publish(crate::net::CameraPublisher),
+}
+
 fn camera_worker(
     stage: &mut CameraStage,
     rx: Receiver<Job>,
-    obs: SyncSender<Observation>,
+    out: StageOut,
     stats: Arc<DaemonStats>,
     hub: Option<Arc<UiHub>>,
 ) {
     while let Ok(job) = rx.recv() {
-        let o = stage.process(&job.frame, job.arrival_us);
+        let d = stage.detect(&job.frame);
+        let o = stage.observe(&d, job.arrival_us);
         let tracked = o.ray.is_some() || !o.lights.is_empty();
         let for_view = hub.as_ref().map(|_| o.clone());
-        if let Err(TrySendError::Full(_)) = obs.try_send(o) {
-            stats.observations_dropped.fetch_add(1, Ordering::Relaxed);
+        match &out {
+            StageOut::Fusion(obs) => {
+                if let Err(TrySendError::Full(_)) = obs.try_send(o) {
+                    stats.observations_dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            StageOut::Publish(p) => match p.publish(&d) {
+                Ok(()) => {
+                    stats.published.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(e) => {
+                    if stats.publish_failed.fetch_add(1, Ordering::Relaxed) == 0 {
+                        tracing::warn!(camera = %stage.name, "{e}");
+                    }
+                }
+            },
         }
         if let Some(a) = &job.ack {
             send_ack(a, (job.frame.camera, job.frame.seq), &stats);
@@ -435,6 +587,51 @@ fn camera_worker(
                 slot.stats = stage.stats.clone();
                 slot.tracked = tracked;
                 slot.last_frame_us = clock::now_us();
+            }
+        }
+    }
+}
+
+/// The fusion node's `--estimates` CSV: one row per estimate, written as it is made.
+struct EstimatesCsv {
+    path: std::path::PathBuf,
+    out: std::io::BufWriter<std::fs::File>,
+    failed: bool,
+}
+
+impl EstimatesCsv {
+    fn create(path: &std::path::Path) -> Result<EstimatesCsv, DaemonError> {
+        use std::io::Write as _;
+        let err = |source| DaemonError::Estimates {
+            path: path.to_owned(),
+            source,
+        };
+        let mut out = std::io::BufWriter::new(std::fs::File::create(path).map_err(err)?);
+        writeln!(
+            out,
+            "{},rms_residual_deg",
+            crate::report::inputs::ESTIMATE_CSV_COLUMNS
+        )
+        .map_err(err)?;
+        Ok(EstimatesCsv {
+            path: path.to_owned(),
+            out,
+            failed: false,
+        })
+    }
+
+    fn write(&mut self, est: &OutgoingEstimate, fix: Option<&crate::fusion::Fix>) {
+        use std::io::Write as _;
+        let rms = fix.map_or(f64::NAN, |f| f.rms_residual().to_degrees());
+        let row = format!(
+            "{},{rms:.5}",
+            crate::report::inputs::estimate_csv_fields(est)
+        );
+        // Flushed row by row: the file is whole however the daemon stops.
+        if let Err(e) = writeln!(self.out, "{row}").and_then(|_| self.out.flush()) {
+            if !self.failed {
+                tracing::warn!(path = %self.path.display(), "cannot write the estimates: {e}");
+                self.failed = true;
             }
         }
     }

@@ -23,10 +23,24 @@ pub(super) struct StatusMemory {
     sent: u64,
 }
 
-pub(super) fn status_line(st: &DaemonStats, ls: &LinkStats, secs: f64, mem: &mut StatusMemory) {
+/// Each camera's part of the line ("name: fps, detect time, state", and for a camera on a
+/// camera node its node's liveliness and clock), and why cameras gave no ray.
+fn camera_parts(st: &DaemonStats, secs: f64, mem: &mut StatusMemory) -> (Vec<String>, Vec<String>) {
     let now = clock::now_us();
     let mut parts = Vec::new();
     let mut why_cameras = Vec::new();
+    // The remote cameras' state, their transit times drained for this line.
+    let remote: Vec<super::RemoteStatus> = st
+        .remote
+        .lock()
+        .map(|mut r| {
+            let copy = r.clone();
+            for x in r.iter_mut() {
+                x.transit_us.clear();
+            }
+            copy
+        })
+        .unwrap_or_default();
     if let Ok(c) = st.cameras.lock() {
         mem.cameras.resize(c.len(), CameraStats::default());
         for (i, cs) in c.iter().enumerate() {
@@ -50,8 +64,36 @@ pub(super) fn status_line(st: &DaemonStats, ls: &LinkStats, secs: f64, mem: &mut
             } else {
                 "lost".to_string()
             };
+            let node = match remote.iter().find(|r| r.camera == i) {
+                None => String::new(),
+                Some(r) => {
+                    let mut t = r.transit_us.clone();
+                    let transit = if t.is_empty() {
+                        String::new()
+                    } else {
+                        let (p50, p99) = (percentile(&mut t, 0.5), percentile(&mut t, 0.99));
+                        format!("; capture -> here p50 {p50} us p99 {p99} us")
+                    };
+                    let clock = match r.clock {
+                        Some(c) => format!(
+                            "clock offset {:+.3} ms (rtt {:.2} ms){}",
+                            c.offset_us * 1e-3,
+                            c.rtt_us * 1e-3,
+                            if r.in_sync { "" } else { " OUT OF SYNC" }
+                        ),
+                        None => "clock not measured".to_string(),
+                    };
+                    format!(
+                        ", node {} ({clock}{transit}; {} refused out of sync, {} bad, dropped {} times)",
+                        if r.alive { "up" } else { "gone" },
+                        r.refused_out_of_sync,
+                        r.bad,
+                        r.dropped
+                    )
+                }
+            };
             parts.push(format!(
-                "{}: {fps:.1} fps, detect {mean:.0} us (max {}), {state}",
+                "{}: {fps:.1} fps, detect {mean:.0} us (max {}), {state}{node}",
                 cs.name, s.detect_us_max
             ));
             if let Some(why) = s.why_no_ray(before) {
@@ -60,6 +102,30 @@ pub(super) fn status_line(st: &DaemonStats, ls: &LinkStats, secs: f64, mem: &mut
             mem.cameras[i] = s.clone();
         }
     }
+    (parts, why_cameras)
+}
+
+/// A camera node's line: its cameras, and what it published.
+pub(super) fn node_status_line(st: &DaemonStats, secs: f64, mem: &mut StatusMemory) {
+    let (parts, why) = camera_parts(st, secs, mem);
+    let published = st.published.load(Ordering::Relaxed);
+    tracing::info!(
+        "{} | published {} ({:.1}/s), {} failed | frames dropped {} | stream: {} bad, {} refused connections, {} frames of other cameras{}",
+        parts.join("; "),
+        published,
+        published.saturating_sub(mem.sent) as f64 / secs,
+        st.publish_failed.load(Ordering::Relaxed),
+        st.frames_dropped.load(Ordering::Relaxed),
+        st.bad_connections.load(Ordering::Relaxed),
+        st.refused_connections.load(Ordering::Relaxed),
+        st.frames_unknown_camera.load(Ordering::Relaxed),
+        if why.is_empty() { String::new() } else { format!(" | {}", why.join("; ")) }
+    );
+    mem.sent = published;
+}
+
+pub(super) fn status_line(st: &DaemonStats, ls: &LinkStats, secs: f64, mem: &mut StatusMemory) {
+    let (parts, why_cameras) = camera_parts(st, secs, mem);
     let fusion = st.fusion.lock().map(|f| f.clone()).unwrap_or_default();
     let fps = fusion.fixes.saturating_sub(mem.fusion.fixes) as f64 / secs;
     let rejected = fusion.filter_rejected + fusion.rays_rejected;

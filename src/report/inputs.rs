@@ -217,6 +217,30 @@ pub fn cov_upper_csv(c: &Matrix3<f64>) -> String {
     )
 }
 
+/// The columns every estimates CSV starts with (`replay`, `run --estimates`), as
+/// [`estimate_csv_fields`] fills them.
+pub const ESTIMATE_CSV_COLUMNS: &str =
+    "capture_us,light_x_m,light_y_m,light_z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras";
+
+/// One estimate as the cells of [`ESTIMATE_CSV_COLUMNS`]: the position to the last bit (the
+/// shortest decimal that reads back to the same `f64`), so that two runs can be compared
+/// exactly; velocities to 10 um/s, the covariance to 5 digits.
+pub fn estimate_csv_fields(est: &crate::fusion::OutgoingEstimate) -> String {
+    let (p, v) = (est.position.0, est.velocity.0);
+    format!(
+        "{},{},{},{},{:.5},{:.5},{:.5},{},{}",
+        est.capture_us,
+        p.x,
+        p.y,
+        p.z,
+        v.x,
+        v.y,
+        v.z,
+        cov_upper_csv(&est.covariance),
+        est.cameras
+    )
+}
+
 /// Reads an estimates CSV; `default_method` names rows without a `method` column.
 pub fn read_estimates(path: &Path, default_method: &str) -> Result<Vec<Estimate>, InputError> {
     let csv = Csv::read(path)?;
