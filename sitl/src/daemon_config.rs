@@ -48,6 +48,7 @@ pub fn daemon_config(
                 static_lights: st.clone(),
                 device: None,
                 pixel_format: None,
+                source: Default::default(),
             }
         })
         .collect();
@@ -95,5 +96,6 @@ pub fn daemon_config(
         },
         pattern: None,
         ui: None,
+        zenoh: None,
     }
 }
