@@ -3,7 +3,8 @@
 //! recorded pace, a fusion node (`fisheye-mocap run --dry-run --estimates`) fuses what they
 //! publish over Zenoh. Checked against the single-process `replay` of the same recording, a
 //! node killed and restarted mid-flight, and mutual TLS refusing a node whose certificate the
-//! rig's CA did not sign.
+//! rig's CA did not sign; and the harness's lockstep closed loop with its cameras in camera-node
+//! processes (`fisheye-mocap-sitl run --distributed`).
 //!
 //! The flight is recorded once per run with the SITL harness (the paper scenario, true lenses,
 //! 4 s). The tests take turns (one lock): each plays in real time, and a starved process would
@@ -352,7 +353,7 @@ impl Pki<'_> {
             .args(args)
             .current_dir(self.dir)
             .output()
-            .expect("openssl (Debian's package) is needed for the TLS test");
+            .expect("openssl runs");
         assert!(
             out.status.success(),
             "openssl {args:?}: {}",
@@ -431,6 +432,11 @@ fn tls(dir: &Path, host: &str) -> String {
 #[test]
 fn over_tls_a_node_without_a_certificate_of_the_rig_is_refused() {
     let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
+    if Command::new("openssl").arg("version").output().is_err() {
+        // CI installs it (.ci/run); a machine without it cannot make the certificates.
+        eprintln!("SKIPPED: no openssl to make the rig's certificates with");
+        return;
+    }
     let tmp = tempfile::tempdir().unwrap();
     let pki = Pki { dir: tmp.path() };
     pki.ca("rig-ca");
@@ -499,4 +505,61 @@ fn over_tls_a_node_without_a_certificate_of_the_rig_is_refused() {
         "{accepted} estimates over TLS\n{}",
         f.log()
     );
+}
+
+/// `fisheye-mocap-sitl run --distributed`: each camera in a `fisheye-mocap camera-node` process of its own, over
+/// Zenoh to the daemon here. Lockstep, so the flight is the same frame for frame: every
+/// estimate the autopilot received equals the single-process flight's.
+#[test]
+fn with_camera_nodes_in_processes_of_their_own_the_flight_is_the_same() {
+    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
+    let exe = PathBuf::from(daemon());
+    let sc = fisheye_mocap_sitl::scenario::Scenario::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/sitl/scenarios/paper.toml"
+    )))
+    .unwrap();
+    let lenses = fisheye_mocap_sitl::measure::true_lenses(&sc);
+    let setup = fisheye_mocap_sitl::measure::prepare(&sc, &lenses).unwrap();
+    let fly = |distributed: Option<std::path::PathBuf>| {
+        let dir = tempfile::tempdir().unwrap();
+        let s = fisheye_mocap_sitl::closed_loop::run(
+            &sc,
+            &fisheye_mocap_sitl::closed_loop::ClosedLoopOptions {
+                heading: Default::default(),
+                duration: Some(2.0),
+                out: dir.path().to_owned(),
+                progress: false,
+                faults: Default::default(),
+                ui: None,
+                distributed,
+            },
+            &lenses,
+            &setup,
+        )
+        .unwrap();
+        let vision = std::fs::read_to_string(dir.path().join("vision.csv")).unwrap();
+        // Capture time and position of every estimate received (the latency column differs).
+        let rows: Vec<String> = vision
+            .lines()
+            .map(|l| l.split(',').take(4).collect::<Vec<_>>().join(","))
+            .collect();
+        (s, rows, dir)
+    };
+    let (local, a, _) = fly(None);
+    let (nodes, b, dir) = fly(Some(exe));
+    assert!(
+        dir.path().join("camera-node-cam1.log").exists(),
+        "the camera nodes did not run"
+    );
+    assert!(
+        local.estimates_received >= 55,
+        "{}",
+        local.estimates_received
+    );
+    assert_eq!(
+        (local.frames, local.estimates_received),
+        (nodes.frames, nodes.estimates_received)
+    );
+    assert_eq!(a, b, "the estimates differ");
 }

@@ -64,6 +64,9 @@ pub struct ClosedLoopOptions {
     pub ui: Option<String>,
     /// Where the autopilot's heading comes from.
     pub heading: HeadingSource,
+    /// Run each camera in a camera-node process of its own (this `fisheye-mocap` binary),
+    /// publishing over Zenoh on loopback to the daemon here, the fusion node (`--distributed`).
+    pub distributed: Option<PathBuf>,
 }
 
 /// The autopilot's heading reference.
@@ -147,6 +150,111 @@ pub(crate) fn read_ack(sock: &mut TcpStream) -> std::io::Result<(u32, u64)> {
     stream::decode_ack(&b)
 }
 
+/// A TCP frame stream to `address`, with the lockstep's settings.
+fn connect_stream(address: std::net::SocketAddr) -> anyhow::Result<TcpStream> {
+    let sock = TcpStream::connect(address).context("daemon frame stream")?;
+    sock.set_nodelay(true)?;
+    sock.set_read_timeout(Some(Duration::from_secs(5)))?;
+    Ok(sock)
+}
+
+/// `--distributed`: a `fisheye-mocap camera-node` process per camera, each with a frame stream
+/// of its own on loopback (stopped when dropped).
+#[derive(Default)]
+struct CameraNodes {
+    procs: Vec<std::process::Child>,
+    ports: Vec<u16>,
+}
+
+impl CameraNodes {
+    fn start(
+        exe: &std::path::Path,
+        out: &std::path::Path,
+        cfg: &fisheye_mocap::config::Config,
+    ) -> anyhow::Result<CameraNodes> {
+        anyhow::ensure!(
+            exe.is_file(),
+            "{}: the camera-node binary is missing; build it with `cargo build --release` (the workspace puts it beside the harness)",
+            exe.display()
+        );
+        let mut nodes = CameraNodes::default();
+        let config = out.join("daemon.toml");
+        for c in &cfg.cameras {
+            let port = std::net::TcpListener::bind("127.0.0.1:0")?
+                .local_addr()?
+                .port();
+            let log = std::fs::File::create(out.join(format!("camera-node-{}.log", c.name)))?;
+            let child = std::process::Command::new(exe)
+                .arg("camera-node")
+                .arg("--config")
+                .arg(&config)
+                .args(["--camera", &c.name])
+                .args(["--stream-listen", &format!("127.0.0.1:{port}")])
+                .stdout(std::process::Stdio::null())
+                .stderr(log)
+                .spawn()
+                .with_context(|| format!("{}: cannot start a camera node", exe.display()))?;
+            nodes.procs.push(child);
+            nodes.ports.push(port);
+        }
+        Ok(nodes)
+    }
+
+    /// Each node's frame stream, once it listens and the fusion node sees its cameras.
+    fn connect(&mut self) -> anyhow::Result<Vec<TcpStream>> {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let mut socks = Vec::new();
+        for (k, port) in self.ports.iter().enumerate() {
+            let address: std::net::SocketAddr = ([127, 0, 0, 1], *port).into();
+            loop {
+                if let Ok(s) = connect_stream(address) {
+                    socks.push(s);
+                    break;
+                }
+                if let Some(Ok(Some(status))) = self.procs.get_mut(k).map(|p| p.try_wait()) {
+                    anyhow::bail!(
+                        "camera node {k} exited ({status}); see its log in the run directory"
+                    );
+                }
+                anyhow::ensure!(
+                    Instant::now() < deadline,
+                    "camera node {k} did not listen on 127.0.0.1:{port} within 30 s"
+                );
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        }
+        // Their Zenoh sessions reach the fusion node's after the streams are up.
+        std::thread::sleep(Duration::from_millis(500));
+        Ok(socks)
+    }
+
+    /// SIGTERM, then a wait of at most 5 s each.
+    fn stop(&mut self) {
+        for p in &self.procs {
+            // SAFETY: kill(2) on our own child's pid.
+            unsafe { libc::kill(p.id() as i32, libc::SIGTERM) };
+        }
+        for p in &mut self.procs {
+            let t = Instant::now();
+            while t.elapsed() < Duration::from_secs(5) {
+                if let Ok(Some(_)) = p.try_wait() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = p.kill();
+            let _ = p.wait();
+        }
+        self.procs.clear();
+    }
+}
+
+impl Drop for CameraNodes {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
 /// Flies the scenario in closed loop.
 pub fn run(
     sc: &Scenario,
@@ -171,6 +279,24 @@ pub fn run(
         &setup.statics,
         endpoint.port()?,
     );
+    // With camera nodes: every camera's detections over Zenoh, the frames' own (simulated)
+    // stamps passed through.
+    if opts.distributed.is_some() {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")?
+            .local_addr()?
+            .port();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let mut z = fisheye_mocap::net::ZenohSettings::loopback(
+            &format!("sitl-{}", std::process::id()),
+            Some(&endpoint),
+            Some(&endpoint),
+        );
+        z.time_base = fisheye_mocap::net::TimeBaseSetting::Source;
+        cfg.zenoh = Some(z);
+        for c in &mut cfg.cameras {
+            c.source = fisheye_mocap::config::CameraSource::Zenoh;
+        }
+    }
     std::fs::write(opts.out.join("daemon.toml"), toml::to_string(&cfg)?).context("daemon.toml")?;
     cfg.ui = opts
         .ui
@@ -186,18 +312,24 @@ pub fn run(
         &DaemonOptions {
             dry_run: false,
             status_interval: Duration::from_secs(3600),
-            sent_tap: None,
+            ..DaemonOptions::default()
         },
     ))?;
-    let mut sock = TcpStream::connect(
-        daemon
-            .listening
-            .tcp()
-            .context("the SITL streams frames over TCP")?,
-    )
-    .context("daemon frame stream")?;
-    sock.set_nodelay(true)?;
-    sock.set_read_timeout(Some(Duration::from_secs(5)))?;
+    // The frame streams: the daemon's, or one per camera node.
+    let mut nodes = match &opts.distributed {
+        Some(exe) => CameraNodes::start(exe, &opts.out, &cfg)?,
+        None => CameraNodes::default(),
+    };
+    let mut socks = if nodes.procs.is_empty() {
+        vec![connect_stream(
+            daemon
+                .listening
+                .tcp()
+                .context("the SITL streams frames over TCP")?,
+        )?]
+    } else {
+        nodes.connect()?
+    };
 
     let duration = sc.trajectory.flown(opts.duration);
     let rate = sc.cameras[0].rate_hz;
@@ -313,7 +445,7 @@ pub fn run(
                 .collect();
             let mut lights = scene_lights_of(sc, &pattern_lights, &drone);
             lights.extend(opts.faults.extra_lights(t, sc.vehicle.light_flux_e_at_1m));
-            let mut acks = 0usize;
+            let mut acks = vec![0usize; socks.len()];
             for (i, cam) in track_cams.iter().enumerate() {
                 let seen = if opts.faults.dark(i, t) {
                     &[]
@@ -323,9 +455,10 @@ pub fn run(
                 renderer.render(cam, seen, &mut rng, &mut frame);
                 frame.seq = frames;
                 frame.timestamp_us = opts.faults.timestamp_us(i, t, t_us);
+                let k = if socks.len() > 1 { i } else { 0 };
                 let mut send = |f: &Frame| {
-                    acks += 1;
-                    send_frame(&mut sock, i as u32, f, &mut wire)
+                    acks[k] += 1;
+                    send_frame(&mut socks[k], i as u32, f, &mut wire)
                         .context("sending a frame to the daemon")
                 };
                 if opts.faults.reordered(i, t) {
@@ -351,8 +484,10 @@ pub fn run(
                 sent.pop_front();
             }
             sent.push_back((t_us, Instant::now(), quad.s.pos));
-            for _ in 0..acks {
-                read_ack(&mut sock).context("waiting for the daemon's acknowledgement")?;
+            for (sock, n) in socks.iter_mut().zip(&acks) {
+                for _ in 0..*n {
+                    read_ack(sock).context("waiting for the daemon's acknowledgement")?;
+                }
             }
             frames += 1;
             // Wait for the estimate of this capture time (none can come over a cut link).
@@ -452,7 +587,8 @@ pub fn run(
         quad.step(&cmd, dt);
     }
     progress.finish();
-    drop(sock);
+    drop(socks);
+    nodes.stop();
     rt.block_on(daemon.stop());
     rt.shutdown_timeout(Duration::from_secs(1));
     std::fs::write(opts.out.join("closed_loop.csv"), csv).context("closed_loop.csv")?;

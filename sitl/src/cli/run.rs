@@ -35,6 +35,11 @@ pub struct RunArgs {
     /// closed loop. Lockstep runs faster than real time, so the view moves fast.
     #[arg(long)]
     ui: Option<String>,
+    /// Run each camera of the closed loop in a `fisheye-mocap camera-node` process of its own
+    /// (the binary beside this one), publishing its detections over Zenoh on loopback to the
+    /// daemon, the fusion node (issue 16).
+    #[arg(long)]
+    distributed: bool,
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
@@ -46,6 +51,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         open_loop_only,
         true_intrinsics,
         ui,
+        distributed,
     } = args;
     if let Some(d) = duration {
         anyhow::ensure!(
@@ -83,6 +89,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                 progress: !quiet,
                 faults: Default::default(),
                 ui: ui.clone(),
+                distributed: distributed.then(fisheye_mocap_sitl::faults::binary::default_daemon),
             },
             &lenses,
             &setup,
