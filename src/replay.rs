@@ -182,15 +182,9 @@ pub fn replay_with(
                 s.unknown_camera += 1;
                 continue;
             };
-            if let Err(err) = load_frame(&e.file, &mut frame) {
-                tracing::warn!("{err}");
-                s.unreadable += 1;
+            if !load_entry(e, shift, &mut frame, &mut s) {
                 continue;
             }
-            frame.camera = e.camera;
-            frame.seq = e.seq;
-            frame.timestamp_us = e.timestamp_us + shift;
-            s.frames += 1;
             if opts.realtime || hub.is_some() {
                 let due = wall0 + Duration::from_micros(frame.timestamp_us.saturating_sub(t0));
                 if let Some(wait) = due.checked_duration_since(Instant::now()) {
@@ -293,6 +287,26 @@ pub fn replay_with(
     Ok(s)
 }
 
+/// Loads index entry `e` into `frame`, its capture time shifted by `shift_us`, counting it in
+/// `s` (as unreadable, with a warning, when the file cannot be read: false then).
+fn load_entry(
+    e: &sequence::IndexEntry,
+    shift_us: u64,
+    frame: &mut Frame,
+    s: &mut ReplaySummary,
+) -> bool {
+    if let Err(err) = load_frame(&e.file, frame) {
+        tracing::warn!("{err}");
+        s.unreadable += 1;
+        return false;
+    }
+    frame.camera = e.camera;
+    frame.seq = e.seq;
+    frame.timestamp_us = e.timestamp_us + shift_us;
+    s.frames += 1;
+    true
+}
+
 /// A camera node playing a recording skips a frame due longer ago than this (it was not
 /// running then).
 const MISSED_AFTER: Duration = Duration::from_millis(50);
@@ -366,15 +380,9 @@ pub fn publish_recording(
             None if Instant::now().duration_since(due) > MISSED_AFTER => continue,
             None => {}
         }
-        if let Err(err) = load_frame(&e.file, &mut frame) {
-            tracing::warn!("{err}");
-            s.unreadable += 1;
+        if !load_entry(e, 0, &mut frame, &mut s) {
             continue;
         }
-        frame.camera = e.camera;
-        frame.seq = e.seq;
-        frame.timestamp_us = e.timestamp_us;
-        s.frames += 1;
         let d = stages[k].detect(&frame);
         if let Err(err) = publishers[k].publish(&d) {
             tracing::warn!(camera = %stages[k].name, "{err}");
