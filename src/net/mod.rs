@@ -138,16 +138,12 @@ impl CameraPublisher {
     /// network). With the shared time base the capture time, on this host's CLOCK_MONOTONIC,
     /// goes out on CLOCK_REALTIME.
     pub fn publish(&self, d: &Detections) -> Result<(), NetError> {
-        let mut d = d.clone();
-        if self.time_base == TimeBase::Shared {
-            d.capture_us = to_shared(d.capture_us);
-        }
-        let m = BlobsMessage {
-            time_base: self.time_base,
-            detections: d,
+        let capture_us = match self.time_base {
+            TimeBase::Shared => to_shared(d.capture_us),
+            TimeBase::Source => d.capture_us,
         };
         self.publisher
-            .put(m.encode())
+            .put(wire::encode(self.time_base, d, capture_us))
             .wait()
             .map_err(zerr("publishing"))
     }

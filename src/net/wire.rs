@@ -87,39 +87,9 @@ fn status_code(s: TrackStatus) -> u8 {
 }
 
 impl BlobsMessage {
-    /// The bytes; blobs beyond [`MAX_BLOBS`] are left out (the brightest come first).
+    /// The bytes ([`encode`]).
     pub fn encode(&self) -> Vec<u8> {
-        let d = &self.detections;
-        let blobs = &d.blobs[..d.blobs.len().min(MAX_BLOBS)];
-        let mut b = Vec::with_capacity(HEADER_LEN + blobs.len() * BLOB_LEN);
-        b.extend_from_slice(&MAGIC);
-        b.push(VERSION);
-        b.push(match self.time_base {
-            TimeBase::Shared => 0,
-            TimeBase::Source => 1,
-        });
-        b.push(status_code(d.status));
-        b.push(blobs.len() as u8);
-        b.extend_from_slice(&d.camera_id.to_le_bytes());
-        b.extend_from_slice(&d.seq.to_le_bytes());
-        b.extend_from_slice(&d.capture_us.to_le_bytes());
-        b.extend_from_slice(&d.candidates.to_le_bytes());
-        b.extend_from_slice(&d.static_lights_seen.to_le_bytes());
-        b.extend_from_slice(&d.detect_us.to_le_bytes());
-        for x in blobs {
-            for v in [
-                x.centroid.u,
-                x.centroid.v,
-                x.covariance_px2[0],
-                x.covariance_px2[1],
-                x.covariance_px2[2],
-            ] {
-                b.extend_from_slice(&v.to_le_bytes());
-            }
-            b.extend_from_slice(&(x.flux as f32).to_le_bytes());
-            b.extend_from_slice(&x.area.to_le_bytes());
-        }
-        b
+        encode(self.time_base, &self.detections, self.detections.capture_us)
     }
 
     /// Reads a message, refusing anything that is not exactly one.
@@ -210,6 +180,42 @@ impl BlobsMessage {
             },
         })
     }
+}
+
+/// The bytes of `d` with capture time `capture_us` on `time_base` (a camera node sends its
+/// detections with the capture time mapped to the shared clock without copying them); blobs
+/// beyond [`MAX_BLOBS`] are left out (the brightest come first).
+pub fn encode(time_base: TimeBase, d: &Detections, capture_us: u64) -> Vec<u8> {
+    let blobs = &d.blobs[..d.blobs.len().min(MAX_BLOBS)];
+    let mut b = Vec::with_capacity(HEADER_LEN + blobs.len() * BLOB_LEN);
+    b.extend_from_slice(&MAGIC);
+    b.push(VERSION);
+    b.push(match time_base {
+        TimeBase::Shared => 0,
+        TimeBase::Source => 1,
+    });
+    b.push(status_code(d.status));
+    b.push(blobs.len() as u8);
+    b.extend_from_slice(&d.camera_id.to_le_bytes());
+    b.extend_from_slice(&d.seq.to_le_bytes());
+    b.extend_from_slice(&capture_us.to_le_bytes());
+    b.extend_from_slice(&d.candidates.to_le_bytes());
+    b.extend_from_slice(&d.static_lights_seen.to_le_bytes());
+    b.extend_from_slice(&d.detect_us.to_le_bytes());
+    for x in blobs {
+        for v in [
+            x.centroid.u,
+            x.centroid.v,
+            x.covariance_px2[0],
+            x.covariance_px2[1],
+            x.covariance_px2[2],
+        ] {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        b.extend_from_slice(&(x.flux as f32).to_le_bytes());
+        b.extend_from_slice(&x.area.to_le_bytes());
+    }
+    b
 }
 
 /// Reads little-endian fields from a slice whose length was checked.
