@@ -122,6 +122,20 @@ pub struct DaemonStats {
     pub publish_failed: AtomicU64,
 }
 
+impl DaemonStats {
+    /// A camera's counters after a frame (local, or a camera node's message), for the status
+    /// line: whether it gave a ray, and when (our clock, us).
+    fn camera_processed(&self, stage: &CameraStage, tracked: bool, now_us: u64) {
+        if let Ok(mut c) = self.cameras.lock() {
+            if let Some(slot) = c.get_mut(stage.index) {
+                slot.stats = stage.stats.clone();
+                slot.tracked = tracked;
+                slot.last_frame_us = now_us;
+            }
+        }
+    }
+}
+
 /// Why the daemon could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
@@ -582,13 +596,7 @@ fn camera_worker(
             h.camera_frame(stage, &job.frame, o, clock::now_us());
         }
         let _ = job.recycle.send(job.frame);
-        if let Ok(mut c) = stats.cameras.lock() {
-            if let Some(slot) = c.get_mut(stage.index) {
-                slot.stats = stage.stats.clone();
-                slot.tracked = tracked;
-                slot.last_frame_us = clock::now_us();
-            }
-        }
+        stats.camera_processed(stage, tracked, clock::now_us());
     }
 }
 

@@ -36,7 +36,6 @@ pub struct RemoteStatus {
     pub clock: Option<net::ClockSample>,
     /// The last measurement is within `zenoh.max_clock_offset_ms`.
     pub in_sync: bool,
-    pub messages: u64,
     /// Messages that did not decode, or named another camera's id.
     pub bad: u64,
     /// Detections refused because the node's clock was out of sync (or not measured yet).
@@ -80,7 +79,7 @@ pub(super) async fn run(
             return;
         }
     };
-    let names: Vec<(usize, String)> = stages.iter().map(|s| (s.index, s.name.clone())).collect();
+    let names: Vec<String> = stages.iter().map(|s| s.name.clone()).collect();
     let mut tick = tokio::time::interval(CLOCK_EVERY);
     loop {
         tokio::select! {
@@ -115,7 +114,7 @@ pub(super) async fn run(
                 }
             }
             _ = tick.tick() => {
-                for (_, name) in &names {
+                for name in &names {
                     let alive = stats.remote.lock().map(|r| r.iter().any(|x| &x.name == name && x.alive)).unwrap_or(false);
                     if alive {
                         measure(&session, &rig, name, &stats, max_offset_us).await;
@@ -185,7 +184,12 @@ fn receive(
             return;
         }
         Err(e) => {
-            let first = with_remote_count(stats, name);
+            // Logged for a camera's first bad message, counted after.
+            let mut first = false;
+            with_remote(stats, name, |r| {
+                first = r.bad == 0;
+                r.bad += 1;
+            });
             if first {
                 tracing::warn!(camera = %name, "a message refused: {e}");
             }
@@ -194,13 +198,14 @@ fn receive(
     };
     let mut d = msg.detections;
     if msg.time_base == TimeBase::Shared {
-        let in_sync = stats
-            .remote
-            .lock()
-            .map(|r| r.iter().any(|x| x.name == name && x.in_sync))
-            .unwrap_or(false);
+        let mut in_sync = false;
+        with_remote(stats, name, |r| {
+            in_sync = r.in_sync;
+            if !in_sync {
+                r.refused_out_of_sync += 1;
+            }
+        });
         if !in_sync {
-            with_remote(stats, name, |r| r.refused_out_of_sync += 1);
             return;
         }
         d.capture_us = net::from_shared(d.capture_us);
@@ -212,29 +217,12 @@ fn receive(
     if let Err(TrySendError::Full(_)) = obs.try_send(o) {
         stats.observations_dropped.fetch_add(1, Ordering::Relaxed);
     }
-    with_remote(stats, name, |r| {
-        r.messages += 1;
-        if let Some(t) = transit {
+    if let Some(t) = transit {
+        with_remote(stats, name, |r| {
             if r.transit_us.len() < 100_000 {
                 r.transit_us.push(t);
             }
-        }
-    });
-    if let Ok(mut c) = stats.cameras.lock() {
-        if let Some(slot) = c.get_mut(stage.index) {
-            slot.stats = stage.stats.clone();
-            slot.tracked = tracked;
-            slot.last_frame_us = now;
-        }
+        });
     }
-}
-
-/// Counts a bad message; true for the first of a camera (logged once, counted after).
-fn with_remote_count(stats: &DaemonStats, name: &str) -> bool {
-    let mut first = false;
-    with_remote(stats, name, |r| {
-        first = r.bad == 0;
-        r.bad += 1;
-    });
-    first
+    stats.camera_processed(stage, tracked, now);
 }
