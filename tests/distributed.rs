@@ -232,6 +232,19 @@ fn two_camera_nodes_and_a_fusion_node_give_the_single_process_estimates() {
         "rig.toml",
         &format!("rig = \"equal\"\nlisten = [\"{endpoint}\"]\nconnect = [\"{endpoint}\"]\ntime_base = \"source\""),
     );
+    // `fisheye-mocap check` says where the frames come from and what the session is.
+    let text = Config::load(&cfg).unwrap().describe();
+    for c in cameras() {
+        let line = format!("a camera node over Zenoh (key fisheye-mocap/equal/{c}/blobs)");
+        assert!(text.contains(&line), "{text}");
+    }
+    assert!(!text.contains("frames from frame stream"), "{text}");
+    assert!(
+        text.contains(&format!(
+            "zenoh: rig equal, listen {endpoint}, connect {endpoint}, time base source"
+        )),
+        "{text}"
+    );
     // The single process.
     let single = tmp.path().join("single.csv");
     let s = fisheye_mocap::replay::replay(&Config::load(&cfg).unwrap(), flight(), &single).unwrap();

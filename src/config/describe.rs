@@ -40,8 +40,13 @@ impl Config {
                             self.pattern.as_ref().map(|p| p.frames).unwrap_or(0)
                         )
                     };
-                    let source = match &c.device {
-                        Some(d) => format!(
+                    let source = match (&c.device, c.source) {
+                        (_, super::CameraSource::Zenoh) => format!(
+                            "a camera node over Zenoh (key fisheye-mocap/{}/{}/blobs)",
+                            self.zenoh.as_ref().map(|z| z.rig.as_str()).unwrap_or("?"),
+                            c.name
+                        ),
+                        (Some(d), _) => format!(
                             "V4L2 {} ({}){}",
                             d.display(),
                             c.pixel_format.as_deref().unwrap_or("GREY"),
@@ -51,7 +56,7 @@ impl Config {
                                 ", NOT in this build (rebuild with --features v4l2)"
                             }
                         ),
-                        None => "frame stream".into(),
+                        (None, _) => "frame stream".into(),
                     };
                     s.push_str(&format!(
                         "camera {} (id {}): {}x{} {}, field of view {}, {pose}, {} static lights, frames from {source}\n",
@@ -108,6 +113,34 @@ impl Config {
             l.timestamps,
             if l.signing_key.is_some() { "signed" } else { "unsigned" }
         ));
+        if let Some(z) = &self.zenoh {
+            let list = |v: &[String]| {
+                if v.is_empty() {
+                    "none".to_string()
+                } else {
+                    v.join(", ")
+                }
+            };
+            s.push_str(&format!(
+                "zenoh: rig {}, listen {}, connect {}, time base {}, clock offset at most {} ms, {}\n",
+                z.rig,
+                list(&z.listen),
+                list(&z.connect),
+                match z.time_base {
+                    crate::net::settings::TimeBaseSetting::Shared => "shared (CLOCK_REALTIME)",
+                    crate::net::settings::TimeBaseSetting::Source => "source (the frames' stamps)",
+                },
+                z.max_clock_offset_ms,
+                match &z.tls {
+                    Some(t) => format!(
+                        "mutual TLS (CA {}{})",
+                        t.ca.display(),
+                        if t.verify_name { "" } else { ", host names not checked" }
+                    ),
+                    None => "no TLS (loopback only)".into(),
+                }
+            ));
+        }
         match &self.ui {
             Some(u) => s.push_str(&format!(
                 "live view: http://{}/{}\n",
