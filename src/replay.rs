@@ -7,7 +7,7 @@
 //! Output columns: `capture_us` (frames' capture time), `light_x_m, light_y_m, light_z_m` (the filtered light
 //! position in the room frame; the lever arm needs the autopilot's attitude and is not removed
 //! here), `vx, vy, vz` (m/s), the position covariance's upper triangle `cxx, cxy, cxz, cyy, cyz,
-//! czz` (m^2), `cameras` (rays used), `rms_residual_deg` (the raw fix's ray residual),
+//! czz` (m^2), `cameras` (rays used), `rms_residual_deg` (the raw fix's or pose's ray residual),
 //! `reset_counter` (as the link would send it, by the link's own output policy
 //! [`crate::link::output`]: incremented when the filter restarts or the capture times of two
 //! estimates are further apart than the link's `lost_timeout_ms`, once something was sent) and
@@ -232,10 +232,7 @@ pub fn replay_with(
                     csv,
                     "{},{:.5},{reset},{latency_us:.1}",
                     estimate_csv_fields(&est),
-                    f.fix
-                        .as_ref()
-                        .map(|x| x.rms_residual().to_degrees())
-                        .unwrap_or(f64::NAN)
+                    f.raw().map_or(f64::NAN, |r| r.rms_residual_deg)
                 );
             }
             // After the estimates and their latency: the view never adds to them.

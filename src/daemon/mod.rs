@@ -528,7 +528,7 @@ fn fusion_worker(
                         h.estimate(&est, clock::now_us());
                     }
                     if let Some(c) = &mut csv {
-                        c.write(&est, e.fix.as_ref());
+                        c.write(&est, e.raw());
                     }
                 }
                 if let Ok(mut s) = stats.fusion.lock() {
@@ -617,7 +617,7 @@ impl EstimatesCsv {
         let mut out = std::io::BufWriter::new(std::fs::File::create(path).map_err(err)?);
         writeln!(
             out,
-            "{},rms_residual_deg",
+            "{},rms_residual_deg,rays,raw_x_m,raw_y_m,raw_z_m",
             crate::report::inputs::ESTIMATE_CSV_COLUMNS
         )
         .map_err(err)?;
@@ -628,13 +628,21 @@ impl EstimatesCsv {
         })
     }
 
-    fn write(&mut self, est: &OutgoingEstimate, fix: Option<&crate::fusion::Fix>) {
+    /// A row: the estimate, then its raw measurement (empty cells for a single ray fused by
+    /// the filter).
+    fn write(&mut self, est: &OutgoingEstimate, raw: Option<crate::pipeline::RawMeasurement>) {
         use std::io::Write as _;
-        let rms = fix.map_or(f64::NAN, |f| f.rms_residual().to_degrees());
-        let row = format!(
-            "{},{rms:.5}",
-            crate::report::inputs::estimate_csv_fields(est)
-        );
+        let raw = match raw {
+            Some(r) => {
+                let p = r.position.0;
+                format!(
+                    "{:.5},{},{:.6},{:.6},{:.6}",
+                    r.rms_residual_deg, r.rays, p.x, p.y, p.z
+                )
+            }
+            None => ",,,,".into(),
+        };
+        let row = format!("{},{raw}", crate::report::inputs::estimate_csv_fields(est));
         // Flushed row by row: the file is whole however the daemon stops.
         if let Err(e) = writeln!(self.out, "{row}").and_then(|_| self.out.flush()) {
             if !self.failed {

@@ -90,6 +90,33 @@ pub struct FusedEstimate {
     pub cameras: Vec<usize>,
 }
 
+/// The raw measurement behind an estimate, for the estimates' CSV: the fix's or the pose's
+/// RMS ray residual (degrees), the rays in it, and its position (the light's, or with a
+/// constellation the centre of gravity's); `None` for a single ray fused by the filter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RawMeasurement {
+    pub rms_residual_deg: f64,
+    pub rays: usize,
+    pub position: crate::geometry::RoomPoint,
+}
+
+impl FusedEstimate {
+    pub fn raw(&self) -> Option<RawMeasurement> {
+        if let Some(p) = &self.pose {
+            return Some(RawMeasurement {
+                rms_residual_deg: p.rms_residual().to_degrees(),
+                rays: p.residuals.len(),
+                position: p.position,
+            });
+        }
+        self.fix.as_ref().map(|f| RawMeasurement {
+            rms_residual_deg: f.rms_residual().to_degrees(),
+            rays: f.residuals.len(),
+            position: f.position,
+        })
+    }
+}
+
 /// Rays of different cameras at most this far apart in capture time may start the filter when
 /// the cameras are not triggered together, microseconds.
 const INIT_WINDOW_US: u64 = 50_000;

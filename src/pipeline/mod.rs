@@ -16,7 +16,7 @@ mod fuser;
 pub use body::BodyStats;
 pub use camera_stage::{centroid_sigma, ray_sigma_rad, CameraStage, CameraStats, NoRay};
 pub use detections::{DetectedBlob, Detections, TrackStatus};
-pub use fuser::{FusedEstimate, Fuser, FusionStats};
+pub use fuser::{FusedEstimate, Fuser, FusionStats, RawMeasurement};
 
 use crate::calib::LightPattern;
 use crate::camera::Camera;

@@ -273,6 +273,9 @@ pub fn run(
                 &cfg,
                 &DaemonOptions {
                     sent_tap: Some(tap_tx),
+                    // Every fix with the cameras in it and its residual, beside the messages
+                    // (vision.csv), to tell a poor fix from a filter's lag.
+                    estimates_csv: Some(out.join("estimates.csv")),
                     ..DaemonOptions::default()
                 },
             ))?;
