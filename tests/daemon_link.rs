@@ -221,6 +221,52 @@ fn config_errors_name_the_file_and_field_and_unknown_fields_are_refused() {
             "room.origin.lon_deg",
         ),
     ];
+    // Camera nodes: `[zenoh]`, the names in keys, who may publish which camera.
+    let any_file = concat!(env!("CARGO_MANIFEST_DIR"), "/Cargo.toml");
+    let zenoh = |hosts: &str| {
+        format!(
+            "\n[zenoh]\nlisten = [\"tls/127.0.0.1:7447\"]\n[zenoh.tls]\nca = \"{any_file}\"\ncertificate = \"{any_file}\"\nprivate_key = \"{any_file}\"\n[zenoh.tls.hosts]\n{hosts}\n"
+        )
+    };
+    let remote = |text: &str, name: &str| {
+        text.replace(
+            &format!("name = \"{name}\""),
+            &format!("name = \"{name}\"\nsource = \"zenoh\""),
+        )
+    };
+    let south = remote(&good, "south");
+    assert!(Config::parse(&format!("{south}{}", zenoh("node = [\"south\"]")), path).is_ok());
+    let cases = cases.into_iter().chain([
+        (south.clone(), "cameras[1].source"),
+        (
+            format!("{south}{}", zenoh("node = [\"west\"]")),
+            "zenoh.tls.hosts",
+        ),
+        (
+            format!("{}{}", remote(&south, "west"), zenoh("node = [\"west\"]")),
+            "cameras[1].source",
+        ),
+        (
+            format!("{south}{}", zenoh("\"\" = [\"south\"]")),
+            "zenoh.tls.hosts",
+        ),
+        (
+            format!(
+                "{}{}",
+                south.replace("name = \"south\"", "name = \"south/2\""),
+                zenoh("node = [\"south/2\"]")
+            ),
+            "zenoh.tls.hosts",
+        ),
+        (
+            format!(
+                "{}{}",
+                south.replace("name = \"south\"", "name = \"south/2\""),
+                zenoh("")
+            ),
+            "cameras[1].name",
+        ),
+    ]);
     for (text, field) in cases {
         let e = Config::parse(&text, path).unwrap_err().to_string();
         assert!(e.starts_with("lab.toml"), "{e}");

@@ -174,6 +174,25 @@ fn node(cfg: &Path, camera: &str, start_ms: u64, log: PathBuf) -> Proc {
     )
 }
 
+/// A log line without its terminal colours.
+fn plain(line: &str) -> String {
+    let mut out = String::with_capacity(line.len());
+    let mut chars = line.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            // CSI: ESC [ parameters, then one final byte in '@'..='~'.
+            for d in chars.by_ref() {
+                if ('@'..='~').contains(&d) && d != '[' {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 fn now_ms() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -516,6 +535,93 @@ fn over_tls_a_node_without_a_certificate_of_the_rig_is_refused() {
     assert!(
         accepted as f64 >= 0.8 * FLIGHT_S * 30.0,
         "{accepted} estimates over TLS\n{}",
+        f.log()
+    );
+}
+
+/// `[zenoh.tls.hosts]`: a host with a good certificate of the rig still cannot speak for a
+/// camera that is not its own (the fusion node's access control by certificate name).
+#[test]
+fn over_tls_a_host_publishes_only_the_cameras_it_is_allowed() {
+    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
+    if Command::new("openssl").arg("version").output().is_err() {
+        eprintln!("SKIPPED: no openssl to make the rig's certificates with");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let pki = Pki { dir: tmp.path() };
+    pki.ca("rig-ca");
+    for host in ["fusion", "node-a", "node-b"] {
+        pki.host(host, "rig-ca");
+    }
+    let cams = cameras();
+    let endpoint = format!("tls/127.0.0.1:{}", free_port());
+    let zenoh = |host: &str| {
+        format!(
+            "rig = \"acl\"\nlisten = [\"{endpoint}\"]\nconnect = [\"{endpoint}\"]\ntime_base = \"source\"\n{}\n[zenoh.tls.hosts]\nnode-a = [\"{}\"]\nnode-b = [\"{}\"]",
+            tls(tmp.path(), host),
+            cams[0],
+            cams[1]
+        )
+    };
+    let fusion_cfg = config(tmp.path(), "fusion.toml", &zenoh("fusion"));
+    let a_cfg = config(tmp.path(), "node-a.toml", &zenoh("node-a"));
+    let b_cfg = config(tmp.path(), "node-b.toml", &zenoh("node-b"));
+    let csv = tmp.path().join("estimates.csv");
+    let mut f = fusion(&fusion_cfg, &csv, tmp.path().join("fusion.log"));
+    // node-b plays both cameras: only its own may come in, and one camera makes no estimate.
+    let start = now_ms() + 1500;
+    let mut both = Proc::start(
+        &[
+            "camera-node",
+            "--config",
+            b_cfg.to_str().unwrap(),
+            "--camera",
+            &cams[0],
+            "--camera",
+            &cams[1],
+            "--replay",
+            flight().to_str().unwrap(),
+            "--start-at-unix-ms",
+            &start.to_string(),
+        ],
+        tmp.path().join("node-b-both.log"),
+    );
+    assert!(
+        both.wait(Duration::from_secs(60)).success(),
+        "{}",
+        both.log()
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let impersonated = rows(&csv).len();
+    let log = f.log();
+    let up = |cam: &str| {
+        log.lines().map(plain).any(|l| {
+            l.contains("camera node up")
+                && l.split_whitespace().any(|w| w == format!("camera={cam}"))
+        })
+    };
+    assert!(up(&cams[1]), "its own camera is taken:\n{log}");
+    assert!(!up(&cams[0]), "another host's camera was taken:\n{log}");
+    assert_eq!(impersonated, 0, "{log}");
+    // Each camera from its own host: estimates.
+    let start = now_ms() + 1000;
+    let mut nodes = vec![
+        node(&a_cfg, &cams[0], start, tmp.path().join("node-a.log")),
+        node(&b_cfg, &cams[1], start, tmp.path().join("node-b.log")),
+    ];
+    for n in &mut nodes {
+        assert!(n.wait(Duration::from_secs(60)).success(), "{}", n.log());
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    f.stop();
+    let accepted = rows(&csv).len();
+    eprintln!(
+        "estimates with node-b speaking for both cameras: {impersonated}; each host its own: {accepted}"
+    );
+    assert!(
+        accepted as f64 >= 0.8 * FLIGHT_S * 30.0,
+        "{accepted} estimates\n{}",
         f.log()
     );
 }

@@ -133,9 +133,19 @@ impl Config {
                 z.max_clock_offset_ms,
                 match &z.tls {
                     Some(t) => format!(
-                        "mutual TLS (CA {}{})",
+                        "mutual TLS (CA {}{}), {}",
                         t.ca.display(),
-                        if t.verify_name { "" } else { ", host names not checked" }
+                        if t.verify_name { "" } else { ", host names not checked" },
+                        if t.hosts.is_empty() {
+                            "any host of the rig's CA may publish any camera".to_string()
+                        } else {
+                            let who: Vec<String> = t
+                                .hosts
+                                .iter()
+                                .map(|(h, c)| format!("{h} publishes {}", c.join(", ")))
+                                .collect();
+                            format!("access control: {}", who.join("; "))
+                        }
                     ),
                     None => "no TLS (loopback only)".into(),
                 }

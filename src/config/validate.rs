@@ -71,6 +71,51 @@ impl Config {
                     "a camera on a camera node needs its pose in the file (\"from pattern\" is solved where the frames are: run `calibrate` and write the pose)".into(),
                 ));
             }
+            if !crate::net::settings::is_key_chunk(&c.name) {
+                return Err(bad(
+                    format!("cameras[{i}].name"),
+                    format!(
+                        "{:?}: a camera on a camera node is named in Zenoh keys: letters, digits, '-' and '_'",
+                        c.name
+                    ),
+                ));
+            }
+        }
+        // Who may publish which camera: only cameras of camera nodes, and each of them by
+        // some host (else its detections would never be let in).
+        let hosts = self
+            .zenoh
+            .as_ref()
+            .and_then(|z| z.tls.as_ref())
+            .map(|t| &t.hosts)
+            .filter(|h| !h.is_empty());
+        if let Some(hosts) = hosts {
+            let remote = |name: &str| {
+                self.cameras
+                    .iter()
+                    .any(|c| c.name == name && c.source == super::CameraSource::Zenoh)
+            };
+            for (host, cameras) in hosts {
+                if let Some(c) = cameras.iter().find(|c| !remote(c)) {
+                    return Err(bad(
+                        "zenoh.tls.hosts".into(),
+                        format!("{host:?}: {c:?} is not a camera with source = \"zenoh\""),
+                    ));
+                }
+            }
+            for (i, c) in self.cameras.iter().enumerate() {
+                if c.source == super::CameraSource::Zenoh
+                    && !hosts.values().any(|cams| cams.contains(&c.name))
+                {
+                    return Err(bad(
+                        format!("cameras[{i}].source"),
+                        format!(
+                            "no host in zenoh.tls.hosts may publish {:?}: its detections would be refused",
+                            c.name
+                        ),
+                    ));
+                }
+            }
         }
         Ok(())
     }

@@ -2,6 +2,7 @@
 //! (issue 16), checked so that nothing beyond loopback goes without TLS and client
 //! certificates.
 
+use std::collections::BTreeMap;
 use std::net::IpAddr;
 use std::path::PathBuf;
 
@@ -62,6 +63,22 @@ pub struct TlsSettings {
     /// the subject alternative names); default true.
     #[serde(default = "default_true")]
     pub verify_name: bool,
+    /// Which host may publish which cameras: the common name (CN) of a host's certificate ->
+    /// the cameras it runs. When given, the fusion node enforces it with Zenoh's access
+    /// control: a host's detections, liveliness and clock answers are taken on its own cameras'
+    /// keys only, and nothing else comes in, so a host holding a rig certificate cannot speak
+    /// for another's camera. Without it, any host with a certificate of the rig's CA may.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub hosts: BTreeMap<String, Vec<String>>,
+}
+
+/// Whether `name` can be one chunk of a Zenoh key (a rig's or a camera's name): letters,
+/// digits, '-' and '_'.
+pub fn is_key_chunk(name: &str) -> bool {
+    !name.is_empty()
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
 }
 
 fn default_rig() -> String {
@@ -102,6 +119,8 @@ pub enum ZenohSettingsError {
         path: String,
         why: String,
     },
+    #[error("{host:?}: {why}")]
+    Hosts { host: String, why: String },
     #[error("{0} must be a positive number of milliseconds")]
     Offset(f64),
     #[error("neither listen nor connect has an endpoint: the session would find no one")]
@@ -116,6 +135,7 @@ impl ZenohSettingsError {
             | Self::Plaintext { field, .. }
             | Self::TlsMissing { field, .. }
             | Self::TlsFile { field, .. } => field,
+            Self::Hosts { .. } => "zenoh.tls.hosts",
             Self::Offset(_) => "zenoh.max_clock_offset_ms",
             Self::NoEndpoint => "zenoh.listen",
         }
@@ -154,12 +174,7 @@ impl ZenohSettings {
 
     /// Checks every field (the TLS files are read, not just named).
     pub fn validate(&self) -> Result<(), ZenohSettingsError> {
-        if self.rig.is_empty()
-            || !self
-                .rig
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-        {
+        if !is_key_chunk(&self.rig) {
             return Err(ZenohSettingsError::Rig {
                 rig: self.rig.clone(),
             });
@@ -215,8 +230,90 @@ impl ZenohSettings {
                     });
                 }
             }
+            for (host, cameras) in &t.hosts {
+                let why = if host.trim().is_empty() || host.chars().any(char::is_control) {
+                    Some("a certificate's common name, not empty".to_string())
+                } else if cameras.is_empty() {
+                    Some("names no camera".into())
+                } else {
+                    cameras
+                        .iter()
+                        .find(|c| !is_key_chunk(c))
+                        .map(|c| format!("{c:?} is not a camera name (letters, digits, '-', '_')"))
+                };
+                if let Some(why) = why {
+                    return Err(ZenohSettingsError::Hosts {
+                        host: host.clone(),
+                        why,
+                    });
+                }
+            }
         }
         Ok(())
+    }
+
+    /// Zenoh's access control for the fusion node from `[zenoh.tls.hosts]` (`None` without
+    /// it): nothing comes in but what each host is allowed (by its certificate's common name):
+    /// the detections (`put`) and liveliness token of its own cameras, and its clock queryable
+    /// and answers; the fusion node's own declarations and queries go out to every host.
+    fn access_control(&self) -> Option<serde_json::Value> {
+        let hosts = &self.tls.as_ref()?.hosts;
+        if hosts.is_empty() {
+            return None;
+        }
+        let mut rules = vec![serde_json::json!({
+            "id": "fusion-out",
+            "permission": "allow",
+            "flows": ["egress"],
+            "messages": [
+                "put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
+                "liveliness_token", "liveliness_query", "declare_liveliness_subscriber",
+            ],
+            "key_exprs": ["**"],
+        })];
+        let mut subjects = vec![serde_json::json!({ "id": "anyone" })];
+        let mut policies = vec![serde_json::json!({
+            "rules": ["fusion-out"], "subjects": ["anyone"],
+        })];
+        for (i, (host, cameras)) in hosts.iter().enumerate() {
+            let keys = |f: fn(&str, &str) -> String| -> Vec<String> {
+                cameras.iter().map(|c| f(&self.rig, c)).collect()
+            };
+            let rule = |what: &str, messages: &[&str], key_exprs: Vec<String>| {
+                serde_json::json!({
+                    "id": format!("host{i}-{what}"),
+                    "permission": "allow",
+                    "flows": ["ingress"],
+                    "messages": messages,
+                    "key_exprs": key_exprs,
+                })
+            };
+            let mine = [
+                rule("blobs", &["put"], keys(super::blobs_key)),
+                rule("alive", &["liveliness_token"], keys(super::alive_key)),
+                rule(
+                    "clock",
+                    &["declare_queryable", "reply"],
+                    keys(super::clock_key),
+                ),
+            ];
+            let ids: Vec<serde_json::Value> = mine.iter().map(|r| r["id"].clone()).collect();
+            rules.extend(mine);
+            subjects.push(serde_json::json!({
+                "id": format!("host{i}"),
+                "cert_common_names": [host],
+            }));
+            policies.push(serde_json::json!({
+                "rules": ids, "subjects": [format!("host{i}")],
+            }));
+        }
+        Some(serde_json::json!({
+            "enabled": true,
+            "default_permission": "deny",
+            "rules": rules,
+            "subjects": subjects,
+            "policies": policies,
+        }))
     }
 
     /// The Zenoh session's configuration: peer mode, these endpoints, no multicast scouting
@@ -226,7 +323,8 @@ impl ZenohSettings {
     /// endpoints it does not listen on itself; a camera node only connects, so that one config
     /// serves every host (and several nodes on one host do not fight over a port).
     pub fn zenoh_config(&self, listen: bool) -> Result<zenoh::Config, zenoh::Error> {
-        let (listen, connect): (Vec<&String>, Vec<&String>) = if listen {
+        let fusion = listen;
+        let (listen, connect): (Vec<&String>, Vec<&String>) = if fusion {
             (
                 self.listen.iter().collect(),
                 self.connect
@@ -261,6 +359,11 @@ impl ZenohSettings {
                 "verify_name_on_connect": t.verify_name,
             } } });
         }
+        if fusion {
+            if let Some(acl) = self.access_control() {
+                c["access_control"] = acl;
+            }
+        }
         zenoh::Config::from_json5(&c.to_string())
     }
 }
@@ -289,6 +392,7 @@ mod tests {
             certificate: "/nonexistent/c.pem".into(),
             private_key: "/nonexistent/k.pem".into(),
             verify_name: true,
+            hosts: BTreeMap::new(),
         });
         let e = s.validate().unwrap_err();
         assert_eq!(e.field(), "zenoh.tls.ca");
@@ -313,5 +417,68 @@ mod tests {
         let c = s.zenoh_config(true).unwrap();
         let json = format!("{c}");
         assert!(json.contains("127.0.0.1:7447"), "{json}");
+    }
+
+    fn with_hosts(hosts: &[(&str, &[&str])]) -> ZenohSettings {
+        let dir = std::env::temp_dir().join(format!("fm-acl-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = |n: &str| {
+            let p = dir.join(n);
+            std::fs::write(&p, "").unwrap();
+            p
+        };
+        let mut s = ZenohSettings::loopback("lab", Some("tls/127.0.0.1:7447"), None);
+        s.tls = Some(TlsSettings {
+            ca: f("ca.pem"),
+            certificate: f("c.pem"),
+            private_key: f("k.pem"),
+            verify_name: true,
+            hosts: hosts
+                .iter()
+                .map(|(h, c)| (h.to_string(), c.iter().map(|c| c.to_string()).collect()))
+                .collect(),
+        });
+        s
+    }
+
+    #[test]
+    fn hosts_become_access_control_on_the_fusion_node_only() {
+        let s = with_hosts(&[("node-a", &["left", "right"]), ("node-b", &["front"])]);
+        assert_eq!(s.validate(), Ok(()));
+        let acl = s.access_control().unwrap();
+        assert_eq!(acl["default_permission"], "deny");
+        let rules = acl["rules"].as_array().unwrap();
+        let keys_of = |id: &str| {
+            rules.iter().find(|r| r["id"] == id).unwrap()["key_exprs"]
+                .as_array()
+                .unwrap()
+                .clone()
+        };
+        assert_eq!(
+            keys_of("host0-blobs"),
+            vec![
+                "fisheye-mocap/lab/left/blobs",
+                "fisheye-mocap/lab/right/blobs"
+            ]
+        );
+        assert_eq!(
+            keys_of("host1-alive"),
+            vec!["fisheye-mocap/lab/front/alive"]
+        );
+        let subjects = acl["subjects"].as_array().unwrap();
+        assert!(subjects
+            .iter()
+            .any(|s| s["id"] == "host1" && s["cert_common_names"][0] == "node-b"));
+        // Zenoh takes it; the camera nodes' sessions have none.
+        assert!(format!("{}", s.zenoh_config(true).unwrap()).contains("node-b"));
+        assert!(!format!("{}", s.zenoh_config(false).unwrap()).contains("node-b"));
+        assert!(with_hosts(&[]).access_control().is_none());
+        for bad in [
+            with_hosts(&[("", &["left"])]),
+            with_hosts(&[("node-a", &[])]),
+            with_hosts(&[("node-a", &["left/*"])]),
+        ] {
+            assert_eq!(bad.validate().unwrap_err().field(), "zenoh.tls.hosts");
+        }
     }
 }
