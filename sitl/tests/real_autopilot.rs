@@ -154,6 +154,12 @@ fn judge(
     for b in &broken {
         println!("---- {name}: broken: {b}");
     }
+    if broken.iter().any(|b| b.contains("every message within")) {
+        println!(
+            "---- {name}: the daemon's fixes around its worst message\n{}",
+            around_worst(&dir)
+        );
+    }
     // The harness exits non-zero for a tolerated bound too; any other failure counts.
     let failed_here = !broken.is_empty() || (!status.success() && tolerated == 0);
     if failed_here {
@@ -165,6 +171,57 @@ fn judge(
         );
         failed.push(name);
     }
+}
+
+/// The rows of the daemon's `estimates.csv` (cameras, rays, residual, raw fix) within 0.1 s of
+/// the message furthest from the truth (`vision.csv`) of our flight in `dir`.
+fn around_worst(dir: &std::path::Path) -> String {
+    let Some(ours) = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().ends_with("-ours"))
+        })
+    else {
+        return "no flight of ours".into();
+    };
+    let read = |f: &str| std::fs::read_to_string(ours.join(f)).unwrap_or_default();
+    let (vision, estimates) = (read("vision.csv"), read("estimates.csv"));
+    let column = |header: &str, name: &str| header.split(',').position(|c| c == name);
+    let mut lines = vision.lines();
+    let header = lines.next().unwrap_or_default();
+    let (Some(usec), Some(err)) = (column(header, "usec"), column(header, "error_m")) else {
+        return format!(
+            "{}: no usec, error_m columns",
+            ours.join("vision.csv").display()
+        );
+    };
+    let worst = lines
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Some((
+                f.get(usec)?.parse::<u64>().ok()?,
+                f.get(err)?.parse::<f64>().ok()?,
+            ))
+        })
+        .max_by(|a, b| a.1.total_cmp(&b.1));
+    let Some((t, e)) = worst else {
+        return "no messages".into();
+    };
+    let mut out = format!("worst message: capture {t} us, {:.2} mm\n", e * 1e3);
+    let mut rows = estimates.lines();
+    out.push_str(rows.next().unwrap_or_default());
+    for r in rows {
+        let c: Option<u64> = r.split(',').next().and_then(|c| c.parse().ok());
+        if c.is_some_and(|c| c.abs_diff(t) <= 100_000) {
+            out.push('\n');
+            out.push_str(r);
+        }
+    }
+    out
 }
 
 /// The PX4 flights' mean NEES bound in this test (the harness judges [1, 5]; see above).
@@ -267,4 +324,26 @@ fn the_judge_counts_only_judged_flights_and_a_px4_nees_within_its_allowance() {
     assert_eq!(broken_bounds(&none, true).0.len(), 1);
     none.as_object_mut().map(|o| o.remove("judged"));
     assert_eq!(broken_bounds(&none, true).0.len(), 1);
+}
+
+#[test]
+fn the_worst_message_is_shown_with_the_fixes_around_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ours = tmp.path().join("px4-ours");
+    std::fs::create_dir_all(&ours).unwrap();
+    std::fs::write(
+        ours.join("vision.csv"),
+        "t_s,usec,error_m\n0.0,1000000,0.001\n0.033,1033333,0.0202\n0.5,1500000,0.002\n",
+    )
+    .unwrap();
+    std::fs::write(
+        ours.join("estimates.csv"),
+        "capture_us,cameras\n1000000,2\n1033333,1\n1500000,2\n",
+    )
+    .unwrap();
+    let text = around_worst(tmp.path());
+    assert_eq!(
+        text,
+        "worst message: capture 1033333 us, 20.20 mm\ncapture_us,cameras\n1000000,2\n1033333,1"
+    );
 }

@@ -478,7 +478,23 @@ pub fn verdict(ours: &FlightSummary, baseline: Option<&FlightSummary>) -> Vec<Ch
                 "every message within {} mm of the truth",
                 bounds::MESSAGE_MAX_M * 1e3
             ),
-            format!("max {:.2} mm over {} messages", all.total.max * 1e3, all.n),
+            format!(
+                "max {:.2} mm over {} messages{}",
+                all.total.max * 1e3,
+                all.n,
+                // Where and how sure, so that a failure in CI says which message it was.
+                ours.worst
+                    .first()
+                    .map(|w| format!(
+                        " (at {:.2} s, {}, sigma {:.2} mm, estimate N {:.4} E {:.4} D {:.4} m, truth N {:.4} E {:.4} D {:.4} m)",
+                        w.t_s,
+                        w.phase.name(),
+                        w.sigma_m * 1e3,
+                        w.ned[0], w.ned[1], w.ned[2],
+                        w.truth_ned[0], w.truth_ned[1], w.truth_ned[2],
+                    ))
+                    .unwrap_or_default()
+            ),
             all.n > 0 && all.total.max <= bounds::MESSAGE_MAX_M,
         );
         let fl = ours.daemon_in(flight).cloned().unwrap_or_default();
