@@ -133,3 +133,54 @@ fn reports_ambiguity_coasts_and_reacquires() {
         }
     ));
 }
+
+/// The drone's light crossing a static light at several offsets and brightnesses: the
+/// separated centroid of every merged frame is off by about what its sigma says (the blob's own
+/// sigma understated it about 9 times, and a ray that sure of itself pulled a pose by mm).
+#[test]
+fn a_merged_centroid_says_how_far_off_it_may_be() {
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let statics = [light(400.0, 300.0)];
+    let learn_frames: Vec<Frame> = (0..5).map(|i| frame_at(&statics, i, &mut rng)).collect();
+    let mut det = BlobDetector::new(DetectorParams::default());
+    let learned = static_lights::learn(&learn_frames, &mut det, None, 2.0);
+    // Normalised errors (error / sigma, 2-D) of the merged frames.
+    let mut z = Vec::new();
+    for off in [-3.0, -2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 3.0] {
+        for peak in [100.0, 200.0, 400.0] {
+            let mut tracker = Tracker::new(
+                TrackerParams::default(),
+                DetectorParams::default(),
+                learned.clone(),
+            );
+            for k in 0..60u64 {
+                let truth = (340.0 + 2.0 * k as f64, 300.0 + off);
+                let mut spots = statics.to_vec();
+                spots.push(Spot {
+                    peak,
+                    ..light(truth.0, truth.1)
+                });
+                let f = frame_at(&spots, 100 + k, &mut rng);
+                if let TrackOutcome::Tracked {
+                    position,
+                    blob,
+                    merged_with_static: true,
+                    ..
+                } = tracker.update(&f)
+                {
+                    let err =
+                        ((position.u - truth.0).powi(2) + (position.v - truth.1).powi(2)).sqrt();
+                    z.push(err / blob.sigma_px);
+                }
+            }
+        }
+    }
+    let n = z.len();
+    let rms = (z.iter().map(|x| x * x).sum::<f64>() / n as f64).sqrt();
+    let max = z.iter().cloned().fold(0.0, f64::max);
+    println!("{n} merged frames: error / sigma RMS {rms:.2}, max {max:.2}");
+    assert!(n >= 100, "only {n} merged frames");
+    // Two axes: an honest sigma gives an RMS of about sqrt(2).
+    assert!((0.7..=2.0).contains(&rms), "RMS {rms}");
+    assert!(max < 4.0, "max {max}");
+}

@@ -34,8 +34,13 @@ pub enum Separation {
     Unrelated,
     /// It is the static light (alone).
     IsStatic,
-    /// The drone's light merged with the static light; its own centroid and flux.
-    Merged { centroid: Pixel, flux: f64 },
+    /// The drone's light merged with the static light; its own centroid, flux and the
+    /// centroid's noise, pixels (one axis).
+    Merged {
+        centroid: Pixel,
+        flux: f64,
+        sigma_px: f64,
+    },
 }
 
 /// How far outside a blob's box of pixels a static light's centre may lie and still be part of
@@ -44,6 +49,15 @@ const CONTAIN_MARGIN_PX: f64 = 0.5;
 
 /// Flux ratio to the learned flux above which a blob on a static light holds another light too.
 const MERGE_FLUX_RATIO: f64 = 1.4;
+
+/// How well the learned flux stands for the static light's share of a merged blob (relative,
+/// one sigma): photon noise, and the pixels between the two lights that rise above the
+/// threshold only when they touch. A share off by `d` moves the separated centroid by
+/// `d / rest` times the distance between the two lights. Measured in `tests/tracker.rs`
+/// (`a_merged_centroid_says_how_far_off_it_may_be`): 0.05 makes the separated centroids' errors
+/// their stated sigma (RMS about 1, at most about 2 sigmas); the blob's own sigma alone
+/// understated them about 9 times.
+pub const MERGED_FLUX_UNCERTAINTY: f64 = 0.05;
 
 impl StaticLight {
     pub fn position(&self) -> Pixel {
@@ -79,9 +93,14 @@ impl StaticLight {
             (b.flux * c.u - self.flux * p.u) / rest,
             (b.flux * c.v - self.flux * p.v) / rest,
         );
+        // The merged blob's noise, scaled up to the drone's share of the flux, and the static
+        // light's share known only so well.
+        let own = b.flux / rest * b.sigma_px;
+        let share = MERGED_FLUX_UNCERTAINTY * self.flux / rest * centroid.distance(&p);
         Separation::Merged {
             centroid,
             flux: rest,
+            sigma_px: own.hypot(share),
         }
     }
 }
@@ -198,9 +217,19 @@ mod tests {
         let mut b = blob(c.u, c.v, 3, f);
         b.weighted_centroid = c;
         match LAMP.separate(&b) {
-            Separation::Merged { centroid, flux } => {
+            Separation::Merged {
+                centroid,
+                flux,
+                sigma_px,
+            } => {
                 assert!((flux - 400.0).abs() < 1e-9);
                 assert!(centroid.distance(&Pixel::new(397.16, 472.42)) < 1e-9);
+                // The blob's noise scaled to the drone's share, and the lamp's share known to
+                // MERGED_FLUX_UNCERTAINTY, 2 px away.
+                let own = f / 400.0 * b.sigma_px;
+                let share = MERGED_FLUX_UNCERTAINTY * 434.0 / 400.0 * 2.0;
+                assert!((sigma_px - own.hypot(share)).abs() < 1e-9, "{sigma_px}");
+                assert!(sigma_px > 0.1 && sigma_px > b.sigma_px, "{sigma_px}");
             }
             other => panic!("{other:?}"),
         }

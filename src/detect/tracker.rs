@@ -134,7 +134,7 @@ impl Tracker {
         self.statics_seen = 0;
         let blobs = self.detector.detect_measured(frame, roi, measured);
         'blobs: for b in blobs {
-            let mut pos = b.centroid;
+            let mut light = *b;
             let mut merged = false;
             for s in &self.statics {
                 match s.separate(b) {
@@ -143,13 +143,22 @@ impl Tracker {
                         self.statics_seen += 1;
                         continue 'blobs;
                     }
-                    Separation::Merged { centroid, .. } => {
-                        pos = centroid;
+                    Separation::Merged {
+                        centroid,
+                        flux,
+                        sigma_px,
+                    } => {
+                        // The drone's light's share of the blob: its centroid, flux and that
+                        // centroid's (larger) noise; area and box stay the merged blob's.
+                        light.centroid = centroid;
+                        light.weighted_centroid = centroid;
+                        light.flux = flux;
+                        light.sigma_px = sigma_px;
                         merged = true;
                     }
                 }
             }
-            self.candidates.push((pos, *b, merged));
+            self.candidates.push((light.centroid, light, merged));
         }
     }
 
