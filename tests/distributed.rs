@@ -454,6 +454,23 @@ impl Pki<'_> {
     }
 }
 
+/// A directory with the rig's CA (`rig-ca`) and a certificate of it for each of `hosts`;
+/// `None`, saying so, without openssl (CI installs it, .ci/run; a machine without it cannot
+/// make the certificates).
+fn rig_pki(hosts: &[&str]) -> Option<tempfile::TempDir> {
+    if Command::new("openssl").arg("version").output().is_err() {
+        eprintln!("SKIPPED: no openssl to make the rig's certificates with");
+        return None;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let pki = Pki { dir: tmp.path() };
+    pki.ca("rig-ca");
+    for host in hosts {
+        pki.host(host, "rig-ca");
+    }
+    Some(tmp)
+}
+
 fn tls(dir: &Path, host: &str) -> String {
     format!(
         "[zenoh.tls]\nca = \"{d}/rig-ca.pem\"\ncertificate = \"{d}/{host}.pem\"\nprivate_key = \"{d}/{host}.key\"",
@@ -464,17 +481,11 @@ fn tls(dir: &Path, host: &str) -> String {
 #[test]
 fn over_tls_a_node_without_a_certificate_of_the_rig_is_refused() {
     let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
-    if Command::new("openssl").arg("version").output().is_err() {
-        // CI installs it (.ci/run); a machine without it cannot make the certificates.
-        eprintln!("SKIPPED: no openssl to make the rig's certificates with");
+    let Some(tmp) = rig_pki(&["fusion", "node"]) else {
         return;
-    }
-    let tmp = tempfile::tempdir().unwrap();
+    };
     let pki = Pki { dir: tmp.path() };
-    pki.ca("rig-ca");
     pki.ca("rogue-ca");
-    pki.host("fusion", "rig-ca");
-    pki.host("node", "rig-ca");
     pki.host("rogue", "rogue-ca");
     let endpoint = format!("tls/127.0.0.1:{}", free_port());
     let zenoh = |host: &str| {
@@ -544,16 +555,9 @@ fn over_tls_a_node_without_a_certificate_of_the_rig_is_refused() {
 #[test]
 fn over_tls_a_host_publishes_only_the_cameras_it_is_allowed() {
     let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
-    if Command::new("openssl").arg("version").output().is_err() {
-        eprintln!("SKIPPED: no openssl to make the rig's certificates with");
+    let Some(tmp) = rig_pki(&["fusion", "node-a", "node-b"]) else {
         return;
-    }
-    let tmp = tempfile::tempdir().unwrap();
-    let pki = Pki { dir: tmp.path() };
-    pki.ca("rig-ca");
-    for host in ["fusion", "node-a", "node-b"] {
-        pki.host(host, "rig-ca");
-    }
+    };
     let cams = cameras();
     let endpoint = format!("tls/127.0.0.1:{}", free_port());
     let zenoh = |host: &str| {
