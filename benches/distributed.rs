@@ -4,7 +4,7 @@
 //! `cargo bench --bench distributed` starts the real `fisheye-mocap run` as the fusion node with
 //! eight `source = "zenoh"` cameras (the four of config/four-camera.toml, each twice), and this
 //! bench again twice as camera nodes (`--node`), each publishing four cameras' detections at
-//! 120 Hz for 12 s on the shared time base: the point a light on a small circle projects to
+//! 120 Hz for 14 s on the shared time base: the point a light on a small circle projects to
 //! through each camera's lens, stamped with the time it is published. Detection itself is left
 //! out (it runs on the camera hosts; `cargo bench --bench latency` measures it), so what is
 //! measured is what the network and the fusion of eight cameras add. A fake autopilot on
@@ -16,7 +16,9 @@
 //! * end to end, publish -> VISION_POSITION_ESTIMATE received by the autopilot (the message's
 //!   `usec` is the capture time on the fusion node's clock, which is the bench's: one host).
 //!
-//! Figures go to BENCHMARKS.md.
+//! The first status interval with traffic (the nodes joining: their sessions' first messages
+//! and first clock measurements) is reported on its own; the figures are the steady state after
+//! it. Figures go to BENCHMARKS.md.
 
 use std::io::{BufRead, BufReader};
 use std::net::UdpSocket;
@@ -32,7 +34,7 @@ use mavlink::MavlinkVersion;
 use nalgebra::Vector3;
 
 const RATE_HZ: f64 = 120.0;
-const SECONDS: f64 = 12.0;
+const SECONDS: f64 = 14.0;
 const NODES: usize = 2;
 
 fn main() {
@@ -135,9 +137,11 @@ fn main() {
     while Instant::now() < until {
         if let Ok((len, _)) = ap.recv_from(&mut buf) {
             let now = fisheye_mocap::clock::now_us();
+            // The first 2 s of traffic are the start-up interval's.
+            let steady = now_ms() >= start_ms + 2000;
             let mut r = mavlink::MavlinkReader::new(&buf[..len]);
             while let Ok((_, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
-                if let MavMessage::VISION_POSITION_ESTIMATE(v) = m {
+                if let (MavMessage::VISION_POSITION_ESTIMATE(v), true) = (m, steady) {
                     e2e.push(now.saturating_sub(v.usec) as f64);
                 }
             }
@@ -153,9 +157,19 @@ fn main() {
     let lines = log.join().unwrap();
     // The status lines of the flight (the last ones cover the end, with no traffic).
     let status: Vec<&String> = lines.iter().filter(|l| l.contains("latency p50")).collect();
+    // The first interval with traffic holds the nodes' start (their first clock measurement,
+    // the sessions' first messages): reported on its own, the rest is the steady state.
+    let first = status
+        .iter()
+        .position(|l| !numbers_after(l, "capture -> here p50 ").is_empty())
+        .unwrap_or(0);
+    let startup: Vec<(f64, f64)> = status
+        .get(first)
+        .map(|l| numbers_after(l, "capture -> here p50 "))
+        .unwrap_or_default();
     let mut transit = Vec::new();
     let mut fusion_p99 = Vec::new();
-    for l in &status {
+    for l in status.iter().skip(first + 1) {
         for (p50, p99) in numbers_after(l, "capture -> here p50 ") {
             transit.push((p50, p99));
         }
@@ -168,7 +182,7 @@ fn main() {
     e2e.sort_by(|a, b| a.total_cmp(b));
     let pct = |p: f64| e2e[((e2e.len() - 1) as f64 * p).round() as usize];
     assert!(
-        e2e.len() as f64 > 0.8 * SECONDS * RATE_HZ,
+        e2e.len() as f64 > 0.8 * (SECONDS - 2.0) * RATE_HZ,
         "the autopilot received {} estimates\n{}",
         e2e.len(),
         lines.join("\n")
@@ -181,19 +195,27 @@ fn main() {
         "8 cameras x {RATE_HZ} Hz from {NODES} camera nodes over Zenoh (loopback TCP), {SECONDS} s"
     );
     println!(
-        "  transit, publish -> fusion node, per camera and 4 s interval: p50 {:.0}-{:.0} us, p99 {:.0}-{:.0} us ({} figures)",
+        "  start-up interval (the nodes joining; not in the figures below): transit p99 {:.0}-{:.0} us",
+        min(startup.iter().map(|t| t.1)),
+        max(startup.iter().map(|t| t.1)),
+    );
+    println!(
+        "  transit, publish -> fusion node, per camera and 4 s interval: p50 {:.0}-{:.0} us, p99 {:.0}-{:.0} us ({} of {} figures over the 1 ms target)",
         min(transit.iter().map(|t| t.0)),
         max(transit.iter().map(|t| t.0)),
         min(transit.iter().map(|t| t.1)),
         max(transit.iter().map(|t| t.1)),
+        transit.iter().filter(|t| t.1 > 1000.0).count(),
         transit.len()
     );
     println!(
-        "  fusion node, message in -> MAVLink written, per 4 s interval: p50 {:.0}-{:.0} us, p99 {:.0}-{:.0} us",
+        "  fusion node, message in -> MAVLink written, per 4 s interval: p50 {:.0}-{:.0} us, p99 {:.0}-{:.0} us ({} of {} intervals over the 2 ms target)",
         min(fusion_p99.iter().map(|t| t.0)),
         max(fusion_p99.iter().map(|t| t.0)),
         min(fusion_p99.iter().map(|t| t.1)),
         max(fusion_p99.iter().map(|t| t.1)),
+        fusion_p99.iter().filter(|t| t.1 > 2000.0).count(),
+        fusion_p99.len()
     );
     println!(
         "  end to end, publish -> VISION_POSITION_ESTIMATE received: {} messages, p50 {:.0} us, p99 {:.0} us, max {:.0} us",
@@ -274,8 +296,11 @@ fn node(cfg_path: &str, rest: &[String]) {
     let t0 = Instant::now();
     for k in 0..(SECONDS * RATE_HZ) as u64 {
         let due = t0 + period * k as u32;
-        if let Some(w) = due.checked_duration_since(Instant::now()) {
-            std::thread::sleep(w);
+        match due.checked_duration_since(Instant::now()) {
+            Some(w) => std::thread::sleep(w),
+            // A camera that falls behind loses frames; it does not send them in a burst.
+            None if Instant::now() - due > period => continue,
+            None => {}
         }
         let a = k as f64 / RATE_HZ;
         let p = Vector3::new(0.05 * a.cos(), 0.1 + 0.05 * a.sin(), 1.0);
