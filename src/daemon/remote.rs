@@ -4,11 +4,12 @@
 //! each node's liveliness (it is dropped when it goes, taken back when it comes) and its clock
 //! offset, measured every 2 s and shown in the status line. With the shared time base a node
 //! whose clock is off by more than `zenoh.max_clock_offset_ms`, or not measured yet, has its
-//! detections refused.
+//! detections refused; a measurement whose round trip leaves it unclear (the offset's interval
+//! `offset ± rtt/2` straddles the bound) changes nothing and is repeated.
 
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{SyncSender, TrySendError};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use tokio::sync::watch;
@@ -23,6 +24,10 @@ use crate::pipeline::CameraStage;
 const CLOCK_EVERY: Duration = Duration::from_secs(2);
 /// How long a clock query waits for its answer.
 const CLOCK_TIMEOUT: Duration = Duration::from_millis(500);
+/// Queries per measurement while the answers prove nothing against the bound.
+const CLOCK_TRIES: usize = 3;
+/// The pause between such queries.
+const CLOCK_RETRY: Duration = Duration::from_millis(50);
 
 /// One remote camera's state for the status line.
 #[derive(Debug, Clone, Default)]
@@ -51,22 +56,12 @@ pub struct RemoteStatus {
 pub(super) async fn run(
     session: zenoh::Session,
     rig: String,
-    mut stages: Vec<CameraStage>,
+    stages: Vec<CameraStage>,
     obs: SyncSender<Observation>,
     stats: Arc<DaemonStats>,
     max_offset_us: f64,
     mut shutdown: watch::Receiver<bool>,
 ) {
-    let blobs = match session
-        .declare_subscriber(format!("fisheye-mocap/{rig}/*/blobs"))
-        .await
-    {
-        Ok(s) => s,
-        Err(e) => {
-            tracing::error!("zenoh: cannot subscribe to the camera nodes: {e}");
-            return;
-        }
-    };
     let alive = match session
         .liveliness()
         .declare_subscriber(format!("fisheye-mocap/{rig}/*/alive"))
@@ -79,16 +74,80 @@ pub(super) async fn run(
             return;
         }
     };
+    // The clock queries run beside the detections, never in their way: a query's round trip
+    // (0.2-2 ms here, up to CLOCK_TIMEOUT) awaited where the detections were taken held up
+    // every camera's messages behind it, once per camera every CLOCK_EVERY.
     let names: Vec<String> = stages.iter().map(|s| s.name.clone()).collect();
+    let watch = tokio::spawn(watch_nodes(
+        session.clone(),
+        rig.clone(),
+        names,
+        alive,
+        stats.clone(),
+        max_offset_us,
+        shutdown.clone(),
+    ));
+    // Each message is handled where Zenoh delivers it (its receiving task): decoding, the ray
+    // and the hand-over to the fusion thread take tens of microseconds and never wait (the
+    // fusion queue is try_send), and a hop through a channel into a task of ours cost 100-200
+    // us at the median here (BENCHMARKS.md). One lock per camera: two nodes' messages may
+    // arrive on two of Zenoh's threads at once.
+    let stages: Vec<(String, Mutex<CameraStage>)> = stages
+        .into_iter()
+        .map(|s| (s.name.clone(), Mutex::new(s)))
+        .collect();
+    let (rig_cb, stats_cb) = (rig.clone(), stats.clone());
+    let blobs = match session
+        .declare_subscriber(format!("fisheye-mocap/{rig}/*/blobs"))
+        .callback(move |sample| {
+            let bytes = sample.payload().to_bytes();
+            receive(
+                &rig_cb,
+                sample.key_expr().as_str(),
+                &bytes,
+                &stages,
+                &obs,
+                &stats_cb,
+            );
+        })
+        .await
+    {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::error!("zenoh: cannot subscribe to the camera nodes: {e}");
+            watch.abort();
+            return;
+        }
+    };
+    let _ = shutdown.changed().await;
+    drop(blobs);
+    watch.abort();
+}
+
+/// The nodes' liveliness and clocks until shutdown: a node's token coming or going, and each
+/// live node's clock measured when it comes and every [`CLOCK_EVERY`], each query in a task of
+/// its own.
+async fn watch_nodes(
+    session: zenoh::Session,
+    rig: String,
+    names: Vec<String>,
+    alive: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    stats: Arc<DaemonStats>,
+    max_offset_us: f64,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    let spawn_measure = |name: &str| {
+        let (session, rig, name, stats) = (
+            session.clone(),
+            rig.clone(),
+            name.to_string(),
+            stats.clone(),
+        );
+        tokio::spawn(async move { measure(&session, &rig, &name, &stats, max_offset_us).await });
+    };
     let mut tick = tokio::time::interval(CLOCK_EVERY);
     loop {
         tokio::select! {
-            s = blobs.recv_async() => {
-                let Ok(sample) = s else { return };
-                let key = sample.key_expr().as_str().to_string();
-                let bytes = sample.payload().to_bytes();
-                receive(&rig, &key, &bytes, &mut stages, &obs, &stats);
-            }
             s = alive.recv_async() => {
                 let Ok(sample) = s else { return };
                 let key = sample.key_expr().as_str();
@@ -108,7 +167,7 @@ pub(super) async fn run(
                     tracing::warn!(camera = %name, "a camera node for a camera the config does not have (or not with source = \"zenoh\")");
                 } else if up {
                     tracing::info!(camera = %name, "camera node up");
-                    measure(&session, &rig, name, &stats, max_offset_us).await;
+                    spawn_measure(name);
                 } else {
                     tracing::warn!(camera = %name, "camera node gone: its camera is dropped until it comes back");
                 }
@@ -117,7 +176,7 @@ pub(super) async fn run(
                 for name in &names {
                     let alive = stats.remote.lock().map(|r| r.iter().any(|x| &x.name == name && x.alive)).unwrap_or(false);
                     if alive {
-                        measure(&session, &rig, name, &stats, max_offset_us).await;
+                        spawn_measure(name);
                     }
                 }
             }
@@ -140,6 +199,11 @@ fn with_remote(stats: &DaemonStats, name: &str, f: impl FnOnce(&mut RemoteStatus
     }
 }
 
+/// Measures camera `name`'s node's clock and judges it against the bound. A sample that proves
+/// nothing either way (its round trip straddles the bound) is tried again, up to
+/// [`CLOCK_TRIES`] times, and only the last such sample counts as out of sync: one reply held
+/// up by the scheduler refused a node's detections for the 2 s to the next measurement (239
+/// messages of three cameras in one run of `cargo bench --bench distributed`).
 async fn measure(
     session: &zenoh::Session,
     rig: &str,
@@ -147,18 +211,39 @@ async fn measure(
     stats: &DaemonStats,
     max_offset_us: f64,
 ) {
-    let sample = net::measure_clock(session, rig, name, CLOCK_TIMEOUT).await;
-    with_remote(stats, name, |r| {
-        let Some(s) = sample else { return };
-        let was = r.in_sync;
-        r.clock = Some(s);
-        r.in_sync = s.offset_us.abs() + s.rtt_us / 2.0 <= max_offset_us;
-        if was && !r.in_sync {
-            tracing::warn!(camera = %name, offset_ms = s.offset_us * 1e-3, rtt_ms = s.rtt_us * 1e-3, "camera node's clock out of sync: its detections are refused");
-        } else if !was && r.in_sync {
-            tracing::info!(camera = %name, offset_ms = s.offset_us * 1e-3, rtt_ms = s.rtt_us * 1e-3, "camera node's clock in sync");
+    for attempt in 0..CLOCK_TRIES {
+        if attempt > 0 {
+            tokio::time::sleep(CLOCK_RETRY).await;
         }
-    });
+        let Some(s) = net::measure_clock(session, rig, name, CLOCK_TIMEOUT).await else {
+            continue;
+        };
+        let mut conclusive = false;
+        with_remote(stats, name, |r| {
+            // A query that was out when the node went does not speak for it.
+            if !r.alive {
+                conclusive = true;
+                return;
+            }
+            r.clock = Some(s);
+            // The last try decides on the safe side: in sync only when proven.
+            let last = attempt + 1 == CLOCK_TRIES;
+            let Some(in_sync) = s.within(max_offset_us).or(last.then_some(false)) else {
+                return;
+            };
+            conclusive = true;
+            let was = r.in_sync;
+            r.in_sync = in_sync;
+            if was && !in_sync {
+                tracing::warn!(camera = %name, offset_ms = s.offset_us * 1e-3, rtt_ms = s.rtt_us * 1e-3, "camera node's clock out of sync: its detections are refused");
+            } else if !was && in_sync {
+                tracing::info!(camera = %name, offset_ms = s.offset_us * 1e-3, rtt_ms = s.rtt_us * 1e-3, "camera node's clock in sync");
+            }
+        });
+        if conclusive {
+            return;
+        }
+    }
 }
 
 /// One message: decoded, checked, made into an observation for the fusion thread.
@@ -166,14 +251,14 @@ fn receive(
     rig: &str,
     key: &str,
     bytes: &[u8],
-    stages: &mut [CameraStage],
+    stages: &[(String, Mutex<CameraStage>)],
     obs: &SyncSender<Observation>,
     stats: &DaemonStats,
 ) {
     let Some(name) = net::camera_of_key(rig, key) else {
         return;
     };
-    let Some(stage) = stages.iter_mut().find(|s| s.name == name) else {
+    let Some(Ok(mut stage)) = stages.iter().find(|s| s.0 == name).map(|s| s.1.lock()) else {
         return;
     };
     let msg = match BlobsMessage::decode(bytes) {
@@ -224,5 +309,5 @@ fn receive(
             }
         });
     }
-    stats.camera_processed(stage, tracked, now);
+    stats.camera_processed(&stage, tracked, now);
 }

@@ -168,6 +168,26 @@ pub struct ClockSample {
     pub rtt_us: f64,
 }
 
+impl ClockSample {
+    /// What this sample proves of the node against `bound_us`: the true offset lies within
+    /// `offset ± rtt/2`, so the node is in step (`Some(true)`) when all of that interval is
+    /// within the bound, out of step (`Some(false)`) when all of it is beyond, and the sample
+    /// says nothing (`None`) when the interval straddles the bound: a reply delayed by
+    /// scheduling is no evidence that the clock moved.
+    pub fn within(&self, bound_us: f64) -> Option<bool> {
+        let (o, half) = (self.offset_us.abs(), self.rtt_us.max(0.0) / 2.0);
+        if !(o.is_finite() && half.is_finite()) {
+            None
+        } else if o + half <= bound_us {
+            Some(true)
+        } else if o - half > bound_us {
+            Some(false)
+        } else {
+            None
+        }
+    }
+}
+
 /// The offset from the query's departure `t0`, the node's time `remote` and the reply's
 /// arrival `t1` (all CLOCK_REALTIME, microseconds): the NTP estimate.
 pub fn clock_offset(t0_us: i64, remote_us: i64, t1_us: i64) -> ClockSample {
@@ -225,6 +245,20 @@ mod tests {
         let s = clock_offset(1_000_000, 1_000_040 + 250, 1_000_100);
         assert_eq!(s.rtt_us, 100.0);
         assert!((s.offset_us - 240.0).abs() < 1e-9, "{s:?}");
+    }
+
+    #[test]
+    fn a_sample_proves_a_bound_only_when_its_whole_interval_is_on_one_side() {
+        let s = |offset_us, rtt_us| ClockSample { offset_us, rtt_us };
+        assert_eq!(s(300.0, 400.0).within(2000.0), Some(true));
+        assert_eq!(s(-1900.0, 200.0).within(2000.0), Some(true));
+        // A slow reply: the offset may be anywhere in +-3 ms.
+        assert_eq!(s(300.0, 6000.0).within(2000.0), None);
+        assert_eq!(s(2100.0, 400.0).within(2000.0), None);
+        // Out of step whatever the round trip's split.
+        assert_eq!(s(-5000.0, 4000.0).within(2000.0), Some(false));
+        assert_eq!(s(2300.0, 400.0).within(2000.0), Some(false));
+        assert_eq!(s(f64::NAN, 400.0).within(2000.0), None);
     }
 
     #[test]
