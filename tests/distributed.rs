@@ -175,6 +175,17 @@ fn node(cfg: &Path, camera: &str, start_ms: u64, log: PathBuf) -> Proc {
 }
 
 /// A log line without its terminal colours.
+/// Waits for every camera node to finish its flight (each must succeed), lets the fusion node
+/// take their last messages, and stops it.
+fn finish(nodes: &mut [Proc], fusion: &mut Proc) {
+    for n in nodes.iter_mut() {
+        let s = n.wait(Duration::from_secs(60));
+        assert!(s.success(), "{}", n.log());
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    fusion.stop();
+}
+
 fn plain(line: &str) -> String {
     let mut out = String::with_capacity(line.len());
     let mut chars = line.chars();
@@ -276,12 +287,7 @@ fn two_camera_nodes_and_a_fusion_node_give_the_single_process_estimates() {
         .iter()
         .map(|c| node(&cfg, c, start, tmp.path().join(format!("{c}.log"))))
         .collect();
-    for n in &mut nodes {
-        let s = n.wait(Duration::from_secs(60));
-        assert!(s.success(), "{}", n.log());
-    }
-    std::thread::sleep(Duration::from_millis(500));
-    f.stop();
+    finish(&mut nodes, &mut f);
     let (a, b) = (rows(&single), rows(&csv));
     assert_eq!(
         a.len(),
@@ -529,11 +535,7 @@ fn over_tls_a_node_without_a_certificate_of_the_rig_is_refused() {
         .iter()
         .map(|c| node(&node_cfg, c, start, tmp.path().join(format!("{c}.log"))))
         .collect();
-    for n in &mut good {
-        assert!(n.wait(Duration::from_secs(60)).success(), "{}", n.log());
-    }
-    std::thread::sleep(Duration::from_millis(300));
-    f.stop();
+    finish(&mut good, &mut f);
     let accepted = rows(&csv).len();
     eprintln!(
         "estimates from the nodes without credentials: {refused}; from the rig's: {accepted}"
@@ -614,11 +616,7 @@ fn over_tls_a_host_publishes_only_the_cameras_it_is_allowed() {
         node(&a_cfg, &cams[0], start, tmp.path().join("node-a.log")),
         node(&b_cfg, &cams[1], start, tmp.path().join("node-b.log")),
     ];
-    for n in &mut nodes {
-        assert!(n.wait(Duration::from_secs(60)).success(), "{}", n.log());
-    }
-    std::thread::sleep(Duration::from_millis(300));
-    f.stop();
+    finish(&mut nodes, &mut f);
     let accepted = rows(&csv).len();
     eprintln!(
         "estimates with node-b speaking for both cameras: {impersonated}; each host its own: {accepted}"
