@@ -12,7 +12,9 @@
 //! run: without the view; tracking a vehicle with four LEDs (issue 14) instead of one light; with the view served (`[ui]`) and a WebSocket client
 //! reading every message (the daemon's own cost: a browser elsewhere); with headless Chromium
 //! drawing the page on this machine, at normal priority and at `nice -n 19` (skipped, saying
-//! so, without Chromium); and without the view again.
+//! so, without Chromium); with Chromium watching and without the view, the daemon at a
+//! real-time priority (`chrt -f 10`, as config/fisheye-mocap.service runs it; skipped, saying
+//! so, where that is not permitted); and without the view again.
 
 #[path = "../tests/common/spots.rs"]
 mod spots;
@@ -188,6 +190,22 @@ fn main() {
             "live view, headless Chromium at nice 19 watching",
             run(&ui_path, &cams, &frames, &ap, Some(&niced)),
         ));
+        // The daemon at a real-time priority (as config/fisheye-mocap.service runs it): the
+        // browser, at its normal priority, no longer preempts the pipeline.
+        if may_run_realtime() {
+            runs.push((
+                "live view, headless Chromium watching, the daemon at SCHED_FIFO 10",
+                run_daemon(&ui_path, &cams, &frames, &ap, Some(&chromium), true),
+            ));
+            runs.push((
+                "without the live view, the daemon at SCHED_FIFO 10",
+                run_daemon(&cfg_path, &cams, &frames, &ap, None, true),
+            ));
+        } else {
+            println!(
+                "chrt -f {REALTIME_PRIORITY} is not permitted here: the real-time runs are skipped"
+            );
+        }
         runs.push((
             "without the live view, again",
             run(&cfg_path, &cams, &frames, &ap, None),
@@ -242,8 +260,39 @@ fn run(
     ap: &UdpSocket,
     browser: Option<&str>,
 ) -> Figures {
+    run_daemon(cfg_path, cams, frames, ap, browser, false)
+}
+
+/// Whether this process may start a child at a real-time priority (`chrt -f`: root or
+/// CAP_SYS_NICE, as systemd's CPUSchedulingPolicy gives a service).
+fn may_run_realtime() -> bool {
+    Command::new("chrt")
+        .args(["-f", REALTIME_PRIORITY, "true"])
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+/// The SCHED_FIFO priority of the daemon in the real-time run, as in config/fisheye-mocap.service.
+const REALTIME_PRIORITY: &str = "10";
+
+/// One daemon run; with `realtime` the daemon runs under SCHED_FIFO (`chrt -f`).
+fn run_daemon(
+    cfg_path: &std::path::Path,
+    cams: &[fisheye_mocap::camera::Camera],
+    frames: &[Vec<Vec<u8>>],
+    ap: &UdpSocket,
+    browser: Option<&str>,
+    realtime: bool,
+) -> Figures {
     let port = ap.local_addr().unwrap().port();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
+    let mut cmd = if realtime {
+        let mut c = Command::new("chrt");
+        c.args(["-f", REALTIME_PRIORITY, env!("CARGO_BIN_EXE_fisheye-mocap")]);
+        c
+    } else {
+        Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
+    };
+    let mut child = cmd
         .args(["run", "--status-every", "4", "--config"])
         .arg(cfg_path)
         .stderr(Stdio::piped())
