@@ -102,3 +102,61 @@ fn one_camera_alone_does_not_hold_the_position_beyond_the_lost_timeout() {
     );
     assert!(fuser.stats.single_rays_refused > 50, "{:?}", fuser.stats);
 }
+
+#[test]
+fn a_group_left_open_through_a_pause_gives_no_estimate_stamped_before_it() {
+    // Both cameras together at 60 Hz, then at 1 s only camera 0 reports and every source
+    // pauses for 2 s (the fusion node refused both camera nodes, say): the open group waits
+    // for the next observation, and closing it then must not send a 2 s old position.
+    let mut cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:14550", "");
+    cfg.link.lost_timeout_ms = 200;
+    let cams: Vec<Vector3<f64>> = cfg
+        .cameras()
+        .unwrap()
+        .iter()
+        .map(|c| c.pose.centre.0)
+        .collect();
+    let mut fuser = Fuser::new(&cfg.pipeline_setup().unwrap());
+    let p = Vector3::new(0.1, -0.2, 1.0);
+    let obs = |cam: usize, t_us: u64| Observation {
+        camera: cam,
+        capture_us: t_us,
+        arrival_us: t_us,
+        ray: Some(Ray {
+            origin: RoomPoint(cams[cam]),
+            dir: RoomDir::new_normalize(p - cams[cam]).unwrap(),
+            sigma: 2e-4,
+        }),
+        lights: Vec::new(),
+    };
+    let mut estimates = Vec::new();
+    let mut t_us = 0;
+    while t_us < 1_000_000 {
+        for cam in 0..2 {
+            estimates.extend(fuser.push(obs(cam, t_us), t_us));
+        }
+        t_us += 16_667;
+    }
+    let before = estimates.len();
+    assert!(before > 50, "{before} estimates before the pause");
+    let paused_at = t_us;
+    estimates.extend(fuser.push(obs(0, paused_at), paused_at));
+    let back = paused_at + 2_000_000;
+    for k in 0..5 {
+        let t = back + k * 16_667;
+        for cam in 0..2 {
+            estimates.extend(fuser.push(obs(cam, t), t));
+        }
+    }
+    let old: Vec<u64> = estimates[before..]
+        .iter()
+        .map(|e| e.estimate.capture_us)
+        .filter(|t| *t < back)
+        .collect();
+    assert!(
+        old.is_empty(),
+        "estimates stamped before the pause ended: {old:?}"
+    );
+    assert_eq!(fuser.stats.stale_groups, 1, "{:?}", fuser.stats);
+    assert!(estimates.len() > before, "estimates after the pause");
+}

@@ -25,6 +25,10 @@ pub struct FusionStats {
     pub single_rays_refused: u64,
     /// Fixes older than the filter's state, dropped.
     pub out_of_order: u64,
+    /// Groups closed more than `lost_timeout_ms` after their last observation arrived (a
+    /// camera missing when every source paused: the group waited for the next observation),
+    /// dropped: their estimate would go out stamped that long ago.
+    pub stale_groups: u64,
     /// Groups without a fix, by reason.
     pub too_few_rays: u64,
     pub near_parallel: u64,
@@ -68,6 +72,10 @@ impl FusionStats {
             (
                 d(self.other_no_fix, before.other_no_fix),
                 "other triangulation failures",
+            ),
+            (
+                d(self.stale_groups, before.stale_groups),
+                "groups closed after link.lost_timeout_ms",
             ),
         ];
         let groups = d(self.groups, before.groups);
@@ -129,6 +137,7 @@ pub struct Fuser {
     filter: PositionFilter,
     params: crate::fusion::TriangulationParams,
     latest: Vec<Option<(u64, Ray)>>,
+    lost_timeout_us: u64,
     seq: u64,
     /// With a constellation: the pose path and the attitude filter.
     body: Option<BodyFusion>,
@@ -144,6 +153,7 @@ impl Fuser {
             filter: PositionFilter::new(f.accel_noise, f.gate_sigma, setup.lost_timeout_us),
             params: f.triangulation,
             latest: vec![None; n],
+            lost_timeout_us: setup.lost_timeout_us,
             seq: 0,
             body: setup.constellation.clone().map(|c| {
                 BodyFusion::new(
@@ -234,6 +244,10 @@ impl Fuser {
         let mut out = Vec::new();
         for g in self.assoc.push(o) {
             self.stats.groups += 1;
+            if now_us.saturating_sub(g.arrival_us) > self.lost_timeout_us {
+                self.stats.stale_groups += 1;
+                continue;
+            }
             if self.body.is_some() {
                 out.extend(self.push_body(&g, now_us));
                 continue;
