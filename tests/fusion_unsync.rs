@@ -8,16 +8,39 @@ use fisheye_mocap::geometry::{RoomDir, RoomPoint};
 use fisheye_mocap::pipeline::Fuser;
 use nalgebra::Vector3;
 
-#[test]
-fn alternating_cameras_give_an_estimate_per_ray() {
-    let cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:14550", "");
-    let cams: Vec<Vector3<f64>> = cfg
+/// The fuser of the test config (with `lost_timeout_ms` if given) and its cameras' centres.
+fn setup(lost_timeout_ms: Option<u64>) -> (Fuser, Vec<Vector3<f64>>) {
+    let mut cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:14550", "");
+    if let Some(ms) = lost_timeout_ms {
+        cfg.link.lost_timeout_ms = ms;
+    }
+    let cams = cfg
         .cameras()
         .unwrap()
         .iter()
         .map(|c| c.pose.centre.0)
         .collect();
-    let mut fuser = Fuser::new(&cfg.pipeline_setup().unwrap());
+    (Fuser::new(&cfg.pipeline_setup().unwrap()), cams)
+}
+
+/// Camera `cam`'s observation at `t_us` (arriving then) of a light at `p`.
+fn observation(cams: &[Vector3<f64>], cam: usize, t_us: u64, p: Vector3<f64>) -> Observation {
+    Observation {
+        camera: cam,
+        capture_us: t_us,
+        arrival_us: t_us,
+        ray: Some(Ray {
+            origin: RoomPoint(cams[cam]),
+            dir: RoomDir::new_normalize(p - cams[cam]).unwrap(),
+            sigma: 2e-4,
+        }),
+        lights: Vec::new(),
+    }
+}
+
+#[test]
+fn alternating_cameras_give_an_estimate_per_ray() {
+    let (mut fuser, cams) = setup(None);
     let v = Vector3::new(0.3, -0.2, 0.05);
     let truth = |t: f64| Vector3::new(0.1, -0.2, 1.0) + v * t;
     let mut estimates = Vec::new();
@@ -26,19 +49,7 @@ fn alternating_cameras_give_an_estimate_per_ray() {
         // Camera 0 at 0, 33.3, 66.7 ms...; camera 1 half a period later.
         let t_us = k * 16_667;
         let cam = (k % 2) as usize;
-        let p = truth(t_us as f64 * 1e-6);
-        let ray = Ray {
-            origin: RoomPoint(cams[cam]),
-            dir: RoomDir::new_normalize(p - cams[cam]).unwrap(),
-            sigma: 2e-4,
-        };
-        let o = Observation {
-            camera: cam,
-            capture_us: t_us,
-            arrival_us: t_us,
-            ray: Some(ray),
-            lights: Vec::new(),
-        };
+        let o = observation(&cams, cam, t_us, truth(t_us as f64 * 1e-6));
         estimates.extend(fuser.push(o, t_us));
     }
     // The last ray's group is still open; every other one gave an estimate.
@@ -62,15 +73,7 @@ fn alternating_cameras_give_an_estimate_per_ray() {
 fn one_camera_alone_does_not_hold_the_position_beyond_the_lost_timeout() {
     // Alternating cameras for 1 s, then camera 1 goes dark: camera 0's rays alone constrain
     // only two axes, so after lost_timeout_ms they are no longer fused.
-    let mut cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:14550", "");
-    cfg.link.lost_timeout_ms = 200;
-    let cams: Vec<Vector3<f64>> = cfg
-        .cameras()
-        .unwrap()
-        .iter()
-        .map(|c| c.pose.centre.0)
-        .collect();
-    let mut fuser = Fuser::new(&cfg.pipeline_setup().unwrap());
+    let (mut fuser, cams) = setup(Some(200));
     let p = Vector3::new(0.1, -0.2, 1.0);
     let mut last_estimate_us = 0;
     for k in 0..180u64 {
@@ -80,18 +83,7 @@ fn one_camera_alone_does_not_hold_the_position_beyond_the_lost_timeout() {
         } else {
             0
         };
-        let o = Observation {
-            camera: cam,
-            capture_us: t_us,
-            arrival_us: t_us,
-            ray: Some(Ray {
-                origin: RoomPoint(cams[cam]),
-                dir: RoomDir::new_normalize(p - cams[cam]).unwrap(),
-                sigma: 2e-4,
-            }),
-            lights: Vec::new(),
-        };
-        for e in fuser.push(o, t_us) {
+        for e in fuser.push(observation(&cams, cam, t_us, p), t_us) {
             last_estimate_us = e.estimate.capture_us;
         }
     }
@@ -108,27 +100,9 @@ fn a_group_left_open_through_a_pause_gives_no_estimate_stamped_before_it() {
     // Both cameras together at 60 Hz, then at 1 s only camera 0 reports and every source
     // pauses for 2 s (the fusion node refused both camera nodes, say): the open group waits
     // for the next observation, and closing it then must not send a 2 s old position.
-    let mut cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:14550", "");
-    cfg.link.lost_timeout_ms = 200;
-    let cams: Vec<Vector3<f64>> = cfg
-        .cameras()
-        .unwrap()
-        .iter()
-        .map(|c| c.pose.centre.0)
-        .collect();
-    let mut fuser = Fuser::new(&cfg.pipeline_setup().unwrap());
+    let (mut fuser, cams) = setup(Some(200));
     let p = Vector3::new(0.1, -0.2, 1.0);
-    let obs = |cam: usize, t_us: u64| Observation {
-        camera: cam,
-        capture_us: t_us,
-        arrival_us: t_us,
-        ray: Some(Ray {
-            origin: RoomPoint(cams[cam]),
-            dir: RoomDir::new_normalize(p - cams[cam]).unwrap(),
-            sigma: 2e-4,
-        }),
-        lights: Vec::new(),
-    };
+    let obs = |cam: usize, t_us: u64| observation(&cams, cam, t_us, p);
     let mut estimates = Vec::new();
     let mut t_us = 0;
     while t_us < 1_000_000 {
