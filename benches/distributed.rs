@@ -16,6 +16,10 @@
 //! * end to end, publish -> VISION_POSITION_ESTIMATE received by the autopilot (the message's
 //!   `usec` is the capture time on the fusion node's clock, which is the bench's: one host).
 //!
+//! It runs twice: at normal priority, then with the fusion node and the camera nodes at
+//! SCHED_FIFO 10 as the shipped systemd units run them (skipped, saying so, where `chrt -f` is
+//! not permitted).
+//!
 //! The first status interval with traffic (the nodes joining: their sessions' first messages
 //! and first clock measurements) is reported on its own; the figures are the steady state after
 //! it. Figures go to BENCHMARKS.md.
@@ -43,6 +47,39 @@ fn main() {
         node(&args[i + 1], &args[i + 2..]);
         return;
     }
+    experiment(false);
+    // As the shipped systemd units run them: the fusion node and the camera nodes at
+    // SCHED_FIFO 10 (chrt -f; root or CAP_SYS_NICE).
+    let permitted = Command::new("chrt")
+        .args(["-f", REALTIME_PRIORITY, "true"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if permitted {
+        println!();
+        experiment(true);
+    } else {
+        println!(
+            "\nchrt -f {REALTIME_PRIORITY} is not permitted here: the real-time run is skipped"
+        );
+    }
+}
+
+/// The SCHED_FIFO priority of the real-time run, as in config/fisheye-mocap.service.
+const REALTIME_PRIORITY: &str = "10";
+
+/// `program` as a command, under `chrt -f` with `realtime`.
+fn command(program: &std::path::Path, realtime: bool) -> Command {
+    if realtime {
+        let mut c = Command::new("chrt");
+        c.args(["-f", REALTIME_PRIORITY]).arg(program);
+        c
+    } else {
+        Command::new(program)
+    }
+}
+
+/// One run: the fusion node, two camera nodes and the autopilot; prints the figures.
+fn experiment(realtime: bool) {
     let ap = UdpSocket::bind("127.0.0.1:0").unwrap();
     ap.set_read_timeout(Some(Duration::from_millis(1))).unwrap();
     let port = ap.local_addr().unwrap().port();
@@ -84,12 +121,15 @@ fn main() {
     std::fs::write(&cfg_path, toml::to_string(&cfg).unwrap()).unwrap();
     let cfg = Config::load(&cfg_path).unwrap();
 
-    let mut fusion = Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
-        .args(["run", "--status-every", "4", "--config"])
-        .arg(&cfg_path)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut fusion = command(
+        std::path::Path::new(env!("CARGO_BIN_EXE_fisheye-mocap")),
+        realtime,
+    )
+    .args(["run", "--status-every", "4", "--config"])
+    .arg(&cfg_path)
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
     let stderr = fusion.stderr.take().unwrap();
     let (tx, rx) = std::sync::mpsc::channel::<String>();
     let log = std::thread::spawn(move || {
@@ -119,7 +159,7 @@ fn main() {
                 .iter()
                 .map(|c| c.name.clone())
                 .collect();
-            Command::new(std::env::current_exe().unwrap())
+            command(&std::env::current_exe().unwrap(), realtime)
                 .arg("--node")
                 .arg(&cfg_path)
                 .arg(start_ms.to_string())
@@ -192,7 +232,12 @@ fn main() {
         "no transit figures in the status lines"
     );
     println!(
-        "8 cameras x {RATE_HZ} Hz from {NODES} camera nodes over Zenoh (loopback TCP), {SECONDS} s"
+        "8 cameras x {RATE_HZ} Hz from {NODES} camera nodes over Zenoh (loopback TCP), {SECONDS} s{}",
+        if realtime {
+            ", the fusion node and the camera nodes at SCHED_FIFO 10"
+        } else {
+            ""
+        }
     );
     println!(
         "  start-up interval (the nodes joining; not in the figures below): transit p99 {:.0}-{:.0} us",
