@@ -24,9 +24,12 @@
 //! and first clock measurements) is reported on its own; the figures are the steady state after
 //! it. Figures go to BENCHMARKS.md.
 
+#[path = "common/realtime.rs"]
+mod realtime;
+
 use std::io::{BufRead, BufReader};
 use std::net::UdpSocket;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use fisheye_mocap::config::{CameraSource, Config};
@@ -50,31 +53,14 @@ fn main() {
     experiment(false);
     // As the shipped systemd units run them: the fusion node and the camera nodes at
     // SCHED_FIFO 10 (chrt -f; root or CAP_SYS_NICE).
-    let permitted = Command::new("chrt")
-        .args(["-f", REALTIME_PRIORITY, "true"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if permitted {
+    if realtime::permitted() {
         println!();
         experiment(true);
     } else {
         println!(
-            "\nchrt -f {REALTIME_PRIORITY} is not permitted here: the real-time run is skipped"
+            "\nchrt -f {} is not permitted here: the real-time run is skipped",
+            realtime::PRIORITY
         );
-    }
-}
-
-/// The SCHED_FIFO priority of the real-time run, as in config/fisheye-mocap.service.
-const REALTIME_PRIORITY: &str = "10";
-
-/// `program` as a command, under `chrt -f` with `realtime`.
-fn command(program: &std::path::Path, realtime: bool) -> Command {
-    if realtime {
-        let mut c = Command::new("chrt");
-        c.args(["-f", REALTIME_PRIORITY]).arg(program);
-        c
-    } else {
-        Command::new(program)
     }
 }
 
@@ -121,15 +107,12 @@ fn experiment(realtime: bool) {
     std::fs::write(&cfg_path, toml::to_string(&cfg).unwrap()).unwrap();
     let cfg = Config::load(&cfg_path).unwrap();
 
-    let mut fusion = command(
-        std::path::Path::new(env!("CARGO_BIN_EXE_fisheye-mocap")),
-        realtime,
-    )
-    .args(["run", "--status-every", "4", "--config"])
-    .arg(&cfg_path)
-    .stderr(Stdio::piped())
-    .spawn()
-    .unwrap();
+    let mut fusion = realtime::command(env!("CARGO_BIN_EXE_fisheye-mocap"), realtime)
+        .args(["run", "--status-every", "4", "--config"])
+        .arg(&cfg_path)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let stderr = fusion.stderr.take().unwrap();
     let (tx, rx) = std::sync::mpsc::channel::<String>();
     let log = std::thread::spawn(move || {
@@ -159,7 +142,7 @@ fn experiment(realtime: bool) {
                 .iter()
                 .map(|c| c.name.clone())
                 .collect();
-            command(&std::env::current_exe().unwrap(), realtime)
+            realtime::command(std::env::current_exe().unwrap(), realtime)
                 .arg("--node")
                 .arg(&cfg_path)
                 .arg(start_ms.to_string())

@@ -16,6 +16,8 @@
 //! real-time priority (`chrt -f 10`, as config/fisheye-mocap.service runs it; skipped, saying
 //! so, where that is not permitted); and without the view again.
 
+#[path = "common/realtime.rs"]
+mod realtime;
 #[path = "../tests/common/spots.rs"]
 mod spots;
 #[path = "../tests/common/ws.rs"]
@@ -192,7 +194,7 @@ fn main() {
         ));
         // The daemon at a real-time priority (as config/fisheye-mocap.service runs it): the
         // browser, at its normal priority, no longer preempts the pipeline.
-        if may_run_realtime() {
+        if realtime::permitted() {
             runs.push((
                 "live view, headless Chromium watching, the daemon at SCHED_FIFO 10",
                 run_daemon(&ui_path, &cams, &frames, &ap, Some(&chromium), true),
@@ -203,7 +205,8 @@ fn main() {
             ));
         } else {
             println!(
-                "chrt -f {REALTIME_PRIORITY} is not permitted here: the real-time runs are skipped"
+                "chrt -f {} is not permitted here: the real-time runs are skipped",
+                realtime::PRIORITY
             );
         }
         runs.push((
@@ -263,18 +266,6 @@ fn run(
     run_daemon(cfg_path, cams, frames, ap, browser, false)
 }
 
-/// Whether this process may start a child at a real-time priority (`chrt -f`: root or
-/// CAP_SYS_NICE, as systemd's CPUSchedulingPolicy gives a service).
-fn may_run_realtime() -> bool {
-    Command::new("chrt")
-        .args(["-f", REALTIME_PRIORITY, "true"])
-        .status()
-        .is_ok_and(|s| s.success())
-}
-
-/// The SCHED_FIFO priority of the daemon in the real-time run, as in config/fisheye-mocap.service.
-const REALTIME_PRIORITY: &str = "10";
-
 /// One daemon run; with `realtime` the daemon runs under SCHED_FIFO (`chrt -f`).
 fn run_daemon(
     cfg_path: &std::path::Path,
@@ -285,14 +276,7 @@ fn run_daemon(
     realtime: bool,
 ) -> Figures {
     let port = ap.local_addr().unwrap().port();
-    let mut cmd = if realtime {
-        let mut c = Command::new("chrt");
-        c.args(["-f", REALTIME_PRIORITY, env!("CARGO_BIN_EXE_fisheye-mocap")]);
-        c
-    } else {
-        Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
-    };
-    let mut child = cmd
+    let mut child = realtime::command(env!("CARGO_BIN_EXE_fisheye-mocap"), realtime)
         .args(["run", "--status-every", "4", "--config"])
         .arg(cfg_path)
         .stderr(Stdio::piped())
