@@ -109,6 +109,7 @@ fn main() {
     std::fs::create_dir_all(&dir).unwrap();
     let mut rows = Vec::new();
     let mut paths = Vec::new();
+    let mut shrinks = Vec::new();
     for (i, c) in cases.iter().enumerate() {
         let f = &c.frame;
         let path = dir.join(format!("frame{i}.pgm"));
@@ -144,6 +145,12 @@ fn main() {
         let window = median_secs(|| {
             black_box(det.detect(black_box(f), Some(roi)).len());
         });
+        let mut thumb = fisheye_mocap::ui::thumbnail::Thumbnail::default();
+        let shrink = median_secs(|| {
+            thumb.shrink_from(black_box(f));
+            black_box(&thumb);
+        });
+        shrinks.push((c.name, shrink, full));
         rows.push((c.name, n_blobs, copy, full, full_auto, full_fit, window));
     }
     let opencv = Command::new("python3")
@@ -198,5 +205,10 @@ fn main() {
     }
     if let Some(v) = &cv {
         println!("\nOpenCV {} with {} thread(s).", v["opencv"], v["threads"]);
+    }
+    // The live view's thumbnail (ui/thumbnail.rs), made at most 5 times a second per camera.
+    println!("\n| frame | live-view thumbnail ms (x ours full) |\n|---|---|");
+    for (name, shrink, full) in shrinks {
+        println!("| {name} | {:.4} ({:.2}x) |", ms(shrink), shrink / full);
     }
 }

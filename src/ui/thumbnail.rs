@@ -31,24 +31,40 @@ impl Thumbnail {
         if tw == 0 || th == 0 {
             return;
         }
-        let mut sums = vec![0u32; tw as usize];
-        let area = k * k;
-        for ty in 0..th {
-            sums.iter_mut().for_each(|s| *s = 0);
-            for y in ty * k..(ty + 1) * k {
-                let row = frame.row(y);
-                for (tx, s) in sums.iter_mut().enumerate() {
-                    let x0 = tx * k as usize;
-                    *s += row[x0..x0 + k as usize]
-                        .iter()
-                        .map(|&v| u32::from(v))
-                        .sum::<u32>();
-                }
+        // Sums of k rows fit 16 bits up to k = 257 (a frame side of 61 680 pixels).
+        if k * 255 <= u32::from(u16::MAX) {
+            shrink_into::<u16>(frame, k, tw, th, &mut self.pixels);
+        } else {
+            shrink_into::<u32>(frame, k, tw, th, &mut self.pixels);
+        }
+    }
+}
+
+/// Each block row: the k frame rows added column by column (a straight run the compiler
+/// vectorises), then each k columns of those sums into one pixel. Reading the frame once, row
+/// by row, costs a few frame copies; block by block it cost ten detections.
+fn shrink_into<T>(frame: &Frame, k: u32, tw: u32, th: u32, pixels: &mut [u8])
+where
+    T: Copy + Default + std::ops::AddAssign + From<u8> + Into<u32>,
+{
+    let used = (tw * k) as usize;
+    let mut columns = vec![T::default(); used];
+    // The rounded mean (s + area/2) / area by a multiplication: s < 2^25 and area < 2^17 here,
+    // so the product's error (2^-52 relative) never crosses an integer and the truncation is
+    // the exact integer quotient; an integer division per pixel cost as much as the sums.
+    let area = k * k;
+    let (half, inv) = (f64::from(area / 2), 1.0 / f64::from(area));
+    for ty in 0..th {
+        columns.iter_mut().for_each(|c| *c = T::default());
+        for y in ty * k..(ty + 1) * k {
+            for (c, &v) in columns.iter_mut().zip(&frame.row(y)[..used]) {
+                *c += T::from(v);
             }
-            let out = &mut self.pixels[(ty * tw) as usize..((ty + 1) * tw) as usize];
-            for (o, s) in out.iter_mut().zip(&sums) {
-                *o = ((s + area / 2) / area).min(255) as u8;
-            }
+        }
+        let out = &mut pixels[(ty * tw) as usize..((ty + 1) * tw) as usize];
+        for (o, block) in out.iter_mut().zip(columns.chunks_exact(k as usize)) {
+            let s: u32 = block.iter().map(|&c| c.into()).sum();
+            *o = ((f64::from(s) + half) * inv) as u8;
         }
     }
 }
@@ -80,5 +96,35 @@ mod tests {
         t.shrink_from(&small);
         assert_eq!((t.width, t.height, t.factor), (100, 50, 1));
         assert_eq!(t.pixels[49 * 100 + 99], 7);
+    }
+
+    #[test]
+    fn every_pixel_is_the_rounded_mean_of_its_block_on_an_uneven_frame() {
+        // 1283 x 801: factor 6, the last 5 columns and 3 rows fall outside every block.
+        let mut f = Frame::black(1283, 801).unwrap();
+        let mut x: u32 = 12345;
+        for y in 0..801 {
+            for p in f.row_mut(y).iter_mut() {
+                x = x.wrapping_mul(1_103_515_245).wrapping_add(12345);
+                *p = (x >> 16) as u8;
+            }
+        }
+        let mut t = Thumbnail::default();
+        t.shrink_from(&f);
+        assert_eq!((t.width, t.height, t.factor), (213, 133, 6));
+        for ty in 0..133u32 {
+            for tx in 0..213usize {
+                let s: u32 = (ty * 6..ty * 6 + 6)
+                    .map(|y| {
+                        f.row(y)[tx * 6..tx * 6 + 6]
+                            .iter()
+                            .map(|&v| u32::from(v))
+                            .sum::<u32>()
+                    })
+                    .sum();
+                let want = ((s + 18) / 36) as u8;
+                assert_eq!(t.pixels[ty as usize * 213 + tx], want, "pixel ({tx}, {ty})");
+            }
+        }
     }
 }
