@@ -366,12 +366,25 @@ fn the_pipeline_does_not_wait_for_a_view_that_is_reading() {
         "the camera waited for the view"
     );
     assert_eq!(guard.frames, 0, "skipped while the view read it");
-    assert_eq!(guard.thumbnail_seq, 0);
+    assert!(!guard.shown_fresh);
     drop(guard);
     hub.camera_frame(&stage, &frame, &obs, 3);
+    {
+        // The camera copied its frame; it did not shrink it.
+        let v = hub.cameras[0].lock().unwrap();
+        assert_eq!((v.frames, v.shown_fresh, v.thumbnail_seq), (1, true, 0));
+        assert_eq!(v.shown.data(), frame.data());
+    }
+    // The view shrinks it, once.
+    let mut scratch = fisheye_mocap::detect::Frame::new();
+    let mut spare = fisheye_mocap::ui::thumbnail::Thumbnail::default();
+    assert!(hub.refresh_thumbnail(0, &mut scratch, &mut spare));
+    assert!(!hub.refresh_thumbnail(0, &mut scratch, &mut spare));
     let v = hub.cameras[0].lock().unwrap();
-    assert_eq!((v.frames, v.thumbnail_seq), (1, 1));
-    assert_eq!(v.thumbnail.width, 800 / 4);
+    assert_eq!((v.thumbnail_seq, v.thumbnail.width), (1, 800 / 4));
+    let mut want = fisheye_mocap::ui::thumbnail::Thumbnail::default();
+    want.shrink_from(&frame);
+    assert_eq!(v.thumbnail, want);
 }
 
 /// Reads WebSocket messages (opcode, payload) from `addr`'s feed until `want` says stop or
@@ -446,5 +459,32 @@ async fn the_daemon_serves_the_view_and_its_state_follows_the_frames() {
     // The light, as the last frames showed it (the filter's estimate).
     let err = ((p[0] - last.x).powi(2) + (p[1] - last.y).powi(2) + (p[2] - last.z).powi(2)).sqrt();
     assert!(err < 5e-3, "the view's estimate is {err} m off the light");
-    d.stop().await;
+    // The view runs on its own thread, below the pipeline: normal scheduling, nice UI_NICE.
+    let ui = ui_threads();
+    assert!(!ui.is_empty(), "no thread named ui in this process");
+    for (nice, policy) in ui {
+        assert_eq!(
+            nice,
+            fisheye_mocap::ui::server::UI_NICE,
+            "the view's thread's nice"
+        );
+        assert_eq!(policy, 0, "the view's thread's policy (0: SCHED_OTHER)");
+    }
+    assert_eq!(d.stop().await, 0, "a thread (the view's?) did not stop");
+}
+
+/// The (nice, scheduling policy) of every thread of this process named `ui`, from /proc.
+fn ui_threads() -> Vec<(i32, u32)> {
+    let mut out = Vec::new();
+    for t in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
+        let comm = std::fs::read_to_string(t.path().join("comm")).unwrap_or_default();
+        if comm.trim() != "ui" {
+            continue;
+        }
+        let stat = std::fs::read_to_string(t.path().join("stat")).unwrap();
+        // After "pid (comm) ": field 3 onwards; nice is field 19, policy field 41.
+        let rest: Vec<&str> = stat[stat.rfind(')').unwrap() + 2..].split(' ').collect();
+        out.push((rest[19 - 3].parse().unwrap(), rest[41 - 3].parse().unwrap()));
+    }
+    out
 }

@@ -418,7 +418,7 @@ impl Daemon {
             hub.set_link(link_stats.clone());
             ui_address = Some(bound.address);
             tracing::info!(address = %format!("http://{}/", bound.address), "live view");
-            tasks.push(tokio::spawn(bound.serve(shutdown_rx.clone())));
+            threads.push(bound.spawn(shutdown_rx.clone())?);
         }
 
         // Status line.

@@ -1,7 +1,9 @@
 //! What the live view shows, kept up to date by the pipeline without ever making it wait: each
 //! camera's newest state and thumbnail, the newest estimate and the track behind it. Writers
-//! use `try_lock` and skip an update rather than wait for a reader; the thumbnail is shrunk at
-//! most every [`THUMBNAIL_PERIOD_US`], after the frame's observation has gone to fusion.
+//! use `try_lock` and skip an update rather than wait for a reader. At most every
+//! [`THUMBNAIL_PERIOD_US`] a camera copies its frame in (about a twentieth of a detection),
+//! after the frame's observation has gone to fusion; the view's own thread shrinks it into the
+//! thumbnail ([`UiHub::refresh_thumbnail`]), so the pipeline never pays for the shrinking.
 
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
@@ -60,10 +62,14 @@ pub struct CameraView {
     pub detect_us_sum: u64,
     /// Our clock at the last frame, microseconds.
     pub last_frame_us: u64,
+    /// The newest frame copied for a thumbnail, and whether the view has yet to shrink it.
+    pub shown: Frame,
+    pub shown_fresh: bool,
+    /// Our clock when `shown` was copied.
+    pub shown_us: u64,
     pub thumbnail: Thumbnail,
     /// Bumped with every new thumbnail.
     pub thumbnail_seq: u64,
-    pub thumbnail_us: u64,
 }
 
 /// One point of the track.
@@ -118,9 +124,11 @@ impl UiHub {
                     frames: 0,
                     detect_us_sum: 0,
                     last_frame_us: 0,
+                    shown: Frame::new(),
+                    shown_fresh: false,
+                    shown_us: 0,
                     thumbnail: Thumbnail::default(),
                     thumbnail_seq: 0,
-                    thumbnail_us: 0,
                 })
             })
             .collect();
@@ -168,7 +176,7 @@ impl UiHub {
         if v.camera.is_none() && stage.pose_known() {
             v.camera = Some(stage.camera().clone());
         }
-        if now_us.saturating_sub(v.thumbnail_us) >= THUMBNAIL_PERIOD_US || v.thumbnail_seq == 0 {
+        if now_us.saturating_sub(v.shown_us) >= THUMBNAIL_PERIOD_US || v.shown_us == 0 {
             v.statics.clear();
             v.statics.extend(
                 tracker
@@ -176,10 +184,48 @@ impl UiHub {
                     .iter()
                     .map(|s| (s.position(), s.radius)),
             );
-            v.thumbnail.shrink_from(frame);
-            v.thumbnail_seq += 1;
-            v.thumbnail_us = now_us;
+            // A copy into the buffer kept from the last time (no allocation once sized).
+            if v.shown
+                .set_grey(frame.width(), frame.height(), frame.data(), frame.stride())
+                .is_ok()
+            {
+                v.shown_fresh = true;
+                v.shown_us = now_us;
+            }
         }
+    }
+
+    /// Shrinks camera `camera`'s newest copied frame into its thumbnail, when there is one the
+    /// view has not shrunk yet; called by the view (its thread), never by the pipeline. The
+    /// frame is swapped out with `scratch` under the lock and shrunk outside it, into
+    /// `spare`, which then takes the thumbnail's place: the camera's `try_lock` finds the slot
+    /// busy only for those swaps, and the buffers are reused. Whether a new thumbnail is there.
+    pub fn refresh_thumbnail(
+        &self,
+        camera: usize,
+        scratch: &mut Frame,
+        spare: &mut Thumbnail,
+    ) -> bool {
+        let Some(slot) = self.cameras.get(camera) else {
+            return false;
+        };
+        {
+            let Ok(mut v) = slot.lock() else {
+                return false;
+            };
+            if !v.shown_fresh {
+                return false;
+            }
+            std::mem::swap(&mut v.shown, scratch);
+            v.shown_fresh = false;
+        }
+        spare.shrink_from(scratch);
+        let Ok(mut v) = slot.lock() else {
+            return false;
+        };
+        std::mem::swap(&mut v.thumbnail, spare);
+        v.thumbnail_seq += 1;
+        true
     }
 
     /// A new estimate, made at `now_us` (our clock).

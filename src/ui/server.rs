@@ -1,5 +1,6 @@
 //! The page's server (axum, HTTP/1.1 and WebSocket on tokio): `GET /` (the page), `GET /app.js`,
-//! `GET /ws` (the live feed). Every asset is compiled into the binary; nothing is fetched from
+//! `GET /ws` (the live feed). The daemon runs it on a thread of its own below the pipeline's
+//! priority ([`Bound::spawn`]). Every asset is compiled into the binary; nothing is fetched from
 //! elsewhere. It only shows: no route changes the daemon, messages from the page are read and
 //! ignored. With a token set, every request must carry it (`?token=`).
 //!
@@ -25,6 +26,7 @@ use tokio::sync::{watch, Semaphore};
 use super::hub::UiHub;
 use super::settings::UiSettings;
 use super::snapshot;
+use crate::detect::Frame;
 
 /// A state this often, at most.
 pub const STATE_PERIOD: Duration = Duration::from_millis(50);
@@ -93,29 +95,104 @@ pub async fn bind(settings: &UiSettings, hub: Arc<UiHub>) -> Result<Bound, UiErr
     })
 }
 
+/// The nice value of the view's thread: below the pipeline's (0, or a real-time priority).
+pub const UI_NICE: i32 = 10;
+
 impl Bound {
-    /// Serves until `shutdown` turns true.
-    pub async fn serve(self, mut shutdown: watch::Receiver<bool>) {
-        let app = Router::new()
-            .route("/", get(index))
-            .route("/app.js", get(app_js))
-            .route("/ws", get(feed))
-            .with_state(self.state);
-        let stop = async move {
-            while !*shutdown.borrow() {
-                if shutdown.changed().await.is_err() {
-                    return;
-                }
-            }
-        };
-        if let Err(e) = axum::serve(self.listener, app)
-            .with_graceful_shutdown(stop)
-            .await
-        {
-            tracing::warn!(error = %e, "the live view stopped");
-        }
+    /// Serves until `shutdown` turns true on a thread of its own, named `ui`, with a
+    /// single-threaded runtime of its own, at the lowest priority of the process: normal
+    /// scheduling (SCHED_OTHER, even when the daemon runs at a real-time priority, as the
+    /// shipped systemd unit runs it) and nice [`UI_NICE`]. So a viewer's JSON, thumbnails and
+    /// WebSocket writes never hold up a frame's read, its detection or its message: the
+    /// pipeline's threads preempt the view's, never the reverse. The threads it starts (the
+    /// room's covered volume) inherit that priority.
+    pub fn spawn(
+        self,
+        shutdown: watch::Receiver<bool>,
+    ) -> std::io::Result<std::thread::JoinHandle<()>> {
+        let Bound {
+            listener,
+            address: _,
+            state,
+        } = self;
+        // The listener moves to the view's own runtime.
+        let listener = listener.into_std()?;
+        std::thread::Builder::new()
+            .name("ui".into())
+            .spawn(move || {
+                lower_this_thread();
+                let rt = match tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                {
+                    Ok(rt) => rt,
+                    Err(e) => {
+                        tracing::warn!(error = %e, "the live view cannot start its runtime");
+                        return;
+                    }
+                };
+                rt.block_on(async move {
+                    match tokio::net::TcpListener::from_std(listener) {
+                        Ok(listener) => serve(listener, state, shutdown).await,
+                        Err(e) => tracing::warn!(error = %e, "the live view cannot listen"),
+                    }
+                });
+            })
+    }
+
+    /// Serves until `shutdown` turns true, on the current runtime.
+    pub async fn serve(self, shutdown: watch::Receiver<bool>) {
+        serve(self.listener, self.state, shutdown).await
     }
 }
+
+async fn serve(
+    listener: tokio::net::TcpListener,
+    state: AppState,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    let app = Router::new()
+        .route("/", get(index))
+        .route("/app.js", get(app_js))
+        .route("/ws", get(feed))
+        .with_state(state);
+    let stop = async move {
+        while !*shutdown.borrow() {
+            if shutdown.changed().await.is_err() {
+                return;
+            }
+        }
+    };
+    if let Err(e) = axum::serve(listener, app)
+        .with_graceful_shutdown(stop)
+        .await
+    {
+        tracing::warn!(error = %e, "the live view stopped");
+    }
+}
+
+/// The calling thread to normal scheduling at nice [`UI_NICE`]. Both only lower a thread's
+/// claim, which needs no privilege; a failure leaves the thread as it was, which is logged.
+#[cfg(target_os = "linux")]
+fn lower_this_thread() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain system calls on the calling thread (pid 0, its own tid).
+    let (policy, nice) = unsafe {
+        (
+            libc::sched_setscheduler(0, libc::SCHED_OTHER, &param),
+            libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, UI_NICE),
+        )
+    };
+    if policy != 0 || nice != 0 {
+        tracing::warn!(
+            error = %std::io::Error::last_os_error(),
+            "the live view's thread keeps the daemon's priority"
+        );
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn lower_this_thread() {}
 
 fn admitted(s: &AppState, q: &HashMap<String, String>) -> bool {
     s.settings.admits(q.get("token").map(String::as_str))
@@ -225,6 +302,7 @@ async fn watch_feed(mut socket: WebSocket, s: AppState) {
     let mut rates = snapshot::Rates::default();
     let mut room_version = None;
     let mut thumbs_sent = vec![0u64; s.hub.cameras.len()];
+    let (mut scratch, mut spare) = (Frame::new(), super::thumbnail::Thumbnail::default());
     loop {
         tokio::select! {
             _ = tick.tick() => {}
@@ -250,6 +328,8 @@ async fn watch_feed(mut socket: WebSocket, s: AppState) {
             return;
         }
         for (i, slot) in s.hub.cameras.iter().enumerate() {
+            // Here, on the view's thread: the shrinking (a few frame copies' worth) is ours.
+            s.hub.refresh_thumbnail(i, &mut scratch, &mut spare);
             let msg = match slot.lock() {
                 Ok(v) if v.thumbnail_seq != thumbs_sent[i] && v.thumbnail.width > 0 => {
                     thumbs_sent[i] = v.thumbnail_seq;
