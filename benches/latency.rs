@@ -14,7 +14,10 @@
 //! drawing the page on this machine, at normal priority and at `nice -n 19` (skipped, saying
 //! so, without Chromium); with Chromium watching and without the view, the daemon at a
 //! real-time priority (`chrt -f 10`, as config/fisheye-mocap.service runs it; skipped, saying
-//! so, where that is not permitted); and without the view again.
+//! so, where that is not permitted); and without the view again. The bench's autopilot is a
+//! thread of its own that stamps each message as it arrives; in the real-time runs it and the
+//! frame writer run at the daemon's priority too (a camera's driver and a flight controller do
+//! not wait for a browser either), so that what is measured is the daemon.
 
 #[path = "common/realtime.rs"]
 mod realtime;
@@ -255,6 +258,32 @@ fn read_feed(stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -> u64 {
     n
 }
 
+/// The bench's autopilot until `stop`: every VISION_POSITION_ESTIMATE's `usec` and when it
+/// arrived (at SCHED_FIFO with `realtime`).
+fn receive(
+    ap: &UdpSocket,
+    stop: &std::sync::atomic::AtomicBool,
+    realtime: bool,
+) -> Vec<(u64, Instant)> {
+    if realtime {
+        assert!(realtime::this_thread(true), "SCHED_FIFO refused");
+    }
+    let mut got = Vec::new();
+    let mut buf = [0u8; 2048];
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        if let Ok((len, _)) = ap.recv_from(&mut buf) {
+            let now = Instant::now();
+            let mut r = mavlink::MavlinkReader::new(&buf[..len]);
+            while let Ok((_, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
+                if let MavMessage::VISION_POSITION_ESTIMATE(v) = m {
+                    got.push((v.usec, now));
+                }
+            }
+        }
+    }
+    got
+}
+
 /// One run of the daemon on `cfg_path`; with `browser`, a headless Chromium watches its view.
 fn run(
     cfg_path: &std::path::Path,
@@ -331,28 +360,30 @@ fn run_daemon(
         std::thread::sleep(Duration::from_secs(3));
     }
 
+    // The autopilot: a thread of its own that stamps each message as it arrives (so that
+    // writing the next frames never delays a reception's stamp).
+    let mut buf = [0u8; 2048];
+    while ap.recv_from(&mut buf).is_ok() {} // what an earlier run left
+    let stop_ap = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let autopilot = {
+        let ap = ap.try_clone().unwrap();
+        let stop = stop_ap.clone();
+        std::thread::spawn(move || receive(&ap, &stop, realtime))
+    };
+    // The cameras (this thread): at the daemon's priority in the real-time runs, as a camera's
+    // driver would not wait for a browser either.
+    if realtime {
+        assert!(realtime::this_thread(true), "SCHED_FIFO refused");
+    }
     let period = Duration::from_secs_f64(1.0 / RATE_HZ);
     let n = (SECONDS * RATE_HZ) as u64;
     let start = Instant::now();
     let mut sent_at: std::collections::HashMap<u64, Instant> = std::collections::HashMap::new();
-    let mut e2e: Vec<f64> = Vec::new();
-    let mut buf = [0u8; 2048];
     let mut header_buf = Vec::new();
     for k in 0..n {
         let due = start + period * k as u32;
-        // Receive while waiting for the next frame time.
-        while Instant::now() < due {
-            if let Ok((len, _)) = ap.recv_from(&mut buf) {
-                let now = Instant::now();
-                let mut r = mavlink::MavlinkReader::new(&buf[..len]);
-                while let Ok((_, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
-                    if let MavMessage::VISION_POSITION_ESTIMATE(v) = m {
-                        if let Some(t0) = sent_at.remove(&v.usec) {
-                            e2e.push((now - t0).as_secs_f64() * 1e6);
-                        }
-                    }
-                }
-            }
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
         }
         let t_us = 1_000_000 + (k as f64 * 1e6 / RATE_HZ) as u64;
         for (i, cam) in cams.iter().enumerate() {
@@ -377,7 +408,17 @@ fn run_daemon(
         sent_at.insert(t_us, Instant::now());
     }
     let elapsed = start.elapsed().as_secs_f64();
+    if realtime {
+        realtime::this_thread(false);
+    }
     std::thread::sleep(Duration::from_millis(300));
+    stop_ap.store(true, std::sync::atomic::Ordering::Relaxed);
+    let mut e2e: Vec<f64> = autopilot
+        .join()
+        .unwrap()
+        .into_iter()
+        .filter_map(|(usec, at)| sent_at.get(&usec).map(|t0| (at - *t0).as_secs_f64() * 1e6))
+        .collect();
     let status =
         std::fs::read_to_string(format!("/proc/{}/status", child.id())).unwrap_or_default();
     let hwm = status

@@ -27,3 +27,22 @@ pub fn command(program: impl AsRef<OsStr>, realtime: bool) -> Command {
         Command::new(program)
     }
 }
+
+/// The calling thread to SCHED_FIFO at [`PRIORITY`] (`true`; reset to normal in children it
+/// starts), or back to normal scheduling (`false`). Whether it took.
+#[allow(dead_code)] // latency.rs only
+pub fn this_thread(realtime: bool) -> bool {
+    let (policy, priority) = if realtime {
+        (
+            libc::SCHED_FIFO | libc::SCHED_RESET_ON_FORK,
+            PRIORITY.parse().unwrap_or(10),
+        )
+    } else {
+        (libc::SCHED_OTHER, 0)
+    };
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: a plain system call on the calling thread (pid 0).
+    unsafe { libc::sched_setscheduler(0, policy, &param) == 0 }
+}
