@@ -14,7 +14,8 @@
 //! drawing the page on this machine, at normal priority and at `nice -n 19` (skipped, saying
 //! so, without Chromium); with Chromium watching and without the view, the daemon at a
 //! real-time priority (`chrt -f 10`, as config/fisheye-mocap.service runs it; skipped, saying
-//! so, where that is not permitted); and without the view again. The bench's autopilot is a
+//! so, where that is not permitted), three runs of each interleaved, their steady states
+//! pooled for issue 15's target; and without the view again. The bench's autopilot is a
 //! thread of its own that stamps each message as it arrives; in the real-time runs it and the
 //! frame writer run at the daemon's priority too (a camera's driver and a flight controller do
 //! not wait for a browser either), so that what is measured is the daemon.
@@ -44,10 +45,16 @@ use rand_chacha::ChaCha8Rng;
 const RATE_HZ: f64 = 120.0;
 const SECONDS: f64 = 12.0;
 const FRAMES_PER_CAMERA: usize = 24;
+/// Runs with and without the view at the real-time priority, each.
+const PAIRS: usize = 3;
+/// The pooled figures leave out each run's first seconds (Chromium starting).
+const SETTLE_SECONDS: f64 = 2.0;
 
-/// One run's figures: the outside view's latencies (us, sorted), the status lines, memory.
+/// One run's figures: the outside view's latencies (us, sorted; `steady`: those of frames
+/// after the first [`SETTLE_SECONDS`]), the status lines, memory.
 struct Figures {
     e2e: Vec<f64>,
+    steady: Vec<f64>,
     status_lines: Vec<String>,
     rss: String,
     hwm: String,
@@ -169,6 +176,7 @@ fn main() {
         std::env::var("FISHEYE_MOCAP_CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
     let have_browser = std::path::Path::new(&chromium).exists();
     let mut runs: Vec<(&str, Figures)> = Vec::new();
+    let mut pooled: Option<(Vec<f64>, Vec<f64>)> = None;
     runs.push((
         "without the live view",
         run(&cfg_path, &cams, &frames, &ap, None),
@@ -197,15 +205,35 @@ fn main() {
         ));
         // The daemon at a real-time priority (as config/fisheye-mocap.service runs it): the
         // browser, at its normal priority, no longer preempts the pipeline.
+        // The issue's target is judged here: PAIRS runs with Chromium watching and PAIRS
+        // without the view, interleaved ABBAAB so that a drift of the machine falls on both,
+        // each run's steady state pooled.
         if realtime::permitted() {
-            runs.push((
-                "live view, headless Chromium watching, the daemon at SCHED_FIFO 10",
-                run_daemon(&ui_path, &cams, &frames, &ap, Some(&chromium), true),
-            ));
-            runs.push((
-                "without the live view, the daemon at SCHED_FIFO 10",
-                run_daemon(&cfg_path, &cams, &frames, &ap, None, true),
-            ));
+            let (mut watched, mut unwatched) = (Vec::new(), Vec::new());
+            for i in 0..2 * PAIRS {
+                let with_view = matches!(i % 4, 0 | 3);
+                let f = if with_view {
+                    run_daemon(&ui_path, &cams, &frames, &ap, Some(&chromium), true)
+                } else {
+                    run_daemon(&cfg_path, &cams, &frames, &ap, None, true)
+                };
+                if with_view {
+                    watched.extend_from_slice(&f.steady);
+                } else {
+                    unwatched.extend_from_slice(&f.steady);
+                }
+                runs.push((
+                    if with_view {
+                        "live view, headless Chromium watching, the daemon at SCHED_FIFO 10"
+                    } else {
+                        "without the live view, the daemon at SCHED_FIFO 10"
+                    },
+                    f,
+                ));
+            }
+            watched.sort_by(|a, b| a.total_cmp(b));
+            unwatched.sort_by(|a, b| a.total_cmp(b));
+            pooled = Some((watched, unwatched));
         } else {
             println!(
                 "chrt -f {} is not permitted here: the real-time runs are skipped",
@@ -232,6 +260,21 @@ fn main() {
         }
         println!("  outside view, frame written -> VISION_POSITION_ESTIMATE received: {} messages, p50 {:.0} us, p99 {:.0} us, max {:.0} us", f.e2e.len(), pct(0.5), pct(0.99), pct(1.0));
         println!("  daemon memory after the run: {}, peak {}", f.rss, f.hwm);
+    }
+    if let Some((watched, unwatched)) = pooled {
+        let pct = |v: &[f64], p: f64| v[((v.len() - 1) as f64 * p) as usize];
+        let (a, b) = (pct(&watched, 0.99), pct(&unwatched, 0.99));
+        println!(
+            "\nissue 15's target, at SCHED_FIFO 10, {PAIRS} runs each interleaved, after each run's first {SETTLE_SECONDS} s:"
+        );
+        println!(
+            "  Chromium watching: {} messages, p50 {:.0} us, p99 {a:.0} us; without the view: {} messages, p50 {:.0} us, p99 {b:.0} us; p99 ratio {:+.1} % (target within 10 %)",
+            watched.len(),
+            pct(&watched, 0.5),
+            unwatched.len(),
+            pct(&unwatched, 0.5),
+            (a / b - 1.0) * 100.0
+        );
     }
 }
 
@@ -413,12 +456,24 @@ fn run_daemon(
     }
     std::thread::sleep(Duration::from_millis(300));
     stop_ap.store(true, std::sync::atomic::Ordering::Relaxed);
-    let mut e2e: Vec<f64> = autopilot
+    let settle_us = 1_000_000 + (SETTLE_SECONDS * 1e6) as u64;
+    let got: Vec<(u64, f64)> = autopilot
         .join()
         .unwrap()
         .into_iter()
-        .filter_map(|(usec, at)| sent_at.get(&usec).map(|t0| (at - *t0).as_secs_f64() * 1e6))
+        .filter_map(|(usec, at)| {
+            sent_at
+                .get(&usec)
+                .map(|t0| (usec, (at - *t0).as_secs_f64() * 1e6))
+        })
         .collect();
+    let mut e2e: Vec<f64> = got.iter().map(|g| g.1).collect();
+    let mut steady: Vec<f64> = got
+        .iter()
+        .filter(|g| g.0 >= settle_us)
+        .map(|g| g.1)
+        .collect();
+    steady.sort_by(|a, b| a.total_cmp(b));
     let status =
         std::fs::read_to_string(format!("/proc/{}/status", child.id())).unwrap_or_default();
     let hwm = status
@@ -470,6 +525,7 @@ fn run_daemon(
     e2e.sort_by(|a, b| a.total_cmp(b));
     Figures {
         e2e,
+        steady,
         status_lines,
         rss,
         hwm,
