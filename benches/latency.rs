@@ -211,25 +211,24 @@ fn main() {
         if realtime::permitted() {
             let (mut watched, mut unwatched) = (Vec::new(), Vec::new());
             for i in 0..2 * PAIRS {
-                let with_view = matches!(i % 4, 0 | 3);
-                let f = if with_view {
-                    run_daemon(&ui_path, &cams, &frames, &ap, Some(&chromium), true)
+                let (name, cfg, browser, pool) = if matches!(i % 4, 0 | 3) {
+                    (
+                        "live view, headless Chromium watching, the daemon at SCHED_FIFO 10",
+                        &ui_path,
+                        Some(chromium.as_str()),
+                        &mut watched,
+                    )
                 } else {
-                    run_daemon(&cfg_path, &cams, &frames, &ap, None, true)
+                    (
+                        "without the live view, the daemon at SCHED_FIFO 10",
+                        &cfg_path,
+                        None,
+                        &mut unwatched,
+                    )
                 };
-                if with_view {
-                    watched.extend_from_slice(&f.steady);
-                } else {
-                    unwatched.extend_from_slice(&f.steady);
-                }
-                runs.push((
-                    if with_view {
-                        "live view, headless Chromium watching, the daemon at SCHED_FIFO 10"
-                    } else {
-                        "without the live view, the daemon at SCHED_FIFO 10"
-                    },
-                    f,
-                ));
+                let f = run_daemon(cfg, &cams, &frames, &ap, browser, true);
+                pool.extend_from_slice(&f.steady);
+                runs.push((name, f));
             }
             watched.sort_by(|a, b| a.total_cmp(b));
             unwatched.sort_by(|a, b| a.total_cmp(b));
@@ -251,7 +250,7 @@ fn main() {
     }
     println!("\n4 cameras x {RATE_HZ} Hz x 1280x800 for {SECONDS} s, link rate limit {limit} Hz");
     for (name, f) in &runs {
-        let pct = |p: f64| f.e2e[((f.e2e.len() - 1) as f64 * p) as usize];
+        let pct = |p: f64| percentile(&f.e2e, p);
         println!("\n{name} ({} groups sent in {:.2} s):", f.groups, f.elapsed);
         println!("  daemon status lines (frame arrival -> MAVLink write, per 4 s interval):");
         for l in &f.status_lines {
@@ -262,20 +261,24 @@ fn main() {
         println!("  daemon memory after the run: {}, peak {}", f.rss, f.hwm);
     }
     if let Some((watched, unwatched)) = pooled {
-        let pct = |v: &[f64], p: f64| v[((v.len() - 1) as f64 * p) as usize];
-        let (a, b) = (pct(&watched, 0.99), pct(&unwatched, 0.99));
+        let (a, b) = (percentile(&watched, 0.99), percentile(&unwatched, 0.99));
         println!(
             "\nissue 15's target, at SCHED_FIFO 10, {PAIRS} runs each interleaved, after each run's first {SETTLE_SECONDS} s:"
         );
         println!(
             "  Chromium watching: {} messages, p50 {:.0} us, p99 {a:.0} us; without the view: {} messages, p50 {:.0} us, p99 {b:.0} us; p99 ratio {:+.1} % (target within 10 %)",
             watched.len(),
-            pct(&watched, 0.5),
+            percentile(&watched, 0.5),
             unwatched.len(),
-            pct(&unwatched, 0.5),
+            percentile(&unwatched, 0.5),
             (a / b - 1.0) * 100.0
         );
     }
+}
+
+/// The `p` quantile (0..=1) of sorted, non-empty `v`.
+fn percentile(v: &[f64], p: f64) -> f64 {
+    v[((v.len() - 1) as f64 * p) as usize]
 }
 
 /// The live view's address in the run that serves it.

@@ -49,9 +49,10 @@ where
 {
     let used = (tw * k) as usize;
     let mut columns = vec![T::default(); used];
-    // The rounded mean (s + area/2) / area by a multiplication: s < 2^25 and area < 2^17 here,
-    // so the product's error (2^-52 relative) never crosses an integer and the truncation is
-    // the exact integer quotient; an integer division per pixel cost as much as the sums.
+    // The rounded mean (s + area/2) / area by a multiplication: the quotient is at most 255,
+    // so the product's error (2^-52 relative, under 2^-44) stays below the 1/area that
+    // separates a fraction from the next integer for any area below 2^44, and the truncation
+    // is the exact integer quotient; an integer division per pixel cost as much as the sums.
     let area = k * k;
     let (half, inv) = (f64::from(area / 2), 1.0 / f64::from(area));
     for ty in 0..th {
