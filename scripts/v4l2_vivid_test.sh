@@ -12,7 +12,8 @@ cd "$(dirname "$0")/.."
 work=target/vivid
 rm -rf "$work" && mkdir -p "$work/initrd"/{bin,modules,lib64,lib/x86_64-linux-gnu,proc,sys,dev,tmp}
 
-cargo build --release --features v4l2 --example v4l2_probe --bin fisheye-mocap
+# The same selection as .ci/run's release build, so that after it this builds nothing.
+cargo build --release --workspace --bins --examples --features fisheye-mocap/v4l2
 
 pkg=$(apt-cache depends linux-image-amd64 | awk '/Depends: linux-image-/ {print $2; exit}')
 (cd "$work" && apt-get download "$pkg" >/dev/null 2>&1 && dpkg-deb -x ./*.deb kernel)
