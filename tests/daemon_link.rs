@@ -439,3 +439,82 @@ async fn a_link_whose_input_ends_is_opened_again() {
     drop(first);
     d.stop().await;
 }
+
+#[test]
+fn the_frame_stream_beyond_loopback_needs_allow_remote_and_check_says_what_listens() {
+    // Frames from the network fly the vehicle: an address beyond loopback is refused at load
+    // unless the config says so (it was taken as it was).
+    let path = std::path::Path::new("lab.toml");
+    let remote = common::daemon::config_text("0.0.0.0:5600", "udpout:127.0.0.1:14550", "");
+    let e = Config::parse(&remote, path).unwrap_err().to_string();
+    assert!(
+        e.contains("stream.listen") && e.contains("allow_remote"),
+        "{e}"
+    );
+    assert!(!e.contains('\n'), "one line: {e}");
+    let allowed = remote.replace("ack = true", "ack = true\nallow_remote = true");
+    let cfg = Config::parse(&allowed, path).unwrap();
+    let summary = cfg.security_summary();
+    assert!(
+        summary.contains("BEYOND LOOPBACK WITHOUT AUTHENTICATION"),
+        "{summary}"
+    );
+    // Loopback and a Unix socket need nothing.
+    let local = common::daemon::config("127.0.0.1:5600", "udpin:0.0.0.0:14540", "");
+    let s = local.security_summary();
+    assert!(
+        s.starts_with("security: frame stream on 127.0.0.1:5600 (loopback"),
+        "{s}"
+    );
+    assert!(
+        s.contains("MAVLink listening on 0.0.0.0:14540 beyond loopback (unsigned"),
+        "{s}"
+    );
+    assert!(
+        s.contains("live view off") && s.contains("no camera nodes"),
+        "{s}"
+    );
+    let unix = common::daemon::config_text("unix:/tmp/fm.sock", "udpout:127.0.0.1:14550", "");
+    assert!(Config::parse(&unix, path).is_ok());
+    // A camera node's --listen is checked as the file's would be.
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("lab.toml");
+    std::fs::write(
+        &p,
+        common::daemon::config_text("127.0.0.1:5600", "udpout:127.0.0.1:14550", "")
+            .replace("name = \"west\"", "name = \"west\"\nsource = \"zenoh\"")
+            + "\n[zenoh]\nrig = \"lab\"\nlisten = [\"tcp/127.0.0.1:7447\"]\nconnect = [\"tcp/127.0.0.1:7447\"]\n",
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
+        .args([
+            "camera-node",
+            "--camera",
+            "south",
+            "--stream-listen",
+            "0.0.0.0:5601",
+            "--config",
+        ])
+        .arg(&p)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("stream.listen (--stream-listen)") && err.contains("allow_remote"),
+        "{err}"
+    );
+    // And `check` ends with the summary.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
+        .args(["check", "--config"])
+        .arg(&p)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let last = text.lines().last().unwrap_or("");
+    assert!(last.starts_with("security: "), "{text}");
+    assert!(
+        last.contains("camera nodes over Zenoh at tcp/127.0.0.1:7447"),
+        "{last}"
+    );
+}

@@ -299,3 +299,191 @@ fn the_mavlink_input_path_never_panics_and_keeps_only_finite_attitudes() {
         })
         .unwrap();
 }
+
+// ------------------------------------------------------------------------------------------
+// Camera nodes' messages (issue 29): the fusion node's receive path.
+
+/// Any u64 capture time from the wire, shifted by any offset, saturates instead of wrapping or
+/// panicking (a time of 2^63 or more overflowed `as i64 - offset` in Zenoh's callback).
+#[test]
+fn a_shared_time_of_any_u64_maps_without_overflow() {
+    use fisheye_mocap::net::{from_shared, shift_us, to_shared};
+    let cfg = ProptestConfig::with_cases(cases());
+    proptest!(cfg, |(t in any::<u64>(), by in any::<i64>())| {
+        let want = (i128::from(t) + i128::from(by)).clamp(0, i128::from(u64::MAX));
+        prop_assert_eq!(i128::from(shift_us(t, by)), want);
+        // The real offset of this host, both ways.
+        let _ = from_shared(t);
+        let _ = to_shared(t);
+    });
+    for t in [
+        0,
+        1,
+        i64::MAX as u64,
+        i64::MAX as u64 + 1,
+        u64::MAX - 1,
+        u64::MAX,
+    ] {
+        let _ = from_shared(t);
+        assert_eq!(shift_us(t, i64::MIN).min(t), shift_us(t, i64::MIN));
+        assert_eq!(shift_us(t, i64::MAX).max(t), shift_us(t, i64::MAX));
+    }
+}
+
+/// The fixture's two cameras as camera nodes' (`source = "zenoh"`, rig "lab").
+fn remote_config() -> Config {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/replay-paper/daemon.toml"),
+    )
+    .unwrap()
+    .replace("name = \"cam1\"", "name = \"cam1\"\nsource = \"zenoh\"")
+    .replace("name = \"cam2\"", "name = \"cam2\"\nsource = \"zenoh\"")
+        + "\n[zenoh]\nrig = \"lab\"\nlisten = [\"tcp/127.0.0.1:7447\"]\n";
+    Config::parse(&text, Path::new("remote.toml")).unwrap()
+}
+
+/// A message of camera `id` as a node would send it, for the property test to bend.
+fn node_message(id: u32, time_base: u8, capture_us: u64, u: f64, v: f64, n: usize) -> Vec<u8> {
+    use fisheye_mocap::geometry::Pixel;
+    use fisheye_mocap::net::{wire, TimeBase};
+    use fisheye_mocap::pipeline::{DetectedBlob, Detections, TrackStatus};
+    let d = Detections {
+        camera_id: id,
+        seq: 1,
+        capture_us,
+        status: TrackStatus::Tracked,
+        blobs: (0..n)
+            .map(|k| DetectedBlob::isotropic(Pixel::new(u + k as f64, v), 0.05, 900.0, 12))
+            .collect(),
+        candidates: 1,
+        static_lights_seen: 0,
+        detect_us: 40,
+    };
+    let base = if time_base % 2 == 0 {
+        TimeBase::Shared
+    } else {
+        TimeBase::Source
+    };
+    wire::encode(base, &d, capture_us)
+}
+
+#[test]
+fn a_camera_nodes_messages_never_panic_and_only_checked_ones_are_fused() {
+    use fisheye_mocap::daemon::{receive_remote, DaemonStats, RemoteReceiver, RemoteStatus};
+    use fisheye_mocap::net::TimeBase;
+    use fisheye_mocap::pipeline::CameraStage;
+    use std::sync::Mutex;
+    let cfg = remote_config();
+    let setup = cfg.pipeline_setup().unwrap();
+    let stages: Vec<(String, Mutex<CameraStage>)> = CameraStage::all(&setup)
+        .into_iter()
+        .map(|s| (s.name.clone(), Mutex::new(s)))
+        .collect();
+    let now = 100_000_000_000u64;
+    let stats = DaemonStats::default();
+    *stats.remote.lock().unwrap() = stages
+        .iter()
+        .enumerate()
+        .map(|(i, (name, _))| RemoteStatus {
+            camera: i,
+            name: name.clone(),
+            alive: true,
+            in_sync: true,
+            in_sync_at_us: now,
+            ..RemoteStatus::default()
+        })
+        .collect();
+    let (tx, rx) = std::sync::mpsc::sync_channel(1 << 20);
+    let receiver = RemoteReceiver {
+        rig: "lab",
+        time_base: TimeBase::Shared,
+        max_offset_us: 2_000.0,
+        stages: &stages,
+        obs: &tx,
+        stats: &stats,
+        hub: None,
+    };
+    let shared_now = fisheye_mocap::net::to_shared(now);
+    let message = prop_oneof![
+        // Noise.
+        proptest::collection::vec(any::<u8>(), 0..700),
+        // Well-formed, with any camera id, time base, capture time, place and count.
+        (
+            0u32..4,
+            any::<u8>(),
+            prop_oneof![
+                Just(shared_now),
+                (0u64..4_000_000).prop_map(move |d| shared_now.saturating_sub(2_000_000) + d),
+                any::<u64>()
+            ],
+            -1e6f64..1e6,
+            -1e6f64..1e6,
+            0usize..14
+        )
+            .prop_map(|(id, tb, t, u, v, n)| node_message(id, tb, t, u, v, n)),
+        // Well-formed with bytes changed.
+        (
+            0u32..2,
+            proptest::collection::vec((0usize..700, any::<u8>()), 1..8)
+        )
+            .prop_map(move |(id, flips)| {
+                let mut b = node_message(id, 0, shared_now, 400.0, 400.0, 2);
+                let n = b.len().max(1);
+                for (i, x) in flips {
+                    if let Some(slot) = b.get_mut(i % n) {
+                        *slot = x;
+                    }
+                }
+                b
+            }),
+    ];
+    let key = prop_oneof![
+        Just("fisheye-mocap/lab/cam1/blobs".to_string()),
+        Just("fisheye-mocap/lab/cam2/blobs".to_string()),
+        Just("fisheye-mocap/lab/cam9/blobs".to_string()),
+        Just("fisheye-mocap/other/cam1/blobs".to_string()),
+        "\\PC{0,40}",
+    ];
+    let cfg = ProptestConfig::with_cases(cases());
+    proptest!(cfg, |(k in key, m in message, late in 0u64..8_000_000)| {
+        receive_remote(&receiver, &k, &m, now + late);
+    });
+    // Whatever was fused: finite rays, and only in the fusion node's own time base (a
+    // "source" message is refused, never fused at the time it claims).
+    let mut fused = 0;
+    while let Ok(o) = rx.try_recv() {
+        fused += 1;
+        for r in o.ray.iter().chain(o.lights.iter()) {
+            assert!(r
+                .origin
+                .0
+                .iter()
+                .chain(r.dir.as_vector().iter())
+                .all(|x| x.is_finite()));
+        }
+        assert!(
+            o.capture_us <= now + 8_000_000 + 3_000,
+            "a capture time from the future"
+        );
+        assert!(
+            o.capture_us + 1_000_000 >= now,
+            "a capture time over 1 s old"
+        );
+    }
+    let remote = stats.remote.lock().unwrap();
+    let sum = |f: fn(&RemoteStatus) -> u64| remote.iter().map(f).sum::<u64>();
+    eprintln!(
+        "fused {fused}; refused: time base {}, capture time {}, out of sync {}; bad {}",
+        sum(|r| r.refused_time_base),
+        sum(|r| r.refused_capture_time),
+        sum(|r| r.refused_out_of_sync),
+        sum(|r| r.bad)
+    );
+    assert!(sum(|r| r.refused_time_base) > 0);
+    assert!(sum(|r| r.refused_capture_time) > 0);
+    assert!(sum(|r| r.bad) > 0);
+    assert!(
+        sum(|r| r.refused_out_of_sync) > 0,
+        "after 6 s without a measurement"
+    );
+}

@@ -34,6 +34,11 @@ impl Drop for Killed {
 /// `fisheye-mocap replay --ui` of the fixture, looping, with `config` (the fixture's unless
 /// given); returns once the view answers.
 fn replay_with_view(config: &Path, port: u16) -> Killed {
+    replay_with_view_at(config, "127.0.0.1", port)
+}
+
+/// [`replay_with_view`] serving on `ip` (beyond loopback the config must have its token).
+fn replay_with_view_at(config: &Path, ip: &str, port: u16) -> Killed {
     let out = tempfile::tempdir().unwrap();
     let child = Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
         .arg("replay")
@@ -44,7 +49,7 @@ fn replay_with_view(config: &Path, port: u16) -> Killed {
         .arg("--out")
         .arg(out.path().join("r.csv"))
         .arg("--ui")
-        .arg(format!("127.0.0.1:{port}"))
+        .arg(format!("{ip}:{port}"))
         .arg("--loop")
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -52,7 +57,7 @@ fn replay_with_view(config: &Path, port: u16) -> Killed {
         .unwrap();
     let k = Killed(child);
     let t0 = Instant::now();
-    while TcpStream::connect(("127.0.0.1", port)).is_err() {
+    while TcpStream::connect((ip, port)).is_err() {
         assert!(
             t0.elapsed() < Duration::from_secs(20),
             "the view never answered"
@@ -63,14 +68,37 @@ fn replay_with_view(config: &Path, port: u16) -> Killed {
     k
 }
 
+/// A GET with another `Host` header; the status and the body.
+fn http_as(port: u16, host: &str, path: &str) -> (u16, String) {
+    request(port, host, "GET", path, None, "")
+}
+
 /// One HTTP/1.1 request; the status and the body.
 fn http(port: u16, method: &str, path: &str, body: Option<&str>, extra: &str) -> (u16, String) {
+    request(
+        port,
+        &format!("127.0.0.1:{port}"),
+        method,
+        path,
+        body,
+        extra,
+    )
+}
+
+fn request(
+    port: u16,
+    host: &str,
+    method: &str,
+    path: &str,
+    body: Option<&str>,
+    extra: &str,
+) -> (u16, String) {
     let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
     let body = body.unwrap_or("");
     write!(
         s,
-        "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n{extra}\r\n{body}",
+        "{method} {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n{extra}\r\n{body}",
         body.len()
     )
     .unwrap();
@@ -147,12 +175,8 @@ fn the_view_serves_its_embedded_page_and_asks_for_its_token() {
 
     // With a token in the config: refused without it, served with it.
     let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("daemon.toml");
-    let mut text = std::fs::read_to_string(fixture().join("daemon.toml")).unwrap();
-    text.push_str("\n[ui]\nlisten = \"127.0.0.1:1\"\ntoken = \"0123456789abcdef-view\"\n");
-    std::fs::write(&cfg, text).unwrap();
     let port = free_port();
-    let _r = replay_with_view(&cfg, port);
+    let _r = replay_with_view(&config_with_token(dir.path()), port);
     assert_eq!(http(port, "GET", "/", None, "").0, 401);
     assert_eq!(http(port, "GET", "/?token=wrong", None, "").0, 401);
     assert_eq!(upgrade_status(port, "/ws"), 401);
@@ -162,6 +186,54 @@ fn the_view_serves_its_embedded_page_and_asks_for_its_token() {
         200
     );
     assert_eq!(upgrade_status(port, "/ws?token=0123456789abcdef-view"), 101);
+    // The page's script carries no data and is loaded without the page's query: it needs no
+    // token (it answered 401 before, and a view with a token never left "connecting...").
+    assert_eq!(http(port, "GET", "/app.js", None, "").0, 200);
+    // Another site's page in the operator's browser, even with the token, gets nothing.
+    let addr = format!("127.0.0.1:{port}");
+    let status = |host: &str, origin: Option<&str>, path: &str| {
+        common::ws::connect_as(&addr, path, host, origin, Duration::from_secs(10))
+            .unwrap()
+            .0
+    };
+    let own = format!("http://{addr}");
+    assert_eq!(
+        status(&addr, Some(&own), "/ws?token=0123456789abcdef-view"),
+        101
+    );
+    assert_eq!(
+        status(
+            &addr,
+            Some("http://evil.example"),
+            "/ws?token=0123456789abcdef-view"
+        ),
+        403
+    );
+}
+
+#[test]
+fn a_page_of_another_site_cannot_read_the_feed() {
+    let port = free_port();
+    let _r = replay_with_view(&fixture().join("daemon.toml"), port);
+    let addr = format!("127.0.0.1:{port}");
+    let status = |host: &str, origin: Option<&str>| {
+        common::ws::connect_as(&addr, "/ws", host, origin, Duration::from_secs(10))
+            .unwrap()
+            .0
+    };
+    // The page itself, loaded from here (by address or as localhost).
+    assert_eq!(status(&addr, Some(&format!("http://{addr}"))), 101);
+    let local = format!("localhost:{port}");
+    assert_eq!(status(&local, Some(&format!("http://{local}"))), 101);
+    // A cross-origin upgrade from a page elsewhere.
+    assert_eq!(status(&addr, Some("http://evil.example")), 403);
+    assert_eq!(status(&addr, Some("null")), 403);
+    // DNS rebinding: a name of the attacker's pointed at 127.0.0.1 is same-origin with the
+    // view; without a token the view answers only to an address or localhost.
+    let rebound = format!("rebind.evil.example:{port}");
+    assert_eq!(status(&rebound, Some(&format!("http://{rebound}"))), 403);
+    let (code, _) = http_as(port, &rebound, "/");
+    assert_eq!(code, 403);
 }
 
 #[test]
@@ -203,6 +275,138 @@ fn counters(driver: u16, session: &str) -> serde_json::Value {
 fn the_page_draws_both_cameras_and_the_room_in_headless_chromium() {
     let port = free_port();
     let _r = replay_with_view(&fixture().join("daemon.toml"), port);
+    page_in_chromium(&format!("http://127.0.0.1:{port}/"), "ui-screenshot.png");
+}
+
+/// A copy of the fixture's config with `[ui]` asking for [`TOKEN`].
+fn config_with_token(dir: &Path) -> PathBuf {
+    let cfg = dir.join("daemon.toml");
+    let mut text = std::fs::read_to_string(fixture().join("daemon.toml")).unwrap();
+    text.push_str(&format!(
+        "\n[ui]\nlisten = \"127.0.0.1:1\"\ntoken = \"{TOKEN}\"\n"
+    ));
+    std::fs::write(&cfg, text).unwrap();
+    cfg
+}
+
+const TOKEN: &str = "0123456789abcdef-view";
+
+#[test]
+#[ignore = "needs Chromium and ChromeDriver: apt-get install chromium chromium-driver && cargo test --test ui -- --ignored"]
+fn the_page_works_with_its_token_in_headless_chromium() {
+    // The page stayed at "connecting..." whenever a token was set: its script was refused.
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let _r = replay_with_view(&config_with_token(dir.path()), port);
+    page_in_chromium(
+        &format!("http://127.0.0.1:{port}/?token={TOKEN}"),
+        "ui-screenshot-token.png",
+    );
+}
+
+/// The namespace's address the view is served on beyond loopback.
+const NETNS_ADDRESS: &str = "10.253.0.1";
+const INNER: &str = "FISHEYE_MOCAP_UI_IN_NETNS";
+
+#[test]
+#[ignore = "needs root, ip, Chromium and ChromeDriver: cargo test --test ui -- --ignored"]
+fn the_page_works_with_its_token_beyond_loopback_in_a_namespace_of_its_own() {
+    // As deployed: the daemon on a LAN address with its token, the browser on another host. A
+    // network namespace of this test's own with a veth pair (both ends inside it) stands for
+    // the LAN: nothing leaves it. This test runs the next one inside it.
+    // SAFETY: a plain syscall.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("SKIPPED: not root, no network namespace of our own");
+        return;
+    }
+    let ns = format!("fmui{}", std::process::id());
+    let ip = |args: &[&str]| {
+        Command::new("ip")
+            .args(args)
+            .status()
+            .map(|s| s.success())
+            .unwrap_or(false)
+    };
+    if !ip(&["netns", "add", &ns]) {
+        eprintln!("SKIPPED: ip netns add failed (no iproute2, or no namespaces here)");
+        return;
+    }
+    struct Ns(String);
+    impl Drop for Ns {
+        fn drop(&mut self) {
+            let _ = Command::new("ip").args(["netns", "del", &self.0]).status();
+        }
+    }
+    let _ns = Ns(ns.clone());
+    let cidr = format!("{NETNS_ADDRESS}/24");
+    for step in [
+        vec!["-n", &ns, "link", "set", "lo", "up"],
+        vec![
+            "-n", &ns, "link", "add", "lan0", "type", "veth", "peer", "name", "lan1",
+        ],
+        vec!["-n", &ns, "addr", "add", &cidr, "dev", "lan0"],
+        vec!["-n", &ns, "link", "set", "lan0", "up"],
+        vec!["-n", &ns, "link", "set", "lan1", "up"],
+    ] {
+        assert!(ip(&step), "ip {step:?} failed");
+    }
+    let status = Command::new("ip")
+        .args(["netns", "exec", &ns])
+        .arg(std::env::current_exe().unwrap())
+        .args([
+            "--ignored",
+            "--exact",
+            "--nocapture",
+            "inside_a_namespace_the_page_works_with_its_token_on_a_lan_address",
+        ])
+        .env(INNER, "1")
+        .status()
+        .unwrap();
+    assert!(status.success(), "the page beyond loopback failed (above)");
+}
+
+#[test]
+#[ignore = "run by the_page_works_with_its_token_beyond_loopback_in_a_namespace_of_its_own"]
+fn inside_a_namespace_the_page_works_with_its_token_on_a_lan_address() {
+    if std::env::var_os(INNER).is_none() {
+        eprintln!("SKIPPED here: the namespace test runs this inside its namespace");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let _r = replay_with_view_at(&config_with_token(dir.path()), NETNS_ADDRESS, port);
+    // Without the token, nothing but the static script.
+    let plain = |path: &str| {
+        let mut s = TcpStream::connect((NETNS_ADDRESS, port)).unwrap();
+        write!(
+            s,
+            "GET {path} HTTP/1.1\r\nHost: {NETNS_ADDRESS}:{port}\r\nConnection: close\r\n\r\n"
+        )
+        .unwrap();
+        let mut line = String::new();
+        BufReader::new(s).read_line(&mut line).unwrap();
+        line.split_whitespace().nth(1).unwrap_or("").to_string()
+    };
+    assert_eq!(plain("/"), "401");
+    assert_eq!(plain("/app.js"), "200");
+    let addr = format!("{NETNS_ADDRESS}:{port}");
+    let ws = |path: &str| {
+        common::ws::connect(&addr, path, Duration::from_secs(10))
+            .unwrap()
+            .0
+    };
+    assert_eq!(ws("/ws"), 401);
+    assert_eq!(ws(&format!("/ws?token={TOKEN}")), 101);
+    page_in_chromium(
+        &format!("http://{NETNS_ADDRESS}:{port}/?token={TOKEN}"),
+        "ui-screenshot-lan.png",
+    );
+}
+
+/// Opens `url` in headless Chromium through ChromeDriver and checks the page: both cameras'
+/// thumbnails and the 3D view updating, the estimate shown, no console errors, a screenshot in
+/// `target/<screenshot>`.
+fn page_in_chromium(url: &str, screenshot: &str) {
     let driver_port = free_port();
     let driver =
         std::env::var("FISHEYE_MOCAP_CHROMEDRIVER").unwrap_or_else(|_| "chromedriver".into());
@@ -233,7 +437,7 @@ fn the_page_draws_both_cameras_and_the_room_in_headless_chromium() {
     assert_eq!(code, 200, "{r}");
     let v = json(&r);
     let session = v["value"]["sessionId"].as_str().unwrap().to_string();
-    let url = serde_json::json!({ "url": format!("http://127.0.0.1:{port}/") });
+    let url = serde_json::json!({ "url": url });
     let (code, r) = http(
         driver_port,
         "POST",
@@ -329,7 +533,9 @@ fn the_page_draws_both_cameras_and_the_room_in_headless_chromium() {
         "a nearly blank page: {} colours",
         colours.len()
     );
-    let shot = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/ui-screenshot.png");
+    let shot = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("target")
+        .join(screenshot);
     std::fs::write(&shot, &png).unwrap();
     eprintln!("screenshot: {}", shot.display());
     let _ = http(
@@ -487,4 +693,59 @@ fn ui_threads() -> Vec<(i32, u32)> {
         out.push((rest[19 - 3].parse().unwrap(), rest[41 - 3].parse().unwrap()));
     }
     out
+}
+
+#[test]
+fn the_view_has_a_slot_per_camera_local_or_remote_each_in_its_own() {
+    // cam1 from a camera node, cam2 local: the view was built from the local stages alone and
+    // looked up by the config's index, so cam2 went into cam1's slot and cam1 was never shown.
+    use fisheye_mocap::geometry::Pixel;
+    use fisheye_mocap::pipeline::{CameraStage, DetectedBlob, Detections, TrackStatus};
+    let text = std::fs::read_to_string(fixture().join("daemon.toml"))
+        .unwrap()
+        .replace("name = \"cam1\"", "name = \"cam1\"\nsource = \"zenoh\"")
+        + "\n[zenoh]\nrig = \"lab\"\nlisten = [\"tcp/127.0.0.1:7447\"]\n";
+    let cfg = fisheye_mocap::config::Config::parse(&text, Path::new("mixed.toml")).unwrap();
+    let setup = cfg.pipeline_setup().unwrap();
+    let mut stages = CameraStage::all(&setup);
+    let local = stages.pop().unwrap();
+    let mut remote = stages.pop().unwrap();
+    assert_eq!(
+        (remote.name.as_str(), local.name.as_str()),
+        ("cam1", "cam2")
+    );
+    // Local first, as the daemon holds them.
+    let hub = fisheye_mocap::ui::UiHub::new([&local, &remote], &setup, 0.0);
+    assert_eq!(hub.cameras.len(), 2);
+    assert_eq!(hub.cameras[0].lock().unwrap().name, "cam1");
+    assert_eq!(hub.cameras[1].lock().unwrap().name, "cam2");
+    // A remote camera's detections land in its own slot, with its blob and ray.
+    let d = Detections {
+        camera_id: remote.id,
+        seq: 1,
+        capture_us: 10,
+        status: TrackStatus::Tracked,
+        blobs: vec![DetectedBlob::isotropic(
+            Pixel::new(420.0, 400.0),
+            0.05,
+            900.0,
+            12,
+        )],
+        candidates: 1,
+        static_lights_seen: 0,
+        detect_us: 40,
+    };
+    let o = remote.observe(&d, 11);
+    assert!(o.ray.is_some());
+    hub.camera_detections(&remote, &d, &o, 11);
+    let v = hub.cameras[0].lock().unwrap();
+    assert_eq!(v.blobs, vec![Pixel::new(420.0, 400.0)]);
+    assert_eq!(v.rays.len(), 1);
+    assert_eq!(v.last_frame_us, 11);
+    drop(v);
+    let other = hub.cameras[1].lock().unwrap();
+    assert!(
+        other.blobs.is_empty() && other.last_frame_us == 0,
+        "cam2's slot was written"
+    );
 }

@@ -70,7 +70,10 @@ pub fn camera_node(
     init_logging();
     let mut cfg = load_config(config)?;
     if let Some(listen) = stream_listen {
-        cfg.stream.listen = listen;
+        if let Err(e) = cfg.set_stream_listen(listen, config) {
+            eprintln!("error: {e}");
+            return Err(ExitCode::from(2));
+        }
     }
     let interval = status_interval(status_every)?;
     if let Some(data) = replay {

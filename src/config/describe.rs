@@ -163,7 +163,88 @@ impl Config {
             )),
             None => s.push_str("live view: off (no [ui])\n"),
         }
+        s.push_str(&self.security_summary());
+        s.push('\n');
         s
+    }
+
+    /// One line: what listens where (or connects where) and with what authentication
+    /// (docs/security.md says the same at length).
+    pub fn security_summary(&self) -> String {
+        let mut parts = Vec::new();
+        let st = &self.stream.listen;
+        parts.push(match st.strip_prefix("unix:") {
+            Some(p) => format!("frame stream on Unix socket {p} (mode 0660)"),
+            None => match st.parse::<std::net::SocketAddr>() {
+                Ok(a) if a.ip().is_loopback() => {
+                    format!("frame stream on {st} (loopback: this host only, no authentication)")
+                }
+                _ => format!(
+                    "frame stream on {st} BEYOND LOOPBACK WITHOUT AUTHENTICATION (stream.allow_remote): whoever reaches it can fly the vehicle"
+                ),
+            },
+        });
+        let l = &self.link;
+        let (kind, rest) = l.address.split_once(':').unwrap_or(("", &l.address));
+        let host = rest.rsplit_once(':').map(|(h, _)| h).unwrap_or(rest);
+        let loopback = host
+            .trim_matches(|c| c == '[' || c == ']')
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback());
+        let signed = if l.signing_key.is_some() {
+            "signed"
+        } else {
+            "unsigned"
+        };
+        parts.push(match kind {
+            "serial" => format!("MAVLink on serial {rest} ({signed})"),
+            "udpin" | "tcpin" if loopback => {
+                format!("MAVLink listening on {rest} (loopback, {signed})")
+            }
+            "udpin" | "tcpin" => format!(
+                "MAVLink listening on {rest} beyond loopback ({signed}{})",
+                if l.signing_key.is_some() {
+                    ""
+                } else {
+                    ": whoever reaches it can talk to the link; set link.signing_key"
+                }
+            ),
+            _ => format!("MAVLink to {rest} ({signed})"),
+        });
+        parts.push(match &self.ui {
+            None => "live view off".into(),
+            Some(u) => match &u.token {
+                Some(_) => format!(
+                    "live view on {} (token; other sites' pages refused)",
+                    u.listen
+                ),
+                None => format!(
+                    "live view on {} (loopback, no token; other sites' pages and names other than an address refused)",
+                    u.listen
+                ),
+            },
+        });
+        parts.push(match &self.zenoh {
+            None => "no camera nodes".into(),
+            Some(z) => {
+                let ends: Vec<&String> = z.listen.iter().chain(z.connect.iter()).collect();
+                let ends = ends
+                    .iter()
+                    .map(|e| e.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ");
+                match &z.tls {
+                    Some(t) if t.hosts.is_empty() => format!(
+                        "camera nodes over Zenoh at {ends} (mutual TLS; any host of the rig's CA may publish any camera)"
+                    ),
+                    Some(_) => format!(
+                        "camera nodes over Zenoh at {ends} (mutual TLS; each host only its own cameras)"
+                    ),
+                    None => format!("camera nodes over Zenoh at {ends} (loopback, no TLS)"),
+                }
+            }
+        });
+        format!("security: {}", parts.join("; "))
     }
 }
 

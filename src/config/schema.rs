@@ -238,6 +238,11 @@ pub struct StreamConfig {
     /// A connection that starts no frame for this long is closed.
     #[serde(default = "default_idle_timeout_s")]
     pub idle_timeout_s: u64,
+    /// Listen beyond loopback. The frame stream has no authentication: whoever reaches the
+    /// port can send frames that fly the vehicle, so an address other than loopback (or a
+    /// Unix socket) is refused unless this says so.
+    #[serde(default)]
+    pub allow_remote: bool,
 }
 
 fn default_max_connections() -> usize {
@@ -264,6 +269,7 @@ impl Default for StreamConfig {
             max_connections: default_max_connections(),
             frame_timeout_ms: default_frame_timeout_ms(),
             idle_timeout_s: default_idle_timeout_s(),
+            allow_remote: false,
         }
     }
 }

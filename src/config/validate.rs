@@ -37,6 +37,18 @@ impl Config {
         Ok(())
     }
 
+    /// Listen for frames at `listen` instead of the file's `[stream] listen` (a camera node's
+    /// `--stream-listen`), checked as the file's would be: `path` names where the rest came from.
+    pub fn set_stream_listen(&mut self, listen: String, path: &Path) -> Result<(), ConfigError> {
+        self.stream.listen = listen;
+        self.validate_stream()
+            .map_err(|(field, message)| ConfigError::Invalid {
+                path: path.to_owned(),
+                field: format!("{field} (--stream-listen)"),
+                message,
+            })
+    }
+
     /// `ui`: the live view.
     fn validate_ui(&self) -> Result<(), Invalid> {
         if let Some(ui) = &self.ui {
@@ -350,16 +362,30 @@ impl Config {
                 ))
             }
             Some(_) => {}
-            None if self.stream.listen.parse::<std::net::SocketAddr>().is_err() => {
-                return Err(bad(
-                    "stream.listen".into(),
-                    format!(
-                        "`{}` is not an address:port or unix:PATH",
-                        self.stream.listen
-                    ),
-                ))
-            }
-            None => {}
+            None => match self.stream.listen.parse::<std::net::SocketAddr>() {
+                Err(_) => {
+                    return Err(bad(
+                        "stream.listen".into(),
+                        format!(
+                            "`{}` is not an address:port or unix:PATH",
+                            self.stream.listen
+                        ),
+                    ))
+                }
+                Ok(a) if !a.ip().is_loopback() && !st.allow_remote => {
+                    return Err(bad(
+                        "stream.listen".into(),
+                        format!(
+                            "{} is beyond loopback and the frame stream has no authentication: \
+                             frames from the network would fly the vehicle; keep it on 127.0.0.1 \
+                             (or unix:PATH), or set stream.allow_remote = true on a network only \
+                             your cameras reach",
+                            self.stream.listen
+                        ),
+                    ))
+                }
+                Ok(_) => {}
+            },
         }
         Ok(())
     }

@@ -42,7 +42,9 @@ mod remote;
 mod status;
 mod stream_in;
 
-pub use remote::RemoteStatus;
+pub use remote::{
+    receive as receive_remote, RemoteReceiver, RemoteStatus, CAPTURE_MAX_AGE_US, CLOCK_MAX_AGE,
+};
 
 use devices::spawn_device;
 use status::{node_status_line, status_line, StatusMemory};
@@ -249,7 +251,8 @@ impl Daemon {
         // The live view binds first, so that a busy port is an error before anything runs.
         let ui = match &cfg.ui {
             Some(settings) if node.is_none() => {
-                let hub = crate::ui::UiHub::new(&stages, &setup, cfg.room.heading_deg);
+                let all = stages.iter().chain(remote_stages.iter());
+                let hub = crate::ui::UiHub::new(all, &setup, cfg.room.heading_deg);
                 Some((crate::ui::bind(settings, hub.clone()).await?, hub))
             }
             _ => None,
@@ -310,11 +313,11 @@ impl Daemon {
         if let (Some((session, z)), false) = (&zenoh, remote_stages.is_empty()) {
             tasks.push(tokio::spawn(remote::run(
                 session.clone(),
-                z.rig.clone(),
+                z.clone(),
                 remote_stages,
                 obs_tx.clone(),
                 stats.clone(),
-                z.max_clock_offset_ms * 1e3,
+                hub.clone(),
                 shutdown_rx.clone(),
             )));
         }

@@ -84,9 +84,11 @@ fn camera_parts(st: &DaemonStats, secs: f64, mem: &mut StatusMemory) -> (Vec<Str
                         None => "clock not measured".to_string(),
                     };
                     format!(
-                        ", node {} ({clock}{transit}; {} refused out of sync, {} bad, dropped {} times)",
+                        ", node {} ({clock}{transit}; {} refused out of sync, {} in another time base, {} with a capture time far from arrival, {} bad, dropped {} times)",
                         if r.alive { "up" } else { "gone" },
                         r.refused_out_of_sync,
+                        r.refused_time_base,
+                        r.refused_capture_time,
                         r.bad,
                         r.dropped
                     )

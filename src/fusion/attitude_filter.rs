@@ -88,6 +88,32 @@ impl AttitudeFilter {
         let (x, _) = self.inner.predicted(t_us);
         Rotation3::new(x.fixed_rows::<3>(0).into_owned()) * self.reference
     }
+
+    /// The whole state predicted to `t_us` (not stored), with the doubt it has then: the
+    /// attitude and the rate, and their covariances, as of `t_us` even when the last update
+    /// was rejected or is older (a time at or before the last update gives the state as it is).
+    pub fn state_at(&self, t_us: u64) -> AttitudeState {
+        let (x, p) = self.inner.predicted(t_us);
+        AttitudeState {
+            body_to_room: Rotation3::new(x.fixed_rows::<3>(0).into_owned()) * self.reference,
+            covariance: p.fixed_view::<3, 3>(0, 0).into_owned(),
+            rate_room: x.fixed_rows::<3>(3).into_owned(),
+            rate_covariance: p.fixed_view::<3, 3>(3, 3).into_owned(),
+        }
+    }
+}
+
+/// The attitude filter's state at one time ([`AttitudeFilter::state_at`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeState {
+    /// Body FRD -> room.
+    pub body_to_room: Rotation3<f64>,
+    /// Covariance of its small rotation on the left, room frame, rad^2.
+    pub covariance: Matrix3<f64>,
+    /// Angular rate, room frame, rad/s.
+    pub rate_room: Vector3<f64>,
+    /// Its covariance, room frame, (rad/s)^2.
+    pub rate_covariance: Matrix3<f64>,
 }
 
 #[cfg(test)]
@@ -122,5 +148,20 @@ mod tests {
         let t = 400 * 10_000;
         let jump = Rotation3::new(Vector3::z() * 1.57) * f.predicted(t);
         assert!(matches!(f.update(t, &jump, &r), Update::Rejected { .. }));
+        // After the rejected update, the state for that time is predicted there, with the
+        // doubt that 10 ms without a measurement adds, not the last accepted one as it was.
+        let last = 399 * 10_000;
+        let then = f.state_at(last);
+        let now = f.state_at(t);
+        let truth = Rotation3::new(rate * (t as f64 * 1e-6)) * tilt;
+        assert!(rotation_angle(&(now.body_to_room * truth.inverse())) < 1e-3);
+        assert!(
+            rotation_angle(&(then.body_to_room * truth.inverse())) > 0.015,
+            "the last accepted attitude is 20 mrad behind"
+        );
+        assert!(now.covariance[(2, 2)] > then.covariance[(2, 2)]);
+        assert!(now.rate_covariance[(2, 2)] > then.rate_covariance[(2, 2)]);
+        assert_eq!(then.body_to_room, f.attitude());
+        assert_eq!(then.rate_covariance, f.rate_covariance());
     }
 }

@@ -3,7 +3,7 @@
 //! estimate jumped (the MAVLink `reset_counter` follows it); with a constellation, the
 //! attitude too.
 
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::Matrix3;
 
 use crate::geometry::{RoomPoint, RoomVelocity};
 
@@ -30,13 +30,6 @@ pub struct OutgoingEstimate {
     pub attitude: Option<BodyAttitude>,
 }
 
-/// The attitude of a vehicle carrying a constellation, from the attitude filter.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BodyAttitude {
-    /// Body FRD -> room.
-    pub body_to_room: Rotation3<f64>,
-    /// Covariance of its small rotation on the left (room frame), rad^2.
-    pub covariance: Matrix3<f64>,
-    /// Angular rate, room frame, rad/s.
-    pub rate_room: Vector3<f64>,
-}
+/// The attitude of a vehicle carrying a constellation, from the attitude filter, at the
+/// estimate's capture time (predicted there, with the doubt it has then).
+pub type BodyAttitude = super::attitude_filter::AttitudeState;

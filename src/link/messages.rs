@@ -72,6 +72,8 @@ pub struct VisionSample {
     pub attitude_covariance: Option<Matrix3<f64>>,
     /// With a constellation: the angular rate in the body frame FRD, rad/s.
     pub rate_frd: Option<Vector3<f64>>,
+    /// Its covariance in the body frame FRD, (rad/s)^2, from the attitude filter.
+    pub rate_covariance_frd: Option<Matrix3<f64>>,
     pub reset_counter: u8,
 }
 
@@ -141,31 +143,40 @@ pub fn vision_sample(
     reset_counter: u8,
 ) -> Option<VisionSample> {
     let mut covariance_ned = room.covariance_to_ned(&est.covariance);
-    let (position_ned, att, attitude_covariance, rate_frd) = match &est.attitude {
-        Some(ours) => {
-            // The centre of gravity's already, with our attitude.
-            let r = room.rotation();
-            let cov_ned = r.matrix() * ours.covariance * r.matrix().transpose();
-            let (att, cov) = euler_with_covariance(&(r * ours.body_to_room), &cov_ned);
-            let rate = ours.body_to_room.inverse_transform_vector(&ours.rate_room);
-            (room.point_to_ned(&est.position), att, Some(cov), Some(rate))
-        }
-        None => {
-            let known = attitude.filter(Attitude::is_finite);
-            let att = known.unwrap_or(Attitude::LEVEL);
-            let light_ned = room.point_to_ned(&est.position);
-            let position_ned = match lever {
-                LeverArm::Daemon => {
-                    if known.is_none() {
-                        covariance_ned += unknown_attitude_covariance(&light_offset_frd.0);
+    let (position_ned, att, attitude_covariance, rate_frd, rate_covariance_frd) =
+        match &est.attitude {
+            Some(ours) => {
+                // The centre of gravity's already, with our attitude.
+                let r = room.rotation();
+                let cov_ned = r.matrix() * ours.covariance * r.matrix().transpose();
+                let (att, cov) = euler_with_covariance(&(r * ours.body_to_room), &cov_ned);
+                let rate = ours.body_to_room.inverse_transform_vector(&ours.rate_room);
+                let b = ours.body_to_room.matrix();
+                let rate_cov = b.transpose() * ours.rate_covariance * b;
+                (
+                    room.point_to_ned(&est.position),
+                    att,
+                    Some(cov),
+                    Some(rate),
+                    Some(rate_cov),
+                )
+            }
+            None => {
+                let known = attitude.filter(Attitude::is_finite);
+                let att = known.unwrap_or(Attitude::LEVEL);
+                let light_ned = room.point_to_ned(&est.position);
+                let position_ned = match lever {
+                    LeverArm::Daemon => {
+                        if known.is_none() {
+                            covariance_ned += unknown_attitude_covariance(&light_offset_frd.0);
+                        }
+                        NedPoint(light_ned.0 - att.body_to_ned() * light_offset_frd.0)
                     }
-                    NedPoint(light_ned.0 - att.body_to_ned() * light_offset_frd.0)
-                }
-                LeverArm::Autopilot => light_ned,
-            };
-            (position_ned, att, None, None)
-        }
-    };
+                    LeverArm::Autopilot => light_ned,
+                };
+                (position_ned, att, None, None, None)
+            }
+        };
     let s = VisionSample {
         usec,
         position_ned,
@@ -175,6 +186,7 @@ pub fn vision_sample(
         attitude: att,
         attitude_covariance,
         rate_frd,
+        rate_covariance_frd,
         reset_counter,
     };
     let finite = s.position_ned.is_finite()
@@ -182,7 +194,8 @@ pub fn vision_sample(
         && s.velocity_ned.is_finite()
         && s.attitude.is_finite()
         && attitude_covariance.is_none_or(|c| c.iter().all(|v| v.is_finite()))
-        && rate_frd.is_none_or(|r| r.iter().all(|v| v.is_finite()));
+        && rate_frd.is_none_or(|r| r.iter().all(|v| v.is_finite()))
+        && rate_covariance_frd.is_none_or(|c| c.iter().all(|v| v.is_finite()));
     finite.then_some(s)
 }
 
@@ -272,8 +285,21 @@ pub fn odometry(s: &VisionSample) -> Option<MavMessage> {
             velocity_covariance[upper_index(i, j)] = vc[(i, j)] as f32;
         }
     }
-    for k in 3..6 {
-        velocity_covariance[upper_index(k, k)] = ECHOED_ANGLE_VAR;
+    // The angular rates: ours with a constellation (the attitude filter's, at the capture
+    // time); without, not observed, ECHOED_ANGLE_VAR as for the echoed angles.
+    match &s.rate_covariance_frd {
+        Some(rc) => {
+            for i in 0..3 {
+                for j in i..3 {
+                    velocity_covariance[upper_index(i + 3, j + 3)] = rc[(i, j)] as f32;
+                }
+            }
+        }
+        None => {
+            for k in 3..6 {
+                velocity_covariance[upper_index(k, k)] = ECHOED_ANGLE_VAR;
+            }
+        }
     }
     let rate = s.rate_frd.unwrap_or_else(Vector3::zeros);
     let q = nalgebra::UnitQuaternion::from_rotation_matrix(&rb);
@@ -396,6 +422,7 @@ mod tests {
             body_to_room,
             covariance: Matrix3::from_diagonal(&Vector3::new(1e-6, 2e-6, 4e-6)),
             rate_room: Vector3::new(0.0, 0.0, 0.5),
+            rate_covariance: Matrix3::from_diagonal(&Vector3::new(1e-3, 2e-3, 3e-3)),
         });
         let room = RoomToNed::new(0.0);
         let s = vision_sample(
@@ -432,6 +459,15 @@ mod tests {
             panic!("no message");
         };
         assert!((f64::from(o.yawspeed) + 0.5).abs() < 1e-6);
+        // The rates' covariance is the filter's, in FRD (a level body turned about room Z:
+        // FRD x along the heading, y and z flipped), not a fixed 1e-4.
+        let rc = |i, j| f64::from(o.velocity_covariance[upper_index(i, j)]);
+        let heading = 30f64.to_radians();
+        let (c, s_) = (heading.cos(), heading.sin());
+        let x = c * c * 1e-3 + s_ * s_ * 2e-3;
+        assert!((rc(3, 3) - x).abs() < 1e-9, "{}", rc(3, 3));
+        assert!((rc(5, 5) - 3e-3).abs() < 1e-9, "{}", rc(5, 5));
+        assert!(rc(3, 4).abs() > 1e-5, "the cross term is carried");
     }
 
     #[test]

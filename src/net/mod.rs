@@ -151,12 +151,21 @@ impl CameraPublisher {
 
 /// A capture time of this host's clock on the shared clock.
 pub fn to_shared(local_us: u64) -> u64 {
-    (local_us as i64 + clock::realtime_offset_us()).max(0) as u64
+    shift_us(local_us, clock::realtime_offset_us())
 }
 
-/// A capture time of the shared clock on this host's clock.
+/// A capture time of the shared clock on this host's clock. The time comes from the wire, so
+/// any u64 is taken: it saturates at 0 and `u64::MAX` instead of overflowing (a time of 2^63 or
+/// more wrapped negative, and `- offset` then panicked in a debug build inside Zenoh's
+/// callback, with the camera's lock held).
 pub fn from_shared(shared_us: u64) -> u64 {
-    (shared_us as i64 - clock::realtime_offset_us()).max(0) as u64
+    shift_us(shared_us, clock::realtime_offset_us().saturating_neg())
+}
+
+/// `t_us + by_us`, saturating at both ends of u64.
+pub fn shift_us(t_us: u64, by_us: i64) -> u64 {
+    let sum = i128::from(t_us) + i128::from(by_us);
+    u64::try_from(sum.max(0)).unwrap_or(u64::MAX)
 }
 
 /// One measurement of a node's clock against ours.

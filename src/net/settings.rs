@@ -39,6 +39,12 @@ pub struct ZenohSettings {
     pub tls: Option<TlsSettings>,
 }
 
+/// The largest message the session reassembles from fragments, bytes: the blobs message at
+/// its longest ([`super::wire::MAX_MESSAGE_LEN`], 616 bytes) and Zenoh's framing fit many
+/// times over; nothing of ours is ever fragmented.
+pub const MAX_ZENOH_MESSAGE: usize = 4096;
+const _: () = assert!(super::wire::MAX_MESSAGE_LEN * 4 <= MAX_ZENOH_MESSAGE);
+
 /// `zenoh.time_base`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -316,8 +322,16 @@ impl ZenohSettings {
         }))
     }
 
-    /// The Zenoh session's configuration: peer mode, these endpoints, no multicast scouting
-    /// (nothing is sent beyond the endpoints named), TLS with mutual authentication when set.
+    /// The Zenoh session's configuration: peer mode, these endpoints, TLS with mutual
+    /// authentication when set, and nothing that Zenoh would do beyond that by default:
+    /// - no multicast scouting (nothing is sent beyond the endpoints named);
+    /// - no gossip scouting: with it a peer learns other peers' locators from the peers it is
+    ///   connected to and connects to them itself, so one peer with a rig certificate could hand
+    ///   out a plain `tcp/` locator of its own and have the others connect to it there, around
+    ///   the check that allows only `tls/` beyond loopback (and, without `[zenoh.tls.hosts]`,
+    ///   its messages on that link would be taken);
+    /// - a message reassembled from fragments is at most [`MAX_ZENOH_MESSAGE`] bytes (Zenoh's
+    ///   default is 1 GiB, which any peer could make the fusion node buffer).
     ///
     /// The fusion node (`listen` true) listens on `listen` and connects to the `connect`
     /// endpoints it does not listen on itself; a camera node only connects, so that one config
@@ -337,7 +351,10 @@ impl ZenohSettings {
         };
         let mut c = serde_json::json!({
             "mode": "peer",
-            "scouting": { "multicast": { "enabled": false } },
+            "scouting": {
+                "multicast": { "enabled": false },
+                "gossip": { "enabled": false },
+            },
             "listen": { "endpoints": listen },
             // Keep trying a fusion node that is not up yet, or restarts.
             "connect": {
@@ -347,9 +364,12 @@ impl ZenohSettings {
                 "retry": { "period_init_ms": 200, "period_max_ms": 1000 },
             },
         });
+        c["transport"] = serde_json::json!({ "link": { "rx": {
+            "max_message_size": MAX_ZENOH_MESSAGE,
+        } } });
         if let Some(t) = &self.tls {
             let path = |p: &PathBuf| p.display().to_string();
-            c["transport"] = serde_json::json!({ "link": { "tls": {
+            c["transport"]["link"]["tls"] = serde_json::json!({
                 "root_ca_certificate": path(&t.ca),
                 "listen_certificate": path(&t.certificate),
                 "listen_private_key": path(&t.private_key),
@@ -357,7 +377,7 @@ impl ZenohSettings {
                 "connect_private_key": path(&t.private_key),
                 "enable_mtls": true,
                 "verify_name_on_connect": t.verify_name,
-            } } });
+            });
         }
         if fusion {
             if let Some(acl) = self.access_control() {
@@ -417,6 +437,20 @@ mod tests {
         let c = s.zenoh_config(true).unwrap();
         let json = format!("{c}");
         assert!(json.contains("127.0.0.1:7447"), "{json}");
+        // Zenoh's own defaults that undercut the endpoint rules are off, as Zenoh reads them.
+        for (key, want) in [
+            ("scouting/multicast/enabled", "false"),
+            ("scouting/gossip/enabled", "false"),
+            (
+                "transport/link/rx/max_message_size",
+                &MAX_ZENOH_MESSAGE.to_string(),
+            ),
+        ] {
+            for listen in [true, false] {
+                let c = s.zenoh_config(listen).unwrap();
+                assert_eq!(c.get_json(key).unwrap(), want, "{key}");
+            }
+        }
     }
 
     fn with_hosts(hosts: &[(&str, &[&str])]) -> ZenohSettings {

@@ -33,6 +33,8 @@ pub const VERSION: u8 = 1;
 pub const HEADER_LEN: usize = 40;
 /// Bytes per blob.
 pub const BLOB_LEN: usize = 48;
+/// The longest message: the header and [`MAX_BLOBS`] blobs.
+pub const MAX_MESSAGE_LEN: usize = HEADER_LEN + MAX_BLOBS * BLOB_LEN;
 
 /// Which clock a message's capture time is on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -4,8 +4,8 @@
 use super::body::{BodyFusion, BodyOutcome, BodyStats};
 use super::{ranked, PipelineSetup};
 use crate::fusion::{
-    Associator, AttitudeFilter, BodyAttitude, Fix, GroupResult, Observation, OutgoingEstimate,
-    Pose6, PositionFilter, Ray, Update,
+    Associator, AttitudeFilter, Fix, GroupResult, Observation, OutgoingEstimate, Pose6,
+    PositionFilter, Ray, Update,
 };
 use crate::geometry::{RoomPoint, RoomVelocity};
 
@@ -175,11 +175,12 @@ impl Fuser {
     /// The estimate of the filters' state at the group's time.
     fn estimate(&mut self, g: &GroupResult, now_us: u64, cameras: usize) -> OutgoingEstimate {
         self.seq += 1;
-        let attitude = self.body.as_ref().map(|b| BodyAttitude {
-            body_to_room: b.attitude.attitude(),
-            covariance: b.attitude.attitude_covariance(),
-            rate_room: b.attitude.rate(),
-        });
+        // For the capture time, with the doubt it has then: after a rejected update the filter's
+        // state is older than the group (it carried the last accepted attitude as it was).
+        let attitude = self
+            .body
+            .as_ref()
+            .map(|b| b.attitude.state_at(g.capture_us));
         let attitude_epoch = self.body.as_ref().map_or(0, |b| b.attitude.epoch());
         OutgoingEstimate {
             seq: self.seq,

@@ -13,7 +13,7 @@ use crate::detect::{Frame, Roi, TrackOutcome};
 use crate::fusion::{Observation, OutgoingEstimate, Ray};
 use crate::geometry::{Pixel, RoomPoint};
 use crate::link::LinkStats;
-use crate::pipeline::{CameraStage, PipelineSetup};
+use crate::pipeline::{CameraStage, Detections, PipelineSetup, TrackStatus};
 
 use super::thumbnail::Thumbnail;
 
@@ -98,15 +98,29 @@ pub struct UiHub {
 impl UiHub {
     /// The hub of these stages (their cameras as they start: a pose still to come from the
     /// pattern appears once solved).
-    pub fn new(stages: &[CameraStage], setup: &PipelineSetup, heading_deg: f64) -> Arc<Self> {
+    pub fn new<'a>(
+        stages: impl IntoIterator<Item = &'a CameraStage>,
+        setup: &PipelineSetup,
+        heading_deg: f64,
+    ) -> Arc<Self> {
         let pattern = setup
             .pattern
             .as_ref()
             .map(|(p, _)| p.lights().to_vec())
             .unwrap_or_default();
         let min_parallax_rad = setup.fusion.triangulation.min_parallax_deg.to_radians();
-        let cameras = stages
-            .iter()
+        // One slot per camera of the config, at its index (the stages' `index`): local and
+        // remote cameras are looked up by it. A view built from the local stages alone put a
+        // local camera in another's slot, and never showed the remote ones.
+        let mut ordered: Vec<&CameraStage> = stages.into_iter().collect();
+        ordered.sort_by_key(|s| s.index);
+        if !ordered.iter().enumerate().all(|(i, s)| s.index == i) {
+            tracing::warn!(
+                "live view: not every camera of the config has a stage; slots may be off"
+            );
+        }
+        let cameras = ordered
+            .into_iter()
             .map(|s| {
                 let c = s.camera();
                 Mutex::new(CameraView {
@@ -192,6 +206,46 @@ impl UiHub {
                 v.shown_fresh = true;
                 v.shown_us = now_us;
             }
+        }
+    }
+
+    /// After a remote camera's detections `d` (from its camera node, no frame here) made `obs`
+    /// at `now_us`: its blobs, rays and tracking, without a thumbnail. Skipped when the view is
+    /// reading this camera.
+    pub fn camera_detections(
+        &self,
+        stage: &CameraStage,
+        d: &Detections,
+        obs: &Observation,
+        now_us: u64,
+    ) {
+        let Some(slot) = self.cameras.get(stage.index) else {
+            return;
+        };
+        let Ok(mut v) = slot.try_lock() else {
+            return;
+        };
+        v.frames = stage.stats.frames;
+        v.detect_us_sum = v.detect_us_sum.saturating_add(u64::from(d.detect_us));
+        v.last_frame_us = now_us;
+        v.rays.clear();
+        v.rays.extend(obs.ray);
+        v.rays.extend(obs.lights.iter().take(MAX_BLOBS).copied());
+        v.window = None;
+        v.blobs.clear();
+        v.blobs
+            .extend(d.blobs.iter().take(MAX_BLOBS).map(|b| b.centroid));
+        let (tracking, at) = match d.status {
+            TrackStatus::PatternPending => (Tracking::PosePending, None),
+            TrackStatus::Tracked => (Tracking::Tracked, d.blobs.first().map(|b| b.centroid)),
+            TrackStatus::Coasting => (Tracking::Coasting, None),
+            TrackStatus::Lost => (Tracking::Lost, None),
+        };
+        v.tracking = tracking;
+        v.tracked_at = at;
+        v.why = stage.last_no_ray.map(|r| r.why().to_string());
+        if v.camera.is_none() && stage.pose_known() {
+            v.camera = Some(stage.camera().clone());
         }
     }
 

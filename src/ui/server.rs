@@ -2,7 +2,11 @@
 //! `GET /ws` (the live feed). The daemon runs it on a thread of its own below the pipeline's
 //! priority ([`Bound::spawn`]). Every asset is compiled into the binary; nothing is fetched from
 //! elsewhere. It only shows: no route changes the daemon, messages from the page are read and
-//! ignored. With a token set, every request must carry it (`?token=`).
+//! ignored. With a token set, the page and the feed ask for it (`?token=`; the page passes
+//! its own on to the feed); `/app.js` is the same static code for everyone and carries no data,
+//! so it asks for none (a browser loads it without the page's query). The feed also refuses a
+//! WebSocket upgrade from another site's page, and without a token a `Host` that is not an
+//! address ([`UiSettings::check_origin`]).
 //!
 //! The feed sends the `room` message on connecting (again when a pose becomes known), then every
 //! [`STATE_PERIOD`] the newest `state`, and each camera's thumbnail when there is a new one, as a
@@ -17,7 +21,7 @@ use std::time::Duration;
 
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, State};
-use axum::http::{header, HeaderValue, StatusCode};
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::Router;
@@ -198,6 +202,23 @@ fn admitted(s: &AppState, q: &HashMap<String, String>) -> bool {
     s.settings.admits(q.get("token").map(String::as_str))
 }
 
+/// The request's `Host` and `Origin` checked ([`UiSettings::check_origin`]); a refusal is a
+/// 403 saying why.
+fn from_here(s: &AppState, headers: &HeaderMap) -> Result<(), Response> {
+    let get = |name| headers.get(name).and_then(|v| v.to_str().ok());
+    s.settings
+        .check_origin(get(header::HOST), get(header::ORIGIN))
+        .map_err(|why| {
+            tracing::warn!(
+                host = get(header::HOST).unwrap_or(""),
+                origin = get(header::ORIGIN).unwrap_or(""),
+                "live view: {}",
+                why.why()
+            );
+            (StatusCode::FORBIDDEN, why.why()).into_response()
+        })
+}
+
 fn asset(body: &'static str, kind: &'static str) -> Response {
     let mut r = body.into_response();
     let h = r.headers_mut();
@@ -214,7 +235,14 @@ fn asset(body: &'static str, kind: &'static str) -> Response {
     r
 }
 
-async fn index(State(s): State<AppState>, Query(q): Query<HashMap<String, String>>) -> Response {
+async fn index(
+    State(s): State<AppState>,
+    Query(q): Query<HashMap<String, String>>,
+    headers: HeaderMap,
+) -> Response {
+    if let Err(refused) = from_here(&s, &headers) {
+        return refused;
+    }
     if !admitted(&s, &q) {
         return (
             StatusCode::UNAUTHORIZED,
@@ -225,10 +253,7 @@ async fn index(State(s): State<AppState>, Query(q): Query<HashMap<String, String
     asset(INDEX_HTML, "text/html; charset=utf-8")
 }
 
-async fn app_js(State(s): State<AppState>, Query(q): Query<HashMap<String, String>>) -> Response {
-    if !admitted(&s, &q) {
-        return StatusCode::UNAUTHORIZED.into_response();
-    }
+async fn app_js() -> Response {
     asset(APP_JS, "text/javascript; charset=utf-8")
 }
 
@@ -236,7 +261,11 @@ async fn feed(
     ws: WebSocketUpgrade,
     State(s): State<AppState>,
     Query(q): Query<HashMap<String, String>>,
+    headers: HeaderMap,
 ) -> Response {
+    if let Err(refused) = from_here(&s, &headers) {
+        return refused;
+    }
     if !admitted(&s, &q) {
         return StatusCode::UNAUTHORIZED.into_response();
     }

@@ -82,6 +82,81 @@ impl UiSettings {
     }
 }
 
+/// Why a request's origin is refused ([`UiSettings::check_origin`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OriginRefused {
+    /// `Origin` names another site than the one the page was loaded from (`Host`).
+    CrossOrigin,
+    /// Without a token, `Host` must be an address or `localhost`: any other name may be a
+    /// rebinding DNS name pointing at this address from another site's page.
+    HostNotAnAddress,
+}
+
+impl OriginRefused {
+    pub fn why(self) -> &'static str {
+        match self {
+            Self::CrossOrigin => {
+                "cross-origin request refused: the page must come from this server"
+            }
+            Self::HostNotAnAddress => {
+                "without ui.token the view answers only to an address or localhost in Host"
+            }
+        }
+    }
+}
+
+impl UiSettings {
+    /// Where a request comes from. A browser sends `Origin` with every WebSocket upgrade (and
+    /// cross-site request): it must be this server's own `http://` or `https://` + `Host`, so
+    /// that a page of another site open in the same browser cannot read the feed. Without a
+    /// token (loopback) `Host` must also be an IP address or `localhost`: otherwise a DNS
+    /// name rebound to 127.0.0.1 would make that other site same-origin with the view. A
+    /// client that sends no `Origin` is not a browser page, and no `Host` is HTTP/1.0: both
+    /// are left to the token.
+    pub fn check_origin(
+        &self,
+        host: Option<&str>,
+        origin: Option<&str>,
+    ) -> Result<(), OriginRefused> {
+        if let Some(o) = origin {
+            let authority = o
+                .strip_prefix("http://")
+                .or_else(|| o.strip_prefix("https://"));
+            let same = match (authority, host) {
+                (Some(a), Some(h)) => a.eq_ignore_ascii_case(h),
+                _ => false,
+            };
+            if !same {
+                return Err(OriginRefused::CrossOrigin);
+            }
+        }
+        if self.token.is_none() {
+            if let Some(h) = host {
+                if !host_is_address(h) {
+                    return Err(OriginRefused::HostNotAnAddress);
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Whether a `Host` header (`name[:port]`, `[v6][:port]`) names an IP address or localhost.
+fn host_is_address(host: &str) -> bool {
+    let name = if let Some(rest) = host.strip_prefix('[') {
+        match rest.split_once(']') {
+            Some((v6, tail)) if tail.is_empty() || tail.starts_with(':') => v6,
+            _ => return false,
+        }
+    } else {
+        match host.rsplit_once(':') {
+            Some((n, port)) if port.chars().all(|c| c.is_ascii_digit()) => n,
+            _ => host,
+        }
+    };
+    name.eq_ignore_ascii_case("localhost") || name.parse::<std::net::IpAddr>().is_ok()
+}
+
 /// Compares without an early exit on the first differing byte.
 fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     let mut diff = a.len() ^ b.len();
@@ -94,6 +169,56 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_page_of_another_site_or_a_rebound_name_is_refused() {
+        let open = UiSettings::loopback("127.0.0.1:8080");
+        let ok = |h, o| open.check_origin(h, o);
+        assert_eq!(
+            ok(Some("127.0.0.1:8080"), Some("http://127.0.0.1:8080")),
+            Ok(())
+        );
+        assert_eq!(
+            ok(Some("localhost:8080"), Some("http://localhost:8080")),
+            Ok(())
+        );
+        assert_eq!(ok(Some("[::1]:8080"), Some("http://[::1]:8080")), Ok(()));
+        assert_eq!(ok(Some("127.0.0.1:8080"), None), Ok(()));
+        assert_eq!(
+            ok(Some("127.0.0.1:8080"), Some("http://evil.example")),
+            Err(OriginRefused::CrossOrigin)
+        );
+        assert_eq!(
+            ok(Some("127.0.0.1:8080"), Some("null")),
+            Err(OriginRefused::CrossOrigin)
+        );
+        assert_eq!(
+            ok(Some("127.0.0.1:8080"), Some("http://127.0.0.1:9999")),
+            Err(OriginRefused::CrossOrigin)
+        );
+        // DNS rebinding: same-origin, but a name, and no token.
+        assert_eq!(
+            ok(
+                Some("rebind.evil.example:8080"),
+                Some("http://rebind.evil.example:8080")
+            ),
+            Err(OriginRefused::HostNotAnAddress)
+        );
+        assert_eq!(ok(Some("[::1"), None), Err(OriginRefused::HostNotAnAddress));
+        // With a token a name is fine (the token is the protection), a foreign origin is not.
+        let tok = UiSettings {
+            listen: "0.0.0.0:8080".into(),
+            token: Some("0123456789abcdef".into()),
+        };
+        assert_eq!(
+            tok.check_origin(Some("mocap.lab:8080"), Some("http://mocap.lab:8080")),
+            Ok(())
+        );
+        assert_eq!(
+            tok.check_origin(Some("mocap.lab:8080"), Some("http://evil.example")),
+            Err(OriginRefused::CrossOrigin)
+        );
+    }
 
     #[test]
     fn loopback_needs_no_token_and_anything_else_does() {

@@ -15,11 +15,25 @@ pub fn connect(
     path: &str,
     timeout: Duration,
 ) -> std::io::Result<(u16, BufReader<TcpStream>)> {
+    connect_as(addr, path, addr, None, timeout)
+}
+
+/// [`connect`] with the `Host` a browser would send and, as a browser's page does, an `Origin`.
+pub fn connect_as(
+    addr: &str,
+    path: &str,
+    host: &str,
+    origin: Option<&str>,
+    timeout: Duration,
+) -> std::io::Result<(u16, BufReader<TcpStream>)> {
     let mut s = TcpStream::connect(addr)?;
     s.set_read_timeout(Some(timeout))?;
+    let origin = origin
+        .map(|o| format!("Origin: {o}\r\n"))
+        .unwrap_or_default();
     write!(
         s,
-        "GET {path} HTTP/1.1\r\nHost: {addr}\r\n{UPGRADE_HEADERS}\r\n"
+        "GET {path} HTTP/1.1\r\nHost: {host}\r\n{origin}{UPGRADE_HEADERS}\r\n"
     )?;
     let mut r = BufReader::new(s);
     let mut line = String::new();

@@ -39,6 +39,7 @@ mod config_case;
 mod feeder;
 mod link_cases;
 mod stream_cases;
+mod zenoh_cases;
 
 use autopilot::{FakeAutopilot, Received, Transport};
 use feeder::{FeedStats, Feeder};
@@ -314,10 +315,24 @@ fn with_daemon(
     transport: Transport,
     attack: impl FnOnce(&Running, &FakeAutopilot) -> anyhow::Result<String>,
 ) -> anyhow::Result<(Outcome, String)> {
+    with_daemon_edit(rig, case, transport, |_| {}, attack)
+}
+
+/// [`with_daemon`] with the case's config edited first.
+fn with_daemon_edit(
+    rig: &Rig,
+    case: &str,
+    transport: Transport,
+    edit: impl FnOnce(&mut Config),
+    attack: impl FnOnce(&Running, &FakeAutopilot) -> anyhow::Result<String>,
+) -> anyhow::Result<(Outcome, String)> {
     let t0 = Instant::now();
     let ap = FakeAutopilot::start(transport, rig.truth, t0)?;
     let addr = ap.address.clone();
-    let mut d = rig.start(case, |c| c.link.address = addr)?;
+    let mut d = rig.start(case, |c| {
+        c.link.address = addr;
+        edit(c);
+    })?;
     d.t0 = t0;
     let feeder = rig.feed(&d);
     let note = attack(&d, &ap);
@@ -440,6 +455,26 @@ pub fn cases() -> Vec<BinaryCase> {
             name: "autopilot-reboot",
             expectation: "the autopilot (TCP) drops for 2 s and comes back with its clock restarted: the origin is sent again, estimates go on",
             run: link_cases::autopilot_reboot,
+        },
+        BinaryCase {
+            name: "zenoh-stopped-clock",
+            expectation: "a camera node whose clock stops answering for 9 s while it publishes: refused once its last measurement is 6 s old, taken back when it answers; the other cameras' output unbroken",
+            run: zenoh_cases::zenoh_stopped_clock,
+        },
+        BinaryCase {
+            name: "zenoh-wrong-time-base",
+            expectation: "a camera node stamping \"source\" times at a shared-time fusion node: every message refused and counted, output unbroken",
+            run: zenoh_cases::zenoh_wrong_time_base,
+        },
+        BinaryCase {
+            name: "zenoh-bad-messages",
+            expectation: "600 malformed, oversized (to 1 MiB) and out-of-range messages from a camera node: counted, memory grows < 32 MiB, output unbroken",
+            run: zenoh_cases::zenoh_bad_messages,
+        },
+        BinaryCase {
+            name: "zenoh-node-restart",
+            expectation: "a camera node killed for 3 s and started again: dropped and taken back (its camera at its rate again), output unbroken",
+            run: zenoh_cases::zenoh_node_restart,
         },
         BinaryCase {
             name: "config-out-of-range",
