@@ -12,8 +12,11 @@ cd "$(dirname "$0")/.."
 work=target/vivid
 rm -rf "$work" && mkdir -p "$work/initrd"/{bin,modules,lib64,lib/x86_64-linux-gnu,proc,sys,dev,tmp}
 
-# The same selection as .ci/run's release build, so that after it this builds nothing.
-cargo build --release --workspace --bins --examples --features fisheye-mocap/v4l2
+# The same selection as .ci/run's release build; CI has built it already and says so with
+# VIVID_PREBUILT=1 (then no cargo waits here for the build directory another build holds).
+if [ -z "${VIVID_PREBUILT:-}" ]; then
+    cargo build --release --workspace --bins --examples --features fisheye-mocap/v4l2
+fi
 
 pkg=$(apt-cache depends linux-image-amd64 | awk '/Depends: linux-image-/ {print $2; exit}')
 (cd "$work" && apt-get download "$pkg" >/dev/null 2>&1 && dpkg-deb -x ./*.deb kernel)

@@ -21,21 +21,28 @@
 //! Then each autopilot once more with the LED constellation of `paper-6dof.toml` and no
 //! compass, on our yaw alone, flying the square with a full turn in place.
 //!
-//! Skips (with the reason) when the archives are absent (a user's machine), when not root (no
-//! network namespaces), or in a debug build (the frames are rendered in real time):
-//! `cargo test --release -p fisheye-mocap-sitl --test real_autopilot -- --nocapture`.
+//! Skips (with the reason) unless `FISHEYE_MOCAP_SITL_DIR` names the folder of the archives
+//! (a user's machine has none), when not root (no network namespaces), or in a debug build (the
+//! frames are rendered in real time):
+//! `FISHEYE_MOCAP_SITL_DIR=../shared/sitl cargo test --release -p fisheye-mocap-sitl --test real_autopilot -- --nocapture`.
 
 use std::path::PathBuf;
 use std::process::Command;
 
-fn sitl_dir() -> PathBuf {
-    match std::env::var_os("FISHEYE_MOCAP_SITL_DIR") {
-        Some(d) => PathBuf::from(d),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/sitl"),
-    }
+/// The folder of the SITL archives: opt-in, so that the test command (`cargo test --workspace
+/// --release`) does not fly 14 minutes of missions wherever the archives happen to lie; CI's
+/// acceptance stage sets it.
+fn sitl_dir() -> Option<PathBuf> {
+    std::env::var_os("FISHEYE_MOCAP_SITL_DIR").map(PathBuf::from)
 }
 
 fn skip_reason() -> Option<String> {
+    let Some(dir) = sitl_dir() else {
+        return Some(
+            "FISHEYE_MOCAP_SITL_DIR is not set (the folder of the SITL archives, ../shared/sitl here)"
+                .into(),
+        );
+    };
     if cfg!(debug_assertions) {
         return Some(
             "a debug build cannot render in real time: cargo test --release -p fisheye-mocap-sitl --test real_autopilot"
@@ -47,10 +54,10 @@ fn skip_reason() -> Option<String> {
         return Some("not root: each autopilot needs a network namespace of its own".into());
     }
     for a in ["ardupilot-copter-sitl.tar.gz", "px4-sih-sitl.tar.gz"] {
-        if !sitl_dir().join(a).is_file() {
+        if !dir.join(a).is_file() {
             return Some(format!(
                 "{} not found (set FISHEYE_MOCAP_SITL_DIR to the folder of the SITL archives)",
-                sitl_dir().join(a).display()
+                dir.join(a).display()
             ));
         }
     }
@@ -80,7 +87,7 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
             .arg(&scenario)
             .args(["--sim", sim, "--feed", feed, "--mission", mission])
             .arg("--autopilot")
-            .arg(sitl_dir().join(archive))
+            .arg(sitl_dir().unwrap_or_default().join(archive))
             .arg("--out")
             .arg(&dir)
             .stdout(std::fs::File::create(out_file(&out, name, "stdout")).expect("stdout file"))
