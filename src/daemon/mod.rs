@@ -284,10 +284,7 @@ impl Daemon {
         for mut stage in stages {
             let out = match &zenoh {
                 Some((session, z)) if node.is_some() => {
-                    let base = match z.time_base {
-                        crate::net::TimeBaseSetting::Shared => crate::net::TimeBase::Shared,
-                        crate::net::TimeBaseSetting::Source => crate::net::TimeBase::Source,
-                    };
+                    let base = crate::net::TimeBase::from(z.time_base);
                     StageOut::Publish(
                         crate::net::CameraPublisher::declare(session, &z.rig, &stage.name, base)
                             .await?,

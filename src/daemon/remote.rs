@@ -25,7 +25,6 @@ use tokio::sync::watch;
 use super::DaemonStats;
 use crate::clock;
 use crate::fusion::Observation;
-use crate::net::settings::TimeBaseSetting;
 use crate::net::{self, BlobsMessage, TimeBase};
 use crate::pipeline::CameraStage;
 use crate::ui::UiHub;
@@ -89,10 +88,7 @@ pub(super) async fn run(
 ) {
     let rig = zenoh.rig.clone();
     let max_offset_us = zenoh.max_clock_offset_ms * 1e3;
-    let time_base = match zenoh.time_base {
-        TimeBaseSetting::Shared => TimeBase::Shared,
-        TimeBaseSetting::Source => TimeBase::Source,
-    };
+    let time_base = TimeBase::from(zenoh.time_base);
     let alive = match session
         .liveliness()
         .declare_subscriber(format!("fisheye-mocap/{rig}/*/alive"))

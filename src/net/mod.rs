@@ -154,6 +154,15 @@ pub fn to_shared(local_us: u64) -> u64 {
     shift_us(local_us, clock::realtime_offset_us())
 }
 
+impl From<TimeBaseSetting> for TimeBase {
+    fn from(s: TimeBaseSetting) -> TimeBase {
+        match s {
+            TimeBaseSetting::Shared => TimeBase::Shared,
+            TimeBaseSetting::Source => TimeBase::Source,
+        }
+    }
+}
+
 /// A capture time of the shared clock on this host's clock. The time comes from the wire, so
 /// any u64 is taken: it saturates at 0 and `u64::MAX` instead of overflowing (a time of 2^63 or
 /// more wrapped negative, and `- offset` then panicked in a debug build inside Zenoh's

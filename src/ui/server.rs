@@ -198,25 +198,35 @@ fn lower_this_thread() {
 #[cfg(not(target_os = "linux"))]
 fn lower_this_thread() {}
 
-fn admitted(s: &AppState, q: &HashMap<String, String>) -> bool {
-    s.settings.admits(q.get("token").map(String::as_str))
-}
-
-/// The request's `Host` and `Origin` checked ([`UiSettings::check_origin`]); a refusal is a
-/// 403 saying why.
-fn from_here(s: &AppState, headers: &HeaderMap) -> Result<(), Response> {
+/// Whether a request may see the page or the feed: from here (its `Host` and `Origin`,
+/// [`UiSettings::check_origin`]: else 403 saying why) and with the token when one is set
+/// (else 401).
+fn admitted(
+    s: &AppState,
+    q: &HashMap<String, String>,
+    headers: &HeaderMap,
+) -> Result<(), Response> {
     let get = |name| headers.get(name).and_then(|v| v.to_str().ok());
-    s.settings
+    if let Err(why) = s
+        .settings
         .check_origin(get(header::HOST), get(header::ORIGIN))
-        .map_err(|why| {
-            tracing::warn!(
-                host = get(header::HOST).unwrap_or(""),
-                origin = get(header::ORIGIN).unwrap_or(""),
-                "live view: {}",
-                why.why()
-            );
-            (StatusCode::FORBIDDEN, why.why()).into_response()
-        })
+    {
+        tracing::warn!(
+            host = get(header::HOST).unwrap_or(""),
+            origin = get(header::ORIGIN).unwrap_or(""),
+            "live view: {}",
+            why.why()
+        );
+        return Err((StatusCode::FORBIDDEN, why.why()).into_response());
+    }
+    if !s.settings.admits(q.get("token").map(String::as_str)) {
+        return Err((
+            StatusCode::UNAUTHORIZED,
+            "this view needs its token: ?token=...",
+        )
+            .into_response());
+    }
+    Ok(())
 }
 
 fn asset(body: &'static str, kind: &'static str) -> Response {
@@ -240,15 +250,8 @@ async fn index(
     Query(q): Query<HashMap<String, String>>,
     headers: HeaderMap,
 ) -> Response {
-    if let Err(refused) = from_here(&s, &headers) {
+    if let Err(refused) = admitted(&s, &q, &headers) {
         return refused;
-    }
-    if !admitted(&s, &q) {
-        return (
-            StatusCode::UNAUTHORIZED,
-            "this view needs its token: ?token=...",
-        )
-            .into_response();
     }
     asset(INDEX_HTML, "text/html; charset=utf-8")
 }
@@ -263,11 +266,8 @@ async fn feed(
     Query(q): Query<HashMap<String, String>>,
     headers: HeaderMap,
 ) -> Response {
-    if let Err(refused) = from_here(&s, &headers) {
+    if let Err(refused) = admitted(&s, &q, &headers) {
         return refused;
-    }
-    if !admitted(&s, &q) {
-        return StatusCode::UNAUTHORIZED.into_response();
     }
     let Ok(permit) = s.viewers.clone().try_acquire_owned() else {
         return (StatusCode::SERVICE_UNAVAILABLE, "too many viewers").into_response();
