@@ -5,8 +5,8 @@
 
 use fisheye_mocap::camera::Lens;
 use fisheye_mocap::config::{
-    CameraConfig, Config, FusionConfig, LeverArm, LinkConfig, PoseConfig, PoseSource, RoomConfig,
-    StreamConfig, TimestampSource, VehicleConfig,
+    CameraConfig, Config, LeverArm, LinkConfig, PoseConfig, PoseSource, RoomConfig, StreamConfig,
+    TimestampSource, VehicleConfig,
 };
 use fisheye_mocap::detect::{DetectorParams, StaticLight, TrackerParams};
 use fisheye_mocap::geometry::CameraPose;
@@ -77,7 +77,7 @@ pub fn daemon_config(
             ..DetectorParams::default()
         },
         tracker: TrackerParams::default(),
-        fusion: FusionConfig::default(),
+        fusion: sc.fusion.clone().unwrap_or_default(),
         link: LinkConfig {
             address: format!("udpout:127.0.0.1:{ap_port}"),
             system_id: None,

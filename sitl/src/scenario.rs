@@ -194,6 +194,10 @@ pub struct Scenario {
     pub calibration: CalibrationSpec,
     #[serde(default)]
     pub disturbances: Disturbances,
+    /// The daemon's `[fusion]` for this scenario (its defaults when absent), e.g.
+    /// `[fusion.constellation] merged_blobs = false` to measure without merged blobs.
+    #[serde(default)]
+    pub fusion: Option<fisheye_mocap::fusion::FusionConfig>,
 }
 
 /// The conversion of the module doc: 3ds Max Euler angles to our camera -> room rotation.

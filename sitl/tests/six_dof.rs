@@ -102,3 +102,90 @@ fn the_built_in_autopilot_flies_on_our_yaw_as_well_as_on_a_compass() {
         compass.tracking.total.rms
     );
 }
+
+/// A short run of a scenario, true lenses; `merged` sets `fusion.constellation.merged_blobs`.
+fn six_seconds(name: &str, merged: bool) -> (measure::body::BodyRunSummary, tempfile::TempDir) {
+    let path = format!("{}/scenarios/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+    let mut sc = Scenario::load(std::path::Path::new(&path)).unwrap();
+    let mut fusion = sc.fusion.clone().unwrap_or_default();
+    fusion.constellation.merged_blobs = merged;
+    sc.fusion = Some(fusion);
+    let dir = tempfile::tempdir().unwrap();
+    let lenses = measure::true_lenses(&sc);
+    let s = body::run(
+        &sc,
+        &RunOptions {
+            duration: Some(6.0),
+            out: dir.path().to_owned(),
+            progress: false,
+        },
+        &lenses,
+        &measure::prepare(&sc, &lenses).unwrap(),
+        "Intrinsics: true (test).",
+    )
+    .unwrap();
+    (s, dir)
+}
+
+#[test]
+fn merged_blobs_measured_give_a_better_attitude_than_left_out() {
+    // far-6dof: the cameras 4.6 and 5.8 m away, two LEDs merged in one camera or the other in
+    // most frames. A merged blob as a ray to the pair's mean point (sigma covering the split)
+    // against leaving both LEDs out in that camera.
+    let (with, _d1) = six_seconds("far-6dof", true);
+    let (without, _d2) = six_seconds("far-6dof", false);
+    let per_frame = |s: &measure::body::BodyRunSummary| {
+        s.series
+            .iter()
+            .find(|c| c.name == "pose per frame")
+            .unwrap()
+            .clone()
+    };
+    let (a, b) = (per_frame(&with), per_frame(&without));
+    assert!(a.missing <= 2, "{} frames without a pose", a.missing);
+    let e = &a.flight;
+    assert!(
+        e.position.total.rms < 1.5e-3,
+        "position {}",
+        e.position.total.rms
+    );
+    for m in [&e.roll_deg, &e.pitch_deg, &e.yaw_deg] {
+        assert!(m.rms < 0.2, "{} deg", m.rms);
+    }
+    let total = |e: &body::PoseErrors| {
+        (e.roll_deg.rms.powi(2) + e.pitch_deg.rms.powi(2) + e.yaw_deg.rms.powi(2)).sqrt()
+    };
+    assert!(
+        total(&a.flight) < total(&b.flight),
+        "merged blobs used: {} deg, left out: {} deg",
+        total(&a.flight),
+        total(&b.flight)
+    );
+}
+
+#[test]
+fn a_small_quadrotor_starts_within_three_frames_from_whatever_rays_there_are() {
+    // small-6dof: a 250 mm constellation whose LEDs merge in one camera or the other; no
+    // camera pair often triangulates three LEDs, and the start comes from three-ray poses.
+    let (s, dir) = six_seconds("small-6dof", true);
+    let poses = std::fs::read_to_string(dir.path().join("poses.csv")).unwrap();
+    let first = poses
+        .lines()
+        .skip(1)
+        .find(|l| l.contains(",raw,"))
+        .and_then(|l| l.split(',').next())
+        .and_then(|t| t.parse::<f64>().ok())
+        .expect("a pose");
+    assert!(first < 3.0 / 30.0, "first pose at {first} s");
+    let per_frame = s
+        .series
+        .iter()
+        .find(|c| c.name == "pose per frame")
+        .unwrap();
+    assert!(
+        per_frame.missing * 20 <= s.frames,
+        "{} of {} frames without a pose",
+        per_frame.missing,
+        s.frames
+    );
+}

@@ -509,6 +509,29 @@ impl Config {
             30.0,
             " degrees",
         )?;
+        // The cold start's work per frame: 0 turns it off (no pose without three LEDs that
+        // triangulate); 100 000 is some 0.5 s on one core.
+        range(
+            "fusion.constellation.max_minimal_solves",
+            c.max_minimal_solves,
+            0,
+            100_000,
+            "",
+        )?;
+        range(
+            "fusion.constellation.min_range_m",
+            c.min_range_m,
+            0.01,
+            100.0,
+            " m",
+        )?;
+        range(
+            "fusion.constellation.max_range_m",
+            c.max_range_m,
+            c.min_range_m.max(0.01),
+            1000.0,
+            " m (and beyond min_range_m)",
+        )?;
         Ok(())
     }
 }

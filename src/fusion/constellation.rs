@@ -5,19 +5,22 @@
 //! [`MIN_DISTANCE_GAP_M`]: such a constellation has no rotational or mirror symmetry, so
 //! the distances alone say which triangulated point is which LED.
 //!
-//! Association of the cameras' rays to the LEDs, two ways:
+//! Association of the cameras' rays to the LEDs, three ways:
 //! * [`associate_predicted`]: with the filter's predicted pose, each LED is projected into
 //!   each camera as a direction and takes the nearest ray within a gate narrower than half the
 //!   angle to its nearest neighbour in that camera; two LEDs predicted closer than
-//!   `resolve_deg` are not labelled in that camera at all (their blobs merge). This is what
-//!   runs while tracking, and it works with one camera alone (a pose from one camera's PnP,
-//!   held by the filter).
+//!   `resolve_deg` may have merged into one blob, which is then labelled with their mean
+//!   point and a sigma that covers where between them its centroid lies ([`Labelled`]). This
+//!   is what runs while tracking, and it works with one camera alone (a pose from one
+//!   camera's PnP, held by the filter).
 //! * [`associate_cold`]: without a pose (start, after a loss): every pair of rays from two
 //!   cameras that meet is a candidate point (with the rays of other cameras that pass through
 //!   it); the largest set of candidates whose pairwise distances match the LEDs' (within
 //!   `match_tolerance_m`), at least three, gives the labels (the classic interpretation-tree
 //!   search of Grimson and Lozano-Perez, "Localizing overlapping parts by searching the
 //!   interpretation tree", IEEE PAMI 9(4), 1987, with the pairwise-distance constraint).
+//! * When no three LEDs triangulate: [`super::hypotheses`], three-ray poses from any cameras
+//!   verified on every ray by [`associate_predicted`].
 
 use nalgebra::{Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -65,6 +68,17 @@ pub struct AssociationParams {
     /// Two LEDs predicted closer than this in a camera are not labelled there: their blobs
     /// merge or pull on each other (about 6 pixels of an 800 px fisheye), degrees.
     pub resolve_deg: f64,
+    /// Use blobs of two merged LEDs as rays to their mean point (with the sigma that covers
+    /// where between them the centroid lies); `false` leaves out every LED predicted within
+    /// `resolve_deg` of another in a camera, as before issue 27, and turns off the cold start
+    /// from three-ray poses (which needs every blob explained to verify a pose).
+    pub merged_blobs: bool,
+    /// The cold start's bound on work per frame: minimal pose solves at most
+    /// ([`super::hypotheses`]).
+    pub max_minimal_solves: usize,
+    /// The depths a cold start looks for the vehicle at along a camera's rays, metres.
+    pub min_range_m: f64,
+    pub max_range_m: f64,
 }
 
 impl Default for AssociationParams {
@@ -73,6 +87,10 @@ impl Default for AssociationParams {
             match_tolerance_m: 0.004,
             predicted_gate_deg: 1.0,
             resolve_deg: 1.5,
+            merged_blobs: true,
+            max_minimal_solves: 1000,
+            min_range_m: 0.2,
+            max_range_m: 30.0,
         }
     }
 }
@@ -162,57 +180,121 @@ fn angle_to(ray: &Ray, p: &Vector3<f64>) -> f64 {
         .atan2(v.dot(ray.dir.as_vector()))
 }
 
+/// Rays labelled with the body points they see: `points[..n]` are the constellation's LEDs
+/// (`light` < n is that LED), the rest the mean of LEDs whose images merge in a camera (a
+/// ray labelled with one of them sees their blob).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Labelled {
+    pub rays: Vec<LightRay>,
+    pub points: Vec<Vector3<f64>>,
+}
+
+/// The body point of LEDs `members` merged into one blob: their mean (their blob's centroid
+/// for LEDs of equal flux), its index in `points` (added once).
+fn merged_point(points: &mut Vec<Vector3<f64>>, c: &Constellation, members: &[usize]) -> usize {
+    let p = members.iter().map(|&i| c.lights[i]).sum::<Vector3<f64>>() / members.len() as f64;
+    if let Some(i) = points
+        .iter()
+        .skip(c.len())
+        .position(|q| (q - p).norm() < 1e-12)
+    {
+        return c.len() + i;
+    }
+    points.push(p);
+    points.len() - 1
+}
+
 /// Labels the rays from a predicted pose (`body_to_room`, centre of gravity `position`).
+///
+/// In each camera a ray may see one LED, or two LEDs predicted within `resolve_deg` of each
+/// other merged into one blob. Its candidates: each LED within `predicted_gate_deg` (and
+/// within half the angle to the next LED, so that the label is not a guess), and the mean
+/// point of each such close pair within the gate plus half their separation. Candidates are
+/// taken nearest first (in units of their gate), each LED once per camera. A lone LED's ray
+/// keeps its sigma; an LED with another within `resolve_deg` is pulled towards it (sigma
+/// widened by a quarter of their separation); a merged blob is labelled with the pair's mean
+/// point (their centroid for equal fluxes) and its sigma widened by the separation / sqrt(12)
+/// (where the centroid lies between them depends on their fluxes: uniform over the segment).
+/// With `merged_blobs` off, an LED with another within `resolve_deg` is not labelled at all.
 pub fn associate_predicted(
     cams: &[CameraRays],
     c: &Constellation,
     body_to_room: &Rotation3<f64>,
     position: &Vector3<f64>,
     params: &AssociationParams,
-) -> Vec<LightRay> {
+) -> Labelled {
     let leds: Vec<Vector3<f64>> = c
         .lights
         .iter()
         .map(|b| position + body_to_room * b)
         .collect();
-    let mut out = Vec::new();
+    let mut out = Labelled {
+        rays: Vec::new(),
+        points: c.lights.clone(),
+    };
+    let resolve = params.resolve_deg.to_radians();
+    let gate = params.predicted_gate_deg.to_radians();
+    let n = leds.len();
     for cr in cams {
         let Some(origin) = cr.rays.first().map(|r| r.origin.0) else {
             continue;
         };
         let dirs: Vec<Vector3<f64>> = leds.iter().map(|p| (p - origin).normalize()).collect();
-        // Every (LED, ray) pair within the gate, nearest first; each LED and ray used once.
-        let mut pairs = Vec::new();
-        for (i, d) in dirs.iter().enumerate() {
-            let nearest = dirs
-                .iter()
-                .enumerate()
-                .filter(|(j, _)| *j != i)
-                .map(|(_, e)| d.angle(e))
-                .fold(f64::INFINITY, f64::min);
-            if nearest < params.resolve_deg.to_radians() {
-                continue;
-            }
-            let gate = params.predicted_gate_deg.to_radians().min(nearest / 2.0);
-            for (k, r) in cr.rays.iter().enumerate() {
-                let a = angle_to(r, &leds[i]);
-                if a <= gate {
-                    pairs.push((a, i, k));
+        let sep = |i: usize, j: usize| dirs[i].angle(&dirs[j]);
+        let nearest: Vec<f64> = (0..n)
+            .map(|i| {
+                (0..n)
+                    .filter(|&j| j != i)
+                    .map(|j| sep(i, j))
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect();
+        // (angle / its gate, LEDs it takes, ray).
+        let mut cand: Vec<(f64, u32, usize)> = Vec::new();
+        for (k, r) in cr.rays.iter().enumerate() {
+            let d = r.dir.as_vector();
+            let nomerge = !params.merged_blobs;
+            for i in 0..n {
+                let g = gate.min(nearest[i] / 2.0);
+                let a = dirs[i].angle(d);
+                if a <= g && !(nomerge && nearest[i] < resolve) {
+                    cand.push((a / g, 1 << i, k));
+                }
+                for j in i + 1..n {
+                    let s = sep(i, j);
+                    if s >= resolve || nomerge {
+                        continue;
+                    }
+                    let g = gate + s / 2.0;
+                    let a = (dirs[i] + dirs[j]).normalize().angle(d);
+                    if a <= g {
+                        cand.push((a / g, (1 << i) | (1 << j), k));
+                    }
                 }
             }
         }
-        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let (mut led_used, mut ray_used) = (vec![false; leds.len()], vec![false; cr.rays.len()]);
-        for (_, i, k) in pairs {
-            if !led_used[i] && !ray_used[k] {
-                led_used[i] = true;
-                ray_used[k] = true;
-                out.push(LightRay {
-                    camera: cr.camera,
-                    ray: cr.rays[k],
-                    light: i,
-                });
+        cand.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let (mut led_used, mut ray_used) = (0u32, vec![false; cr.rays.len()]);
+        for (_, mask, k) in cand {
+            if led_used & mask != 0 || ray_used[k] {
+                continue;
             }
+            led_used |= mask;
+            ray_used[k] = true;
+            let mut ray = cr.rays[k];
+            let members: Vec<usize> = (0..n).filter(|i| mask & (1 << i) != 0).collect();
+            let light = if let [i, j] = members[..] {
+                let s = sep(i, j) / 12f64.sqrt();
+                ray.sigma = (ray.sigma * ray.sigma + s * s).sqrt();
+                merged_point(&mut out.points, c, &members)
+            } else {
+                members[0]
+            };
+            out.rays.push(LightRay {
+                camera: cr.camera,
+                ray,
+                light,
+            });
         }
     }
     out
@@ -497,8 +579,8 @@ mod tests {
             &(p + Vector3::new(0.01, 0.0, 0.0)),
             &AssociationParams::default(),
         );
-        assert_eq!(l.len(), 4);
-        assert!(labels_right(&l, &rot, &p));
+        assert_eq!(l.rays.len(), 4);
+        assert!(labels_right(&l.rays, &rot, &p));
         // A prediction far off labels nothing rather than the wrong LEDs.
         let l = associate_predicted(
             &cams,
@@ -507,6 +589,6 @@ mod tests {
             &(p + Vector3::new(0.0, 0.0, 0.3)),
             &AssociationParams::default(),
         );
-        assert!(l.is_empty());
+        assert!(l.rays.is_empty());
     }
 }

@@ -6,6 +6,8 @@
 //! * [`filter`]: the constant-velocity Kalman filter on the position;
 //! * [`constellation`], [`pose6`], [`attitude_filter`]: a rigid body of several LEDs (which
 //!   ray sees which LED, the pose with its 6x6 covariance, the attitude filter);
+//! * [`gp3p`], [`hypotheses`]: a pose from any three rays of any cameras, and the cold start
+//!   that tries them against every ray there is;
 //! * [`estimate`]: what fusion hands to the link ([`OutgoingEstimate`]);
 //! * [`settings`]: `[fusion]` of the config ([`FusionConfig`]).
 
@@ -14,6 +16,8 @@ pub mod attitude_filter;
 pub mod constellation;
 pub mod estimate;
 pub mod filter;
+pub mod gp3p;
+pub mod hypotheses;
 pub mod pose6;
 pub mod settings;
 pub mod triangulate;

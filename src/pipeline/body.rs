@@ -1,12 +1,20 @@
 //! The rigid-body path of the fuser, with a constellation (`vehicle.lights_frd_m`): which ray
-//! sees which LED (`fusion::constellation`: from the predicted pose while tracking, from the
-//! LEDs' distances otherwise), the pose with its 6x6 covariance (`fusion::pose6`: Horn's
-//! registration, then Levenberg-Marquardt on the rays), then the position filter on the
-//! centre of gravity and the attitude filter (`fusion::attitude_filter`).
+//! sees which LED (`fusion::constellation`: from the predicted pose while tracking, merged
+//! blobs included; without one from the LEDs' distances between triangulated points, and
+//! when no three LEDs triangulate, from every ray there is by hypothesise and verify on
+//! three-ray poses, `fusion::hypotheses`), the pose with its 6x6 covariance
+//! (`fusion::pose6`: Horn's registration, then Levenberg-Marquardt on the rays), then the
+//! position filter on the centre of gravity and the attitude filter
+//! (`fusion::attitude_filter`).
 
 use nalgebra::{Rotation3, Vector3};
 
 use crate::fusion::constellation::{associate_cold, associate_predicted};
+use crate::fusion::hypotheses;
+
+/// Another cold pose within this chi-square of the best (3 sigma of one more degree of
+/// freedom) that fits as many rays makes the start ambiguous.
+const AMBIGUITY_CHI2: f64 = 9.0;
 use crate::fusion::pose6::{refine_rejecting, register};
 use crate::fusion::{
     triangulate, AssociationParams, AttitudeFilter, Constellation, GroupResult, LightRay, Pose6,
@@ -20,6 +28,12 @@ pub struct BodyStats {
     pub poses: u64,
     /// Of them, labelled from the LEDs' distances (no usable prediction).
     pub cold: u64,
+    /// Of them, from a three-ray pose verified on the other rays (no three LEDs triangulated).
+    pub cold_from_rays: u64,
+    /// Minimal three-ray solves run by cold starts, in all.
+    pub minimal_solves: u64,
+    /// Cold starts refused because two poses fit the rays.
+    pub ambiguous: u64,
     /// Groups where fewer than three LEDs could be labelled.
     pub too_few_lights: u64,
     /// Poses refused by the refinement (rays missing their LEDs, not observable).
@@ -93,12 +107,14 @@ impl BodyFusion {
     ) -> Result<Pose6, PoseError> {
         let labelled =
             associate_predicted(&g.lights, &self.constellation, &r, &p, &self.association);
-        self.refine(&labelled, (r, p))
+        self.refine_on(&labelled.rays, &labelled.points, (r, p))
     }
 
     /// The pose without a prediction: labelled from the LEDs' distances, then labelled again
-    /// from that first pose as tracking would (the 4th LED seen by one camera only, LEDs merged
-    /// in a camera left out) and solved once more. Counts why when there is none.
+    /// from that first pose as tracking would (the 4th LED seen by one camera only, merged
+    /// LEDs) and solved once more; when no three LEDs triangulate, from the three-ray pose
+    /// that explains the most rays, labelled and solved the same way. Counts why when there
+    /// is none.
     fn pose_cold(&mut self, g: &GroupResult) -> Option<Pose6> {
         let labelled = associate_cold(
             &g.lights,
@@ -106,23 +122,66 @@ impl BodyFusion {
             &self.triangulation,
             &self.association,
         );
-        if labelled.is_empty() {
+        let from_points = (!labelled.is_empty())
+            .then(|| {
+                self.pose_registered(&labelled)
+                    .and_then(|first| {
+                        self.pose_predicted(g, (first.body_to_room, first.position.0))
+                    })
+                    .ok()
+            })
+            .flatten();
+        if let Some(p) = from_points {
+            self.stats.cold += 1;
+            return Some(p);
+        }
+        // The search verifies a pose on every ray, merged blobs included: without them a
+        // wrong pose that explains the few rays left beats the right one, which cannot explain
+        // the merged blobs (small-6dof with merged_blobs off: 43 degrees of roll RMS).
+        if !self.association.merged_blobs {
             self.stats.too_few_lights += 1;
             return None;
         }
-        let pose = self
-            .pose_registered(&labelled)
-            .and_then(|first| self.pose_predicted(g, (first.body_to_room, first.position.0)));
-        match pose {
-            Ok(p) => {
-                self.stats.cold += 1;
-                Some(p)
-            }
-            Err(_) => {
+        let search = hypotheses::search(&g.lights, &self.constellation, &self.association);
+        self.stats.minimal_solves += search.solves as u64;
+        // Each candidate refined on every ray it labels; the most rays, then the smallest
+        // chi-square, unless another pose (1 cm or 1 degree away) fits as many rays within
+        // AMBIGUITY_CHI2 of it.
+        let mut solved: Vec<Pose6> = search
+            .candidates
+            .iter()
+            .filter_map(|h| self.pose_predicted(g, (h.body_to_room, h.position)).ok())
+            .collect();
+        solved.sort_by(|a, b| {
+            b.residuals
+                .len()
+                .cmp(&a.residuals.len())
+                .then(a.chi2.total_cmp(&b.chi2))
+        });
+        let Some(best) = solved.first() else {
+            if search.candidates.is_empty() {
+                self.stats.too_few_lights += 1;
+            } else {
                 self.stats.pose_failed += 1;
-                None
             }
+            return None;
+        };
+        let rival = solved.iter().skip(1).any(|p| {
+            p.residuals.len() == best.residuals.len()
+                && p.chi2 <= best.chi2 + AMBIGUITY_CHI2
+                && ((p.position.0 - best.position.0).norm() > 0.01
+                    || (p.body_to_room.inverse() * best.body_to_room)
+                        .scaled_axis()
+                        .norm()
+                        > 1f64.to_radians())
+        });
+        if rival {
+            self.stats.ambiguous += 1;
+            return None;
         }
+        self.stats.cold += 1;
+        self.stats.cold_from_rays += 1;
+        Some(solved.swap_remove(0))
     }
 
     /// The refinement with the merged or stray rays dropped.
@@ -131,9 +190,20 @@ impl BodyFusion {
         labelled: &[LightRay],
         start: (Rotation3<f64>, Vector3<f64>),
     ) -> Result<Pose6, PoseError> {
+        let leds = self.constellation.lights().to_vec();
+        self.refine_on(labelled, &leds, start)
+    }
+
+    /// [`Self::refine`] on rays labelled with `points` (the LEDs, then merged blobs' points).
+    fn refine_on(
+        &mut self,
+        labelled: &[LightRay],
+        points: &[Vector3<f64>],
+        start: (Rotation3<f64>, Vector3<f64>),
+    ) -> Result<Pose6, PoseError> {
         let (pose, dropped) = refine_rejecting(
             labelled,
-            self.constellation.lights(),
+            points,
             start,
             self.triangulation.max_residual_deg,
             self.triangulation.outlier_sigma,

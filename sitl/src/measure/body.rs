@@ -65,8 +65,13 @@ pub struct BodyRunSummary {
     pub leds: usize,
     pub calibration: Vec<CameraCalibration>,
     pub series: Vec<PoseSeries>,
-    /// Poses labelled from the LEDs' distances (no usable prediction).
+    /// Poses without a usable prediction: labelled from the LEDs' distances, or from a
+    /// three-ray pose verified on the other rays.
     pub cold_starts: u64,
+    /// Of them, from a three-ray pose (no three LEDs triangulated).
+    pub cold_from_rays: u64,
+    /// Cold starts refused because two poses fit the rays alike.
+    pub ambiguous: u64,
     pub wall_s: f64,
 }
 
@@ -268,6 +273,8 @@ pub fn run(
             series("as sent (filtered)", "the position and attitude filters' estimate the link sends", &filtered, filtered_missing),
         ],
         cold_starts: fuser.body_stats().map_or(0, |b| b.cold),
+        cold_from_rays: fuser.body_stats().map_or(0, |b| b.cold_from_rays),
+        ambiguous: fuser.body_stats().map_or(0, |b| b.ambiguous),
         wall_s: wall.elapsed().as_secs_f64(),
     };
     write(&opts.out, &summary, &csv)?;
@@ -326,8 +333,8 @@ pub fn markdown(s: &BodyRunSummary) -> String {
     }
     let _ = writeln!(
         m,
-        "Poses labelled from the LEDs' distances (no prediction): {}. Wall clock {:.1} s.",
-        s.cold_starts, s.wall_s
+        "Cold starts (no prediction): {}, of them {} from three-ray poses (no three LEDs triangulated); {} refused as ambiguous (two poses fit the rays). Wall clock {:.1} s.",
+        s.cold_starts, s.cold_from_rays, s.ambiguous, s.wall_s
     );
     m
 }
