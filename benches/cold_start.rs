@@ -7,40 +7,17 @@
 //! and two cameras with six stray lights each besides the vehicle (the search runs into its
 //! bound of `max_minimal_solves`). Prints a Markdown table of medians for BENCHMARKS.md.
 
+#[path = "common/timing.rs"]
+mod timing;
+use timing::median_secs;
+
 use std::hint::black_box;
-use std::time::Instant;
 
 use fisheye_mocap::fusion::constellation::{associate_predicted, AssociationParams, CameraRays};
 use fisheye_mocap::fusion::gp3p::{self, RayLine};
 use fisheye_mocap::fusion::{hypotheses, Constellation, Ray};
 use fisheye_mocap::geometry::{RoomDir, RoomPoint};
 use nalgebra::{Rotation3, Vector3};
-
-/// Median seconds per call of `f`, over batches of about 10 ms.
-fn median_secs(mut f: impl FnMut()) -> f64 {
-    let mut n = 1usize;
-    loop {
-        let t0 = Instant::now();
-        for _ in 0..n {
-            f();
-        }
-        if t0.elapsed().as_secs_f64() > 0.01 {
-            break;
-        }
-        n *= 2;
-    }
-    let mut v: Vec<f64> = (0..15)
-        .map(|_| {
-            let t0 = Instant::now();
-            for _ in 0..n {
-                f();
-            }
-            t0.elapsed().as_secs_f64() / n as f64
-        })
-        .collect();
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
 
 const LEDS: [[f64; 3]; 4] = [
     [0.224, 0.0, -0.032],
@@ -96,10 +73,10 @@ fn main() {
         dir: (world[k] - origins[0]).normalize(),
     });
     let body = [0usize, 1, 3].map(|k| c.lights()[k]);
-    let solve = median_secs(|| {
+    let solve = median_secs(0.01, 15, || {
         black_box(gp3p::solve(black_box(&lines), &body, (0.2, 30.0)));
     });
-    let label = median_secs(|| {
+    let label = median_secs(0.01, 15, || {
         black_box(associate_predicted(black_box(&four), &c, &rot, &p, &params));
     });
     println!("| step | rays | minimal solves | median |\n|---|---|---|---|");
@@ -114,7 +91,7 @@ fn main() {
         ("cold start: 2 cameras, 6 stray lights each", &with_strays),
     ] {
         let s = hypotheses::search(cams, &c, &params);
-        let t = median_secs(|| {
+        let t = median_secs(0.01, 15, || {
             black_box(hypotheses::search(black_box(cams), &c, &params));
         });
         let rays: usize = cams.iter().map(|c| c.rays.len()).sum();

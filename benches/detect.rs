@@ -10,10 +10,13 @@
 #[path = "../tests/common/spots.rs"]
 mod spots;
 
+#[path = "common/timing.rs"]
+mod timing;
+use timing::median_secs;
+
 use std::hint::black_box;
 use std::path::PathBuf;
 use std::process::Command;
-use std::time::Instant;
 
 use fisheye_mocap::detect::{BlobDetector, DetectorParams, Frame, Roi, Threshold};
 use fisheye_mocap::geometry::Pixel;
@@ -23,32 +26,6 @@ use spots::{render, Spot};
 
 /// Threshold used by every method (fixed, so all do the same work).
 const THRESHOLD: u8 = 40;
-
-/// Median seconds per call of `f`, over batches of about 10 ms.
-fn median_secs(mut f: impl FnMut()) -> f64 {
-    let mut n = 1usize;
-    loop {
-        let t0 = Instant::now();
-        for _ in 0..n {
-            f();
-        }
-        if t0.elapsed().as_secs_f64() > 0.01 {
-            break;
-        }
-        n *= 2;
-    }
-    let mut v: Vec<f64> = (0..25)
-        .map(|_| {
-            let t0 = Instant::now();
-            for _ in 0..n {
-                f();
-            }
-            t0.elapsed().as_secs_f64() / n as f64
-        })
-        .collect();
-    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    v[v.len() / 2]
-}
 
 struct Case {
     name: &'static str,
@@ -116,7 +93,7 @@ fn main() {
         write_pgm(&path, f);
         paths.push(path);
         let mut dst = vec![0u8; f.data().len()];
-        let copy = median_secs(|| {
+        let copy = median_secs(0.01, 25, || {
             dst.copy_from_slice(black_box(f.data()));
             black_box(&dst);
         });
@@ -125,11 +102,11 @@ fn main() {
             ..DetectorParams::default()
         });
         let n_blobs = det.detect(f, None).len();
-        let full = median_secs(|| {
+        let full = median_secs(0.01, 25, || {
             black_box(det.detect(black_box(f), None).len());
         });
         let mut auto = BlobDetector::new(DetectorParams::default());
-        let full_auto = median_secs(|| {
+        let full_auto = median_secs(0.01, 25, || {
             black_box(auto.detect(black_box(f), None).len());
         });
         let mut fit = BlobDetector::new(DetectorParams {
@@ -137,16 +114,16 @@ fn main() {
             gaussian_fit: true,
             ..DetectorParams::default()
         });
-        let full_fit = median_secs(|| {
+        let full_fit = median_secs(0.01, 25, || {
             black_box(fit.detect(black_box(f), None).len());
         });
         let side = (f64::from(f.width().min(f.height())) / 3.0).round() as u32;
         let roi = Roi::centred(c.drone, side, f.width(), f.height()).unwrap();
-        let window = median_secs(|| {
+        let window = median_secs(0.01, 25, || {
             black_box(det.detect(black_box(f), Some(roi)).len());
         });
         let mut thumb = fisheye_mocap::ui::thumbnail::Thumbnail::default();
-        let shrink = median_secs(|| {
+        let shrink = median_secs(0.01, 25, || {
             thumb.shrink_from(black_box(f));
             black_box(&thumb);
         });

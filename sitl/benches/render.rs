@@ -6,8 +6,11 @@
 //! time), at 2400 x 2400 (the pattern frames), and, as the floor, filling an 800 x 800 frame
 //! with noise from the same generator. It prints a Markdown table for BENCHMARKS.md.
 
+#[path = "../../benches/common/timing.rs"]
+mod timing;
+use timing::median_secs;
+
 use std::hint::black_box;
-use std::time::Instant;
 
 use fisheye_mocap::detect::Frame;
 use fisheye_mocap_sitl::measure::flight_pattern_lights;
@@ -16,32 +19,6 @@ use fisheye_mocap_sitl::scenario::Scenario;
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-/// Median seconds per call over 15 batches of at least 50 ms.
-fn median_secs(mut f: impl FnMut()) -> f64 {
-    let mut n = 1usize;
-    loop {
-        let t0 = Instant::now();
-        for _ in 0..n {
-            f();
-        }
-        if t0.elapsed().as_secs_f64() > 0.05 {
-            break;
-        }
-        n *= 2;
-    }
-    let mut v: Vec<f64> = (0..15)
-        .map(|_| {
-            let t0 = Instant::now();
-            for _ in 0..n {
-                f();
-            }
-            t0.elapsed().as_secs_f64() / n as f64
-        })
-        .collect();
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
 
 fn main() {
     let sc = Scenario::load(std::path::Path::new(concat!(
@@ -66,7 +43,7 @@ fn main() {
     let mut rows = Vec::new();
     for side in [800u32, 2400] {
         let cam = spec.camera_at(side);
-        let t = median_secs(|| {
+        let t = median_secs(0.05, 15, || {
             renderer.render(&cam, &lights, &mut rng, &mut frame);
             black_box(&frame);
         });
@@ -74,7 +51,7 @@ fn main() {
     }
     // The floor: one noise draw per pixel of an 800 x 800 frame, written to a buffer.
     let mut buf = vec![0u8; 800 * 800];
-    let floor = median_secs(|| {
+    let floor = median_secs(0.05, 15, || {
         for v in buf.iter_mut() {
             *v = rng.random::<u8>() >> 4;
         }

@@ -8,23 +8,8 @@ use fisheye_mocap_sitl::scenario::Scenario;
 
 #[test]
 fn paper_6dof_six_seconds_gives_the_pose_within_the_targets() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper-6dof.toml");
-    let sc = Scenario::load(std::path::Path::new(path)).unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let lenses = measure::true_lenses(&sc);
     // Six seconds: most of a full yaw turn and one and a half banked circles.
-    let s = body::run(
-        &sc,
-        &RunOptions {
-            duration: Some(6.0),
-            out: dir.path().to_owned(),
-            progress: false,
-        },
-        &lenses,
-        &measure::prepare(&sc, &lenses).unwrap(),
-        "Intrinsics: true (test).",
-    )
-    .unwrap();
+    let (s, dir) = six_seconds("paper-6dof", true);
     assert_eq!((s.frames, s.leds), (180, 4));
     let by = |name: &str| s.series.iter().find(|c| c.name == name).unwrap();
     for name in ["pose per frame", "as sent (filtered)"] {
