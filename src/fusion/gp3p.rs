@@ -18,7 +18,7 @@
 //! sign); the grid has [`GRID`] steps, so that only happens at a near-double root, a pose the
 //! three rays barely determine, which the caller's verification on the other rays would not
 //! trust anyway. Work: [`GRID`] + 1 evaluations of four branch pairs, plus 60 bisection steps
-//! per root: a few microseconds.
+//! per root: 8 to 11 us on this machine (`cargo bench --bench cold_start`).
 
 use nalgebra::{Rotation3, Vector3};
 
