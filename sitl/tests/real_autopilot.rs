@@ -21,6 +21,9 @@
 //! Then each autopilot once more with the LED constellation of `paper-6dof.toml` and no
 //! compass, on our yaw alone, flying the square with a full turn in place.
 //!
+//! A PX4 flight that fails after PX4 logged "time jump detected" (the simulator stalled: its
+//! clock fell behind ours) is flown once more, and the test says so; a second failure counts.
+//!
 //! Skips (with the reason) unless `FISHEYE_MOCAP_SITL_DIR` names the folder of the archives
 //! (a user's machine has none), when not root (no network namespaces), or in a debug build (the
 //! frames are rendered in real time):
@@ -97,6 +100,23 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
         (name, sim == "px4", dir, child)
     };
     let mut failed = Vec::new();
+    // A flight whose PX4 stalled (its own log: "time jump detected": its clock fell behind
+    // ours and its TIMESYNC reset; once in the CI runs of 2026-12-20, its estimate then 0.5 m
+    // off while our messages stayed within 0.4 mm) measures the simulator, not us: it is flown
+    // once more, and says so. A second failure counts.
+    let fly_judged = |run: (&'static str, &str, &str, &str, &str),
+                      failed: &mut Vec<&'static str>| {
+        let name = run.0;
+        let mut bad = judge(spawn(run), &out);
+        if bad && px4_clock_jumped(&out.join(name)) {
+            println!("---- {name}: PX4's clock jumped (its log: time jump detected): flying it once more");
+            let _ = std::fs::remove_dir_all(out.join(name));
+            bad = judge(spawn(run), &out);
+        }
+        if bad {
+            failed.push(name);
+        }
+    };
     // First ArduPilot's two flights and, beside them, ArduPilot rebooted on the ground with
     // the daemon running throughout (the SITL starts itself again, as a flight controller
     // does: the origin goes out again, once, and the flight after it is held to the same
@@ -112,13 +132,12 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
     .map(spawn)
     .collect();
     for run in runs {
-        judge(run, &out, &mut failed);
+        let name = run.0;
+        if judge(run, &out) {
+            failed.push(name);
+        }
     }
-    judge(
-        spawn(("px4", "px4", PX4, "both", "square")),
-        &out,
-        &mut failed,
-    );
+    fly_judged(("px4", "px4", PX4, "both", "square"), &mut failed);
     // Issue 14: the vehicle with four LEDs, each autopilot without its compass on our yaw
     // alone (ArduPilot EK3_SRC1_YAW 6 with COMPASS_USE 0; PX4 EKF2_EV_CTRL 11 with
     // SYS_HAS_MAG 0), the square with a full turn in place after the hold; the autopilot's
@@ -133,7 +152,7 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
         ),
         ("px4-6dof", "px4", PX4, "ours", "square-turn"),
     ] {
-        judge(spawn(run), &out, &mut failed);
+        fly_judged(run, &mut failed);
     }
     assert!(
         failed.is_empty(),
@@ -144,13 +163,21 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
 const ARDUPILOT: &str = "ardupilot-copter-sitl.tar.gz";
 const PX4: &str = "px4-sih-sitl.tar.gz";
 
+/// Whether a PX4 of this flight logged that its clock jumped against ours (the simulator
+/// stalled).
+fn px4_clock_jumped(dir: &std::path::Path) -> bool {
+    ["px4-ours", "px4-truth"].iter().any(|f| {
+        std::fs::read_to_string(dir.join(f).join("autopilot/autopilot.log"))
+            .is_ok_and(|log| log.contains("time jump detected"))
+    })
+}
+
 /// Waits for a run of the harness and judges it; prints its table, and its log's end when it
-/// failed.
+/// failed. True when it failed.
 fn judge(
     (name, px4, dir, mut child): (&'static str, bool, PathBuf, std::process::Child),
     out: &std::path::Path,
-    failed: &mut Vec<&'static str>,
-) {
+) -> bool {
     let status = child.wait().expect("the harness ran");
     let stdout = std::fs::read_to_string(out_file(out, name, "stdout")).unwrap_or_default();
     println!("==== {name} ({})\n{stdout}", dir.display());
@@ -176,8 +203,8 @@ fn judge(
             "---- {name} stderr (last lines)\n{}",
             tail.into_iter().rev().collect::<Vec<_>>().join("\n")
         );
-        failed.push(name);
     }
+    failed_here
 }
 
 /// The rows of the daemon's `estimates.csv` (cameras, rays, residual, raw fix) within 0.1 s of
