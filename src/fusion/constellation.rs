@@ -173,7 +173,7 @@ pub struct CameraRays {
 }
 
 /// Angle between a ray and the direction from its origin to `p`, radians.
-fn angle_to(ray: &Ray, p: &Vector3<f64>) -> f64 {
+pub(crate) fn angle_to(ray: &Ray, p: &Vector3<f64>) -> f64 {
     let v = p - ray.origin.0;
     v.cross(ray.dir.as_vector())
         .norm()
@@ -251,9 +251,9 @@ pub fn associate_predicted(
             .collect();
         // (angle / its gate, LEDs it takes, ray).
         let mut cand: Vec<(f64, u32, usize)> = Vec::new();
+        let nomerge = !params.merged_blobs;
         for (k, r) in cr.rays.iter().enumerate() {
             let d = r.dir.as_vector();
-            let nomerge = !params.merged_blobs;
             for i in 0..n {
                 let g = gate.min(nearest[i] / 2.0);
                 let a = dirs[i].angle(d);

@@ -21,7 +21,9 @@
 
 use nalgebra::{Rotation3, Vector3};
 
-use super::constellation::{associate_predicted, AssociationParams, CameraRays, Constellation};
+use super::constellation::{
+    angle_to, associate_predicted, AssociationParams, CameraRays, Constellation,
+};
 use super::gp3p::{self, RayLine};
 
 /// Rays a cold hypothesis must explain (its own three and at least one other).
@@ -149,12 +151,7 @@ pub fn search(cams: &[CameraRays], c: &Constellation, params: &AssociationParams
                             .iter()
                             .map(|lr| {
                                 let p = t + r * labelled.points[lr.light];
-                                let v = p - lr.ray.origin.0;
-                                let ang = v
-                                    .cross(lr.ray.dir.as_vector())
-                                    .norm()
-                                    .atan2(v.dot(lr.ray.dir.as_vector()));
-                                (ang / lr.ray.sigma).powi(2)
+                                (angle_to(&lr.ray, &p) / lr.ray.sigma).powi(2)
                             })
                             .sum();
                         found.push(Hypothesis {
@@ -192,11 +189,23 @@ pub const MAX_CANDIDATES: usize = 6;
 /// Two hypotheses that are one pose found twice: within 3 cm and 3 degrees (minimal solutions
 /// of one pose from different rays differ by their rays' noise).
 fn near(a: &Hypothesis, b: &Hypothesis) -> bool {
-    (a.position - b.position).norm() < 0.03
-        && (a.body_to_room.inverse() * b.body_to_room)
-            .scaled_axis()
-            .norm()
-            < 3f64.to_radians()
+    let (d, angle) = pose_difference(
+        (&a.body_to_room, &a.position),
+        (&b.body_to_room, &b.position),
+    );
+    d < 0.03 && angle < 3f64.to_radians()
+}
+
+/// How far apart two poses `(body_to_room, position)` are: metres, and the angle of the
+/// rotation between them, radians.
+pub fn pose_difference(
+    a: (&Rotation3<f64>, &Vector3<f64>),
+    b: (&Rotation3<f64>, &Vector3<f64>),
+) -> (f64, f64) {
+    (
+        (a.1 - b.1).norm(),
+        (a.0.inverse() * b.0).scaled_axis().norm(),
+    )
 }
 
 #[cfg(test)]

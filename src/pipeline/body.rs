@@ -10,16 +10,16 @@
 use nalgebra::{Rotation3, Vector3};
 
 use crate::fusion::constellation::{associate_cold, associate_predicted};
-use crate::fusion::hypotheses;
-
-/// Another cold pose within this chi-square of the best (3 sigma of one more degree of
-/// freedom) that fits as many rays makes the start ambiguous.
-const AMBIGUITY_CHI2: f64 = 9.0;
+use crate::fusion::hypotheses::{self, pose_difference};
 use crate::fusion::pose6::{refine_rejecting, register};
 use crate::fusion::{
     triangulate, AssociationParams, AttitudeFilter, Constellation, GroupResult, LightRay, Pose6,
     PoseError, PositionFilter, Ray, TriangulationParams, Update,
 };
+
+/// Another cold pose within this chi-square of the best (3 sigma of one more degree of
+/// freedom) that fits as many rays makes the start ambiguous.
+const AMBIGUITY_CHI2: f64 = 9.0;
 
 /// Counters of the rigid-body path.
 #[derive(Debug, Clone, Default)]
@@ -167,13 +167,13 @@ impl BodyFusion {
             return None;
         };
         let rival = solved.iter().skip(1).any(|p| {
+            let (d, angle) = pose_difference(
+                (&p.body_to_room, &p.position.0),
+                (&best.body_to_room, &best.position.0),
+            );
             p.residuals.len() == best.residuals.len()
                 && p.chi2 <= best.chi2 + AMBIGUITY_CHI2
-                && ((p.position.0 - best.position.0).norm() > 0.01
-                    || (p.body_to_room.inverse() * best.body_to_room)
-                        .scaled_axis()
-                        .norm()
-                        > 1f64.to_radians())
+                && (d > 0.01 || angle > 1f64.to_radians())
         });
         if rival {
             self.stats.ambiguous += 1;
