@@ -4,11 +4,15 @@
 //! own MAVLink link (heartbeat, TIMESYNC, ATTITUDE request, VISION_POSITION_ESTIMATE at the
 //! configured rate), so that a recorded flight can be played into PX4 or ArduPilot.
 //!
-//! Output columns: `capture_us` (frames' capture time), `light_x_m, light_y_m, light_z_m` (the filtered light
-//! position in the room frame; the lever arm needs the autopilot's attitude and is not removed
-//! here), `vx, vy, vz` (m/s), the position covariance's upper triangle `cxx, cxy, cxz, cyy, cyz,
-//! czz` (m^2), `cameras` (rays used), `rms_residual_deg` (the raw fix's or pose's ray residual),
-//! `reset_counter` (as the link would send it, by the link's own output policy
+//! Output columns: `capture_us` (frames' capture time), `light_x_m, light_y_m, light_z_m` (the
+//! filtered light position in the room frame; the lever arm needs the autopilot's attitude and
+//! is not removed here) or, with a constellation, `x_m, y_m, z_m` (the centre of gravity), `vx,
+//! vy, vz` (m/s), the position covariance's upper triangle `cxx, cxy, cxz, cyy, cyz, czz`
+//! (m^2), `cameras` (rays used); with a constellation the attitude `qw, qx, qy, qz` (body FRD ->
+//! room), its covariance `theta_cxx .. theta_czz` (rad^2, the small rotation on the left in the
+//! room frame) and `roll_deg, pitch_deg, yaw_deg` as the link sends them (NED)
+//! ([`crate::report::inputs::EstimateCsv`]); then `rms_residual_deg` (the raw fix's or pose's
+//! ray residual), `reset_counter` (as the link would send it, by the link's own output policy
 //! [`crate::link::output`]: incremented when the filter restarts or the capture times of two
 //! estimates are further apart than the link's `lost_timeout_ms`, once something was sent) and
 //! `latency_us` (wall clock from the frame being in memory to its estimate, i.e. the pipeline's
@@ -27,7 +31,7 @@ use crate::fusion::OutgoingEstimate;
 use crate::link::output::{Decision, Output, OutputPolicy};
 use crate::link::settings::TimestampSource;
 use crate::pipeline::{CameraStage, Fuser};
-use crate::report::inputs::{estimate_csv_fields, ESTIMATE_CSV_COLUMNS};
+use crate::report::inputs::EstimateCsv;
 use crate::source::{load_frame, sequence};
 
 /// What a replay did.
@@ -163,7 +167,11 @@ pub fn replay_with(
     let lap_us = t1 - t0 + interval;
     let mut frame = Frame::new();
     let mut s = ReplaySummary::default();
-    let mut csv = format!("{ESTIMATE_CSV_COLUMNS},rms_residual_deg,reset_counter,latency_us\n");
+    let columns = EstimateCsv::new(cfg);
+    let mut csv = format!(
+        "{},rms_residual_deg,reset_counter,latency_us\n",
+        columns.columns()
+    );
     // The reset counter as the live link would send it: the same output policy, judged in
     // capture time (an estimate is made at its capture time, and the silence between two
     // estimates is what the link's ticks would see).
@@ -231,7 +239,7 @@ pub fn replay_with(
                 let _ = writeln!(
                     csv,
                     "{},{:.5},{reset},{latency_us:.1}",
-                    estimate_csv_fields(&est),
+                    columns.fields(&est),
                     f.raw().map_or(f64::NAN, |r| r.rms_residual_deg)
                 );
             }

@@ -273,7 +273,6 @@ fn real_main() -> anyhow::Result<ExitCode> {
                 );
             }
             let sc = Scenario::load(&scenario)?;
-            sc.one_light("record")?;
             let (lenses, note, _) = cli::lenses_for(&sc, true_intrinsics)?;
             eprintln!("{note}");
             let setup = measure::prepare(&sc, &lenses)?;

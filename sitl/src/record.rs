@@ -2,8 +2,10 @@
 //!
 //! Takes the calibration of [`Setup`] (as the run does), then renders every camera's frames along the
 //! reference trajectory and writes `DIR/index.csv` (camera, seq, timestamp_us, file),
-//! `DIR/cam<N>/<seq>.png`, `DIR/truth.csv` (capture time, centre of gravity, light) and
-//! `DIR/daemon.toml` (the config the calibration gives, stream and link on loopback).
+//! `DIR/cam<N>/<seq>.png`, `DIR/truth.csv` (capture time, centre of gravity, the light (one
+//! light) and the attitude `qw, qx, qy, qz`, body FRD -> room) and `DIR/daemon.toml` (the
+//! config the calibration gives, stream and link on loopback). A constellation's LEDs are all
+//! rendered, as the 6-DoF run renders them.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -16,7 +18,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::daemon_config::daemon_config;
-use crate::measure::{flight_pattern_lights, scene_lights, seen_by, Setup};
+use crate::measure::body::body_to_room;
+use crate::measure::{flight_pattern_lights, scene_lights_of, seen_by, Setup};
 use crate::render::Renderer;
 use crate::scenario::Scenario;
 use crate::trajectory::frd_to_flu;
@@ -51,8 +54,14 @@ pub fn record(
     let duration = sc.trajectory.flown(duration);
     let n = (duration * rate).floor() as usize;
     let offset = frd_to_flu(&Vector3::from(sc.vehicle.light_offset_frd_m));
+    let leds = sc.vehicle.lights_flu();
+    let body = sc.vehicle.lights_frd_m.is_some();
     let mut index = Vec::new();
-    let mut truth = String::from("timestamp_us,x_m,y_m,z_m,light_x_m,light_y_m,light_z_m\n");
+    let mut truth = String::from(if body {
+        "timestamp_us,x_m,y_m,z_m,qw,qx,qy,qz\n"
+    } else {
+        "timestamp_us,x_m,y_m,z_m,light_x_m,light_y_m,light_z_m,qw,qx,qy,qz\n"
+    });
     let mut frame = Frame::new();
     for (i, _) in cams.iter().enumerate() {
         std::fs::create_dir_all(dir.join(format!("cam{i}")))?;
@@ -61,19 +70,26 @@ pub fn record(
         let t = k as f64 / rate;
         let t_us = (t * 1e6).round() as u64;
         let st = sc.trajectory.state(t);
-        let at = |s: &crate::trajectory::State| s.pos + s.att * offset;
-        let lights = scene_lights(
-            sc,
-            &pattern,
-            at(&sc.trajectory.state(t - exposure / 2.0)),
-            at(&sc.trajectory.state(t + exposure / 2.0)),
+        let (s0, s1) = (
+            sc.trajectory.state(t - exposure / 2.0),
+            sc.trajectory.state(t + exposure / 2.0),
         );
-        let lp = at(&st);
-        let _ = writeln!(
+        let drone: Vec<_> = leds
+            .iter()
+            .map(|b| (s0.pos + s0.att * b, s1.pos + s1.att * b))
+            .collect();
+        let lights = scene_lights_of(sc, &pattern, &drone);
+        let _ = write!(
             truth,
-            "{t_us},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
-            st.pos.x, st.pos.y, st.pos.z, lp.x, lp.y, lp.z
+            "{t_us},{:.6},{:.6},{:.6}",
+            st.pos.x, st.pos.y, st.pos.z
         );
+        if !body {
+            let lp = st.pos + st.att * offset;
+            let _ = write!(truth, ",{:.6},{:.6},{:.6}", lp.x, lp.y, lp.z);
+        }
+        let q = nalgebra::UnitQuaternion::from_rotation_matrix(&body_to_room(&st));
+        let _ = writeln!(truth, ",{:.9},{:.9},{:.9},{:.9}", q.w, q.i, q.j, q.k);
         for (i, cam) in cams.iter().enumerate() {
             renderer.render(cam, seen_by(sc, i, t, &lights), &mut rng, &mut frame);
             let file = dir.join(format!("cam{i}/{k:06}.png"));

@@ -356,17 +356,6 @@ impl Scenario {
         Ok(())
     }
 
-    /// Refuses a scenario with an LED constellation for `what`, which renders one light only
-    /// (the closed loop, `external`, `record` so far).
-    pub fn one_light(&self, what: &str) -> anyhow::Result<()> {
-        anyhow::ensure!(
-            self.vehicle.lights_frd_m.is_none(),
-            "scenario {}: {what} flies one light only so far; vehicle.lights_frd_m is for `run` (the 6-DoF open loop)",
-            self.name
-        );
-        Ok(())
-    }
-
     /// Every camera as it takes its tracking frames (true lens and pose).
     pub fn tracking_cameras(&self) -> Vec<Camera> {
         self.cameras

@@ -40,6 +40,67 @@ fn paper_6dof_six_seconds_gives_the_pose_within_the_targets() {
     for f in ["poses.csv", "summary.json", "summary.md"] {
         assert!(dir.path().join(f).exists(), "{f}");
     }
+    // The offline report, from the run's truth.csv and estimates.csv alone, finds the same
+    // attitude errors as the run measured in memory.
+    let input = fisheye_mocap::report::from_run_dir(dir.path()).unwrap();
+    let r = fisheye_mocap::report::analyse(&input);
+    let att = r.methods[0]
+        .attitude
+        .as_ref()
+        .expect("attitude in the report");
+    let sent = &by("as sent (filtered)").flight;
+    for (axis, report, run) in [
+        ("roll", att.roll_deg.rms, sent.roll_deg.rms),
+        ("pitch", att.pitch_deg.rms, sent.pitch_deg.rms),
+        ("yaw", att.yaw_deg.rms, sent.yaw_deg.rms),
+    ] {
+        assert!(
+            (report - run).abs() < 1e-3,
+            "{axis}: report {report} deg, run {run} deg"
+        );
+    }
+    let nees = att.consistency.unwrap().mean_nees;
+    assert!((1.0..6.0).contains(&nees), "attitude NEES {nees}");
+}
+
+#[test]
+fn a_recorded_constellation_flight_replays_and_reports_its_attitude() {
+    // record -> replay -> report, as a user would run them on a 6-DoF flight.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper-6dof.toml");
+    let sc = Scenario::load(std::path::Path::new(path)).unwrap();
+    let lenses = measure::true_lenses(&sc);
+    let setup = measure::prepare(&sc, &lenses).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    fisheye_mocap_sitl::record::record(&sc, &data, Some(1.5), &lenses, &setup).unwrap();
+    let truth = std::fs::read_to_string(data.join("truth.csv")).unwrap();
+    assert!(
+        truth.starts_with("timestamp_us,x_m,y_m,z_m,qw,qx,qy,qz\n"),
+        "{truth:.80}"
+    );
+    let cfg = fisheye_mocap::config::Config::load(&data.join("daemon.toml")).unwrap();
+    let est = dir.path().join("estimates.csv");
+    let s = fisheye_mocap::replay::replay(&cfg, &data, &est).unwrap();
+    assert_eq!(s.estimates, 45);
+    let input = fisheye_mocap::report::ReportInput {
+        truth: fisheye_mocap::report::inputs::read_truth(&data.join("truth.csv")).unwrap(),
+        estimates: fisheye_mocap::report::inputs::read_estimates(&est, "replay").unwrap(),
+        heading_deg: cfg.room.heading_deg,
+        ..Default::default()
+    };
+    let r = fisheye_mocap::report::analyse(&input);
+    let m = &r.methods[0];
+    assert_eq!(m.compared_with, "true centre of gravity");
+    assert!(
+        m.flight.total.rms < 1e-3,
+        "position {} m",
+        m.flight.total.rms
+    );
+    let a = m.attitude.as_ref().expect("attitude");
+    assert_eq!(a.n, 45);
+    for v in [a.roll_deg.rms, a.pitch_deg.rms, a.yaw_deg.rms] {
+        assert!(v < 0.15, "{a:?}");
+    }
 }
 
 #[test]

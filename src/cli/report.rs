@@ -59,6 +59,7 @@ pub fn report(
     if let Some(c) = config {
         if run.is_none() {
             input.cameras = analysis::cameras_from_config(c).map_err(anyhow::Error::msg)?;
+            input.heading_deg = fisheye_mocap::config::Config::load(c)?.room.heading_deg;
         }
     }
     if let Some(w) = window {

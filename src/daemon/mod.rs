@@ -264,7 +264,7 @@ impl Daemon {
         let mut threads = Vec::new();
         if node.is_none() {
             let csv = match &opts.estimates_csv {
-                Some(path) => Some(EstimatesCsv::create(path)?),
+                Some(path) => Some(EstimatesCsv::create(path, cfg)?),
                 None => None,
             };
             let fuser_setup = setup.clone();
@@ -603,26 +603,29 @@ fn camera_worker(
 /// The fusion node's `--estimates` CSV: one row per estimate, written as it is made.
 struct EstimatesCsv {
     path: std::path::PathBuf,
+    columns: crate::report::inputs::EstimateCsv,
     out: std::io::BufWriter<std::fs::File>,
     failed: bool,
 }
 
 impl EstimatesCsv {
-    fn create(path: &std::path::Path) -> Result<EstimatesCsv, DaemonError> {
+    fn create(path: &std::path::Path, cfg: &Config) -> Result<EstimatesCsv, DaemonError> {
         use std::io::Write as _;
         let err = |source| DaemonError::Estimates {
             path: path.to_owned(),
             source,
         };
         let mut out = std::io::BufWriter::new(std::fs::File::create(path).map_err(err)?);
+        let columns = crate::report::inputs::EstimateCsv::new(cfg);
         writeln!(
             out,
             "{},rms_residual_deg,rays,raw_x_m,raw_y_m,raw_z_m",
-            crate::report::inputs::ESTIMATE_CSV_COLUMNS
+            columns.columns()
         )
         .map_err(err)?;
         Ok(EstimatesCsv {
             path: path.to_owned(),
+            columns,
             out,
             failed: false,
         })
@@ -642,7 +645,7 @@ impl EstimatesCsv {
             }
             None => ",,,,".into(),
         };
-        let row = format!("{},{raw}", crate::report::inputs::estimate_csv_fields(est));
+        let row = format!("{},{raw}", self.columns.fields(est));
         // Flushed row by row: the file is whole however the daemon stops.
         if let Err(e) = writeln!(self.out, "{row}").and_then(|_| self.out.flush()) {
             if !self.failed {

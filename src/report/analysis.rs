@@ -7,9 +7,12 @@ use serde::Serialize;
 
 use super::inputs::{self, Estimate, InputError, Point, Truth};
 use super::metrics::{
-    binned, Bin, Consistency, Dropouts, ErrorTable, Latency, Percentiles, Resets,
+    binned, Bin, Consistency, Dropouts, ErrorTable, Latency, Moments, Percentiles, Resets,
 };
 use crate::config::Config;
+use crate::geometry::math::wrap_angle;
+use crate::geometry::rotation::rotation_angle;
+use crate::geometry::RoomToNed;
 
 /// A camera's place, for the distance breakdown and the placement figure.
 #[derive(Debug, Clone, Serialize)]
@@ -51,6 +54,9 @@ pub struct ReportInput {
     /// Camera pose errors (the seed's Tables 2 to 5 form), passed through from a SITL run.
     pub calibration: Option<serde_json::Value>,
     pub closed_loop: Option<ClosedLoopLog>,
+    /// The room's heading (degrees clockwise from north), for roll, pitch and yaw as the
+    /// autopilot has them (NED); 0 when no config says.
+    pub heading_deg: f64,
 }
 
 /// One method's results.
@@ -72,6 +78,75 @@ pub struct MethodResult {
     pub latency: Option<Latency>,
     /// Reset-counter changes, when the estimates log the counter.
     pub resets: Option<Resets>,
+    /// The attitude's errors, when both the estimates and the truth carry an attitude.
+    pub attitude: Option<AttitudeResult>,
+}
+
+/// One method's attitude errors against the interpolated truth: roll, pitch and yaw as the
+/// autopilot has them (NED, degrees), the total angle between the rotations, and the
+/// consistency of the 3x3 attitude covariance (of the small rotation on the left, room frame).
+#[derive(Debug, Clone, Serialize)]
+pub struct AttitudeResult {
+    pub n: usize,
+    pub roll_deg: Moments,
+    pub pitch_deg: Moments,
+    pub yaw_deg: Moments,
+    /// The angle of `R_est R_true^T`, degrees.
+    pub angle_rms_deg: f64,
+    pub angle_deg: Percentiles,
+    /// Mean NEES 3 when the covariance is right.
+    pub consistency: Option<Consistency>,
+}
+
+/// One estimate's attitude error: time, roll / pitch / yaw differences (NED, rad), the small
+/// rotation `log(R_est R_true^T)` (room frame, rad) and the estimate's covariance.
+pub type AlignedAttitude = Vec<(u64, Vector3<f64>, Vector3<f64>, Option<Matrix3<f64>>)>;
+
+/// The attitude errors of one method (estimates with an attitude, at times the truth has one).
+pub fn align_attitude(input: &ReportInput, method: &str) -> AlignedAttitude {
+    let ned = RoomToNed::new(input.heading_deg);
+    let euler = |r: &nalgebra::Rotation3<f64>| {
+        let (roll, pitch, yaw) = (ned.rotation() * r).euler_angles();
+        Vector3::new(roll, pitch, yaw)
+    };
+    input
+        .estimates
+        .iter()
+        .filter(|e| e.method == method)
+        .filter_map(|e| {
+            let est = e.attitude?.to_rotation_matrix();
+            let truth = inputs::truth_at(&input.truth, e.t_us)?
+                .attitude?
+                .to_rotation_matrix();
+            let d = (euler(&est) - euler(&truth)).map(wrap_angle);
+            let theta = (est * truth.inverse()).scaled_axis();
+            Some((e.t_us, d, theta, e.attitude_cov))
+        })
+        .collect()
+}
+
+impl AttitudeResult {
+    fn of(a: &AlignedAttitude) -> Option<Self> {
+        if a.is_empty() {
+            return None;
+        }
+        let axis = |k: usize| -> Vec<f64> { a.iter().map(|x| x.1[k].to_degrees()).collect() };
+        let angles: Vec<f64> = a
+            .iter()
+            .map(|x| rotation_angle(&nalgebra::Rotation3::new(x.2)).to_degrees())
+            .collect();
+        let with_cov: Vec<(Vector3<f64>, Matrix3<f64>)> =
+            a.iter().filter_map(|x| x.3.map(|c| (x.2, c))).collect();
+        Some(Self {
+            n: a.len(),
+            roll_deg: Moments::of(&axis(0)),
+            pitch_deg: Moments::of(&axis(1)),
+            yaw_deg: Moments::of(&axis(2)),
+            angle_rms_deg: Moments::of(&angles).rms,
+            angle_deg: Percentiles::of(&angles),
+            consistency: (!with_cov.is_empty()).then(|| Consistency::of(&with_cov)),
+        })
+    }
 }
 
 /// The closed loop's tables.
@@ -212,6 +287,7 @@ pub fn analyse(input: &ReportInput) -> Summary {
                 .filter_map(|e| e.reset_counter.map(|r| (e.t_us, r)))
                 .collect();
             counters.sort_by_key(|c| c.0);
+            let attitude = AttitudeResult::of(&align_attitude(input, &name));
             MethodResult {
                 compared_with: match point {
                     Point::CentreOfGravity => "true centre of gravity".into(),
@@ -229,6 +305,7 @@ pub fn analyse(input: &ReportInput) -> Summary {
                 dropouts: Dropouts::of(&times, 2.5),
                 latency: Latency::of(&latencies),
                 resets: (!counters.is_empty()).then(|| Resets::of(&counters, start)),
+                attitude,
             }
         })
         .collect();
@@ -366,10 +443,12 @@ pub fn read_received(path: &Path) -> Result<Vec<Received>, InputError> {
 pub fn from_run_dir(dir: &Path) -> Result<ReportInput, super::ReportError> {
     let truth = inputs::read_truth(&dir.join("truth.csv"))?;
     let estimates = inputs::read_estimates(&dir.join("estimates.csv"), "estimates")?;
-    let cameras = if dir.join("daemon.toml").exists() {
-        cameras_from_config(&dir.join("daemon.toml"))?
+    let (cameras, heading_deg) = if dir.join("daemon.toml").exists() {
+        let path = dir.join("daemon.toml");
+        let heading = Config::load(&path)?.room.heading_deg;
+        (cameras_from_config(&path)?, heading)
     } else {
-        Vec::new()
+        (Vec::new(), 0.0)
     };
     let summary: Option<serde_json::Value> = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
@@ -409,6 +488,7 @@ pub fn from_run_dir(dir: &Path) -> Result<ReportInput, super::ReportError> {
         window_s: open.as_ref().and_then(|o| o["window_s"].as_f64()),
         calibration: open.as_ref().map(|o| o["calibration"].clone()),
         closed_loop,
+        heading_deg,
     })
 }
 
@@ -425,6 +505,7 @@ mod tests {
                 cog: Vector3::new(k as f64 * 0.1, 0.0, 1.0),
                 light: None,
                 reference: None,
+                attitude: None,
             })
             .collect();
         let mut estimates = Vec::new();
@@ -440,6 +521,8 @@ mod tests {
                 cameras: Some(2),
                 latency_us: Some(1000.0 + k as f64),
                 reset_counter: Some(u32::from(k >= 5)),
+                attitude: None,
+                attitude_cov: None,
             });
             estimates.push(Estimate {
                 t_us: t,
@@ -450,6 +533,8 @@ mod tests {
                 cameras: Some(3),
                 latency_us: None,
                 reset_counter: None,
+                attitude: None,
+                attitude_cov: None,
             });
         }
         estimates.push(Estimate {
@@ -461,6 +546,8 @@ mod tests {
             cameras: None,
             latency_us: None,
             reset_counter: None,
+            attitude: None,
+            attitude_cov: None,
         });
         let input = ReportInput {
             truth,
@@ -493,5 +580,57 @@ mod tests {
         assert_eq!(c.inside[2], 1.0);
         assert_eq!(east.by_cameras.len(), 1);
         assert_eq!(east.by_cameras[0].label, "3");
+    }
+
+    #[test]
+    fn a_known_roll_error_is_a_roll_error_whatever_the_yaw_and_heading() {
+        use nalgebra::{Rotation3, UnitQuaternion};
+        // Level, yawing about the room's Z; the estimate rolled 0.5 deg about the body's
+        // forward axis, with a 0.25 deg sigma on every axis: NEES 4.
+        let delta = 0.5_f64.to_radians();
+        let frd_level = Rotation3::from_matrix_unchecked(Matrix3::from_diagonal(&Vector3::new(
+            1.0, -1.0, -1.0,
+        )));
+        let at =
+            |k: u64| Rotation3::from_axis_angle(&Vector3::z_axis(), 0.3 * k as f64) * frd_level;
+        for heading_deg in [0.0, 90.0, -37.0] {
+            let truth: Vec<Truth> = (0..=10)
+                .map(|k| Truth {
+                    t_us: k * 100_000,
+                    cog: Vector3::zeros(),
+                    light: None,
+                    reference: None,
+                    attitude: Some(UnitQuaternion::from_rotation_matrix(&at(k))),
+                })
+                .collect();
+            let estimates: Vec<Estimate> = (0..=10)
+                .map(|k| Estimate {
+                    t_us: k * 100_000,
+                    method: "rolled".into(),
+                    pos: Vector3::zeros(),
+                    point: Point::CentreOfGravity,
+                    cov: None,
+                    cameras: None,
+                    latency_us: None,
+                    reset_counter: None,
+                    attitude: Some(UnitQuaternion::from_rotation_matrix(
+                        &(at(k) * Rotation3::from_axis_angle(&Vector3::x_axis(), delta)),
+                    )),
+                    attitude_cov: Some(Matrix3::identity() * (delta / 2.0).powi(2)),
+                })
+                .collect();
+            let input = ReportInput {
+                truth,
+                estimates,
+                heading_deg,
+                ..ReportInput::default()
+            };
+            let a = analyse(&input).methods[0].attitude.clone().unwrap();
+            assert_eq!(a.n, 11);
+            assert!((a.roll_deg.mean - 0.5).abs() < 1e-9, "{a:?}");
+            assert!(a.pitch_deg.rms < 1e-9 && a.yaw_deg.rms < 1e-9, "{a:?}");
+            assert!((a.angle_rms_deg - 0.5).abs() < 1e-9);
+            assert!((a.consistency.unwrap().mean_nees - 4.0).abs() < 1e-6);
+        }
     }
 }

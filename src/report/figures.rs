@@ -54,6 +54,17 @@ fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
 
 /// x, y, z against time: the truth as a line, each method as points.
 pub fn time_series(truth: &Series, methods: &[Series]) -> Result<String, FigureError> {
+    panels(truth, methods, ["x", "y", "z"], "m", "against time")
+}
+
+/// Three panels against time, `axes` named, in `unit`, each captioned `{axis} {what}`.
+fn panels(
+    truth: &Series,
+    methods: &[Series],
+    axes: [&str; 3],
+    unit: &str,
+    what: &str,
+) -> Result<String, FigureError> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (1000, 780)).into_drawing_area();
@@ -66,18 +77,18 @@ pub fn time_series(truth: &Series, methods: &[Series]) -> Result<String, FigureE
                 .iter()
                 .chain(methods.iter().flat_map(|m| m.points.iter()));
             let (lo, hi) = range(all.map(|p| p.1[k]));
-            let axis = ["x", "y", "z"][k];
+            let axis = axes[k];
             let mut chart = ChartBuilder::on(area)
                 .margin(8)
                 .x_label_area_size(28)
                 .y_label_area_size(60)
-                .caption(format!("{axis} against time"), ("sans-serif", 16))
+                .caption(format!("{axis} {what}"), ("sans-serif", 16))
                 .build_cartesian_2d(t0..t1, lo..hi)
                 .map_err(err)?;
             chart
                 .configure_mesh()
                 .x_desc("t [s]")
-                .y_desc(format!("{axis} [m]"))
+                .y_desc(format!("{axis} [{unit}]"))
                 .draw()
                 .map_err(err)?;
             chart
@@ -116,6 +127,20 @@ pub fn time_series(truth: &Series, methods: &[Series]) -> Result<String, FigureE
     Ok(svg)
 }
 
+/// The zero line under error panels: one point at every time any method has.
+fn zero_line<'a>(methods: &[Series]) -> Series<'a> {
+    let mut points: Vec<(f64, [f64; 3])> = methods
+        .iter()
+        .flat_map(|m| m.points.iter().map(|p| (p.0, [0.0; 3])))
+        .collect();
+    points.sort_by(|a, b| a.0.total_cmp(&b.0));
+    points.dedup_by(|a, b| a.0 == b.0);
+    Series {
+        name: "zero",
+        points,
+    }
+}
+
 /// Error components (millimetres) against time, one panel per axis, one colour per method.
 pub fn errors_over_time(methods: &[Series]) -> Result<String, FigureError> {
     let scaled: Vec<Series> = methods
@@ -129,20 +154,24 @@ pub fn errors_over_time(methods: &[Series]) -> Result<String, FigureError> {
                 .collect(),
         })
         .collect();
-    let zero = Series {
-        name: "zero",
-        points: scaled
-            .iter()
-            .flat_map(|m| m.points.iter().map(|p| (p.0, [0.0; 3])))
-            .collect::<Vec<_>>(),
-    };
-    let mut z = zero;
-    z.points.sort_by(|a, b| a.0.total_cmp(&b.0));
-    z.points.dedup_by(|a, b| a.0 == b.0);
-    time_series(&z, &scaled).map(|s| {
-        s.replace(" [m]", " error [mm]")
-            .replace(" against time", " error against time")
-    })
+    panels(
+        &zero_line(&scaled),
+        &scaled,
+        ["x", "y", "z"],
+        "mm",
+        "error against time",
+    )
+}
+
+/// Roll, pitch and yaw errors (degrees, NED) against time, one colour per method.
+pub fn attitude_errors_over_time(methods: &[Series]) -> Result<String, FigureError> {
+    panels(
+        &zero_line(methods),
+        methods,
+        ["roll", "pitch", "yaw"],
+        "deg",
+        "error against time",
+    )
 }
 
 /// Top view (x, y) of paths, with the cameras when given.
@@ -458,6 +487,8 @@ mod tests {
         };
         let ts = time_series(&truth, std::slice::from_ref(&est)).unwrap();
         assert!(ts.starts_with("<svg") && ts.contains("ours") && ts.contains("z against time"));
+        let att = attitude_errors_over_time(std::slice::from_ref(&est)).unwrap();
+        assert!(att.contains("yaw error against time") && att.contains("roll [deg]"));
         let cams = [CameraMark {
             name: "cam1".into(),
             centre: [-3.0, 0.0, 1.0],

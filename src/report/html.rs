@@ -76,6 +76,55 @@ fn figure(svg: Result<String, figures::FigureError>) -> String {
 
 /// Writes `index.html`, `summary.json` and `summary.md` into `out`.
 /// The latency distribution and reset events of the methods that log them.
+/// The attitude's errors, for the methods that carry one.
+fn attitude_table(summary: &Summary, h: &mut String, md: &mut String) {
+    let rows: Vec<_> = summary
+        .methods
+        .iter()
+        .filter_map(|m| m.attitude.as_ref().map(|a| (m, a)))
+        .collect();
+    if rows.is_empty() {
+        return;
+    }
+    h.push_str("<h2>Attitude error, whole run, deg</h2>\n<p>Roll, pitch and yaw as the autopilot has them (NED); the total is the angle between the estimated and the true rotation; NEES of the 3x3 attitude covariance (3 ideal).</p><table><tr><th>method</th><th>n</th><th>roll RMS</th><th>pitch RMS</th><th>yaw RMS</th><th>roll mean</th><th>pitch mean</th><th>yaw mean</th><th>total RMS</th><th>total p95</th><th>total max</th><th>mean NEES</th><th>inside 1/2/3 sigma</th></tr>\n");
+    md.push_str("## Attitude error, whole run, deg\n\n| method | n | roll RMS | pitch RMS | yaw RMS | roll mean | pitch mean | yaw mean | total RMS | total p95 | total max | mean NEES | inside 1/2/3 sigma |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for (m, a) in rows {
+        let (nees, inside) = match &a.consistency {
+            Some(c) => (
+                format!("{:.2}", c.mean_nees),
+                format!(
+                    "{:.2} / {:.2} / {:.2}",
+                    c.inside[0], c.inside[1], c.inside[2]
+                ),
+            ),
+            None => ("-".into(), "-".into()),
+        };
+        let cells = [
+            a.n.to_string(),
+            format!("{:.4}", a.roll_deg.rms),
+            format!("{:.4}", a.pitch_deg.rms),
+            format!("{:.4}", a.yaw_deg.rms),
+            format!("{:.4}", a.roll_deg.mean),
+            format!("{:.4}", a.pitch_deg.mean),
+            format!("{:.4}", a.yaw_deg.mean),
+            format!("{:.4}", a.angle_rms_deg),
+            format!("{:.4}", a.angle_deg.p95),
+            format!("{:.4}", a.angle_deg.max),
+            nees,
+            inside,
+        ];
+        let _ = writeln!(
+            h,
+            "<tr><td>{}</td><td>{}</td></tr>",
+            esc(&m.name),
+            cells.join("</td><td>")
+        );
+        let _ = writeln!(md, "| {} | {} |", m.name, cells.join(" | "));
+    }
+    h.push_str("</table>\n");
+    md.push('\n');
+}
+
 fn latency_and_resets(summary: &Summary, h: &mut String, md: &mut String) {
     let mut rows: Vec<(String, Option<Latency>, Option<&Resets>)> = summary
         .methods
@@ -255,6 +304,7 @@ pub fn write(input: &ReportInput, summary: &Summary, out: &Path) -> Result<(), s
         );
     }
     h.push_str("</table>\n");
+    attitude_table(summary, &mut h, &mut md);
     latency_and_resets(summary, &mut h, &mut md);
     for (title, pick) in [
         ("Error against distance to the nearest camera", 0),
@@ -369,6 +419,22 @@ pub fn write(input: &ReportInput, summary: &Summary, out: &Path) -> Result<(), s
         })
         .collect();
     h.push_str(&figure(figures::errors_over_time(&error_series)));
+    let attitude_series: Vec<Series> = names
+        .iter()
+        .map(|n| Series {
+            name: n.as_str(),
+            points: super::analysis::align_attitude(input, n)
+                .iter()
+                .map(|x| (secs(x.0), x.1.map(f64::to_degrees).into()))
+                .collect(),
+        })
+        .filter(|s| !s.points.is_empty())
+        .collect();
+    if !attitude_series.is_empty() {
+        h.push_str(&figure(figures::attitude_errors_over_time(
+            &attitude_series,
+        )));
+    }
     let cams: Vec<CameraMark> = input
         .cameras
         .iter()

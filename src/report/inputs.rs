@@ -4,11 +4,18 @@
 //! user's own files all work:
 //! * time: `t_s` (seconds) or `timestamp_us` / `capture_us` (microseconds);
 //! * truth: the centre of gravity in `x_m, y_m, z_m` (or `true_x, true_y, true_z`), optionally
-//!   the light in `light_x_m, light_y_m, light_z_m` and the reference path in `ref_x, ref_y,
-//!   ref_z`;
+//!   the light in `light_x_m, light_y_m, light_z_m`, the reference path in `ref_x, ref_y,
+//!   ref_z` and the attitude as a quaternion `qw, qx, qy, qz` (body FRD -> room,
+//!   docs/conventions.md);
 //! * estimates: `x_m, y_m, z_m` (centre of gravity) or `light_x_m, light_y_m, light_z_m` (the
 //!   light, compared with the truth's light), an optional `method` column, an optional covariance
-//!   (`cxx, cxy, cxz, cyy, cyz, czz`, or `sigma_x_m, sigma_y_m, sigma_z_m`), optional `cameras`.
+//!   (`cxx, cxy, cxz, cyy, cyz, czz`, or `sigma_x_m, sigma_y_m, sigma_z_m`), optional `cameras`;
+//!   with a constellation the attitude `qw, qx, qy, qz` (body FRD -> room) and its covariance
+//!   `theta_cxx, theta_cxy, theta_cxz, theta_cyy, theta_cyz, theta_czz` (rad^2, of the small
+//!   rotation on the left in the room frame). Attitude cells may be empty (no attitude there).
+//!
+//! [`EstimateCsv`] writes the estimates CSV that `replay` and `run --estimates` give, and the
+//! readers here read it back.
 //!
 //! Telemetry logs (`.tlog`, as MAVProxy and QGroundControl write them: an 8-byte big-endian
 //! microsecond timestamp before each MAVLink packet) give estimates from our
@@ -23,7 +30,7 @@ use std::path::{Path, PathBuf};
 
 use mavlink::dialects::common::MavMessage;
 use mavlink::MavlinkVersion;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
 use crate::geometry::geodetic::{self, Geodetic, Projection};
 use crate::geometry::RoomToNed;
@@ -49,6 +56,8 @@ pub struct Truth {
     pub cog: Vector3<f64>,
     pub light: Option<Vector3<f64>>,
     pub reference: Option<Vector3<f64>>,
+    /// Body FRD -> room, when the truth has it.
+    pub attitude: Option<UnitQuaternion<f64>>,
 }
 
 /// Which point an estimate is of.
@@ -71,6 +80,10 @@ pub struct Estimate {
     pub latency_us: Option<f64>,
     /// The estimate's reset counter (MAVLink `reset_counter`), when logged.
     pub reset_counter: Option<u32>,
+    /// Body FRD -> room, with a constellation.
+    pub attitude: Option<UnitQuaternion<f64>>,
+    /// The attitude's covariance: its small rotation on the left, room frame, rad^2.
+    pub attitude_cov: Option<Matrix3<f64>>,
 }
 
 struct Csv {
@@ -142,6 +155,55 @@ impl Csv {
         Ok(t.round() as u64)
     }
 
+    /// A number, or `None` where the column is absent or the cell empty.
+    fn opt_num(&self, row: usize, c: &str) -> Result<Option<f64>, InputError> {
+        match self.cols.get(c).and_then(|i| self.rows[row].get(*i)) {
+            Some(v) if !v.is_empty() => self.num(row, c).map(Some),
+            _ => Ok(None),
+        }
+    }
+
+    /// The attitude `qw, qx, qy, qz`; `None` where absent or empty; an error for a quaternion
+    /// that is no rotation (norm far from 1).
+    fn quaternion(&self, row: usize) -> Result<Option<UnitQuaternion<f64>>, InputError> {
+        let mut q = [0.0; 4];
+        for (k, c) in ["qw", "qx", "qy", "qz"].iter().enumerate() {
+            match self.opt_num(row, c)? {
+                Some(v) => q[k] = v,
+                None => return Ok(None),
+            }
+        }
+        let q = Quaternion::new(q[0], q[1], q[2], q[3]);
+        let n = q.norm();
+        if !(n.is_finite() && (0.9..=1.1).contains(&n)) {
+            return Err(InputError::Format {
+                path: self.path.clone(),
+                message: format!(
+                    "line {}: qw, qx, qy, qz has norm {n:.4}, not a rotation (a unit quaternion)",
+                    row + 2
+                ),
+            });
+        }
+        Ok(Some(UnitQuaternion::from_quaternion(q)))
+    }
+
+    /// A symmetric 3x3 from its upper triangle `{prefix}cxx .. {prefix}czz`; `None` where a
+    /// cell is absent, empty or not finite.
+    fn upper(&self, row: usize, prefix: &str) -> Result<Option<Matrix3<f64>>, InputError> {
+        let mut v = [0.0; 6];
+        for (k, c) in ["cxx", "cxy", "cxz", "cyy", "cyz", "czz"]
+            .iter()
+            .enumerate()
+        {
+            match self.opt_num(row, &format!("{prefix}{c}"))? {
+                Some(x) if x.is_finite() => v[k] = x,
+                _ => return Ok(None),
+            }
+        }
+        let [xx, xy, xz, yy, yz, zz] = v;
+        Ok(Some(Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz)))
+    }
+
     fn vec3(&self, row: usize, names: [&str; 3]) -> Result<Option<Vector3<f64>>, InputError> {
         if !names.iter().all(|n| self.has(n)) {
             return Ok(None);
@@ -179,6 +241,7 @@ pub fn read_truth(path: &Path) -> Result<Vec<Truth>, InputError> {
             cog,
             light: csv.vec3(r, ["light_x_m", "light_y_m", "light_z_m"])?,
             reference: csv.vec3(r, ["ref_x", "ref_y", "ref_z"])?,
+            attitude: csv.quaternion(r)?,
         });
     }
     out.sort_by_key(|t| t.t_us);
@@ -217,28 +280,82 @@ pub fn cov_upper_csv(c: &Matrix3<f64>) -> String {
     )
 }
 
-/// The columns every estimates CSV starts with (`replay`, `run --estimates`), as
-/// [`estimate_csv_fields`] fills them.
+/// The columns every estimates CSV of a single light starts with (`replay`, `run
+/// --estimates`), as [`EstimateCsv`] fills them.
 pub const ESTIMATE_CSV_COLUMNS: &str =
     "capture_us,light_x_m,light_y_m,light_z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras";
 
-/// One estimate as the cells of [`ESTIMATE_CSV_COLUMNS`]: the position to the last bit (the
-/// shortest decimal that reads back to the same `f64`), so that two runs can be compared
-/// exactly; velocities to 10 um/s, the covariance to 5 digits.
-pub fn estimate_csv_fields(est: &crate::fusion::OutgoingEstimate) -> String {
-    let (p, v) = (est.position.0, est.velocity.0);
-    format!(
-        "{},{},{},{},{:.5},{:.5},{:.5},{},{}",
-        est.capture_us,
-        p.x,
-        p.y,
-        p.z,
-        v.x,
-        v.y,
-        v.z,
-        cov_upper_csv(&est.covariance),
-        est.cameras
-    )
+/// With a constellation: the centre of gravity, the attitude (body FRD -> room) and its
+/// covariance, and roll, pitch, yaw as the autopilot gets them (NED, degrees).
+pub const BODY_ESTIMATE_CSV_COLUMNS: &str = "capture_us,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras,qw,qx,qy,qz,theta_cxx,theta_cxy,theta_cxz,theta_cyy,theta_cyz,theta_czz,roll_deg,pitch_deg,yaw_deg";
+
+/// The estimates CSV's first columns, for a config: a light's, or a constellation's.
+#[derive(Debug, Clone)]
+pub struct EstimateCsv {
+    /// With a constellation: the room's place on the Earth, for roll, pitch and yaw.
+    body: Option<RoomToNed>,
+}
+
+impl EstimateCsv {
+    pub fn new(cfg: &crate::config::Config) -> Self {
+        Self {
+            body: cfg
+                .vehicle
+                .lights_frd_m
+                .is_some()
+                .then(|| RoomToNed::new(cfg.room.heading_deg)),
+        }
+    }
+
+    /// The header's first columns.
+    pub fn columns(&self) -> &'static str {
+        if self.body.is_some() {
+            BODY_ESTIMATE_CSV_COLUMNS
+        } else {
+            ESTIMATE_CSV_COLUMNS
+        }
+    }
+
+    /// One estimate as the cells of [`Self::columns`]: the position to the last bit (the
+    /// shortest decimal that reads back to the same `f64`), so that two runs can be compared
+    /// exactly; velocities to 10 um/s, covariances to 5 digits, the quaternion to 1e-9 (about
+    /// 2e-9 rad). An estimate without an attitude leaves the attitude's cells empty.
+    pub fn fields(&self, est: &crate::fusion::OutgoingEstimate) -> String {
+        let (p, v) = (est.position.0, est.velocity.0);
+        let mut row = format!(
+            "{},{},{},{},{:.5},{:.5},{:.5},{},{}",
+            est.capture_us,
+            p.x,
+            p.y,
+            p.z,
+            v.x,
+            v.y,
+            v.z,
+            cov_upper_csv(&est.covariance),
+            est.cameras
+        );
+        if let Some(ned) = &self.body {
+            match &est.attitude {
+                Some(a) => {
+                    let q = UnitQuaternion::from_rotation_matrix(&a.body_to_room);
+                    let (roll, pitch, yaw) = (ned.rotation() * a.body_to_room).euler_angles();
+                    row.push_str(&format!(
+                        ",{:.9},{:.9},{:.9},{:.9},{},{:.5},{:.5},{:.5}",
+                        q.w,
+                        q.i,
+                        q.j,
+                        q.k,
+                        cov_upper_csv(&a.covariance),
+                        roll.to_degrees(),
+                        pitch.to_degrees(),
+                        yaw.to_degrees()
+                    ));
+                }
+                None => row.push_str(",,,,,,,,,,,,,"),
+            }
+        }
+        row
+    }
 }
 
 /// Reads an estimates CSV; `default_method` names rows without a `method` column.
@@ -299,6 +416,8 @@ pub fn read_estimates(path: &Path, default_method: &str) -> Result<Vec<Estimate>
             cameras,
             latency_us,
             reset_counter,
+            attitude: csv.quaternion(r)?,
+            attitude_cov: csv.upper(r, "theta_")?,
         });
     }
     Ok(out)
@@ -321,6 +440,10 @@ pub fn truth_at(truth: &[Truth], t_us: u64) -> Option<Truth> {
         cog: lerp(a.cog, b.cog),
         light: a.light.zip(b.light).map(|(x, y)| lerp(x, y)),
         reference: a.reference.zip(b.reference).map(|(x, y)| lerp(x, y)),
+        attitude: a
+            .attitude
+            .zip(b.attitude)
+            .map(|(x, y)| x.try_slerp(&y, f, 1e-12).unwrap_or(x)),
     })
 }
 
@@ -396,6 +519,8 @@ pub fn read_tlog(
                             cameras: None,
                             latency_us: None,
                             reset_counter: Some(u32::from(v.reset_counter)),
+                            attitude: None,
+                            attitude_cov: None,
                         });
                     }
                 }
@@ -417,6 +542,7 @@ pub fn read_tlog(
                         cog: room.vector_from_ned(&ned),
                         light: None,
                         reference: None,
+                        attitude: None,
                     });
                 }
                 _ => {}
@@ -463,6 +589,67 @@ mod tests {
         std::fs::write(&e, "t_s,method,x_m,y_m,z_m\n0.1,a,abc,0,0\n").unwrap();
         let err = read_estimates(&e, "x").unwrap_err().to_string();
         assert!(err.contains("line 2") && err.contains("x_m"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_constellation_estimate_reads_back_with_its_attitude() {
+        use crate::fusion::{BodyAttitude, OutgoingEstimate};
+        use crate::geometry::{RoomPoint, RoomVelocity};
+        use nalgebra::Rotation3;
+        let mut cfg = crate::config::Config::load(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/paper-lab.toml"),
+        )
+        .unwrap();
+        assert_eq!(EstimateCsv::new(&cfg).columns(), ESTIMATE_CSV_COLUMNS);
+        cfg.vehicle.lights_frd_m = Some(vec![[0.2, 0.0, 0.0], [0.0, 0.2, 0.0], [-0.2, 0.0, 0.0]]);
+        cfg.room.heading_deg = 30.0;
+        let w = EstimateCsv::new(&cfg);
+        let r = Rotation3::from_euler_angles(0.1, -0.2, 2.5);
+        let theta_cov = Matrix3::new(4e-6, 1e-7, 0.0, 1e-7, 5e-6, 0.0, 0.0, 0.0, 9e-6);
+        let est = OutgoingEstimate {
+            seq: 1,
+            capture_us: 1_000,
+            made_us: 1_000,
+            arrival_us: 1_000,
+            position: RoomPoint::new(1.0, 2.0, 0.5),
+            covariance: Matrix3::identity() * 1e-6,
+            velocity: RoomVelocity::new(0.0, 0.0, 0.0),
+            velocity_covariance: Matrix3::identity(),
+            reset_epoch: 0,
+            cameras: 3,
+            attitude: Some(BodyAttitude {
+                body_to_room: r,
+                covariance: theta_cov,
+                rate_room: Vector3::zeros(),
+                rate_covariance: Matrix3::identity(),
+            }),
+        };
+        let dir = std::env::temp_dir().join(format!("fm-body-csv-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let e = dir.join("est.csv");
+        let none = OutgoingEstimate {
+            attitude: None,
+            capture_us: 2_000,
+            ..est
+        };
+        std::fs::write(
+            &e,
+            format!("{}\n{}\n{}\n", w.columns(), w.fields(&est), w.fields(&none)),
+        )
+        .unwrap();
+        let back = read_estimates(&e, "replay").unwrap();
+        assert_eq!(back[0].point, Point::CentreOfGravity);
+        let q = back[0].attitude.unwrap().to_rotation_matrix();
+        assert!(crate::geometry::rotation::rotation_angle(&(q * r.inverse())) < 1e-8);
+        assert!((back[0].attitude_cov.unwrap() - theta_cov).norm() < 1e-10);
+        assert!(back[1].attitude.is_none() && back[1].attitude_cov.is_none());
+        std::fs::write(&e, "t_s,x_m,y_m,z_m,qw,qx,qy,qz\n0,0,0,0,0.5,0,0,0\n").unwrap();
+        let err = read_truth(&e).unwrap_err().to_string();
+        assert!(
+            err.contains("line 2") && err.contains("not a rotation"),
+            "{err}"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -127,8 +127,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                 &md,
             )?;
         }
+        // The report of the open loop: position and attitude tables and figures.
+        let report_dir = out.join("report");
+        let input = fisheye_mocap::report::from_run_dir(&out).map_err(anyhow::Error::msg)?;
+        fisheye_mocap::report::build(&input, &report_dir).map_err(anyhow::Error::msg)?;
         print!("{md}");
-        println!("\nRun written to {}", out.display());
+        println!(
+            "\nRun written to {}; report: {}",
+            out.display(),
+            report_dir.join("index.html").display()
+        );
         return Ok(ExitCode::SUCCESS);
     }
     let summary = measure::run(&sc, &opts, &lenses, &setup, &note)

@@ -4,7 +4,9 @@
 //! calibrated poses (P3P + LM on the pattern) give, and its poses against the truth:
 //! the centre of gravity's position error, the roll, pitch and yaw errors as the autopilot
 //! sees them (NED), and the NEES of the 6-DoF covariance (6 when it is right), both for each
-//! frame's raw pose and for the filtered estimate the link sends.
+//! frame's raw pose and for the filtered estimate the link sends. It writes `poses.csv` (both
+//! series with their roll / pitch / yaw), and `truth.csv` (with the attitude), `estimates.csv`
+//! (as `replay` writes them) and `daemon.toml`, which `fisheye-mocap report --run` reads.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -85,7 +87,7 @@ struct FrameError {
 }
 
 /// Body FRD -> room of the trajectory's state (its attitude is body FLU -> room).
-fn body_to_room(s: &State) -> Rotation3<f64> {
+pub fn body_to_room(s: &State) -> Rotation3<f64> {
     let flu_to_frd = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
     Rotation3::from_matrix_unchecked(s.att.matrix() * flu_to_frd)
 }
@@ -172,6 +174,10 @@ pub fn run(
     let mut csv = String::from(
         "t_s,series,x_m,y_m,z_m,roll_deg,pitch_deg,yaw_deg,true_roll_deg,true_pitch_deg,true_yaw_deg,nees\n",
     );
+    // What `fisheye-mocap report` reads: the truth with its attitude, the estimates as sent.
+    let mut truth_csv = String::from("timestamp_us,x_m,y_m,z_m,qw,qx,qy,qz\n");
+    let est_columns = fisheye_mocap::report::inputs::EstimateCsv::new(&cfg);
+    let mut est_csv = format!("{}\n", est_columns.columns());
     let mut progress = crate::progress::Progress::new("open loop (6 DoF)", duration, opts.progress);
     for k in 0..n_frames {
         let t = k as f64 / rate;
@@ -194,6 +200,15 @@ pub fn run(
             fused.extend(fuser.push(o, t_us));
         }
         let this = fused.iter().find(|f| f.estimate.capture_us == t_us);
+        let q = nalgebra::UnitQuaternion::from_rotation_matrix(&body_to_room(&st));
+        let _ = writeln!(
+            truth_csv,
+            "{t_us},{:.6},{:.6},{:.6},{:.9},{:.9},{:.9},{:.9}",
+            st.pos.x, st.pos.y, st.pos.z, q.w, q.i, q.j, q.k
+        );
+        for f in &fused {
+            let _ = writeln!(est_csv, "{}", est_columns.fields(&f.estimate));
+        }
         let truth_euler = euler_ned(&ned, &body_to_room(&st));
         let mut row = |series: &str, e: &FrameError, p: &Vector3<f64>| {
             let eu = (e.euler + truth_euler).map(wrap_angle);
@@ -278,6 +293,13 @@ pub fn run(
         wall_s: wall.elapsed().as_secs_f64(),
     };
     write(&opts.out, &summary, &csv)?;
+    let w = |name: &str, text: &str| -> anyhow::Result<()> {
+        let p = opts.out.join(name);
+        std::fs::write(&p, text).with_context(|| format!("{}: cannot write", p.display()))
+    };
+    w("truth.csv", &truth_csv)?;
+    w("estimates.csv", &est_csv)?;
+    w("daemon.toml", &toml::to_string(&cfg)?)?;
     Ok(summary)
 }
 
