@@ -171,15 +171,29 @@ fn telemetry_logs_give_truth_and_estimates() {
         sequence: 0,
     };
     let (lat0, lon0) = (48.0, 11.0);
+    // The autopilot's EKF origin 1 m south of where the vehicle starts (our estimates are
+    // relative to it), at altitude 0 as the daemon sends it; the simulator's altitude is
+    // above its own sea level (584 m, ArduPilot's default home).
+    let origin_lat = lat0 - (1.0 / 6_378_137.0_f64).to_degrees();
+    let gpo = MavMessage::GPS_GLOBAL_ORIGIN(mavlink::dialects::common::GPS_GLOBAL_ORIGIN_DATA {
+        latitude: (origin_lat * 1e7).round() as i32,
+        longitude: (lon0 * 1e7) as i32,
+        altitude: 0,
+        ..Default::default()
+    });
+    bytes.extend_from_slice(&1_699_999_999_000_000u64.to_be_bytes());
+    mavlink::write_v2_msg(&mut bytes, h, &gpo).unwrap();
     for k in 0..50u64 {
         let t = 1_700_000_000_000_000 + k * 20_000;
-        // The vehicle moves north at 1 m/s; our estimate says the same, 2 mm east.
+        // The vehicle moves north at 1 m/s and climbs at 0.5 m/s; our estimate says the same,
+        // 2 mm east.
         let north = k as f64 * 0.02;
+        let up = k as f64 * 0.01;
         let lat = lat0 + (north / 6_378_137.0).to_degrees();
         let sim = MavMessage::SIM_STATE(SIM_STATE_DATA {
             lat: 0.0,
             lon: 0.0,
-            alt: 100.0,
+            alt: (584.0 + up) as f32,
             lat_int: (lat * 1e7).round() as i32,
             lon_int: (lon0 * 1e7) as i32,
             ..SIM_STATE_DATA::default()
@@ -188,9 +202,9 @@ fn telemetry_logs_give_truth_and_estimates() {
         mavlink::write_v2_msg(&mut bytes, h, &sim).unwrap();
         let vpe = MavMessage::VISION_POSITION_ESTIMATE(VISION_POSITION_ESTIMATE_DATA {
             usec: k,
-            x: north as f32,
+            x: (north + 1.0) as f32,
             y: 0.002,
-            z: 0.0,
+            z: -up as f32,
             ..VISION_POSITION_ESTIMATE_DATA::default()
         });
         bytes.extend_from_slice(&(t + 1).to_be_bytes());
@@ -206,23 +220,35 @@ fn telemetry_logs_give_truth_and_estimates() {
         .unwrap();
     }
     std::fs::write(&path, &bytes).unwrap();
-    let (truth, est) = inputs::read_tlog(&path, 0.0, None).unwrap();
-    assert_eq!((truth.len(), est.len()), (50, 50));
-    let input = fisheye_mocap::report::ReportInput {
-        truth,
-        estimates: est,
-        ..Default::default()
+    let analysed = |origin: Option<(f64, f64)>| {
+        let log = inputs::read_tlog(&path, 0.0, origin).unwrap();
+        assert_eq!((log.truth.len(), log.estimates.len()), (50, 50));
+        let input = fisheye_mocap::report::ReportInput {
+            truth: log.truth,
+            estimates: log.estimates,
+            ..Default::default()
+        };
+        (fisheye_mocap::report::analyse(&input), log.reference)
     };
-    let s = fisheye_mocap::report::analyse(&input);
-    let m = &s.methods[0];
-    // Room y is west: 2 mm east is -2 mm in y. The latency of 1 us moves it 1 um north.
-    assert!(
-        (m.flight.y.mean + 0.002).abs() < 2e-5,
-        "{}",
-        m.flight.y.mean
-    );
-    // SIM_STATE carries degE7: 1.1 cm steps in latitude, 3.2 mm RMS of rounding.
-    assert!(m.flight.x.rms < 4e-3, "{}", m.flight.x.rms);
+    // The log's own GPS_GLOBAL_ORIGIN, and the config's origin (altitude 0 there): the same.
+    for (origin, whence) in [
+        (None, "GPS_GLOBAL_ORIGIN"),
+        (Some((origin_lat, lon0)), "the config's"),
+    ] {
+        let (s, reference) = analysed(origin);
+        assert!(reference.contains(whence), "{reference}");
+        let m = &s.methods[0];
+        // Room y is west: 2 mm east is -2 mm in y. The latency of 1 us moves it 1 um north.
+        assert!(
+            (m.flight.y.mean + 0.002).abs() < 2e-5,
+            "{}",
+            m.flight.y.mean
+        );
+        // SIM_STATE carries degE7: 1.1 cm steps in latitude, 3.2 mm RMS of rounding.
+        assert!(m.flight.x.rms < 4e-3, "{}", m.flight.x.rms);
+        // Down from the vehicle's start, not from the origin's altitude 0 (584 m before).
+        assert!(m.flight.z.rms < 1e-4, "{}", m.flight.z.rms);
+    }
     // And through the command line.
     let out = dir.path().join("rep");
     let o = bin()

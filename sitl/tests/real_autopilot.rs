@@ -137,6 +137,13 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
             failed.push(name);
         }
     }
+    // Issue 27: `report --tlog` on the telemetry log of ArduPilot's truth link (SIM_STATE and
+    // our VISION_POSITION_ESTIMATE, which ArduPilot routes there), referenced as the flight is
+    // (584 m RMS before: the origin's altitude 0 against SIM_STATE's above sea level).
+    if let Err(why) = tlog_report(&out.join("ardupilot/ardupilot-ours")) {
+        println!("---- ardupilot: report --tlog: {why}");
+        failed.push("ardupilot (report --tlog)");
+    }
     fly_judged(("px4", "px4", PX4, "both", "square"), &mut failed);
     // Issue 14: the vehicle with four LEDs, each autopilot without its compass on our yaw
     // alone (ArduPilot EK3_SRC1_YAW 6 with COMPASS_USE 0; PX4 EKF2_EV_CTRL 11 with
@@ -158,6 +165,44 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
         failed.is_empty(),
         "the real-autopilot verdict failed for {failed:?} (see above)"
     );
+}
+
+/// The report of a flight's `truth.tlog` with its `daemon.toml`'s origin and heading: every
+/// message there, its error within what degE7 and the log's receive times allow.
+fn tlog_report(dir: &std::path::Path) -> Result<(), String> {
+    use fisheye_mocap::report::{analyse, inputs, ReportInput};
+    let cfg =
+        fisheye_mocap::config::Config::load(&dir.join("daemon.toml")).map_err(|e| e.to_string())?;
+    let origin = cfg.room.origin.map(|o| (o.lat_deg, o.lon_deg));
+    let log = inputs::read_tlog(&dir.join("truth.tlog"), cfg.room.heading_deg, origin)
+        .map_err(|e| e.to_string())?;
+    let n_truth = log.truth.len();
+    let s = analyse(&ReportInput {
+        truth: log.truth,
+        estimates: log.estimates,
+        ..Default::default()
+    });
+    let m = s
+        .methods
+        .first()
+        .ok_or("no VISION_POSITION_ESTIMATE in the log")?;
+    println!(
+        "---- ardupilot: report --tlog: {} estimates against {n_truth} SIM_STATE, total RMS {:.2} mm, z mean {:.2} mm",
+        m.n,
+        m.flight.total.rms * 1e3,
+        m.flight.z.mean * 1e3
+    );
+    // Measured 2026-12-20: 2813 of 2814 messages, 7.89 mm total RMS (degE7 steps and the
+    // link's latency), z mean 0.04 mm.
+    if m.n < 2000 || m.flight.total.rms > 0.02 || m.flight.z.mean.abs() > 0.005 {
+        return Err(format!(
+            "{} estimates, total RMS {:.2} mm, z mean {:.2} mm (bounds: 2000, 20 mm, 5 mm)",
+            m.n,
+            m.flight.total.rms * 1e3,
+            m.flight.z.mean * 1e3
+        ));
+    }
+    Ok(())
 }
 
 const ARDUPILOT: &str = "ardupilot-copter-sitl.tar.gz";

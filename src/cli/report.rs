@@ -25,16 +25,17 @@ pub fn report(
         let origin = cfg
             .as_ref()
             .and_then(|c| c.room.origin)
-            .map(|o| (o.lat_deg, o.lon_deg, o.alt_m));
-        let (truth, estimates) = inputs::read_tlog(t, heading, origin)?;
+            .map(|o| (o.lat_deg, o.lon_deg));
+        let log = inputs::read_tlog(t, heading, origin)?;
         analysis::ReportInput {
             title: format!("Telemetry log {}", t.display()),
             notes: vec![
                 "Estimates and truth are timed by the log's receive timestamps: the link's latency is part of the error.".into(),
                 "The truth comes from SIM_STATE in degE7 (about 1.1 cm steps in latitude): errors below about 3 mm RMS cannot be resolved from a telemetry log.".into(),
+                log.reference,
             ],
-            truth,
-            estimates,
+            truth: log.truth,
+            estimates: log.estimates,
             ..Default::default()
         }
     } else {

@@ -450,22 +450,38 @@ pub fn truth_at(truth: &[Truth], t_us: u64) -> Option<Truth> {
 /// ArduPilot's SIMSTATE (ardupilotmega dialect): lat/lng without altitude.
 const SIMSTATE_ID: u32 = 164;
 
+/// What [`read_tlog`] read: the truth, our estimates, and where the truth's origin came from.
+#[derive(Debug, Clone)]
+pub struct Tlog {
+    pub truth: Vec<Truth>,
+    pub estimates: Vec<Estimate>,
+    /// One line on the truth's reference (the report shows it).
+    pub reference: String,
+}
+
 /// Reads a telemetry log: our VISION_POSITION_ESTIMATE as estimates (method `tlog`) and the
-/// simulator's SIM_STATE as truth. `origin` is `(lat_deg, lon_deg, alt_m)`; the first SIM_STATE
-/// when `None`. A log with only ArduPilot's SIMSTATE (164) is refused with that reason: it has
-/// no altitude.
+/// simulator's SIM_STATE as truth, referenced as the flight is: north and east about the EKF
+/// origin our estimates are relative to (`origin`, the config's `[room] origin`, else the
+/// autopilot's own GPS_GLOBAL_ORIGIN in the log, else the first SIM_STATE); down from the
+/// vehicle's start (the first SIM_STATE: the room's floor where the vehicle stood, as the SITL
+/// harness places the room). The EKF origin's altitude is not used: the daemon sends what the
+/// config says (the harness writes 0), while SIM_STATE's altitude is above the simulator's sea
+/// level (584 m at ArduPilot's default home), so the two need not agree. The log must begin
+/// before take-off. A log with only ArduPilot's SIMSTATE (164) is refused with that reason: it
+/// has no altitude.
 pub fn read_tlog(
     path: &Path,
     heading_deg: f64,
-    origin: Option<(f64, f64, f64)>,
-) -> Result<(Vec<Truth>, Vec<Estimate>), InputError> {
+    origin: Option<(f64, f64)>,
+) -> Result<Tlog, InputError> {
     let bytes = std::fs::read(path).map_err(|source| InputError::Read {
         path: path.to_owned(),
         source,
     })?;
     let room = RoomToNed::new(heading_deg);
-    let (mut truth, mut est) = (Vec::new(), Vec::new());
-    let mut origin = origin;
+    let mut est = Vec::new();
+    let mut sims: Vec<(u64, Geodetic)> = Vec::new();
+    let mut gps_origin: Option<(f64, f64)> = None;
     let mut t0: Option<u64> = None;
     let mut simstate = 0usize;
     let mut i = 0usize;
@@ -525,32 +541,28 @@ pub fn read_tlog(
                     }
                 }
                 MavMessage::SIM_STATE(s) => {
-                    let p = Geodetic {
+                    let g = Geodetic {
                         lat_deg: geodetic::sim_state_degrees(s.lat_int, s.lat),
                         lon_deg: geodetic::sim_state_degrees(s.lon_int, s.lon),
                         alt_m: f64::from(s.alt),
                     };
-                    let o = *origin.get_or_insert((p.lat_deg, p.lon_deg, p.alt_m));
-                    let o = Geodetic {
-                        lat_deg: o.0,
-                        lon_deg: o.1,
-                        alt_m: o.2,
-                    };
-                    let ned = geodetic::to_ned(Projection::ArduPilot, &p, &o);
-                    truth.push(Truth {
-                        t_us: t_rel,
-                        cog: room.vector_from_ned(&ned),
-                        light: None,
-                        reference: None,
-                        attitude: None,
-                    });
+                    if [g.lat_deg, g.lon_deg, g.alt_m]
+                        .iter()
+                        .all(|v| v.is_finite())
+                    {
+                        sims.push((t_rel, g));
+                    }
+                }
+                MavMessage::GPS_GLOBAL_ORIGIN(o) if gps_origin.is_none() => {
+                    gps_origin =
+                        Some((f64::from(o.latitude) * 1e-7, f64::from(o.longitude) * 1e-7));
                 }
                 _ => {}
             }
         }
         i = p + len;
     }
-    if truth.is_empty() {
+    let Some(start) = sims.first().map(|s| s.1) else {
         let message = if simstate > 0 {
             format!("no SIM_STATE messages, only {simstate} of ArduPilot's SIMSTATE (id 164), which carries latitude and longitude but no altitude and so cannot be a 3D truth; request SIM_STATE (id 108) with MAV_CMD_SET_MESSAGE_INTERVAL")
         } else {
@@ -560,9 +572,36 @@ pub fn read_tlog(
             path: path.to_owned(),
             message,
         });
-    }
+    };
+    let (horizontal, whence) = match (origin, gps_origin) {
+        (Some(o), _) => (o, "the config's [room] origin"),
+        (None, Some(o)) => (o, "the autopilot's GPS_GLOBAL_ORIGIN in the log"),
+        (None, None) => ((start.lat_deg, start.lon_deg), "the first SIM_STATE"),
+    };
+    let o = Geodetic {
+        lat_deg: horizontal.0,
+        lon_deg: horizontal.1,
+        alt_m: start.alt_m,
+    };
+    let mut truth: Vec<Truth> = sims
+        .iter()
+        .map(|(t, g)| Truth {
+            t_us: *t,
+            cog: room.vector_from_ned(&geodetic::to_ned(Projection::ArduPilot, g, &o)),
+            light: None,
+            reference: None,
+            attitude: None,
+        })
+        .collect();
     truth.sort_by_key(|t| t.t_us);
-    Ok((truth, est))
+    Ok(Tlog {
+        truth,
+        estimates: est,
+        reference: format!(
+            "The truth (SIM_STATE) is referenced as the flight is: north and east about {whence} ({:.7}, {:.7}), down from the vehicle's start (the first SIM_STATE, {:.2} m above the simulator's sea level).",
+            o.lat_deg, o.lon_deg, o.alt_m
+        ),
+    })
 }
 
 #[cfg(test)]

@@ -17,6 +17,7 @@ use fisheye_mocap::detect::Frame;
 use fisheye_mocap::fusion::OutgoingEstimate;
 use fisheye_mocap::geometry::RoomToNed;
 use fisheye_mocap::link::{LinkTask, SentVision};
+use mavlink::dialects::common::MavMessage;
 use nalgebra::{Matrix3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -92,6 +93,48 @@ struct TruthState {
     under_floor_m: f64,
 }
 
+/// The truth link's telemetry log, as MAVProxy and QGroundControl write one: each packet as
+/// it came, after its receive time (microseconds since the Unix epoch, 8 bytes big-endian).
+/// Beside the simulator's truth it holds whatever the autopilot routes to this link (ArduPilot
+/// forwards our VISION_POSITION_ESTIMATE to its other channels), so `fisheye-mocap report
+/// --tlog` can be tried on it.
+struct Tlog {
+    path: PathBuf,
+    file: std::fs::File,
+    failed: bool,
+}
+
+impl Tlog {
+    fn create(path: &Path) -> anyhow::Result<Tlog> {
+        Ok(Tlog {
+            path: path.to_owned(),
+            file: std::fs::File::create(path)
+                .with_context(|| format!("{}: cannot create", path.display()))?,
+            failed: false,
+        })
+    }
+
+    fn write(&mut self, packet: &mavlink::MAVLinkMessageRaw) {
+        use std::io::Write as _;
+        let bytes = match packet {
+            mavlink::MAVLinkMessageRaw::V1(m) => m.raw_bytes(),
+            mavlink::MAVLinkMessageRaw::V2(m) => m.raw_bytes(),
+        };
+        let t = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_micros() as u64);
+        let mut entry = Vec::with_capacity(8 + bytes.len());
+        entry.extend_from_slice(&t.to_be_bytes());
+        entry.extend_from_slice(bytes);
+        if let Err(e) = self.file.write_all(&entry) {
+            if !self.failed {
+                tracing::warn!(path = %self.path.display(), "cannot write the telemetry log: {e}");
+                self.failed = true;
+            }
+        }
+    }
+}
+
 /// Under the floor by less than this is the simulator's own resolution (its mm grid) and
 /// not worth a warning, metres.
 pub(crate) const FLOOR_SLACK_M: f64 = 0.005;
@@ -131,11 +174,20 @@ pub fn run(
         // After connecting again, the truth is asked for every second until it flows (a
         // booting SITL may not take the first request).
         let mut reconnected: Option<Instant> = None;
+        let mut tlog = Tlog::create(&out.join("truth.tlog"))?;
         std::thread::Builder::new()
             .name("sim-truth".into())
             .spawn(move || loop {
-                match conn.recv() {
-                    Ok((_, msg)) => {
+                match conn.recv_raw() {
+                    Ok(packet) => {
+                        tlog.write(&packet);
+                        let Ok(msg) = <MavMessage as mavlink::Message>::parse(
+                            packet.version(),
+                            packet.message_id(),
+                            packet.payload(),
+                        ) else {
+                            continue;
+                        };
                         let Some(g) = truth_of(&msg) else {
                             if reconnected.is_some_and(|t| t.elapsed() > Duration::from_secs(1)) {
                                 request_truth(conn.as_ref(), sim, rate);
