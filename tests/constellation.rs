@@ -108,6 +108,84 @@ fn the_pose_is_solved_and_kept_with_hidden_leds_and_one_camera() {
 }
 
 #[test]
+fn two_leds_in_two_cameras_give_a_position_only_fix_with_the_attitudes_doubt() {
+    use fisheye_mocap::fusion::FixKind;
+    let mut cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:14550", "");
+    cfg.fusion.constellation.position_only = true;
+    cfg.vehicle.light_offset_frd_m = None;
+    cfg.vehicle.lights_frd_m = Some(LEDS.to_vec());
+    let cams: Vec<Vector3<f64>> = cfg
+        .cameras()
+        .unwrap()
+        .iter()
+        .map(|c| c.pose.centre.0)
+        .collect();
+    let mut fuser = Fuser::new(&cfg.pipeline_setup().unwrap());
+    let mut kinds = Vec::new();
+    // One second with every LED in both cameras, then 0.15 s (18 frames at 120 Hz) with LED
+    // 0 in camera 0 and LED 2 in camera 1 only: two rays, no pose; then every LED again.
+    for k in 0..160u64 {
+        let t_us = k * 8_333;
+        let t = t_us as f64 * 1e-6;
+        let (r, p) = (attitude(t), position(t));
+        let hidden = (120..138).contains(&k);
+        for (c, o) in cams.iter().enumerate() {
+            let lights = LEDS
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !hidden || *i == 2 * c)
+                .map(|(_, b)| Ray {
+                    origin: RoomPoint(*o),
+                    dir: RoomDir::new_normalize(p + r * Vector3::from(*b) - o).unwrap(),
+                    sigma: 2e-4,
+                })
+                .collect();
+            let o = Observation {
+                camera: c,
+                capture_us: t_us,
+                arrival_us: t_us,
+                ray: None,
+                lights,
+            };
+            for e in fuser.push(o, t_us) {
+                let est = e.estimate;
+                kinds.push((k, est.kind));
+                if hidden {
+                    assert_eq!(est.kind, FixKind::PositionOnly, "frame {k}");
+                    let raw = e.raw().expect("the fix behind it");
+                    assert_eq!(raw.rays, 2);
+                    // The raw fix: the centre of gravity from two rays and the predicted
+                    // attitude, its covariance holding the attitude's doubt.
+                    let fix = e.fix.as_ref().unwrap();
+                    let d = fix.position.0 - p;
+                    let nees = d.dot(&(fix.covariance.try_inverse().unwrap() * d));
+                    assert!(d.norm() < 5e-3, "frame {k}: {} m off", d.norm());
+                    assert!(nees < 16.0, "frame {k}: NEES {nees}");
+                    assert!(est.attitude.is_some());
+                } else if k > 5 {
+                    assert_eq!(est.kind, FixKind::Pose, "frame {k}");
+                }
+            }
+        }
+    }
+    // The attitude's doubt grows as dt^1.5 with the filter's
+    // angular acceleration noise (20 rad/s^2 by default); the fixes stop when it passes 10
+    // degrees (7 frames, 58 ms, here), and the rest of the hidden span has none.
+    let only: Vec<u64> = kinds
+        .iter()
+        .filter(|(_, k)| *k == FixKind::PositionOnly)
+        .map(|(f, _)| *f)
+        .collect();
+    assert!(only.len() >= 5, "{only:?}");
+    assert!(
+        only.iter().enumerate().all(|(i, f)| *f == 120 + i as u64),
+        "{only:?}"
+    );
+    let b = fuser.body_stats().unwrap();
+    assert_eq!(b.position_only as usize, only.len(), "{b:?}");
+}
+
+#[test]
 fn a_config_with_a_symmetric_constellation_is_refused_naming_the_field() {
     let mut cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:14550", "");
     cfg.vehicle.light_offset_frd_m = None;

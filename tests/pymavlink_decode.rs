@@ -26,6 +26,7 @@ fn pymavlink_decodes_our_messages() {
         reset_epoch: 0,
         cameras: 2,
         attitude: None,
+        kind: fisheye_mocap::fusion::FixKind::Light,
     };
     let att = messages::Attitude {
         roll: 0.05,

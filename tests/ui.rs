@@ -496,7 +496,10 @@ fn page_in_chromium(url: &str, screenshot: &str) {
         "",
     );
     let est = json(&r)["value"].as_str().unwrap_or("").to_string();
-    assert!(est.starts_with("light at ("), "{est}");
+    assert!(
+        (est.starts_with("light: ") || est.starts_with("coasting: ")) && est.contains("light at ("),
+        "{est}"
+    );
     // No console errors.
     let (_, r) = http(
         driver_port,

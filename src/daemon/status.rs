@@ -131,6 +131,19 @@ pub(super) fn status_line(st: &DaemonStats, ls: &LinkStats, secs: f64, mem: &mut
     let fusion = st.fusion.lock().map(|f| f.clone()).unwrap_or_default();
     let fps = fusion.fixes.saturating_sub(mem.fusion.fixes) as f64 / secs;
     let rejected = fusion.filter_rejected + fusion.rays_rejected;
+    // With a constellation, which mode the estimates were in (pose, position only) and how
+    // often a group gave none (the autopilot coasting).
+    let modes = if fusion.poses + fusion.position_only > 0 {
+        let rate = |a: u64, b: u64| a.saturating_sub(b) as f64 / secs;
+        format!(
+            " [pose {:.1}/s, position only {:.1}/s, none {:.1}/s]",
+            rate(fusion.poses, mem.fusion.poses),
+            rate(fusion.position_only, mem.fusion.position_only),
+            rate(fusion.no_fix, mem.fusion.no_fix)
+        )
+    } else {
+        String::new()
+    };
     let mut lat = ls
         .latencies
         .lock()
@@ -154,7 +167,7 @@ pub(super) fn status_line(st: &DaemonStats, ls: &LinkStats, secs: f64, mem: &mut
         })
         .unwrap_or_default();
     tracing::info!(
-        "{} | fixes {fps:.1}/s ({rejected} outliers so far) | link {} autopilot {} {timesync} | sent {sent} dropped {} withheld {} (lost), {} (sigma over max_sigma_m), {} (capture time in the future) | {} without attitude | origin sent {} | latency p50 {p50} us p99 {p99} us | frames dropped {} | stream: {} bad, {} refused connections, {} frames of unknown cameras",
+        "{} | fixes {fps:.1}/s{modes} ({rejected} outliers so far) | link {} autopilot {} {timesync} | sent {sent} dropped {} withheld {} (lost), {} (sigma over max_sigma_m), {} (capture time in the future) | {} without attitude | origin sent {} | latency p50 {p50} us p99 {p99} us | frames dropped {} | stream: {} bad, {} refused connections, {} frames of unknown cameras",
         parts.join("; "),
         if ls.connected.load(Ordering::Relaxed) { "open" } else { "closed" },
         if ls.autopilot_up.load(Ordering::Relaxed) { "up" } else { "down" },

@@ -33,6 +33,11 @@ impl AttitudeFilter {
         self.inner.is_initialised()
     }
 
+    /// The time of the last accepted attitude, microseconds; `None` before the first.
+    pub fn state_time_us(&self) -> Option<u64> {
+        self.inner.state_time_us()
+    }
+
     /// The filter's restarts so far.
     pub fn epoch(&self) -> u32 {
         self.inner.epoch()

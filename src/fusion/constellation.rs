@@ -79,6 +79,12 @@ pub struct AssociationParams {
     /// The depths a cold start looks for the vehicle at along a camera's rays, metres.
     pub min_range_m: f64,
     pub max_range_m: f64,
+    /// When no pose can be solved but two cameras see LEDs, a position-only fix: the centre
+    /// of gravity from the rays and the predicted attitude (`pipeline::body`). Off by default:
+    /// it is only as good as the attitude it is made with, and where poses fail the
+    /// attitude is often wrong already (`small-6dof`: 5 fixes 25 mm RMS off with a NEES of 11,
+    /// and the track after them degrees worse; it never fires on `paper-6dof` or `far-6dof`).
+    pub position_only: bool,
 }
 
 impl Default for AssociationParams {
@@ -91,6 +97,7 @@ impl Default for AssociationParams {
             max_minimal_solves: 1000,
             min_range_m: 0.2,
             max_range_m: 30.0,
+            position_only: false,
         }
     }
 }

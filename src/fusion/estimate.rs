@@ -26,8 +26,35 @@ pub struct OutgoingEstimate {
     pub reset_epoch: u32,
     pub cameras: u8,
     /// With a constellation: the filtered attitude (and `position` is then the centre of
-    /// gravity's, not a light's).
+    /// gravity's, not a light's); predicted, not measured, in a [`FixKind::PositionOnly`] one.
     pub attitude: Option<BodyAttitude>,
+    /// What the estimate was measured from.
+    pub kind: FixKind,
+}
+
+/// What an estimate was measured from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FixKind {
+    /// One light's rays (or one ray fused by the filter): the light's position.
+    #[default]
+    Light,
+    /// A constellation's pose: the centre of gravity and the attitude, both measured.
+    Pose,
+    /// A constellation's centre of gravity from its rays and the predicted attitude, when no
+    /// pose could be solved: the position is measured, the attitude only predicted (the link
+    /// does not hand it to the autopilot as a measurement, [`crate::link::messages`]).
+    PositionOnly,
+}
+
+impl FixKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            FixKind::Light => "light",
+            FixKind::Pose => "pose",
+            FixKind::PositionOnly => "position only",
+        }
+    }
 }
 
 /// The attitude of a vehicle carrying a constellation, from the attitude filter, at the

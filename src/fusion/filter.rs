@@ -69,6 +69,11 @@ impl PositionFilter {
         self.t_us.is_some()
     }
 
+    /// The time of the state (its last update), microseconds; `None` before the first.
+    pub fn state_time_us(&self) -> Option<u64> {
+        self.t_us
+    }
+
     fn initialise(&mut self, t_us: u64, z: &Vector3<f64>, r: &Matrix3<f64>) {
         self.x = Vector6::new(z.x, z.y, z.z, 0.0, 0.0, 0.0);
         self.p = Matrix6::zeros();

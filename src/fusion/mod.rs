@@ -25,7 +25,7 @@ pub mod triangulate;
 pub use associate::{Associator, GroupResult, Observation};
 pub use attitude_filter::AttitudeFilter;
 pub use constellation::{AssociationParams, CameraRays, Constellation, ConstellationError};
-pub use estimate::{BodyAttitude, OutgoingEstimate};
+pub use estimate::{BodyAttitude, FixKind, OutgoingEstimate};
 pub use filter::{PositionFilter, Update};
 pub use pose6::{LightRay, Pose6, PoseError};
 pub use settings::FusionConfig;

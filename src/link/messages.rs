@@ -7,6 +7,15 @@
 //! ArduPilot and PX4 misbehave when the sent attitude disagrees with theirs); with a
 //! constellation they are ours, with their covariance (the roll, pitch, yaw block from the
 //! attitude filter's, [`euler_with_covariance`]), and the position is the centre of gravity's.
+//! A constellation's position-only fix (no pose solved: the attitude only predicted) sends the
+//! centre of gravity with the autopilot's own attitude echoed at [`ECHOED_ANGLE_VAR`], so that
+//! neither autopilot takes a prediction for a measurement: ArduPilot reads one angle error
+//! (the root of the three variances, clamped to VISO_YAW_M_NSE..1.5 rad, AP_VisualOdom_MAV)
+//! and EKF3 fuses yaw only with EK3_SRC1_YAW 6; PX4 fuses the yaw only with EKF2_EV_CTRL's yaw
+//! bit, at max(our yaw variance, EKF2_EVA_NOISE^2), and floors its EV position variance at the
+//! largest angle variance when it does not (ev_pos_control.cpp, ev_height_control.cpp), so a
+//! huge variance meaning "ignore" would ruin the position: an echo carries no information at
+//! any variance.
 //! The covariance is the 6x6 upper triangle (row-major): position variances at indices 0, 6
 //! and 11 with their cross terms, and the angle variances at 15, 18 and 20 (ours, or
 //! [`ECHOED_ANGLE_VAR`] when echoed: see there why it is not larger). Every builder returns
@@ -19,7 +28,7 @@ use mavlink::dialects::common::{
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use super::settings::{LeverArm, OriginConfig};
-use crate::fusion::OutgoingEstimate;
+use crate::fusion::{FixKind, OutgoingEstimate};
 use crate::geometry::{FrdVector, FrdVelocity, NedPoint, NedVelocity, RoomToNed};
 
 /// Variance (rad^2) sent for the attitude fields, which echo the autopilot's own attitude
@@ -145,6 +154,22 @@ pub fn vision_sample(
     let mut covariance_ned = room.covariance_to_ned(&est.covariance);
     let (position_ned, att, attitude_covariance, rate_frd, rate_covariance_frd) =
         match &est.attitude {
+            Some(predicted) if est.kind == FixKind::PositionOnly => {
+                // The centre of gravity's, measured; the attitude only predicted, so not
+                // handed over as a measurement: the autopilot's own echoed back (no
+                // information: its innovation is its own lag) with ECHOED_ANGLE_VAR, as with
+                // one light. Without its attitude, our prediction with the doubt it has.
+                let (att, cov) = match attitude.filter(Attitude::is_finite) {
+                    Some(theirs) => (theirs, None),
+                    None => {
+                        let r = room.rotation();
+                        let cov_ned = r.matrix() * predicted.covariance * r.matrix().transpose();
+                        let (a, c) = euler_with_covariance(&(r * predicted.body_to_room), &cov_ned);
+                        (a, Some(c))
+                    }
+                };
+                (room.point_to_ned(&est.position), att, cov, None, None)
+            }
             Some(ours) => {
                 // The centre of gravity's already, with our attitude.
                 let r = room.rotation();
@@ -491,7 +516,52 @@ mod tests {
             reset_epoch: 0,
             cameras: 2,
             attitude: None,
+            kind: crate::fusion::FixKind::Light,
         }
+    }
+
+    #[test]
+    fn a_position_only_fix_goes_out_at_the_centre_of_gravity_with_the_autopilots_attitude() {
+        use crate::fusion::{BodyAttitude, FixKind};
+        let room = RoomToNed::new(0.0);
+        let ours = Rotation3::from_euler_angles(0.1, 0.0, 0.5);
+        let mut e = est(Vector3::new(1.0, 2.0, 1.5));
+        e.kind = FixKind::PositionOnly;
+        e.attitude = Some(BodyAttitude {
+            body_to_room: ours,
+            covariance: Matrix3::identity() * 1e-3,
+            rate_room: Vector3::new(0.0, 0.0, 1.0),
+            rate_covariance: Matrix3::identity() * 1e-2,
+        });
+        let theirs = Attitude {
+            roll: 0.02,
+            pitch: -0.03,
+            yaw: 1.2,
+        };
+        let off = FrdVector::new(0.0, 0.0, -0.5);
+        let s = vision_sample(&e, &room, Some(theirs), LeverArm::Daemon, &off, 5, 0).unwrap();
+        // No lever arm (the position is the centre of gravity's already), the covariance as
+        // fused, the autopilot's attitude echoed at ECHOED_ANGLE_VAR, no rates of ours.
+        assert!((s.position_ned.0 - Vector3::new(1.0, -2.0, -1.5)).norm() < 1e-12);
+        assert!((s.covariance_ned - room.covariance_to_ned(&e.covariance)).norm() < 1e-18);
+        assert_eq!(s.attitude, theirs);
+        assert!(s.attitude_covariance.is_none() && s.rate_frd.is_none());
+        let Some(MavMessage::VISION_POSITION_ESTIMATE(v)) = vision_position_estimate(&s) else {
+            panic!("a message")
+        };
+        assert_eq!(v.covariance[15], ECHOED_ANGLE_VAR);
+        assert_eq!(v.covariance[20], ECHOED_ANGLE_VAR);
+        // Without the autopilot's attitude: our prediction, with the doubt it has.
+        let s = vision_sample(&e, &room, None, LeverArm::Daemon, &off, 5, 0).unwrap();
+        let (roll, pitch, yaw) = (room.rotation() * ours).euler_angles();
+        assert!(
+            (s.attitude.roll - roll).abs()
+                + (s.attitude.pitch - pitch).abs()
+                + (s.attitude.yaw - yaw).abs()
+                < 1e-12
+        );
+        let c = s.attitude_covariance.unwrap();
+        assert!((c.trace() - 3e-3).abs() < 1e-6, "{c}");
     }
 
     #[test]

@@ -136,6 +136,7 @@ mod tests {
             reset_epoch: epoch,
             cameras: 2,
             attitude: None,
+            kind: crate::fusion::FixKind::Light,
         }
     }
 

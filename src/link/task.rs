@@ -509,6 +509,7 @@ mod tests {
             reset_epoch: 0,
             cameras: 2,
             attitude: None,
+            kind: crate::fusion::FixKind::Light,
         }
     }
 

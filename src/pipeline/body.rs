@@ -5,21 +5,31 @@
 //! three-ray poses, `fusion::hypotheses`), the pose with its 6x6 covariance
 //! (`fusion::pose6`: Horn's registration, then Levenberg-Marquardt on the rays), then the
 //! position filter on the centre of gravity and the attitude filter
-//! (`fusion::attitude_filter`).
+//! (`fusion::attitude_filter`). When no pose can be solved but the LEDs are seen by two
+//! cameras, a position-only fix: the rays labelled from the predicted pose, each moved by its
+//! LED's lever arm under the predicted attitude (`p + R b` on the ray is `p` on the ray moved
+//! by `-R b`), triangulated as one light, the attitude's doubt carried into the position's
+//! covariance through those lever arms.
 
-use nalgebra::{Rotation3, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 
+use crate::fusion::associate::triangulate_rejecting;
 use crate::fusion::constellation::{associate_cold, associate_predicted};
 use crate::fusion::hypotheses::{self, pose_difference};
 use crate::fusion::pose6::{refine_rejecting, register};
 use crate::fusion::{
-    triangulate, AssociationParams, AttitudeFilter, Constellation, GroupResult, LightRay, Pose6,
-    PoseError, PositionFilter, Ray, TriangulationParams, Update,
+    triangulate, AssociationParams, AttitudeFilter, BodyAttitude, Constellation, Fix, GroupResult,
+    LightRay, Pose6, PoseError, PositionFilter, Ray, TriangulationParams, Update,
 };
+use crate::geometry::RoomPoint;
 
 /// Another cold pose within this chi-square of the best (3 sigma of one more degree of
 /// freedom) that fits as many rays makes the start ambiguous.
 const AMBIGUITY_CHI2: f64 = 9.0;
+
+/// A position-only fix needs the predicted attitude within this doubt (one sigma of its worst
+/// axis), degrees: beyond it the labels and the lever arms are both in doubt.
+const POSITION_ONLY_MAX_ATTITUDE_SIGMA_DEG: f64 = 10.0;
 
 /// Counters of the rigid-body path.
 #[derive(Debug, Clone, Default)]
@@ -42,14 +52,27 @@ pub struct BodyStats {
     pub attitude_rejected: u64,
     /// Rays dropped from poses as outliers (merged LEDs, stray lights).
     pub rays_dropped: u64,
+    /// Position-only fixes: no pose, the centre of gravity from the rays and the predicted
+    /// attitude.
+    pub position_only: u64,
 }
 
 /// What the body path made of one group.
 pub(super) enum BodyOutcome {
     /// A pose, and the position filter's answer to it.
     Pose(Box<Pose6>, Update),
+    /// No pose: the centre of gravity from the rays and the predicted attitude.
+    PositionOnly(Box<PositionOnly>, Update),
     /// No pose; counted.
     Nothing,
+}
+
+/// A position-only fix: the centre of gravity (its covariance with the attitude's doubt), the
+/// attitude it was made with (predicted), and the cameras whose rays it used.
+pub(super) struct PositionOnly {
+    pub fix: Fix,
+    pub attitude: BodyAttitude,
+    pub cameras: usize,
 }
 
 /// The rigid-body state of the fuser.
@@ -212,7 +235,87 @@ impl BodyFusion {
         Ok(pose)
     }
 
-    /// Solves the group's pose and feeds both filters.
+    /// The centre of gravity from the rays labelled by the predicted pose `(r, p)`, each ray
+    /// moved by its LED's lever arm under `r`; `None` without two cameras, with an attitude
+    /// older than the filters bridge or in more doubt than
+    /// [`POSITION_ONLY_MAX_ATTITUDE_SIGMA_DEG`].
+    fn position_only(
+        &self,
+        g: &GroupResult,
+        (r, p): (Rotation3<f64>, Vector3<f64>),
+        max_gap_us: u64,
+    ) -> Option<PositionOnly> {
+        let t = g.capture_us;
+        if !self.association.position_only {
+            return None;
+        }
+        let fresh = self
+            .attitude
+            .state_time_us()
+            .is_some_and(|t0| t >= t0 && t - t0 <= max_gap_us);
+        if !fresh {
+            return None;
+        }
+        let attitude = self.attitude.state_at(t);
+        let doubt = attitude
+            .covariance
+            .symmetric_eigenvalues()
+            .max()
+            .max(0.0)
+            .sqrt();
+        // A NaN doubt is no doubt measured: refused as well.
+        if doubt.is_nan() || doubt > POSITION_ONLY_MAX_ATTITUDE_SIGMA_DEG.to_radians() {
+            return None;
+        }
+        let labelled =
+            associate_predicted(&g.lights, &self.constellation, &r, &p, &self.association);
+        let moved = |rot: &Rotation3<f64>, keep: &[usize]| -> Vec<(usize, Ray)> {
+            keep.iter()
+                .map(|&i| {
+                    let l = &labelled.rays[i];
+                    let origin = RoomPoint(l.ray.origin.0 - rot * labelled.points[l.light]);
+                    (i, Ray { origin, ..l.ray })
+                })
+                .collect()
+        };
+        let all: Vec<usize> = (0..labelled.rays.len()).collect();
+        // Triangulated as one light's rays, outliers dropped; the indices of the kept ones.
+        let (fix, kept, _) = triangulate_rejecting(moved(&r, &all), &self.triangulation);
+        let mut fix = fix.ok()?;
+        let mut cameras: Vec<usize> = kept.iter().map(|&i| labelled.rays[i].camera).collect();
+        cameras.sort_unstable();
+        cameras.dedup();
+        if cameras.len() < 2 {
+            return None;
+        }
+        // The attitude's doubt through the lever arms: d position / d theta by central
+        // differences on the kept rays.
+        let h = 1e-4;
+        let mut j = Matrix3::zeros();
+        for k in 0..3 {
+            let mut d = Vector3::zeros();
+            d[k] = h;
+            let at = |d: Vector3<f64>| -> Option<Vector3<f64>> {
+                let rays: Vec<Ray> = moved(&(Rotation3::new(d) * r), &kept)
+                    .into_iter()
+                    .map(|(_, ray)| ray)
+                    .collect();
+                triangulate(&rays, &self.triangulation)
+                    .ok()
+                    .map(|f| f.position.0)
+            };
+            j.set_column(k, &((at(d)? - at(-d)?) / (2.0 * h)));
+        }
+        fix.covariance += j * attitude.covariance * j.transpose();
+        Some(PositionOnly {
+            fix,
+            attitude,
+            cameras: cameras.len(),
+        })
+    }
+
+    /// Solves the group's pose and feeds both filters; without a pose, a position-only fix
+    /// feeds the position filter.
     pub(super) fn fuse(&mut self, g: &GroupResult, position: &mut PositionFilter) -> BodyOutcome {
         let t = g.capture_us;
         let predicted = (position.is_initialised() && self.attitude.is_initialised()).then(|| {
@@ -221,7 +324,14 @@ impl BodyFusion {
         });
         let tracked = predicted.and_then(|rp| self.pose_predicted(g, rp).ok());
         let Some(pose) = tracked.or_else(|| self.pose_cold(g)) else {
-            return BodyOutcome::Nothing;
+            let Some(fix) =
+                predicted.and_then(|rp| self.position_only(g, rp, position.max_gap_us()))
+            else {
+                return BodyOutcome::Nothing;
+            };
+            self.stats.position_only += 1;
+            let u = position.update(t, &fix.fix.position.0, &fix.fix.covariance);
+            return BodyOutcome::PositionOnly(Box::new(fix), u);
         };
         self.stats.poses += 1;
         let epoch = position.epoch();

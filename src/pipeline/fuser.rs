@@ -4,7 +4,7 @@
 use super::body::{BodyFusion, BodyOutcome, BodyStats};
 use super::{ranked, PipelineSetup};
 use crate::fusion::{
-    Associator, AttitudeFilter, Fix, GroupResult, Observation, OutgoingEstimate, Pose6,
+    Associator, AttitudeFilter, Fix, FixKind, GroupResult, Observation, OutgoingEstimate, Pose6,
     PositionFilter, Ray, Update,
 };
 use crate::geometry::{RoomPoint, RoomVelocity};
@@ -34,6 +34,10 @@ pub struct FusionStats {
     pub near_parallel: u64,
     pub rays_miss: u64,
     pub other_no_fix: u64,
+    /// With a constellation: estimates from a pose, and position-only ones (no pose: the
+    /// centre of gravity from the rays and the predicted attitude).
+    pub poses: u64,
+    pub position_only: u64,
 }
 
 impl FusionStats {
@@ -194,6 +198,11 @@ impl Fuser {
             reset_epoch: self.filter.epoch() + attitude_epoch,
             cameras: cameras.min(255) as u8,
             attitude,
+            kind: if self.body.is_some() {
+                FixKind::Pose
+            } else {
+                FixKind::Light
+            },
         }
     }
 
@@ -201,13 +210,14 @@ impl Fuser {
     fn push_body(&mut self, g: &GroupResult, now_us: u64) -> Option<FusedEstimate> {
         let body = self.body.as_mut()?;
         let before = self.filter.epoch() + body.attitude.epoch();
-        let (pose, u) = match body.fuse(g, &mut self.filter) {
+        let (pose, position_only, u) = match body.fuse(g, &mut self.filter) {
             BodyOutcome::Nothing => {
                 self.stats.no_fix += 1;
                 self.stats.too_few_rays += 1;
                 return None;
             }
-            BodyOutcome::Pose(p, u) => (p, u),
+            BodyOutcome::Pose(p, u) => (Some(p), None, u),
+            BodyOutcome::PositionOnly(f, u) => (None, Some(f), u),
         };
         self.stats.fixes += 1;
         match u {
@@ -226,11 +236,25 @@ impl Fuser {
         }
         // One entry per camera, in camera order (the associator's).
         let cameras: Vec<usize> = g.lights.iter().map(|c| c.camera).collect();
-        let estimate = self.estimate(g, now_us, pose.cameras);
+        let used = pose.as_ref().map_or_else(
+            || position_only.as_ref().map_or(0, |f| f.cameras),
+            |p| p.cameras,
+        );
+        let mut estimate = self.estimate(g, now_us, used);
+        match position_only {
+            Some(_) => self.stats.position_only += 1,
+            None => self.stats.poses += 1,
+        }
+        let fix = position_only.map(|f| {
+            // The attitude it was made with: predicted, and so marked.
+            estimate.attitude = Some(f.attitude);
+            estimate.kind = FixKind::PositionOnly;
+            f.fix
+        });
         Some(FusedEstimate {
             estimate,
-            fix: None,
-            pose: Some(pose),
+            fix,
+            pose,
             cameras,
         })
     }

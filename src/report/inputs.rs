@@ -663,6 +663,7 @@ mod tests {
                 rate_room: Vector3::zeros(),
                 rate_covariance: Matrix3::identity(),
             }),
+            kind: crate::fusion::FixKind::Pose,
         };
         let dir = std::env::temp_dir().join(format!("fm-body-csv-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

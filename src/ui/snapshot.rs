@@ -71,7 +71,13 @@ pub struct EstimateState {
     pub cameras: u8,
     pub reset_epoch: u32,
     pub age_ms: f64,
+    /// What the newest estimate was measured from: "light", "pose" or "position only"; or
+    /// "coasting" when none came for [`COASTING_MS`] (the autopilot is on its own).
+    pub mode: &'static str,
 }
+
+/// An estimate older than this, milliseconds, and the view says the vehicle is coasting.
+pub const COASTING_MS: f64 = 100.0;
 
 #[derive(Debug, Serialize)]
 pub struct RayState {
@@ -245,6 +251,11 @@ pub fn state(hub: &UiHub, rates: &mut Rates) -> State {
             cameras: e.cameras,
             reset_epoch: e.reset_epoch,
             age_ms: now.saturating_sub(made) as f64 * 1e-3,
+            mode: if now.saturating_sub(made) as f64 * 1e-3 > COASTING_MS {
+                "coasting"
+            } else {
+                e.kind.name()
+            },
         }
     });
     let track = hub

@@ -455,6 +455,7 @@ pub fn run(
                     reset_epoch: 0,
                     cameras: 2,
                     attitude: None,
+                    kind: fisheye_mocap::fusion::FixKind::Light,
                 }));
             }
         }

@@ -74,6 +74,11 @@ pub struct BodyRunSummary {
     pub cold_from_rays: u64,
     /// Cold starts refused because two poses fit the rays alike.
     pub ambiguous: u64,
+    /// Position-only estimates (no pose: the centre of gravity from the rays and the predicted
+    /// attitude): their position errors and the mean NEES of their 3x3 covariance (3 ideal).
+    /// They are not in the series above.
+    pub position_only: ErrorTable,
+    pub position_only_nees: f64,
     pub wall_s: f64,
 }
 
@@ -171,6 +176,7 @@ pub fn run(
     let mut frame = Frame::new();
     let (mut raw, mut filtered) = (Vec::new(), Vec::new());
     let (mut raw_missing, mut filtered_missing) = (0usize, 0usize);
+    let mut position_only: Vec<(Vector3<f64>, Matrix3<f64>)> = Vec::new();
     let mut csv = String::from(
         "t_s,series,x_m,y_m,z_m,roll_deg,pitch_deg,yaw_deg,true_roll_deg,true_pitch_deg,true_yaw_deg,nees\n",
     );
@@ -242,7 +248,16 @@ pub fn run(
             }
             None => raw_missing += 1,
         }
-        match this.and_then(|f| f.estimate.attitude.map(|a| (f.estimate, a))) {
+        let position_only_fix = this
+            .map(|f| f.estimate)
+            .filter(|e| e.kind == fisheye_mocap::fusion::FixKind::PositionOnly);
+        if let Some(est) = position_only_fix {
+            position_only.push((est.position.0 - st.pos, est.covariance));
+        }
+        match this
+            .filter(|_| position_only_fix.is_none())
+            .and_then(|f| f.estimate.attitude.map(|a| (f.estimate, a)))
+        {
             Some((est, a)) => {
                 let mut cov = Matrix6::zeros();
                 cov.fixed_view_mut::<3, 3>(0, 0).copy_from(&est.covariance);
@@ -290,6 +305,9 @@ pub fn run(
         cold_starts: fuser.body_stats().map_or(0, |b| b.cold),
         cold_from_rays: fuser.body_stats().map_or(0, |b| b.cold_from_rays),
         ambiguous: fuser.body_stats().map_or(0, |b| b.ambiguous),
+        position_only: ErrorTable::of(&position_only.iter().map(|x| x.0).collect::<Vec<_>>()),
+        position_only_nees: fisheye_mocap::report::metrics::Consistency::of(&position_only)
+            .mean_nees,
         wall_s: wall.elapsed().as_secs_f64(),
     };
     write(&opts.out, &summary, &csv)?;
@@ -353,6 +371,13 @@ pub fn markdown(s: &BodyRunSummary) -> String {
         }
         let _ = writeln!(m);
     }
+    let _ = writeln!(
+        m,
+        "Position-only estimates (no pose: the centre of gravity from the rays and the predicted attitude; not in the series above): {}, position RMS {:.3} mm, mean NEES {:.2} (3 ideal).\n",
+        s.position_only.n,
+        s.position_only.total.rms * 1e3,
+        s.position_only_nees
+    );
     let _ = writeln!(
         m,
         "Cold starts (no prediction): {}, of them {} from three-ray poses (no three LEDs triangulated); {} refused as ambiguous (two poses fit the rays). Wall clock {:.1} s.",

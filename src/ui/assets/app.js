@@ -194,7 +194,7 @@
     if (state && textDue) {
       const e = state.estimate;
       $("estimate").textContent = e
-        ? `light at (${fmt(e.position[0], 3)}, ${fmt(e.position[1], 3)}, ${fmt(e.position[2], 3)}) m, sigma (${fmt(e.sigma[0] * 1e3, 2)}, ${fmt(e.sigma[1] * 1e3, 2)}, ${fmt(e.sigma[2] * 1e3, 2)}) mm, ${e.cameras} cameras, resets ${e.reset_epoch}, ${fmt(e.age_ms, 0)} ms old`
+        ? `${e.mode}: ${e.mode === "light" ? "light" : "centre of gravity"} at (${fmt(e.position[0], 3)}, ${fmt(e.position[1], 3)}, ${fmt(e.position[2], 3)}) m, sigma (${fmt(e.sigma[0] * 1e3, 2)}, ${fmt(e.sigma[1] * 1e3, 2)}, ${fmt(e.sigma[2] * 1e3, 2)}) mm, ${e.cameras} cameras, resets ${e.reset_epoch}, ${fmt(e.age_ms, 0)} ms old`
         : "no estimate yet";
       const l = state.link;
       $("linkbox").innerHTML = !l ? "link: none (replay)" :
