@@ -286,8 +286,9 @@ pub const ESTIMATE_CSV_COLUMNS: &str =
     "capture_us,light_x_m,light_y_m,light_z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras";
 
 /// With a constellation: the centre of gravity, the attitude (body FRD -> room) and its
-/// covariance, and roll, pitch, yaw as the autopilot gets them (NED, degrees).
-pub const BODY_ESTIMATE_CSV_COLUMNS: &str = "capture_us,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras,qw,qx,qy,qz,theta_cxx,theta_cxy,theta_cxz,theta_cyy,theta_cyz,theta_czz,roll_deg,pitch_deg,yaw_deg";
+/// covariance, roll, pitch, yaw (NED, degrees), and `fix`: `pose`, or `position only` (the
+/// attitude then predicted, not measured; the report leaves it out).
+pub const BODY_ESTIMATE_CSV_COLUMNS: &str = "capture_us,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras,qw,qx,qy,qz,theta_cxx,theta_cxy,theta_cxz,theta_cyy,theta_cyz,theta_czz,roll_deg,pitch_deg,yaw_deg,fix";
 
 /// The estimates CSV's first columns, for a config: a light's, or a constellation's.
 #[derive(Debug, Clone)]
@@ -353,6 +354,8 @@ impl EstimateCsv {
                 }
                 None => row.push_str(",,,,,,,,,,,,,"),
             }
+            row.push(',');
+            row.push_str(est.kind.name());
         }
         row
     }
@@ -405,6 +408,12 @@ pub fn read_estimates(path: &Path, default_method: &str) -> Result<Vec<Estimate>
             }
         };
         let cameras = opt("cameras")?.map(|v| v as u32);
+        // A position-only fix's attitude is a prediction: not an attitude estimate.
+        let predicted_only = csv
+            .cols
+            .get("fix")
+            .and_then(|i| csv.rows[r].get(*i))
+            .is_some_and(|f| f == "position only");
         let latency_us = opt("latency_us")?;
         let reset_counter = opt("reset_counter")?.map(|v| v as u32);
         out.push(Estimate {
@@ -416,8 +425,16 @@ pub fn read_estimates(path: &Path, default_method: &str) -> Result<Vec<Estimate>
             cameras,
             latency_us,
             reset_counter,
-            attitude: csv.quaternion(r)?,
-            attitude_cov: csv.upper(r, "theta_")?,
+            attitude: if predicted_only {
+                None
+            } else {
+                csv.quaternion(r)?
+            },
+            attitude_cov: if predicted_only {
+                None
+            } else {
+                csv.upper(r, "theta_")?
+            },
         });
     }
     Ok(out)
@@ -673,9 +690,20 @@ mod tests {
             capture_us: 2_000,
             ..est
         };
+        let predicted = OutgoingEstimate {
+            kind: crate::fusion::FixKind::PositionOnly,
+            capture_us: 3_000,
+            ..est
+        };
         std::fs::write(
             &e,
-            format!("{}\n{}\n{}\n", w.columns(), w.fields(&est), w.fields(&none)),
+            format!(
+                "{}\n{}\n{}\n{}\n",
+                w.columns(),
+                w.fields(&est),
+                w.fields(&none),
+                w.fields(&predicted)
+            ),
         )
         .unwrap();
         let back = read_estimates(&e, "replay").unwrap();
@@ -684,6 +712,11 @@ mod tests {
         assert!(crate::geometry::rotation::rotation_angle(&(q * r.inverse())) < 1e-8);
         assert!((back[0].attitude_cov.unwrap() - theta_cov).norm() < 1e-10);
         assert!(back[1].attitude.is_none() && back[1].attitude_cov.is_none());
+        assert!(
+            back[2].attitude.is_none(),
+            "a predicted attitude is no estimate"
+        );
+        assert!((back[2].pos - back[0].pos).norm() == 0.0);
         std::fs::write(&e, "t_s,x_m,y_m,z_m,qw,qx,qy,qz\n0,0,0,0,0.5,0,0,0\n").unwrap();
         let err = read_truth(&e).unwrap_err().to_string();
         assert!(
