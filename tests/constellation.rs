@@ -29,18 +29,46 @@ fn position(t: f64) -> Vector3<f64> {
     Vector3::new(0.3 * (0.5 * t).cos(), 0.3 * (0.5 * t).sin(), 1.0)
 }
 
-#[test]
-fn the_pose_is_solved_and_kept_with_hidden_leds_and_one_camera() {
+/// The daemon's fuser on the test config with the constellation, and its cameras' centres.
+fn fuser_and_cameras(position_only: bool) -> (Fuser, Vec<Vector3<f64>>) {
     let mut cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:14550", "");
+    cfg.fusion.constellation.position_only = position_only;
     cfg.vehicle.light_offset_frd_m = None;
     cfg.vehicle.lights_frd_m = Some(LEDS.to_vec());
-    let cams: Vec<Vector3<f64>> = cfg
+    let cams = cfg
         .cameras()
         .unwrap()
         .iter()
         .map(|c| c.pose.centre.0)
         .collect();
-    let mut fuser = Fuser::new(&cfg.pipeline_setup().unwrap());
+    (Fuser::new(&cfg.pipeline_setup().unwrap()), cams)
+}
+
+/// Camera `camera` at `origin` seeing `points` (exact rays, 0.2 mrad sigma) at `t_us`.
+fn observation(
+    camera: usize,
+    origin: &Vector3<f64>,
+    points: impl Iterator<Item = Vector3<f64>>,
+    t_us: u64,
+) -> Observation {
+    Observation {
+        camera,
+        capture_us: t_us,
+        arrival_us: t_us,
+        ray: None,
+        lights: points
+            .map(|x| Ray {
+                origin: RoomPoint(*origin),
+                dir: RoomDir::new_normalize(x - origin).unwrap(),
+                sigma: 2e-4,
+            })
+            .collect(),
+    }
+}
+
+#[test]
+fn the_pose_is_solved_and_kept_with_hidden_leds_and_one_camera() {
+    let (mut fuser, cams) = fuser_and_cameras(false);
     let mut worst = [0.0f64; 3];
     let mut estimates = [0usize; 3];
     let n = 300u64;
@@ -61,22 +89,7 @@ fn the_pose_is_solved_and_kept_with_hidden_leds_and_one_camera() {
             if c == 0 {
                 pts.push(Vector3::new(1.0, 1.0, 0.0));
             }
-            let lights = pts
-                .iter()
-                .rev()
-                .map(|x| Ray {
-                    origin: RoomPoint(*o),
-                    dir: RoomDir::new_normalize(x - o).unwrap(),
-                    sigma: 2e-4,
-                })
-                .collect();
-            let o = Observation {
-                camera: c,
-                capture_us: t_us,
-                arrival_us: t_us,
-                ray: None,
-                lights,
-            };
+            let o = observation(c, o, pts.iter().rev().copied(), t_us);
             for e in fuser.push(o, t_us) {
                 let a = e
                     .estimate
@@ -110,17 +123,7 @@ fn the_pose_is_solved_and_kept_with_hidden_leds_and_one_camera() {
 #[test]
 fn two_leds_in_two_cameras_give_a_position_only_fix_with_the_attitudes_doubt() {
     use fisheye_mocap::fusion::FixKind;
-    let mut cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:14550", "");
-    cfg.fusion.constellation.position_only = true;
-    cfg.vehicle.light_offset_frd_m = None;
-    cfg.vehicle.lights_frd_m = Some(LEDS.to_vec());
-    let cams: Vec<Vector3<f64>> = cfg
-        .cameras()
-        .unwrap()
-        .iter()
-        .map(|c| c.pose.centre.0)
-        .collect();
-    let mut fuser = Fuser::new(&cfg.pipeline_setup().unwrap());
+    let (mut fuser, cams) = fuser_and_cameras(true);
     let mut kinds = Vec::new();
     // One second with every LED in both cameras, then 0.15 s (18 frames at 120 Hz) with LED
     // 0 in camera 0 and LED 2 in camera 1 only: two rays, no pose; then every LED again.
@@ -130,23 +133,12 @@ fn two_leds_in_two_cameras_give_a_position_only_fix_with_the_attitudes_doubt() {
         let (r, p) = (attitude(t), position(t));
         let hidden = (120..138).contains(&k);
         for (c, o) in cams.iter().enumerate() {
-            let lights = LEDS
+            let seen = LEDS
                 .iter()
                 .enumerate()
                 .filter(|(i, _)| !hidden || *i == 2 * c)
-                .map(|(_, b)| Ray {
-                    origin: RoomPoint(*o),
-                    dir: RoomDir::new_normalize(p + r * Vector3::from(*b) - o).unwrap(),
-                    sigma: 2e-4,
-                })
-                .collect();
-            let o = Observation {
-                camera: c,
-                capture_us: t_us,
-                arrival_us: t_us,
-                ray: None,
-                lights,
-            };
+                .map(|(_, b)| p + r * Vector3::from(*b));
+            let o = observation(c, o, seen, t_us);
             for e in fuser.push(o, t_us) {
                 let est = e.estimate;
                 kinds.push((k, est.kind));

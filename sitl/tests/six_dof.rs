@@ -151,6 +151,14 @@ fn the_built_in_autopilot_flies_on_our_yaw_as_well_as_on_a_compass() {
 
 /// A short run of a scenario, true lenses; `merged` sets `fusion.constellation.merged_blobs`.
 fn six_seconds(name: &str, merged: bool) -> (measure::body::BodyRunSummary, tempfile::TempDir) {
+    seconds_of(name, merged, 6.0)
+}
+
+fn seconds_of(
+    name: &str,
+    merged: bool,
+    seconds: f64,
+) -> (measure::body::BodyRunSummary, tempfile::TempDir) {
     let path = format!("{}/scenarios/{name}.toml", env!("CARGO_MANIFEST_DIR"));
     let mut sc = Scenario::load(std::path::Path::new(&path)).unwrap();
     let mut fusion = sc.fusion.clone().unwrap_or_default();
@@ -161,7 +169,7 @@ fn six_seconds(name: &str, merged: bool) -> (measure::body::BodyRunSummary, temp
     let s = body::run(
         &sc,
         &RunOptions {
-            duration: Some(6.0),
+            duration: Some(seconds),
             out: dir.path().to_owned(),
             progress: false,
         },
@@ -234,4 +242,39 @@ fn a_small_quadrotor_starts_within_three_frames_from_whatever_rays_there_are() {
         per_frame.missing,
         s.frames
     );
+}
+
+#[test]
+fn one_camera_alone_holds_the_pose_for_two_seconds_and_the_track_comes_back() {
+    // far-6dof-blackout: cam2 sees nothing from 10 to 12 s; cam1 alone, 4.6 m away.
+    let (s, dir) = seconds_of("far-6dof-blackout", true, 13.0);
+    let poses = std::fs::read_to_string(dir.path().join("poses.csv")).unwrap();
+    let raw: Vec<(f64, f64)> = poses
+        .lines()
+        .skip(1)
+        .filter(|l| l.contains(",raw,"))
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Some((f[0].parse().ok()?, f.last()?.parse().ok()?))
+        })
+        .collect();
+    let during: Vec<f64> = raw
+        .iter()
+        .filter(|(t, _)| (10.0..12.0).contains(t))
+        .map(|x| x.1)
+        .collect();
+    let after = raw.iter().filter(|(t, _)| *t >= 12.0).count();
+    // Measured (calibrated lenses, 40 s): 45 of 60 frames with a pose while cam2 is dark,
+    // 8.8 mm RMS, mean NEES 6.1; every frame after it.
+    eprintln!("blackout: {} of 60 frames with a pose", during.len());
+    assert!(
+        during.len() >= 40,
+        "{} of 60 frames with a pose",
+        during.len()
+    );
+    let nees = during.iter().sum::<f64>() / during.len() as f64;
+    eprintln!("blackout: mean NEES {nees}");
+    assert!(nees < 12.0, "6-DoF NEES {nees} with one camera");
+    assert_eq!(after, 30, "frames with a pose after cam2 is back");
+    assert!(s.frames == 390);
 }
