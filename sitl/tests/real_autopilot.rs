@@ -104,16 +104,30 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
     // ours and its TIMESYNC reset; once in the CI runs of 2026-12-20, its estimate then 0.5 m
     // off while our messages stayed within 0.4 mm) measures the simulator, not us: it is flown
     // once more, and says so. A second failure counts.
+    // So is a PX4 flight that breaks only bounds of PX4's own estimate (its position or yaw
+    // against the truth, or that against its truth-fed flight) while every bound on our
+    // messages holds: those figures spread from run to run beyond what our messages do (the
+    // truth-fed flight itself read 22.3 mm once; BENCHMARKS.md, "Each acceptance bound against
+    // its measured spread"), so one such miss says little; a second counts.
     let fly_judged = |run: (&'static str, &str, &str, &str, &str),
                       failed: &mut Vec<&'static str>| {
         let name = run.0;
-        let mut bad = judge(spawn(run), &out);
-        if bad && px4_clock_jumped(&out.join(name)) {
-            println!("---- {name}: PX4's clock jumped (its log: time jump detected): flying it once more");
-            let _ = std::fs::remove_dir_all(out.join(name));
-            bad = judge(spawn(run), &out);
+        let mut verdict = judge(spawn(run), &out);
+        if let Some(broken) = &verdict {
+            let why = if px4_clock_jumped(&out.join(name)) {
+                Some("PX4's clock jumped (its log: time jump detected)")
+            } else if run.1 == "px4" && !broken.is_empty() && broken.iter().all(|b| px4_own(b)) {
+                Some("only PX4's own estimate missed its bounds, our messages met theirs")
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                println!("---- {name}: {why}: flying it once more");
+                let _ = std::fs::remove_dir_all(out.join(name));
+                verdict = judge(spawn(run), &out);
+            }
         }
-        if bad {
+        if verdict.is_some() {
             failed.push(name);
         }
     };
@@ -133,7 +147,7 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
     .collect();
     for run in runs {
         let name = run.0;
-        if judge(run, &out) {
+        if judge(run, &out).is_some() {
             failed.push(name);
         }
     }
@@ -217,12 +231,24 @@ fn px4_clock_jumped(dir: &std::path::Path) -> bool {
     })
 }
 
+/// Whether a broken bound is one of PX4's own estimate (not of our messages).
+fn px4_own(broken: &str) -> bool {
+    [
+        "autopilot vs truth in flight",
+        "within 1.5x of the truth-fed baseline",
+        "autopilot yaw vs truth",
+    ]
+    .iter()
+    .any(|b| broken.contains(b))
+}
+
 /// Waits for a run of the harness and judges it; prints its table, and its log's end when it
-/// failed. True when it failed.
+/// failed. `None` when it passed, else the bounds it broke (empty when the harness failed
+/// otherwise).
 fn judge(
     (name, px4, dir, mut child): (&'static str, bool, PathBuf, std::process::Child),
     out: &std::path::Path,
-) -> bool {
+) -> Option<Vec<String>> {
     let status = child.wait().expect("the harness ran");
     let stdout = std::fs::read_to_string(out_file(out, name, "stdout")).unwrap_or_default();
     println!("==== {name} ({})\n{stdout}", dir.display());
@@ -249,7 +275,7 @@ fn judge(
             tail.into_iter().rev().collect::<Vec<_>>().join("\n")
         );
     }
-    failed_here
+    failed_here.then_some(broken)
 }
 
 /// The rows of the daemon's `estimates.csv` (cameras, rays, residual, raw fix) within 0.1 s of
@@ -425,4 +451,24 @@ fn the_worst_message_is_shown_with_the_fixes_around_it() {
         text,
         "worst message: capture 1033333 us, 20.20 mm\ncapture_us,cameras\n1000000,2\n1033333,1"
     );
+}
+
+#[test]
+fn only_bounds_of_px4s_own_estimate_earn_a_second_flight() {
+    for own in [
+        "Px4, feed ours: autopilot vs truth in flight, horizontal and vertical RMS <= 20 mm (20.3 / 9.1 mm (430 samples))",
+        "Px4, feed ours: ... within 1.5x of the truth-fed baseline (baseline 13.0 / 9.0 mm: 1.56x / 1.01x)",
+        "Px4, feed ours: autopilot yaw vs truth in flight RMS <= 0.5 deg (no compass, our yaw) (0.52 deg RMS)",
+    ] {
+        assert!(px4_own(own), "{own}");
+    }
+    for ours in [
+        "Px4, feed ours: messages in flight RMS <= 2 mm (2.1 mm)",
+        "Px4, feed ours: every message within 20 mm of the truth (max 21 mm)",
+        "Px4, feed ours: mean NEES of the sent covariance in [1, 5] (9.3)",
+        "Px4, feed ours: mission completed, no failsafe (failsafe)",
+        "summary.json: no verdict",
+    ] {
+        assert!(!px4_own(ours), "{ours}");
+    }
 }
