@@ -28,7 +28,7 @@ use mavlink::dialects::common::{
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use super::settings::{LeverArm, OriginConfig};
-use crate::fusion::{FixKind, OutgoingEstimate};
+use crate::fusion::{BodyAttitude, FixKind, OutgoingEstimate};
 use crate::geometry::{FrdVector, FrdVelocity, NedPoint, NedVelocity, RoomToNed};
 
 /// Variance (rad^2) sent for the attitude fields, which echo the autopilot's own attitude
@@ -137,6 +137,15 @@ pub fn euler_with_covariance(
     )
 }
 
+/// Our attitude (body FRD -> room, its small rotation's covariance in the room frame) as the
+/// wire has it: roll, pitch, yaw of body FRD -> NED with their covariance.
+fn attitude_to_ned(room: &RoomToNed, a: &BodyAttitude) -> (Attitude, Matrix3<f64>) {
+    euler_with_covariance(
+        &(room.rotation() * a.body_to_room),
+        &room.covariance_to_ned(&a.covariance),
+    )
+}
+
 /// Converts an estimate to NED and removes the lever arm. Without the autopilot's attitude the
 /// lever arm is removed as if level and its doubt added to the covariance
 /// ([`unknown_attitude_covariance`]), so the sigma gate withholds the fix when that doubt is
@@ -162,9 +171,7 @@ pub fn vision_sample(
                 let (att, cov) = match attitude.filter(Attitude::is_finite) {
                     Some(theirs) => (theirs, None),
                     None => {
-                        let r = room.rotation();
-                        let cov_ned = r.matrix() * predicted.covariance * r.matrix().transpose();
-                        let (a, c) = euler_with_covariance(&(r * predicted.body_to_room), &cov_ned);
+                        let (a, c) = attitude_to_ned(room, predicted);
                         (a, Some(c))
                     }
                 };
@@ -172,9 +179,7 @@ pub fn vision_sample(
             }
             Some(ours) => {
                 // The centre of gravity's already, with our attitude.
-                let r = room.rotation();
-                let cov_ned = r.matrix() * ours.covariance * r.matrix().transpose();
-                let (att, cov) = euler_with_covariance(&(r * ours.body_to_room), &cov_ned);
+                let (att, cov) = attitude_to_ned(room, ours);
                 let rate = ours.body_to_room.inverse_transform_vector(&ours.rate_room);
                 let b = ours.body_to_room.matrix();
                 let rate_cov = b.transpose() * ours.rate_covariance * b;

@@ -257,13 +257,8 @@ impl BodyFusion {
             return None;
         }
         let attitude = self.attitude.state_at(t);
-        let doubt = attitude
-            .covariance
-            .symmetric_eigenvalues()
-            .max()
-            .max(0.0)
-            .sqrt();
-        // A NaN doubt is no doubt measured: refused as well.
+        let doubt = crate::link::messages::largest_sigma(&attitude.covariance);
+        // A NaN doubt (a covariance not finite) is no doubt measured: refused as well.
         if doubt.is_nan() || doubt > POSITION_ONLY_MAX_ATTITUDE_SIGMA_DEG.to_radians() {
             return None;
         }

@@ -496,6 +496,22 @@ pub fn from_run_dir(dir: &Path) -> Result<ReportInput, super::ReportError> {
 mod tests {
     use super::*;
 
+    /// An estimate of the centre of gravity with nothing else logged.
+    fn estimate(t_us: u64, method: &str, pos: Vector3<f64>) -> Estimate {
+        Estimate {
+            t_us,
+            method: method.into(),
+            pos,
+            point: Point::CentreOfGravity,
+            cov: None,
+            cameras: None,
+            latency_us: None,
+            reset_counter: None,
+            attitude: None,
+            attitude_cov: None,
+        }
+    }
+
     #[test]
     fn known_errors_give_known_tables() {
         // Truth along x; two methods, one 1 mm high, one 2 mm east with a 1 mm sigma.
@@ -513,42 +529,18 @@ mod tests {
             let t = k * 100_000 + 50_000;
             let p = Vector3::new(k as f64 * 0.1 + 0.05, 0.0, 1.0);
             estimates.push(Estimate {
-                t_us: t,
-                method: "high".into(),
-                pos: p + Vector3::new(0.0, 0.0, 0.001),
-                point: Point::CentreOfGravity,
-                cov: None,
                 cameras: Some(2),
                 latency_us: Some(1000.0 + k as f64),
                 reset_counter: Some(u32::from(k >= 5)),
-                attitude: None,
-                attitude_cov: None,
+                ..estimate(t, "high", p + Vector3::new(0.0, 0.0, 0.001))
             });
             estimates.push(Estimate {
-                t_us: t,
-                method: "east".into(),
-                pos: p + Vector3::new(0.0, 0.002, 0.0),
-                point: Point::CentreOfGravity,
                 cov: Some(Matrix3::identity() * 1e-6),
                 cameras: Some(3),
-                latency_us: None,
-                reset_counter: None,
-                attitude: None,
-                attitude_cov: None,
+                ..estimate(t, "east", p + Vector3::new(0.0, 0.002, 0.0))
             });
         }
-        estimates.push(Estimate {
-            t_us: 5_000_000,
-            method: "high".into(),
-            pos: Vector3::zeros(),
-            point: Point::CentreOfGravity,
-            cov: None,
-            cameras: None,
-            latency_us: None,
-            reset_counter: None,
-            attitude: None,
-            attitude_cov: None,
-        });
+        estimates.push(estimate(5_000_000, "high", Vector3::zeros()));
         let input = ReportInput {
             truth,
             estimates,
@@ -605,18 +597,11 @@ mod tests {
                 .collect();
             let estimates: Vec<Estimate> = (0..=10)
                 .map(|k| Estimate {
-                    t_us: k * 100_000,
-                    method: "rolled".into(),
-                    pos: Vector3::zeros(),
-                    point: Point::CentreOfGravity,
-                    cov: None,
-                    cameras: None,
-                    latency_us: None,
-                    reset_counter: None,
                     attitude: Some(UnitQuaternion::from_rotation_matrix(
                         &(at(k) * Rotation3::from_axis_angle(&Vector3::x_axis(), delta)),
                     )),
                     attitude_cov: Some(Matrix3::identity() * (delta / 2.0).powi(2)),
+                    ..estimate(k * 100_000, "rolled", Vector3::zeros())
                 })
                 .collect();
             let input = ReportInput {

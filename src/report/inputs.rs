@@ -413,7 +413,12 @@ pub fn read_estimates(path: &Path, default_method: &str) -> Result<Vec<Estimate>
             .cols
             .get("fix")
             .and_then(|i| csv.rows[r].get(*i))
-            .is_some_and(|f| f == "position only");
+            .is_some_and(|f| f == crate::fusion::FixKind::PositionOnly.name());
+        let (attitude, attitude_cov) = if predicted_only {
+            (None, None)
+        } else {
+            (csv.quaternion(r)?, csv.upper(r, "theta_")?)
+        };
         let latency_us = opt("latency_us")?;
         let reset_counter = opt("reset_counter")?.map(|v| v as u32);
         out.push(Estimate {
@@ -425,16 +430,8 @@ pub fn read_estimates(path: &Path, default_method: &str) -> Result<Vec<Estimate>
             cameras,
             latency_us,
             reset_counter,
-            attitude: if predicted_only {
-                None
-            } else {
-                csv.quaternion(r)?
-            },
-            attitude_cov: if predicted_only {
-                None
-            } else {
-                csv.upper(r, "theta_")?
-            },
+            attitude,
+            attitude_cov,
         });
     }
     Ok(out)

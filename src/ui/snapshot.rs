@@ -244,14 +244,15 @@ pub fn state(hub: &UiHub, rates: &mut Rates) -> State {
             let s = eig.eigenvalues[k].max(0.0).sqrt();
             v3(&(eig.eigenvectors.column(k) * s))
         };
+        let age_ms = now.saturating_sub(made) as f64 * 1e-3;
         EstimateState {
             position: v3(&e.position.0),
             sigma: v3(&e.covariance.diagonal().map(|v| v.max(0.0).sqrt())),
             axes: [axis(0), axis(1), axis(2)],
             cameras: e.cameras,
             reset_epoch: e.reset_epoch,
-            age_ms: now.saturating_sub(made) as f64 * 1e-3,
-            mode: if now.saturating_sub(made) as f64 * 1e-3 > COASTING_MS {
+            age_ms,
+            mode: if age_ms > COASTING_MS {
                 "coasting"
             } else {
                 e.kind.name()
