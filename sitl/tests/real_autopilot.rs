@@ -138,9 +138,20 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
     // samples on arrival until its TIMESYNC converges (about 50 s), so any delay between
     // capture and arrival is lag in its estimate; beside the other flights on 2 cores our
     // flight read 19.2 mm horizontal once (the pilot now also waits for that convergence).
+    // ArduPilot's constellation flight (issue 14) flies beside them too: ArduPilot's bounds
+    // sit 2 to 3 times clear of their spread and it fuses our samples at their capture time,
+    // so the load costs it nothing measurable (BENCHMARKS.md, "CI on two cores"), while alone
+    // it added three and a half minutes to CI.
     let runs: Vec<_> = [
         ("ardupilot", "ardupilot", ARDUPILOT, "both", "square"),
         ("ardupilot-reboot", "ardupilot", ARDUPILOT, "ours", "reboot"),
+        (
+            "ardupilot-6dof",
+            "ardupilot",
+            ARDUPILOT,
+            "ours",
+            "square-turn",
+        ),
     ]
     .into_iter()
     .map(spawn)
@@ -163,18 +174,7 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
     // alone (ArduPilot EK3_SRC1_YAW 6 with COMPASS_USE 0; PX4 EKF2_EV_CTRL 11 with
     // SYS_HAS_MAG 0), the square with a full turn in place after the hold; the autopilot's
     // yaw against the truth is judged too (RMS <= 0.5 deg).
-    for run in [
-        (
-            "ardupilot-6dof",
-            "ardupilot",
-            ARDUPILOT,
-            "ours",
-            "square-turn",
-        ),
-        ("px4-6dof", "px4", PX4, "ours", "square-turn"),
-    ] {
-        fly_judged(run, &mut failed);
-    }
+    fly_judged(("px4-6dof", "px4", PX4, "ours", "square-turn"), &mut failed);
     assert!(
         failed.is_empty(),
         "the real-autopilot verdict failed for {failed:?} (see above)"
