@@ -79,7 +79,130 @@ pub struct BodyRunSummary {
     /// They are not in the series above.
     pub position_only: ErrorTable,
     pub position_only_nees: f64,
+    /// The issue-27 targets' denominators, counted from the truth ([`Visibility`]).
+    pub coverage: Coverage,
     pub wall_s: f64,
+}
+
+/// LEDs whose projections in one camera lie closer than this merge into one blob, pixels: the
+/// detector splits two of the renderer's 1 px PSF spots from about 5 px apart (blobs per
+/// camera frame over 10 s, the truth at 5 px against the detector: small-6dof 3.02 / 2.85,
+/// far-6dof 3.80 / 3.81, crazyflie-6dof 1.12 / 1.00; at 3 px the truth counted 3.75 on
+/// small-6dof and 2.08 on crazyflie-6dof).
+pub const MERGE_PX: f64 = 5.0;
+
+/// What the truth says one frame offered: the cameras that see any LED of the vehicle (on the
+/// sensor, not blacked out), the blobs they see in all (LEDs within [`MERGE_PX`] of each other
+/// in one camera counted as one), and the distinct LEDs in those blobs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Visibility {
+    pub cameras: usize,
+    pub blobs: usize,
+    pub leds: usize,
+}
+
+impl Visibility {
+    /// Each camera's LED pixels (`None` where an LED is off the sensor or the camera dark).
+    pub fn of(per_camera: &[Vec<Option<(f64, f64)>>]) -> Self {
+        let mut v = Visibility {
+            cameras: 0,
+            blobs: 0,
+            leds: 0,
+        };
+        let n = per_camera.iter().map(Vec::len).max().unwrap_or(0);
+        let mut any = vec![false; n];
+        for px in per_camera {
+            // Single linkage: LEDs closer than MERGE_PX, directly or through others, are one.
+            let mut root: Vec<usize> = (0..px.len()).collect();
+            fn find(r: &mut [usize], i: usize) -> usize {
+                let mut i = i;
+                while r[i] != i {
+                    r[i] = r[r[i]];
+                    i = r[i];
+                }
+                i
+            }
+            for i in 0..px.len() {
+                for j in 0..i {
+                    if let (Some(a), Some(b)) = (px[i], px[j]) {
+                        if (a.0 - b.0).hypot(a.1 - b.1) < MERGE_PX {
+                            let (ri, rj) = (find(&mut root, i), find(&mut root, j));
+                            root[ri] = rj;
+                        }
+                    }
+                }
+            }
+            let mut blobs = 0;
+            for i in 0..px.len() {
+                if px[i].is_some() {
+                    any[i] = true;
+                    if find(&mut root, i) == i {
+                        blobs += 1;
+                    }
+                }
+            }
+            if blobs > 0 {
+                v.cameras += 1;
+                v.blobs += blobs;
+            }
+        }
+        v.leds = any.iter().filter(|a| **a).count();
+        v
+    }
+
+    /// Two cameras see the vehicle: the target wants an estimate (pose or position only).
+    pub fn seen(&self) -> bool {
+        self.cameras >= 2
+    }
+
+    /// The rays would determine a pose: at least four rays (a minimal three-ray pose and one
+    /// to choose among its solutions) through at least three distinct LEDs, from any cameras
+    /// (one camera resolving three LEDs and another seeing two merged blobs does).
+    pub fn determines_pose(&self) -> bool {
+        self.blobs >= 4 && self.leds >= 3
+    }
+}
+
+/// The frames the targets count, and what the pipeline sent in them.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Coverage {
+    /// Frames in which two cameras see any LED, and of them those with a pose sent and those
+    /// with a position-only estimate.
+    pub seen: usize,
+    pub seen_pose: usize,
+    pub seen_position_only: usize,
+    /// Frames whose rays would determine a pose, and of them those with a pose sent.
+    pub determined: usize,
+    pub determined_pose: usize,
+    /// Blobs per camera frame: what the truth says at [`MERGE_PX`], and what the detector
+    /// found (its static lights left out), summed over every camera frame.
+    pub truth_blobs: usize,
+    pub detected_blobs: usize,
+    pub camera_frames: usize,
+}
+
+impl Coverage {
+    fn add(&mut self, v: Visibility, kind: Option<fisheye_mocap::fusion::FixKind>) {
+        use fisheye_mocap::fusion::FixKind;
+        if v.seen() {
+            self.seen += 1;
+            match kind {
+                Some(FixKind::PositionOnly) => self.seen_position_only += 1,
+                Some(_) => self.seen_pose += 1,
+                None => {}
+            }
+        }
+        if v.determines_pose() {
+            self.determined += 1;
+            if kind.is_some_and(|k| k != FixKind::PositionOnly) {
+                self.determined_pose += 1;
+            }
+        }
+    }
+
+    fn pct(a: usize, b: usize) -> f64 {
+        100.0 * a as f64 / b.max(1) as f64
+    }
 }
 
 /// One frame's error of a pose: position (m), roll/pitch/yaw (rad) and the NEES.
@@ -177,6 +300,7 @@ pub fn run(
     let (mut raw, mut filtered) = (Vec::new(), Vec::new());
     let (mut raw_missing, mut filtered_missing) = (0usize, 0usize);
     let mut position_only: Vec<(Vector3<f64>, Matrix3<f64>)> = Vec::new();
+    let mut coverage = Coverage::default();
     let mut csv = String::from(
         "t_s,series,x_m,y_m,z_m,roll_deg,pitch_deg,yaw_deg,true_roll_deg,true_pitch_deg,true_yaw_deg,nees\n",
     );
@@ -203,9 +327,31 @@ pub fn run(
             frame.seq = k as u64;
             frame.timestamp_us = t_us;
             let o = stages[ci].process(&frame, t_us);
+            coverage.detected_blobs += o.lights.len();
+            coverage.camera_frames += 1;
             fused.extend(fuser.push(o, t_us));
         }
         let this = fused.iter().find(|f| f.estimate.capture_us == t_us);
+        let leds_now: Vec<Vector3<f64>> = leds_flu.iter().map(|b| at(&st, b)).collect();
+        let per_camera: Vec<Vec<Option<(f64, f64)>>> = track_cams
+            .iter()
+            .enumerate()
+            .map(|(ci, cam)| {
+                leds_now
+                    .iter()
+                    .map(|p| {
+                        (!sc.blacked_out(ci, t))
+                            .then(|| cam.project_room(&fisheye_mocap::geometry::RoomPoint(*p)))
+                            .flatten()
+                            .filter(|px| cam.in_image(px))
+                            .map(|px| (px.u, px.v))
+                    })
+                    .collect()
+            })
+            .collect();
+        let visible = Visibility::of(&per_camera);
+        coverage.truth_blobs += visible.blobs;
+        coverage.add(visible, this.map(|f| f.estimate.kind));
         let q = nalgebra::UnitQuaternion::from_rotation_matrix(&body_to_room(&st));
         let _ = writeln!(
             truth_csv,
@@ -308,6 +454,7 @@ pub fn run(
         position_only: ErrorTable::of(&position_only.iter().map(|x| x.0).collect::<Vec<_>>()),
         position_only_nees: fisheye_mocap::report::metrics::Consistency::of(&position_only)
             .mean_nees,
+        coverage,
         wall_s: wall.elapsed().as_secs_f64(),
     };
     write(&opts.out, &summary, &csv)?;
@@ -378,10 +525,62 @@ pub fn markdown(s: &BodyRunSummary) -> String {
         s.position_only.total.rms * 1e3,
         s.position_only_nees
     );
+    let c = &s.coverage;
+    let _ = writeln!(
+        m,
+        "Coverage (from the truth; LEDs within {MERGE_PX} px in one camera count as one blob): two cameras see the vehicle in {} frames, an estimate in {:.2} % of them ({:.2} % a pose, {:.2} % position only); the rays would determine a pose (4 or more blobs through 3 or more LEDs) in {} frames, a pose sent in {:.2} % of them. Blobs per camera frame: {:.2} by the truth, {:.2} detected.\n",
+        c.seen,
+        Coverage::pct(c.seen_pose + c.seen_position_only, c.seen),
+        Coverage::pct(c.seen_pose, c.seen),
+        Coverage::pct(c.seen_position_only, c.seen),
+        c.determined,
+        Coverage::pct(c.determined_pose, c.determined),
+        c.truth_blobs as f64 / c.camera_frames.max(1) as f64,
+        c.detected_blobs as f64 / c.camera_frames.max(1) as f64
+    );
     let _ = writeln!(
         m,
         "Cold starts (no prediction): {}, of them {} from three-ray poses (no three LEDs triangulated); {} refused as ambiguous (two poses fit the rays). Wall clock {:.1} s.",
         s.cold_starts, s.cold_from_rays, s.ambiguous, s.wall_s
     );
     m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn merged_leds_count_as_one_blob_and_dark_cameras_as_none() {
+        let p = |u: f64, v: f64| Some((u, v));
+        // cam A: LEDs 0 and 1 merged (2 px), 2 apart, 3 off the sensor; cam B: 0, 1 resolved.
+        let v = Visibility::of(&[
+            vec![p(100.0, 100.0), p(102.0, 100.0), p(110.0, 100.0), None],
+            vec![p(50.0, 50.0), p(60.0, 50.0), None, None],
+        ]);
+        assert_eq!(
+            v,
+            Visibility {
+                cameras: 2,
+                blobs: 4,
+                leds: 3
+            }
+        );
+        assert!(v.seen() && v.determines_pose());
+        // A chain 0-1-2, each 2 px from the next: one blob (single linkage).
+        let v = Visibility::of(&[vec![p(0.0, 0.0), p(2.0, 0.0), p(4.0, 0.0)], vec![None; 3]]);
+        assert_eq!(
+            v,
+            Visibility {
+                cameras: 1,
+                blobs: 1,
+                leds: 3
+            }
+        );
+        assert!(!v.seen() && !v.determines_pose());
+        // Three blobs of two LEDs: not enough to determine a pose.
+        let v = Visibility::of(&[vec![p(0.0, 0.0), p(9.0, 0.0)], vec![p(5.0, 5.0), None]]);
+        assert_eq!(v.blobs, 3);
+        assert!(v.seen() && !v.determines_pose());
+    }
 }
