@@ -63,6 +63,7 @@ fn observation(
                 sigma: 2e-4,
             })
             .collect(),
+        light_flux: Vec::new(),
     }
 }
 

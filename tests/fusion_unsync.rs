@@ -35,6 +35,7 @@ fn observation(cams: &[Vector3<f64>], cam: usize, t_us: u64, p: Vector3<f64>) ->
             sigma: 2e-4,
         }),
         lights: Vec::new(),
+        light_flux: Vec::new(),
     }
 }
 

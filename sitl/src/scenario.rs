@@ -93,6 +93,10 @@ pub struct PatternSpec {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VehicleSpec {
+    /// Its name where the scenario has several vehicles (`[[more_vehicles]]`); "vehicle" when
+    /// absent.
+    #[serde(default)]
+    pub name: Option<String>,
     /// The one light's offset from the centre of gravity, body frame FRD (z down), metres
     /// (zero when absent; not used with `lights_frd_m`).
     #[serde(default)]
@@ -122,6 +126,35 @@ pub enum TrajectorySpec {
         #[serde(default)]
         yaw_rate_deg_s: f64,
     },
+    /// Back and forth between two points, at rest at each: `from_m + (to_m - from_m) (1 -
+    /// cos(2 pi t / period_s)) / 2`, at a fixed heading (a take-off from a pad at `from_m`).
+    Shuttle {
+        from_m: [f64; 3],
+        to_m: [f64; 3],
+        period_s: f64,
+        duration_s: f64,
+        yaw_deg: f64,
+    },
+}
+
+/// Another single-light vehicle of the same room (`[[more_vehicles]]`), rendered with the
+/// `[vehicle]`'s light radius and flux.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MoreVehicle {
+    pub name: String,
+    /// Its light's offset from its centre of gravity, body FRD, metres.
+    #[serde(default)]
+    pub light_offset_frd_m: [f64; 3],
+    pub trajectory: TrajectorySpec,
+}
+
+/// One vehicle of a scenario with several: its name, its light (body FLU) and its path.
+#[derive(Debug, Clone)]
+pub struct FlownVehicle {
+    pub name: String,
+    pub light_flu: Vector3<f64>,
+    pub trajectory: TrajectorySpec,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -198,6 +231,10 @@ pub struct Scenario {
     /// `[fusion.constellation] merged_blobs = false` to measure without merged blobs.
     #[serde(default)]
     pub fusion: Option<fisheye_mocap::fusion::FusionConfig>,
+    /// More single-light vehicles beside `[vehicle]` (issue 28): the scenario then measures
+    /// the several vehicles' tracking open loop (`measure::fleet`).
+    #[serde(default)]
+    pub more_vehicles: Vec<MoreVehicle>,
 }
 
 /// The conversion of the module doc: 3ds Max Euler angles to our camera -> room rotation.
@@ -342,18 +379,72 @@ impl Scenario {
                 ));
             }
         }
-        let TrajectorySpec::Spiral {
-            period_s,
-            duration_s,
-            ..
-        } = self.trajectory;
-        if !(period_s > 0.0 && duration_s > 0.0) {
-            return Err(bad(
-                "trajectory".into(),
-                "period_s and duration_s must be positive",
-            ));
+        let trajectories = std::iter::once(("trajectory".to_string(), &self.trajectory)).chain(
+            self.more_vehicles
+                .iter()
+                .enumerate()
+                .map(|(i, v)| (format!("more_vehicles[{i}].trajectory"), &v.trajectory)),
+        );
+        for (field, t) in trajectories {
+            let (period_s, duration_s) = match *t {
+                TrajectorySpec::Spiral {
+                    period_s,
+                    duration_s,
+                    ..
+                }
+                | TrajectorySpec::Shuttle {
+                    period_s,
+                    duration_s,
+                    ..
+                } => (period_s, duration_s),
+            };
+            if !(period_s > 0.0 && duration_s > 0.0) {
+                return Err(bad(field, "period_s and duration_s must be positive"));
+            }
+        }
+        if !self.more_vehicles.is_empty() {
+            if self.vehicle.lights_frd_m.is_some() {
+                return Err(bad(
+                    "more_vehicles".into(),
+                    "several vehicles are flown with one light each: [vehicle] has lights_frd_m",
+                ));
+            }
+            let mut names = vec![self
+                .vehicle
+                .name
+                .clone()
+                .unwrap_or_else(|| "vehicle".into())];
+            for (i, v) in self.more_vehicles.iter().enumerate() {
+                if names.contains(&v.name) {
+                    return Err(bad(
+                        format!("more_vehicles[{i}].name"),
+                        "names another vehicle already",
+                    ));
+                }
+                names.push(v.name.clone());
+            }
         }
         Ok(())
+    }
+
+    /// Every vehicle: `[vehicle]` on `[trajectory]` first, then `[[more_vehicles]]`.
+    pub fn flown_vehicles(&self) -> Vec<FlownVehicle> {
+        let flu = |o: [f64; 3]| crate::trajectory::frd_to_flu(&Vector3::from(o));
+        std::iter::once(FlownVehicle {
+            name: self
+                .vehicle
+                .name
+                .clone()
+                .unwrap_or_else(|| "vehicle".into()),
+            light_flu: flu(self.vehicle.light_offset_frd_m),
+            trajectory: self.trajectory.clone(),
+        })
+        .chain(self.more_vehicles.iter().map(|v| FlownVehicle {
+            name: v.name.clone(),
+            light_flu: flu(v.light_offset_frd_m),
+            trajectory: v.trajectory.clone(),
+        }))
+        .collect()
     }
 
     /// Every camera as it takes its tracking frames (true lens and pose).

@@ -24,7 +24,8 @@ pub struct State {
 impl TrajectorySpec {
     pub fn duration(&self) -> f64 {
         match self {
-            TrajectorySpec::Spiral { duration_s, .. } => *duration_s,
+            TrajectorySpec::Spiral { duration_s, .. }
+            | TrajectorySpec::Shuttle { duration_s, .. } => *duration_s,
         }
     }
 
@@ -44,6 +45,7 @@ impl TrajectorySpec {
                 yaw_rate_deg_s,
                 ..
             } => (yaw_deg + yaw_rate_deg_s * t).to_radians(),
+            TrajectorySpec::Shuttle { yaw_deg, .. } => yaw_deg.to_radians(),
         }
     }
 
@@ -72,6 +74,25 @@ impl TrajectorySpec {
                     t,
                     pos,
                     vel,
+                    acc,
+                    att: attitude_for(&acc, self.yaw(t)),
+                }
+            }
+            TrajectorySpec::Shuttle {
+                from_m,
+                to_m,
+                period_s,
+                ..
+            } => {
+                let w = 2.0 * std::f64::consts::PI / period_s;
+                let (a, b) = (Vector3::from(from_m), Vector3::from(to_m));
+                let d = b - a;
+                let (s, c) = (w * t).sin_cos();
+                let acc = d * (w * w / 2.0 * c);
+                State {
+                    t,
+                    pos: a + d * ((1.0 - c) / 2.0),
+                    vel: d * (w / 2.0 * s),
                     acc,
                     att: attitude_for(&acc, self.yaw(t)),
                 }

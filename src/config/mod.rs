@@ -215,6 +215,7 @@ impl Config {
                 Some(l) => Some(Constellation::new(l).map_err(SetupError::Constellation)?),
                 None => None,
             },
+            every_blob: false,
         })
     }
 

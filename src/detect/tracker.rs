@@ -178,6 +178,16 @@ impl Tracker {
             .copied()
     }
 
+    /// Every blob of the whole frame that is not a static light, without a window or a
+    /// prediction (several vehicles: `pipeline::fleet` shares them out); how many there are.
+    pub fn gather_all(&mut self, frame: &Frame) -> usize {
+        let measured = self.detector.threshold_for(frame);
+        self.window = None;
+        self.state = None;
+        self.gather(frame, None, measured);
+        self.candidates.len()
+    }
+
     /// Processes one frame.
     pub fn update(&mut self, frame: &Frame) -> TrackOutcome {
         let t = frame.timestamp_us;

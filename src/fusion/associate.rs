@@ -26,6 +26,9 @@ pub struct Observation {
     /// With a constellation: the ray of every blob that is not a static light (which LED each
     /// is, fusion finds out); empty otherwise.
     pub lights: Vec<Ray>,
+    /// Each of `lights`' blob flux, electrons (empty when not known): several vehicles'
+    /// sharing out tells a merged blob by it.
+    pub light_flux: Vec<f64>,
 }
 
 /// A closed group, triangulated or not.
@@ -42,6 +45,10 @@ pub struct GroupResult {
     pub rays: Vec<(usize, Ray)>,
     /// With a constellation: each camera's rays of its blobs.
     pub lights: Vec<super::CameraRays>,
+    /// Every camera that reported for the group (with a ray or not), in camera order.
+    pub reported: Vec<usize>,
+    /// Each of `lights`' blob fluxes, in the same order (empty where not known).
+    pub light_flux: Vec<Vec<f64>>,
 }
 
 #[derive(Debug, Clone)]
@@ -199,16 +206,22 @@ impl Associator {
             .filter_map(|o| o.ray.map(|r| (o.camera, r)))
             .collect();
         let (fix, cameras, rejected) = triangulate_rejecting(rays.clone(), &self.params);
-        let mut lights: Vec<super::CameraRays> = g
-            .obs
+        let mut reported: Vec<usize> = g.obs.iter().map(|o| o.camera).collect();
+        reported.sort_unstable();
+        let mut with_lights: Vec<Observation> =
+            g.obs.into_iter().filter(|o| !o.lights.is_empty()).collect();
+        with_lights.sort_by_key(|o| o.camera);
+        let light_flux: Vec<Vec<f64>> = with_lights
+            .iter_mut()
+            .map(|o| std::mem::take(&mut o.light_flux))
+            .collect();
+        let lights: Vec<super::CameraRays> = with_lights
             .into_iter()
-            .filter(|o| !o.lights.is_empty())
             .map(|o| super::CameraRays {
                 camera: o.camera,
                 rays: o.lights,
             })
             .collect();
-        lights.sort_by_key(|c| c.camera);
         GroupResult {
             capture_us: g.capture_us,
             arrival_us: g.arrival_us,
@@ -217,6 +230,8 @@ impl Associator {
             rejected,
             rays,
             lights,
+            reported,
+            light_flux,
         }
     }
 }
@@ -295,6 +310,7 @@ mod tests {
             arrival_us: t + 100,
             ray: r,
             lights: Vec::new(),
+            light_flux: Vec::new(),
         }
     }
 
@@ -428,6 +444,7 @@ mod tests {
             arrival_us: t,
             ray: None,
             lights: Vec::new(),
+            light_flux: Vec::new(),
         };
         // Camera 2's clock is far ahead of the others (or at the end of the range).
         for k in 0..100u64 {

@@ -8,9 +8,12 @@
 //!   ray sees which LED, the pose with its 6x6 covariance, the attitude filter);
 //! * [`gp3p`], [`hypotheses`]: a pose from any three rays of any cameras, and the cold start
 //!   that tries them against every ray there is;
+//! * [`assign`]: sharing each camera's blobs out among several single-light vehicles, never
+//!   swapping two silently;
 //! * [`estimate`]: what fusion hands to the link ([`OutgoingEstimate`]);
 //! * [`settings`]: `[fusion]` of the config ([`FusionConfig`]).
 
+pub mod assign;
 pub mod associate;
 pub mod attitude_filter;
 pub mod constellation;

@@ -137,8 +137,11 @@ pub struct CameraStage {
     tracker_params: TrackerParams,
     detector_params: DetectorParams,
     centroid_sigma_px: f64,
-    /// The vehicle carries a constellation: report the ray of every candidate blob.
+    /// The vehicle carries a constellation, or there are several vehicles: report the ray of
+    /// every candidate blob.
     body: bool,
+    /// Several vehicles: every blob of the whole frame, no tracked light.
+    every_blob: bool,
     /// Solving the camera's pose from the pattern (`pose = "from pattern"`); no rays until done.
     pending: Option<PatternFix>,
     pub stats: CameraStats,
@@ -190,7 +193,8 @@ impl CameraStage {
                     tracker_params: c.tracker,
                     detector_params: c.detector,
                     centroid_sigma_px: c.centroid_sigma_px,
-                    body: setup.constellation.is_some(),
+                    body: setup.constellation.is_some() || setup.every_blob,
+                    every_blob: setup.every_blob,
                     pending,
                     stats: CameraStats::default(),
                     last_outcome: None,
@@ -311,6 +315,9 @@ impl CameraStage {
             );
         }
         let t0 = Instant::now();
+        if self.every_blob {
+            return self.detect_every_blob(frame, t0);
+        }
         let outcome = self.tracker.update(frame);
         let detect_us = t0.elapsed().as_micros().min(u32::MAX as u128) as u32;
         let mut d = Detections::empty(
@@ -355,23 +362,51 @@ impl CameraStage {
         d
     }
 
+    /// Every blob of the frame (several vehicles).
+    fn detect_every_blob(&mut self, frame: &Frame, t0: Instant) -> Detections {
+        let n = self.tracker.gather_all(frame);
+        let mut d = Detections::empty(
+            frame.camera,
+            frame.seq,
+            frame.timestamp_us,
+            if n > 0 {
+                TrackStatus::Tracked
+            } else {
+                TrackStatus::Lost
+            },
+        );
+        d.blobs = self
+            .tracker
+            .candidate_blobs()
+            .into_iter()
+            .take(MAX_BLOBS)
+            .map(|(px, b)| DetectedBlob::isotropic(px, b.sigma_px, b.flux, b.area))
+            .collect();
+        d.candidates = d.blobs.len() as u32;
+        d.static_lights_seen = self.tracker.static_lights_seen().min(u32::MAX as usize) as u32;
+        d.detect_us = t0.elapsed().as_micros().min(u32::MAX as u128) as u32;
+        self.last_outcome = None;
+        d
+    }
+
     /// Detections made into rays through the lens, with the counters kept: the same whether
     /// `d` came from [`Self::detect`] here or from a camera node on another host.
     pub fn observe(&mut self, d: &Detections, arrival_us: u64) -> Observation {
         self.stats.frames += 1;
         let mut lights = Vec::new();
+        let mut light_flux = Vec::new();
         let (ray, no_ray) = match d.status {
             TrackStatus::PatternPending => {
                 self.stats.pattern_pending += 1;
                 (None, Some(NoRay::PatternPending))
             }
             TrackStatus::Tracked if self.body => {
-                lights = d
-                    .blobs
-                    .iter()
-                    .take(MAX_BLOBS)
-                    .filter_map(|b| self.ray(b.centroid, b.sigma_px()))
-                    .collect();
+                for b in d.blobs.iter().take(MAX_BLOBS) {
+                    if let Some(r) = self.ray(b.centroid, b.sigma_px()) {
+                        lights.push(r);
+                        light_flux.push(b.flux);
+                    }
+                }
                 if lights.is_empty() {
                     self.stats.no_ray += 1;
                     (None, Some(NoRay::OutsideLens))
@@ -424,6 +459,7 @@ impl CameraStage {
             arrival_us,
             ray,
             lights,
+            light_flux,
         }
     }
 }

@@ -145,6 +145,8 @@ pub struct Fuser {
     seq: u64,
     /// With a constellation: the pose path and the attitude filter.
     body: Option<BodyFusion>,
+    /// Fuse a lone camera's ray even when no other camera has seen the light lately.
+    lone_rays: bool,
     pub stats: FusionStats,
 }
 
@@ -167,8 +169,18 @@ impl Fuser {
                     AttitudeFilter::new(f.angular_accel_noise, f.gate_sigma, setup.lost_timeout_us),
                 )
             }),
+            lone_rays: false,
             stats: FusionStats::default(),
         }
+    }
+
+    /// Fuses a lone camera's ray even when no other camera has seen the light within
+    /// `lost_timeout_ms` (by default such a ray is refused: one camera does not hold the
+    /// position along its ray). Several vehicles need it: their rays across that camera's
+    /// line of sight still tell them apart there, while the covariance grows along it and the
+    /// link's `max_sigma_m` withholds what is too uncertain to send.
+    pub fn fuse_lone_rays(&mut self) {
+        self.lone_rays = true;
     }
 
     /// The rigid-body path's counters (`None` with one light).
@@ -259,6 +271,21 @@ impl Fuser {
         })
     }
 
+    /// The time of the position filter's state (its last update), microseconds.
+    pub fn state_time_us(&self) -> Option<u64> {
+        self.filter.state_time_us()
+    }
+
+    /// The tracked point (the light, or a constellation's centre of gravity) predicted at
+    /// `t_us`, with its covariance: room frame, metres.
+    pub fn predicted_light(&self, t_us: u64) -> (nalgebra::Vector3<f64>, nalgebra::Matrix3<f64>) {
+        let (x, p) = self.filter.predicted(t_us);
+        (
+            x.fixed_rows::<3>(0).into_owned(),
+            p.fixed_view::<3, 3>(0, 0).into_owned(),
+        )
+    }
+
     /// The filter's epoch (its restarts so far).
     pub fn epoch(&self) -> u32 {
         self.filter.epoch()
@@ -300,7 +327,7 @@ impl Fuser {
                     let others_recent = self.latest.iter().enumerate().any(|(i, l)| {
                         i != c && l.is_some_and(|(t, _)| g.capture_us.abs_diff(t) <= max_gap_us)
                     });
-                    if self.filter.is_initialised() && !others_recent {
+                    if self.filter.is_initialised() && !others_recent && !self.lone_rays {
                         self.stats.single_rays_refused += 1;
                         continue;
                     }

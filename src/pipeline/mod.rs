@@ -5,17 +5,20 @@
 //! from the centroid noise and the lens' local scale. [`Fuser`] (`fuser.rs`): rays grouped by
 //! capture time, triangulated, filtered; its output is what the link sends. With a
 //! constellation (`body.rs`) the fuser solves the vehicle's pose instead and filters its
-//! attitude too. Both are built from
+//! attitude too. With several single-light vehicles ([`Fleet`], `fleet.rs`) every camera
+//! reports all its blobs and the fleet shares them out among the vehicles' fusers. All are built from
 //! a [`PipelineSetup`] that the config assembles.
 
 mod body;
 mod camera_stage;
 pub mod detections;
+pub mod fleet;
 mod fuser;
 
 pub use body::BodyStats;
 pub use camera_stage::{centroid_sigma, ray_sigma_rad, CameraStage, CameraStats, NoRay};
 pub use detections::{DetectedBlob, Detections, TrackStatus};
+pub use fleet::{Fleet, FleetError, FleetMember};
 pub use fuser::{FusedEstimate, Fuser, FusionStats, RawMeasurement};
 
 use crate::calib::LightPattern;
@@ -60,4 +63,7 @@ pub struct PipelineSetup {
     /// The vehicle's LEDs when it carries a constellation (`vehicle.lights_frd_m`): every
     /// camera then reports the rays of all its blobs and the fuser solves the pose.
     pub constellation: Option<Constellation>,
+    /// Every camera reports the ray of every blob of the whole frame, for several vehicles
+    /// (`fleet.rs` shares them out) instead of tracking one light.
+    pub every_blob: bool,
 }

@@ -60,6 +60,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         );
     }
     let sc = Scenario::load(&scenario)?;
+    anyhow::ensure!(
+        sc.more_vehicles.is_empty() || open_loop_only,
+        "scenario {}: several vehicles are measured open loop only for now (the built-in closed loop flies one): add --open-loop-only",
+        scenario.display()
+    );
     let out = out.unwrap_or_else(|| {
         let stamp = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -105,6 +110,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         std::fs::write(out.join("summary.md"), md)
             .with_context(|| format!("{}: cannot write summary.md", out.display()))
     };
+    if !sc.more_vehicles.is_empty() {
+        // Several single-light vehicles: the fleet's open-loop measurement.
+        let summary = measure::fleet::run(&sc, &opts, &lenses, &setup, &note)
+            .with_context(|| format!("scenario {}", scenario.display()))?;
+        let md = measure::fleet::markdown(&summary);
+        print!("{md}");
+        println!("\nRun written to {}", out.display());
+        return Ok(ExitCode::SUCCESS);
+    }
     if sc.vehicle.lights_frd_m.is_some() {
         // A constellation: the 6-DoF open-loop measurement.
         let summary = measure::body::run(&sc, &opts, &lenses, &setup, &note)

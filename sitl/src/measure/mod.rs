@@ -8,6 +8,7 @@
 
 pub mod body;
 mod case;
+pub mod fleet;
 mod markdown;
 mod setup;
 

@@ -1,0 +1,303 @@
+//! Several single-light vehicles seen by the same cameras (issue 28): one associator groups
+//! every camera's frames by capture time, each group's blobs are shared out among the vehicles
+//! (`fusion::assign`), and each vehicle's part goes, camera by camera, to its own [`Fuser`].
+//!
+//! Each vehicle's light is predicted by its own filter (its velocity carries it through a
+//! crossing; before its first fix, around its take-off pad; after two seconds unseen, around its
+//! last position with a doubt growing at 2 m/s). A vehicle keeps a flux history per camera (a
+//! merged blob is nobody's) and fuses a lone camera's rays (its covariance grows along them; the
+//! link's `max_sigma_m` withholds what is too uncertain to send). Its identity is lost when its
+//! light goes unseen for `link.lost_timeout_ms` while another vehicle's prediction is within its
+//! gate: vision cannot then say which light is which, and its estimates are withheld until its
+//! light is back on its own pad (within `start_sigma_m`), as Crazyswarm re-seats single-marker
+//! Crazyflies.
+
+use nalgebra::{Matrix3, Vector3};
+
+use super::{FusedEstimate, Fuser, PipelineSetup};
+use crate::fusion::assign::{crowded, share_group, Predicted};
+use crate::fusion::{Observation, Ray, TriangulationParams};
+
+/// How long after its last fix a vehicle is still looked for where its filter predicts it,
+/// microseconds; after that, around its last position with a doubt growing at [`LOST_SPEED`].
+const LOST_PREDICTION_US: u64 = 2_000_000;
+
+/// The speed a vehicle's doubt grows with while it is not tracked, m/s.
+const LOST_SPEED: f64 = 2.0;
+
+/// A lost vehicle's doubt stops growing here, metres (one sigma).
+const LOST_SIGMA_MAX: f64 = 3.0;
+
+/// One vehicle of the fleet, as the config names it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FleetMember {
+    pub name: String,
+    /// Its take-off pad: where its light is looked for before its first fix, room frame, m.
+    pub start_m: Vector3<f64>,
+    /// How far from the pad the light may be, metres (one sigma).
+    pub start_sigma_m: f64,
+}
+
+/// Why a fleet could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FleetError {
+    #[error("a fleet needs at least one vehicle")]
+    Empty,
+    #[error("vehicle {0}: several vehicles are tracked with one light each; an LED constellation is not supported in a fleet yet")]
+    Constellation(String),
+    #[error("vehicle {name}: start_sigma_m {sigma} must be positive and finite")]
+    StartSigma { name: String, sigma: f64 },
+}
+
+/// One vehicle's counters.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct MemberStats {
+    /// Camera frames in which it was given a blob's ray.
+    pub rays: u64,
+    /// Camera frames in which it was withheld (another vehicle's light as likely).
+    pub withheld: u64,
+    /// Camera frames with no blob inside its gate.
+    pub unseen: u64,
+    /// Estimates withheld because its identity was lost ([`Fleet::identity_lost`]).
+    pub identity_withheld: u64,
+    /// Times its identity was lost, and given back on its pad.
+    pub identity_losses: u64,
+    pub reseated: u64,
+}
+
+struct Member {
+    name: String,
+    fuser: Fuser,
+    start_m: Vector3<f64>,
+    start_sigma_m: f64,
+    /// The last fix's capture time and position.
+    last: Option<(u64, Vector3<f64>)>,
+    /// Its light's recent flux in each camera (an exponential average of the blobs it was
+    /// given), electrons.
+    flux: Vec<Option<f64>>,
+    /// Not updated since another vehicle's prediction came within its gate.
+    at_risk: bool,
+    /// Lost while at risk: which light it follows is not known until it is back on its pad.
+    identity_lost: bool,
+    stats: MemberStats,
+}
+
+/// The weight of a vehicle's flux history against each new blob's.
+const FLUX_MEMORY: f64 = 0.8;
+
+/// Several single-light vehicles: every camera's observations grouped by capture time (one
+/// associator for all), each group's blobs shared out among the vehicles ([`share_group`]), and
+/// each vehicle's part, camera by camera, to its own [`Fuser`].
+pub struct Fleet {
+    members: Vec<Member>,
+    assoc: crate::fusion::Associator,
+    params: TriangulationParams,
+    lost_timeout_us: u64,
+    /// (capture time, vehicle, camera) of every withheld ray since the last
+    /// [`Fleet::take_withheld`].
+    withheld_log: Vec<(u64, usize, usize)>,
+}
+
+impl Fleet {
+    /// A fleet of `members`, each with a fuser built from `setup` (whose cameras report every
+    /// blob: `setup.every_blob`).
+    pub fn new(setup: &PipelineSetup, members: &[FleetMember]) -> Result<Self, FleetError> {
+        if members.is_empty() {
+            return Err(FleetError::Empty);
+        }
+        if setup.constellation.is_some() {
+            return Err(FleetError::Constellation(members[0].name.clone()));
+        }
+        let mut out = Vec::with_capacity(members.len());
+        for m in members {
+            if !(m.start_sigma_m.is_finite() && m.start_sigma_m > 0.0) {
+                return Err(FleetError::StartSigma {
+                    name: m.name.clone(),
+                    sigma: m.start_sigma_m,
+                });
+            }
+            let mut fuser = Fuser::new(setup);
+            fuser.fuse_lone_rays();
+            out.push(Member {
+                name: m.name.clone(),
+                fuser,
+                start_m: m.start_m,
+                start_sigma_m: m.start_sigma_m,
+                last: None,
+                flux: vec![None; setup.cameras.len()],
+                at_risk: false,
+                identity_lost: false,
+                stats: MemberStats::default(),
+            });
+        }
+        let f = &setup.fusion;
+        Ok(Self {
+            members: out,
+            assoc: crate::fusion::Associator::new(
+                setup.cameras.len(),
+                f.group_window_us,
+                f.group_timeout_us,
+                f.triangulation,
+            ),
+            params: f.triangulation,
+            lost_timeout_us: setup.lost_timeout_us,
+            withheld_log: Vec::new(),
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.members.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.members.is_empty()
+    }
+
+    pub fn name(&self, i: usize) -> Option<&str> {
+        self.members.get(i).map(|m| m.name.as_str())
+    }
+
+    pub fn stats(&self, i: usize) -> Option<&MemberStats> {
+        self.members.get(i).map(|m| &m.stats)
+    }
+
+    pub fn fuser(&self, i: usize) -> Option<&Fuser> {
+        self.members.get(i).map(|m| &m.fuser)
+    }
+
+    /// The (capture time, vehicle, camera) of every ray withheld since the last call.
+    pub fn take_withheld(&mut self) -> Vec<(u64, usize, usize)> {
+        std::mem::take(&mut self.withheld_log)
+    }
+
+    /// Each vehicle's light predicted at `t_us`.
+    pub fn predicted(&self, t_us: u64) -> Vec<Predicted> {
+        self.members
+            .iter()
+            .map(|m| {
+                // Tracked, or lost lately: the filter's own prediction, its velocity carrying
+                // the light on (through a crossing) and its doubt growing with the silence.
+                let tracked = m
+                    .fuser
+                    .state_time_us()
+                    .filter(|t| t_us.saturating_sub(*t) <= LOST_PREDICTION_US);
+                if tracked.is_some() {
+                    let (position, covariance) = m.fuser.predicted_light(t_us);
+                    return Predicted {
+                        position,
+                        covariance,
+                    };
+                }
+                // Not tracked: around the last position (or the pad), wider with time.
+                let (position, sigma) = match m.last {
+                    Some((t, p)) => {
+                        let dt = t_us.saturating_sub(t) as f64 * 1e-6;
+                        (
+                            p,
+                            (m.start_sigma_m.hypot(LOST_SPEED * dt)).min(LOST_SIGMA_MAX),
+                        )
+                    }
+                    None => (m.start_m, m.start_sigma_m),
+                };
+                Predicted {
+                    position,
+                    covariance: Matrix3::identity() * sigma * sigma,
+                }
+            })
+            .collect()
+    }
+
+    /// One camera's observation (the rays of all its blobs in `o.lights`); the estimates it
+    /// completed, by vehicle index.
+    pub fn push(&mut self, o: Observation, now_us: u64) -> Vec<(usize, FusedEstimate)> {
+        let mut out = Vec::new();
+        for g in self.assoc.push(o) {
+            let predicted = self.predicted(g.capture_us);
+            let rays: Vec<&[Ray]> = g.lights.iter().map(|c| c.rays.as_slice()).collect();
+            let flux: Vec<&[f64]> = (0..g.lights.len())
+                .map(|k| g.light_flux.get(k).map_or(&[][..], |f| f.as_slice()))
+                .collect();
+            let expected: Vec<Vec<Option<f64>>> = g
+                .lights
+                .iter()
+                .map(|c| {
+                    self.members
+                        .iter()
+                        .map(|m| m.flux.get(c.camera).copied().flatten())
+                        .collect()
+                })
+                .collect();
+            let sharing = share_group(&rays, &flux, &predicted, &expected, &self.params);
+            let crowded = crowded(&predicted);
+            for (i, m) in self.members.iter_mut().enumerate() {
+                for &camera in &g.reported {
+                    let k = g.lights.iter().position(|c| c.camera == camera);
+                    let mut ray = None;
+                    match k.map(|k| (k, &sharing[k])) {
+                        Some((_, s)) if s.withheld[i] => {
+                            m.stats.withheld += 1;
+                            self.withheld_log.push((g.capture_us, i, camera));
+                        }
+                        Some((k, s)) if s.blob[i].is_some() => {
+                            ray = s.blob[i].and_then(|j| g.lights[k].rays.get(j)).copied();
+                            let f = s.blob[i].and_then(|j| flux.get(k).and_then(|f| f.get(j)));
+                            if let (Some(f), Some(slot)) = (f, m.flux.get_mut(camera)) {
+                                *slot = Some(
+                                    slot.map_or(*f, |e| FLUX_MEMORY * e + (1.0 - FLUX_MEMORY) * f),
+                                );
+                            }
+                            m.stats.rays += 1;
+                        }
+                        _ => m.stats.unseen += 1,
+                    }
+                    let mine = Observation {
+                        camera,
+                        capture_us: g.capture_us,
+                        arrival_us: g.arrival_us,
+                        ray,
+                        lights: Vec::new(),
+                        light_flux: Vec::new(),
+                    };
+                    for e in m.fuser.push(mine, now_us) {
+                        m.last = Some((e.estimate.capture_us, e.estimate.position.0));
+                        let p = e.estimate.position.0;
+                        if m.identity_lost && (p - m.start_m).norm() <= m.start_sigma_m {
+                            // Back on its own pad: it is this vehicle again.
+                            m.identity_lost = false;
+                            m.stats.reseated += 1;
+                        }
+                        if m.identity_lost {
+                            m.stats.identity_withheld += 1;
+                        } else {
+                            out.push((i, e));
+                        }
+                    }
+                }
+                // Its identity: at risk while another prediction is within its gate and it
+                // is not updated; lost when it then goes unseen for `lost_timeout_ms`.
+                let updated = m.fuser.state_time_us() == Some(g.capture_us);
+                if updated {
+                    m.at_risk = false;
+                } else if crowded[i] {
+                    m.at_risk = true;
+                }
+                let silent = m
+                    .fuser
+                    .state_time_us()
+                    .is_none_or(|t| g.capture_us.saturating_sub(t) > self.lost_timeout_us);
+                if m.at_risk && silent && !m.identity_lost && m.fuser.state_time_us().is_some() {
+                    m.identity_lost = true;
+                    m.stats.identity_losses += 1;
+                }
+            }
+        }
+        out
+    }
+
+    /// Whether vehicle `i`'s identity is lost: its light was lost while another vehicle's was
+    /// within its gate, so which of them it follows now is not known. Its estimates are
+    /// withheld until it is back within `start_sigma_m` of its own pad.
+    pub fn identity_lost(&self, i: usize) -> bool {
+        self.members.get(i).is_some_and(|m| m.identity_lost)
+    }
+}
