@@ -32,6 +32,7 @@ use pathfinding::kuhn_munkres::kuhn_munkres_min;
 use pathfinding::matrix::Matrix;
 
 use super::{triangulate, Ray, TriangulationError, TriangulationParams};
+use crate::geometry::math::tangent_basis;
 
 /// Chi-square of 2 degrees of freedom at 99.9 %: a blob farther than this from a vehicle's
 /// prediction (in its own sigmas) is not that vehicle's.
@@ -73,13 +74,7 @@ pub fn score(ray: &Ray, p: &Predicted) -> Option<(f64, f64)> {
         return None;
     }
     // An orthonormal basis across the ray.
-    let helper = if d.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let u1 = d.cross(&helper).normalize();
-    let u2 = d.cross(&u1);
+    let (u1, u2) = tangent_basis(d);
     let e = Vector2::new(u1.dot(&w), u2.dot(&w));
     let pu1 = p.covariance * u1;
     let pu2 = p.covariance * u2;
@@ -198,13 +193,7 @@ pub fn condition(p: &Predicted, ray: &Ray) -> Predicted {
     let d = ray.dir.as_vector();
     let w = p.position - ray.origin.0;
     let range = w.dot(d).max(0.0);
-    let helper = if d.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let u1 = d.cross(&helper).normalize();
-    let u2 = d.cross(&u1);
+    let (u1, u2) = tangent_basis(d);
     let h = nalgebra::Matrix2x3::from_rows(&[u1.transpose(), u2.transpose()]);
     let r = Matrix2::identity() * (ray.sigma * range).powi(2).max(1e-12);
     let s = h * p.covariance * h.transpose() + r;

@@ -331,13 +331,7 @@ impl CameraStage {
         match outcome {
             TrackOutcome::Tracked { .. } if self.body => {
                 d.status = TrackStatus::Tracked;
-                d.blobs = self
-                    .tracker
-                    .candidate_blobs()
-                    .into_iter()
-                    .take(MAX_BLOBS)
-                    .map(|(px, b)| DetectedBlob::isotropic(px, b.sigma_px, b.flux, b.area))
-                    .collect();
+                d.blobs = self.candidate_detections();
                 d.candidates = d.blobs.len() as u32;
             }
             TrackOutcome::Tracked {
@@ -362,6 +356,16 @@ impl CameraStage {
         d
     }
 
+    /// The tracker's candidate blobs of the last frame, brightest first, as detections.
+    fn candidate_detections(&self) -> Vec<DetectedBlob> {
+        self.tracker
+            .candidate_blobs()
+            .into_iter()
+            .take(MAX_BLOBS)
+            .map(|(px, b)| DetectedBlob::isotropic(px, b.sigma_px, b.flux, b.area))
+            .collect()
+    }
+
     /// Every blob of the frame (several vehicles).
     fn detect_every_blob(&mut self, frame: &Frame, t0: Instant) -> Detections {
         let n = self.tracker.gather_all(frame);
@@ -375,13 +379,7 @@ impl CameraStage {
                 TrackStatus::Lost
             },
         );
-        d.blobs = self
-            .tracker
-            .candidate_blobs()
-            .into_iter()
-            .take(MAX_BLOBS)
-            .map(|(px, b)| DetectedBlob::isotropic(px, b.sigma_px, b.flux, b.area))
-            .collect();
+        d.blobs = self.candidate_detections();
         d.candidates = d.blobs.len() as u32;
         d.static_lights_seen = self.tracker.static_lights_seen().min(u32::MAX as usize) as u32;
         d.detect_us = t0.elapsed().as_micros().min(u32::MAX as u128) as u32;

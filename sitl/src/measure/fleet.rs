@@ -70,6 +70,18 @@ pub struct FleetRunSummary {
     pub wall_s: f64,
 }
 
+/// Whether the link would send `e`: its largest position sigma within `max_sigma_m`.
+fn sendable(e: &fisheye_mocap::fusion::OutgoingEstimate, max_sigma: f64) -> bool {
+    let sigma = e
+        .covariance
+        .symmetric_eigen()
+        .eigenvalues
+        .max()
+        .max(0.0)
+        .sqrt();
+    sigma <= max_sigma
+}
+
 /// The light of vehicle `v` at `t`, room frame.
 fn light_at(v: &FlownVehicle, t: f64) -> Vector3<f64> {
     let s: State = v.trajectory.state(t);
@@ -207,15 +219,7 @@ pub fn run(
         }
         for (i, e) in out {
             // What the link would send: not an estimate more uncertain than max_sigma_m.
-            let sigma = e
-                .estimate
-                .covariance
-                .symmetric_eigen()
-                .eigenvalues
-                .max()
-                .max(0.0)
-                .sqrt();
-            if e.estimate.capture_us != t_us || sigma.is_nan() || sigma > max_sigma {
+            if e.estimate.capture_us != t_us || !sendable(&e.estimate, max_sigma) {
                 continue;
             }
             got[i] = true;
@@ -274,15 +278,7 @@ pub fn run(
             let t_us = frame.timestamp_us;
             let o = stages[ci].process(frame, t_us);
             for e in fuser.push(o, t_us) {
-                let sigma = e
-                    .estimate
-                    .covariance
-                    .symmetric_eigen()
-                    .eigenvalues
-                    .max()
-                    .max(0.0)
-                    .sqrt();
-                if e.estimate.capture_us == t_us && sigma <= max_sigma {
+                if e.estimate.capture_us == t_us && sendable(&e.estimate, max_sigma) {
                     alone_got[k] = true;
                     alone.push(e.estimate.position.0 - light_at(&all[i], k as f64 / rate));
                 }
