@@ -8,9 +8,9 @@
 //! merged blob is nobody's) and fuses a lone camera's rays (its covariance grows along them; the
 //! link's `max_sigma_m` withholds what is too uncertain to send). Its identity is lost when its
 //! light goes unseen for `link.lost_timeout_ms` while another vehicle's prediction is within its
-//! gate: vision cannot then say which light is which, and its estimates are withheld until its
-//! light is back on its own pad (within `start_sigma_m`), as Crazyswarm re-seats single-marker
-//! Crazyflies.
+//! gate: vision cannot then say which light is which, so it is looked for on its own pad only
+//! and its estimates are withheld until a light is there (within `start_sigma_m`), as
+//! Crazyswarm re-seats single-marker Crazyflies.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -175,6 +175,13 @@ impl Fleet {
         self.members
             .iter()
             .map(|m| {
+                // Its identity lost: looked for on its own pad only, where it is itself again.
+                if m.identity_lost {
+                    return Predicted {
+                        position: m.start_m,
+                        covariance: Matrix3::identity() * m.start_sigma_m * m.start_sigma_m,
+                    };
+                }
                 // Tracked, or lost lately: the filter's own prediction, its velocity carrying
                 // the light on (through a crossing) and its doubt growing with the silence.
                 let tracked = m
@@ -230,10 +237,17 @@ impl Fleet {
             let sharing = share_group(&rays, &flux, &predicted, &expected, &self.params);
             let crowded = crowded(&predicted);
             for (i, m) in self.members.iter_mut().enumerate() {
+                // A vehicle looked for on its pad is seated again only by a light two cameras
+                // put there: one camera's ray through the pad may be another light beyond it.
+                let seen_by = sharing.iter().filter(|s| s.blob[i].is_some()).count();
+                let seating_refused = m.identity_lost && seen_by < 2;
                 for &camera in &g.reported {
                     let k = g.lights.iter().position(|c| c.camera == camera);
                     let mut ray = None;
                     match k.map(|k| (k, &sharing[k])) {
+                        Some((_, s)) if seating_refused && s.blob[i].is_some() => {
+                            m.stats.unseen += 1;
+                        }
                         Some((_, s)) if s.withheld[i] => {
                             m.stats.withheld += 1;
                             self.withheld_log.push((g.capture_us, i, camera));
