@@ -27,7 +27,7 @@
 //! to look, each vehicle's prediction conditioned on its rays there ([`condition`], its
 //! epipolar line); a vehicle whose rays miss each other keeps those nearest its prediction.
 
-use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix2x3, Matrix3, Vector2, Vector3};
 use pathfinding::kuhn_munkres::kuhn_munkres_min;
 use pathfinding::matrix::Matrix;
 
@@ -64,27 +64,34 @@ pub struct Predicted {
     pub covariance: Matrix3<f64>,
 }
 
+/// The prediction seen across `ray`: the projection `H` onto an orthonormal basis across the
+/// ray, the predicted point's offset from the ray there (`H (p - origin)`), and its covariance
+/// `H P H^T + ray_var I` (what [`score`] and [`condition`] both measure against).
+fn across_ray(
+    ray: &Ray,
+    p: &Predicted,
+    ray_var: f64,
+) -> (Matrix2x3<f64>, Vector2<f64>, Matrix2<f64>) {
+    let (u1, u2) = tangent_basis(ray.dir.as_vector());
+    let h = Matrix2x3::from_rows(&[u1.transpose(), u2.transpose()]);
+    let e = h * (p.position - ray.origin.0);
+    let s = h * p.covariance * h.transpose() + Matrix2::identity() * ray_var;
+    (h, e, s)
+}
+
+/// The predicted point's range along `ray` (negative behind the camera).
+fn range_along(ray: &Ray, p: &Predicted) -> f64 {
+    (p.position - ray.origin.0).dot(ray.dir.as_vector())
+}
+
 /// The score of a ray against a prediction: `(m^2, m^2 + ln det S)`, or `None` when the point
 /// is behind the camera or the covariance is singular.
 pub fn score(ray: &Ray, p: &Predicted) -> Option<(f64, f64)> {
-    let d = ray.dir.as_vector();
-    let w = p.position - ray.origin.0;
-    let range = w.dot(d);
+    let range = range_along(ray, p);
     if !range.is_finite() || range <= 0.0 {
         return None;
     }
-    // An orthonormal basis across the ray.
-    let (u1, u2) = tangent_basis(d);
-    let e = Vector2::new(u1.dot(&w), u2.dot(&w));
-    let pu1 = p.covariance * u1;
-    let pu2 = p.covariance * u2;
-    let ray_var = (ray.sigma * range).powi(2);
-    let s = Matrix2::new(
-        u1.dot(&pu1) + ray_var,
-        u1.dot(&pu2),
-        u2.dot(&pu1),
-        u2.dot(&pu2) + ray_var,
-    );
+    let (_, e, s) = across_ray(ray, p, (ray.sigma * range).powi(2));
     let det = s.determinant();
     let inv = s.try_inverse()?;
     let m2 = e.dot(&(inv * e));
@@ -190,18 +197,13 @@ pub fn crowded(predicted: &[Predicted]) -> Vec<bool> {
 /// predicted range as its noise): how one camera's ray of a vehicle sharpens where another
 /// camera looks for it (along that camera's epipolar line).
 pub fn condition(p: &Predicted, ray: &Ray) -> Predicted {
-    let d = ray.dir.as_vector();
-    let w = p.position - ray.origin.0;
-    let range = w.dot(d).max(0.0);
-    let (u1, u2) = tangent_basis(d);
-    let h = nalgebra::Matrix2x3::from_rows(&[u1.transpose(), u2.transpose()]);
-    let r = Matrix2::identity() * (ray.sigma * range).powi(2).max(1e-12);
-    let s = h * p.covariance * h.transpose() + r;
+    let range = range_along(ray, p).max(0.0);
+    let (h, e, s) = across_ray(ray, p, (ray.sigma * range).powi(2).max(1e-12));
     let Some(s_inv) = s.try_inverse() else {
         return *p;
     };
     let k = p.covariance * h.transpose() * s_inv;
-    let y = -(h * w);
+    let y = -e;
     let position = p.position + k * y;
     let covariance = (Matrix3::identity() - k * h) * p.covariance;
     let covariance = (covariance + covariance.transpose()) / 2.0;
@@ -329,7 +331,6 @@ pub const SHARING_ROUNDS: usize = 3;
 mod tests {
     use super::*;
     use crate::geometry::{RoomDir, RoomPoint};
-    use nalgebra::Matrix3;
 
     fn ray_to(origin: Vector3<f64>, target: Vector3<f64>, sigma: f64) -> Ray {
         Ray {
