@@ -236,12 +236,74 @@ fn a_small_quadrotor_starts_within_three_frames_from_whatever_rays_there_are() {
         .iter()
         .find(|c| c.name == "pose per frame")
         .unwrap();
+    // Frames whose rays and prediction fit two labellings alike send no pose (measured: 17
+    // of these 180, 196 of the 40 s flight's 1200; 22 of the 1200 before that test, when the
+    // poses sent were 0.49 / 1.93 / 1.48 deg RMS off with a mean NEES of 52).
     assert!(
-        per_frame.missing * 20 <= s.frames,
+        per_frame.missing * 100 <= s.frames * 13,
         "{} of {} frames without a pose",
         per_frame.missing,
         s.frames
     );
+}
+
+#[test]
+fn a_constellation_too_small_to_label_sends_no_pose_it_cannot_vouch_for() {
+    // crazyflie-6dof's LEDs (0.05 to 0.10 m apart) tracked at 1600 px: 2 to 18 px apart, a
+    // few frames with all four resolved, most with two or three merged. Where the rays and the
+    // prediction fit two labellings alike, no pose: before that test, 463 of 600 frames had one,
+    // 69 / 16 / 40 deg RMS off with a mean NEES of 139 156 (issue 27). Measured with it (8 s,
+    // true lenses): see the eprintln below.
+    let path = format!(
+        "{}/scenarios/crazyflie-6dof.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let mut sc = Scenario::load(std::path::Path::new(&path)).unwrap();
+    for c in &mut sc.cameras {
+        c.resolution = 1600;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let lenses = measure::true_lenses(&sc);
+    let s = body::run(
+        &sc,
+        &RunOptions {
+            duration: Some(8.0),
+            out: dir.path().to_owned(),
+            progress: false,
+        },
+        &lenses,
+        &measure::prepare(&sc, &lenses).unwrap(),
+        "Intrinsics: true (test).",
+    )
+    .unwrap();
+    let sent = s
+        .series
+        .iter()
+        .find(|c| c.name == "as sent (filtered)")
+        .unwrap();
+    let e = &sent.flight;
+    eprintln!(
+        "crazyflie at 1600 px: {} of {} frames with a pose, roll / pitch / yaw RMS {:.3} / {:.3} / {:.3} deg, yaw max {:.2}, mean NEES {:.2}, {} tracked frames refused as ambiguous",
+        s.frames - sent.missing,
+        s.frames,
+        e.roll_deg.rms,
+        e.pitch_deg.rms,
+        e.yaw_deg.rms,
+        e.yaw_max_abs_deg,
+        e.mean_nees,
+        s.ambiguous_tracked
+    );
+    assert!(sent.missing < s.frames, "no pose at all");
+    assert!(s.ambiguous_tracked > 0, "nothing refused");
+    for (axis, m) in [
+        ("roll", &e.roll_deg),
+        ("pitch", &e.pitch_deg),
+        ("yaw", &e.yaw_deg),
+    ] {
+        assert!(m.rms < 1.0, "{axis} RMS {} deg", m.rms);
+    }
+    assert!(e.yaw_max_abs_deg < 5.0, "yaw max {} deg", e.yaw_max_abs_deg);
+    assert!(e.mean_nees < 12.0, "mean NEES {}", e.mean_nees);
 }
 
 #[test]

@@ -31,6 +31,14 @@ use super::pose6::LightRay;
 
 /// Nodes of the search tree at most per frame.
 pub const MAX_NODES: usize = 4096;
+/// Another labelling with as many pairings within this joint chi-square of the best (3 sigma
+/// of one more degree of freedom, the cold start's bound) whose pose differs makes the
+/// labelling ambiguous.
+pub const RIVAL_CHI2: f64 = 9.0;
+/// Poses closer than this (metres, degrees) are the same pose: labellings that differ only in
+/// a merged pair's label, say, are no rivals.
+const SAME_POSE_M: f64 = 0.01;
+const SAME_POSE_DEG: f64 = 1.0;
 /// A pairing on its own: the 99.9 % point of chi-square with 2 degrees of freedom.
 const INDIVIDUAL_CHI2: f64 = 13.8155;
 /// The standard normal's 99.9 % point, for the joint bound (Wilson-Hilferty).
@@ -108,18 +116,40 @@ impl Info {
     }
 }
 
+/// A complete labelling found: its pairings, joint chi-square and the linearised pose it
+/// implies (`[theta; dp]` from the prediction, `A^-1 b`).
+struct Leaf {
+    pairings: usize,
+    chi2: f64,
+    state: Vector6<f64>,
+}
+
 struct Tree<'a> {
     rays: &'a [(usize, Vec<Pairing>)],
     used: Vec<u32>,
     chosen: Vec<Option<usize>>,
     nodes: usize,
     best: (usize, f64, Vec<Option<usize>>),
+    /// Leaves with the most pairings so far (the rivals' candidates).
+    leaves: Vec<Leaf>,
 }
 
 impl Tree<'_> {
     fn step(&mut self, k: usize, pairings: usize, info: &Info, chi2: f64) {
         self.nodes += 1;
         if k == self.rays.len() {
+            if pairings > self.best.0 {
+                self.leaves.clear();
+            }
+            if pairings >= self.best.0 {
+                if let Some(chol) = info.a.cholesky() {
+                    self.leaves.push(Leaf {
+                        pairings,
+                        chi2,
+                        state: chol.solve(&info.b),
+                    });
+                }
+            }
             if pairings > self.best.0 || (pairings == self.best.0 && chi2 < self.best.1) {
                 self.best = (pairings, chi2, self.chosen.clone());
             }
@@ -161,6 +191,18 @@ fn across(u: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     (e1, u.cross(&e1))
 }
 
+/// The joint labelling, and whether another one fits as well.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointLabels {
+    pub labelled: Labelled,
+    /// Another labelling pairs as many rays within [`RIVAL_CHI2`] of this one's joint
+    /// chi-square and implies a pose 1 cm or 1 degree away: the rays and the prediction do not
+    /// tell the two apart. With LEDs a few pixels apart and a prediction in doubt (the first
+    /// frames after a start, a gap) a wrong labelling fits as well as the right one, and the
+    /// pose refined from it claims a tenth of a degree.
+    pub ambiguous: bool,
+}
+
 /// Labels every camera's rays jointly from the predicted pose and its doubt; `None` when the
 /// prior's covariance is not positive definite. Rays left unpaired are left out (stray lights,
 /// three LEDs in one blob).
@@ -170,6 +212,18 @@ pub fn associate_joint(
     prior: &PosePrior,
     params: &AssociationParams,
 ) -> Option<Labelled> {
+    label_joint(cams, c, prior, params).map(|j| j.labelled)
+}
+
+/// [`associate_joint`], and whether its labelling is ambiguous ([`JointLabels::ambiguous`]):
+/// every complete labelling with the most pairings is kept with its linearised pose, and any
+/// within [`RIVAL_CHI2`] of the best whose pose differs from the best's is a rival.
+pub fn label_joint(
+    cams: &[CameraRays],
+    c: &Constellation,
+    prior: &PosePrior,
+    params: &AssociationParams,
+) -> Option<JointLabels> {
     let p_inv = prior.covariance.cholesky()?.inverse();
     let n = c.len();
     let r = &prior.body_to_room;
@@ -274,6 +328,7 @@ pub fn associate_joint(
         chosen: vec![None; rays.len()],
         nodes: 0,
         best: (0, f64::INFINITY, vec![None; rays.len()]),
+        leaves: Vec::new(),
     };
     let start = Info {
         a: p_inv,
@@ -281,6 +336,22 @@ pub fn associate_joint(
         c: 0.0,
     };
     tree.step(0, 0, &start, 0.0);
+    let (pairings, best_chi2) = (tree.best.0, tree.best.1);
+    let best_state = tree
+        .leaves
+        .iter()
+        .filter(|l| l.pairings == pairings)
+        .min_by(|a, b| a.chi2.total_cmp(&b.chi2))
+        .map(|l| l.state);
+    let ambiguous = best_state.is_some_and(|x| {
+        tree.leaves.iter().any(|l| {
+            let d = l.state - x;
+            l.pairings == pairings
+                && l.chi2 <= best_chi2 + RIVAL_CHI2
+                && (d.fixed_rows::<3>(0).norm() > SAME_POSE_DEG.to_radians()
+                    || d.fixed_rows::<3>(3).norm() > SAME_POSE_M)
+        })
+    });
     let mut out = Labelled {
         rays: Vec::new(),
         points: c.lights().to_vec(),
@@ -304,7 +375,10 @@ pub fn associate_joint(
             light,
         });
     }
-    Some(out)
+    Some(JointLabels {
+        labelled: out,
+        ambiguous,
+    })
 }
 
 #[cfg(test)]
@@ -396,6 +470,12 @@ mod tests {
 
     /// Whether every ray is labelled and with the LEDs it sees.
     fn right(l: &Labelled, cams: &[CameraRays], truth: &[Vec<u32>]) -> bool {
+        let total: usize = cams.iter().map(|c| c.rays.len()).sum();
+        l.rays.len() == total && none_wrong(l, cams, truth)
+    }
+
+    /// Whether every ray labelled is labelled with the LEDs it sees (some may be left out).
+    fn none_wrong(l: &Labelled, cams: &[CameraRays], truth: &[Vec<u32>]) -> bool {
         let c = Constellation::new(&LEDS).unwrap();
         let mask_of = |light: usize| -> u32 {
             if light < c.len() {
@@ -412,13 +492,11 @@ mod tests {
             }
             m
         };
-        let total: usize = cams.iter().map(|c| c.rays.len()).sum();
-        l.rays.len() == total
-            && l.rays.iter().all(|lr| {
-                let cam = &cams[lr.camera];
-                let k = cam.rays.iter().position(|r| r.dir == lr.ray.dir).unwrap();
-                truth[lr.camera][k] == mask_of(lr.light)
-            })
+        l.rays.iter().all(|lr| {
+            let cam = &cams[lr.camera];
+            let k = cam.rays.iter().position(|r| r.dir == lr.ray.dir).unwrap();
+            truth[lr.camera][k] == mask_of(lr.light)
+        })
     }
 
     #[test]
@@ -479,8 +557,9 @@ mod tests {
                 position: p,
                 covariance: cov,
             };
-            let joint = associate_joint(&cams, &c, &prior, &params).unwrap();
-            assert!(right(&joint, &cams, &truth));
+            let joint = label_joint(&cams, &c, &prior, &params).unwrap();
+            assert!(right(&joint.labelled, &cams, &truth));
+            assert!(!joint.ambiguous);
         }
         // A covariance that is not positive definite is refused, not searched with.
         let bad = PosePrior {
@@ -490,6 +569,47 @@ mod tests {
         };
         let (cams, _) = frame(&Rotation3::identity(), &Vector3::z(), 0.0, &mut rng);
         assert!(associate_joint(&cams, &c, &bad, &params).is_none());
+    }
+
+    #[test]
+    fn a_labelling_the_prediction_cannot_vouch_for_is_flagged_and_the_others_are_right() {
+        // A prediction 10 degrees and 5 cm in doubt (the frame after a start, or after a
+        // gap): many labellings fit it. Those flagged are left; those not flagged must be right.
+        let c = Constellation::new(&LEDS).unwrap();
+        let params = AssociationParams::default();
+        let mut rng = Rng::seeded(0x9e37_79b9_7f4a_7c15);
+        let (sa, sp) = (10f64.to_radians(), 0.05);
+        let mut cov = Matrix6::zeros();
+        for i in 0..3 {
+            cov[(i, i)] = sa * sa;
+            cov[(i + 3, i + 3)] = sp * sp;
+        }
+        let (mut flagged, mut kept, mut kept_right) = (0, 0, 0);
+        for _ in 0..300 {
+            let rot = Rotation3::new(rng.vector(0.15) + Vector3::z() * rng.uniform() * 6.3);
+            let p = Vector3::new(0.0, 0.0, 1.0) + rng.vector(0.4);
+            let (cams, truth) = frame(&rot, &p, params.resolve_deg.to_radians() * 0.8, &mut rng);
+            let prior = PosePrior {
+                body_to_room: Rotation3::new(rng.vector(sa / 3f64.sqrt())) * rot,
+                position: p + rng.vector(sp / 3f64.sqrt()),
+                covariance: cov,
+            };
+            let joint = label_joint(&cams, &c, &prior, &params).unwrap();
+            if joint.ambiguous {
+                flagged += 1;
+            } else {
+                kept += 1;
+                kept_right += none_wrong(&joint.labelled, &cams, &truth) as usize;
+            }
+        }
+        // Measured (this seed): 31 flagged, 269 of 269 kept with no ray mislabelled. Beyond
+        // the linearisation's range the test thins out: at 15 degrees 7 of the 240 kept are
+        // mislabelled, at 25 degrees 34 of 154 (the pipeline's refinement and its gate on the
+        // prediction are what is left there).
+        let msg = format!("{flagged} flagged, {kept_right} of {kept} kept with no ray mislabelled");
+        assert!(flagged > 0, "{msg}");
+        eprintln!("{msg}");
+        assert!(kept_right * 100 >= kept * 98, "{msg}");
     }
 
     #[test]

@@ -92,6 +92,8 @@ pub enum PoseError {
         residual_deg: f64,
         gate_deg: f64,
     },
+    #[error("another labelling of the rays fits them and the prediction as well")]
+    Ambiguous,
     #[error("the pose is not observable from these rays (singular normal equations)")]
     Singular,
     #[error("ray {ray} misses its LED by {sigmas:.1} of its sigmas (limit {limit}) and no other ray can be spared")]

@@ -2,7 +2,8 @@
 //! sees which LED (`fusion::constellation`: from the predicted pose while tracking, merged
 //! blobs included, nearest first and jointly against the prediction's doubt,
 //! `fusion::joint_labels`, the pose that explains the most rays and fits them and the
-//! prediction best taken; without one from the LEDs' distances between triangulated points, and
+//! prediction best taken, and none when another labelling fits them and the prediction as
+//! well (no cold start either then: the prediction has said the rays fit two poses); without one from the LEDs' distances between triangulated points, and
 //! when no three LEDs triangulate, from every ray there is by hypothesise and verify on
 //! three-ray poses, `fusion::hypotheses`), the pose with its 6x6 covariance
 //! (`fusion::pose6`: Horn's registration, then Levenberg-Marquardt on the rays), then the
@@ -18,7 +19,7 @@ use nalgebra::{Matrix3, Matrix6, Rotation3, Vector3};
 use crate::fusion::associate::triangulate_rejecting;
 use crate::fusion::constellation::{associate_cold, associate_predicted, Labelled};
 use crate::fusion::hypotheses::{self, pose_difference};
-use crate::fusion::joint_labels::{associate_joint, PosePrior};
+use crate::fusion::joint_labels::{label_joint, PosePrior};
 use crate::fusion::pose6::{refine_rejecting, register};
 use crate::fusion::{
     triangulate, AssociationParams, AttitudeFilter, BodyAttitude, Constellation, Fix, GroupResult,
@@ -73,6 +74,9 @@ pub struct BodyStats {
     pub minimal_solves: u64,
     /// Cold starts refused because two poses fit the rays.
     pub ambiguous: u64,
+    /// Tracked poses refused because another labelling fits the rays and the prediction as
+    /// well ([`crate::fusion::joint_labels::JointLabels::ambiguous`]).
+    pub ambiguous_tracked: u64,
     /// Groups where fewer than three LEDs could be labelled.
     pub too_few_lights: u64,
     /// Poses refused by the refinement (rays missing their LEDs, not observable).
@@ -176,7 +180,12 @@ impl BodyFusion {
             &start.1,
             &self.association,
         );
-        let joint = associate_joint(&g.lights, &self.constellation, prior, &self.association);
+        let joint = label_joint(&g.lights, &self.constellation, prior, &self.association);
+        if joint.as_ref().is_some_and(|j| j.ambiguous) {
+            self.stats.ambiguous_tracked += 1;
+            return Err(PoseError::Ambiguous);
+        }
+        let joint = joint.map(|j| j.labelled);
         let Some(joint) = joint.filter(|j| !same_labels(j, &greedy)) else {
             return self.refine_on(&greedy.rays, &greedy.points, start);
         };
@@ -422,8 +431,13 @@ impl BodyFusion {
             }
         });
         let predicted = prior.map(|p| (p.body_to_room, p.position));
-        let tracked = prior.and_then(|prior| self.pose_tracked(g, &prior).ok());
-        let Some(pose) = tracked.or_else(|| self.pose_cold(g)) else {
+        let tracked = prior.map(|prior| self.pose_tracked(g, &prior));
+        // An ambiguous labelling is not started again cold: the prediction already says the
+        // rays fit two poses, and the cold start, which knows less, would pick one of them.
+        let ambiguous = matches!(tracked, Some(Err(PoseError::Ambiguous)));
+        let tracked = tracked.and_then(Result::ok);
+        let cold = || (!ambiguous).then(|| self.pose_cold(g)).flatten();
+        let Some(pose) = tracked.or_else(cold) else {
             let Some(fix) =
                 predicted.and_then(|rp| self.position_only(g, rp, position.max_gap_us()))
             else {

@@ -74,6 +74,8 @@ pub struct BodyRunSummary {
     pub cold_from_rays: u64,
     /// Cold starts refused because two poses fit the rays alike.
     pub ambiguous: u64,
+    /// Tracked frames refused because two labellings fit the rays and the prediction alike.
+    pub ambiguous_tracked: u64,
     /// Position-only estimates (no pose: the centre of gravity from the rays and the predicted
     /// attitude): their position errors and the mean NEES of their 3x3 covariance (3 ideal).
     /// They are not in the series above.
@@ -451,6 +453,7 @@ pub fn run(
         cold_starts: fuser.body_stats().map_or(0, |b| b.cold),
         cold_from_rays: fuser.body_stats().map_or(0, |b| b.cold_from_rays),
         ambiguous: fuser.body_stats().map_or(0, |b| b.ambiguous),
+        ambiguous_tracked: fuser.body_stats().map_or(0, |b| b.ambiguous_tracked),
         position_only: ErrorTable::of(&position_only.iter().map(|x| x.0).collect::<Vec<_>>()),
         position_only_nees: fisheye_mocap::report::metrics::Consistency::of(&position_only)
             .mean_nees,
@@ -540,8 +543,8 @@ pub fn markdown(s: &BodyRunSummary) -> String {
     );
     let _ = writeln!(
         m,
-        "Cold starts (no prediction): {}, of them {} from three-ray poses (no three LEDs triangulated); {} refused as ambiguous (two poses fit the rays). Wall clock {:.1} s.",
-        s.cold_starts, s.cold_from_rays, s.ambiguous, s.wall_s
+        "Cold starts (no prediction): {}, of them {} from three-ray poses (no three LEDs triangulated); {} refused as ambiguous (two poses fit the rays). Tracked frames refused as ambiguous (two labellings fit the rays and the prediction): {}. Wall clock {:.1} s.",
+        s.cold_starts, s.cold_from_rays, s.ambiguous, s.ambiguous_tracked, s.wall_s
     );
     m
 }
