@@ -94,6 +94,8 @@ pub enum ReplayError {
     NoZenoh,
     #[error("--camera {name}: the config has no such camera")]
     NoSuchCamera { name: String },
+    #[error("the config has [[vehicles]]: replaying several vehicles is not supported yet (replay one with a [vehicle] and [link] config)")]
+    Fleet,
 }
 
 pub fn replay(cfg: &Config, data: &Path, out: &Path) -> Result<ReplaySummary, ReplayError> {
@@ -107,6 +109,9 @@ pub fn replay_with(
     out: &Path,
     opts: &ReplayOptions,
 ) -> Result<ReplaySummary, ReplayError> {
+    if cfg.is_fleet() {
+        return Err(ReplayError::Fleet);
+    }
     let index = sequence::read_index(data)?;
     // The link and the live view, on a runtime of their own; the link is fed the newest
     // estimate as the daemon's is.

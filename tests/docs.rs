@@ -548,6 +548,11 @@ fn config_of(snippet: &str) -> Result<toml::Table, String> {
     let mut base: toml::Table = read(&root().join("config/paper-lab.toml"))
         .parse()
         .map_err(|e| format!("config/paper-lab.toml: {e}"))?;
+    // `[[vehicles]]` is instead of `[vehicle]` and `[link]`.
+    if frag.contains_key("vehicles") {
+        base.remove("vehicle");
+        base.remove("link");
+    }
     if is_pattern_file {
         let mut t = toml::Table::new();
         t.insert("pattern".into(), toml::Value::Table(frag));

@@ -191,6 +191,116 @@ async fn read_with_libmotioncapture(ip: &str) {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs motioncapture: pip install motioncapture numpy && FISHEYE_MOCAP_PYTHON=python cargo test --test vrpn -- --ignored"]
+async fn libmotioncapture_reads_every_vehicle_of_a_fleet_by_name() {
+    // Two single-light vehicles ([[vehicles]]), each a tracker named after it: a client reads
+    // both, and each pose under a name is one of that vehicle's estimates (its own CSV),
+    // never the other's.
+    let python = std::env::var("FISHEYE_MOCAP_PYTHON").unwrap_or_else(|_| "python3".into());
+    let text = common::daemon::fleet_config_text(
+        "127.0.0.1:0",
+        &[
+            ("cf1", [-0.5, 0.3, 1.0], "udpout:127.0.0.1:9"),
+            ("cf2", [0.5, -0.3, 1.0], "udpout:127.0.0.1:10"),
+        ],
+    ) + "\n[vrpn]\nlisten = \"127.0.0.1:0\"\n";
+    let cfg = Config::parse(&text, std::path::Path::new("test.toml")).unwrap();
+    let dir = std::env::temp_dir().join(format!("fm-vrpn-fleet-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let opts = DaemonOptions {
+        estimates_csv: Some(dir.join("estimates.csv")),
+        ..DaemonOptions::default()
+    };
+    let d = Daemon::start(&cfg, &opts).await.unwrap();
+    let addr = d.vrpn_address.unwrap();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/vrpn_read.py");
+    let reader = tokio::task::spawn_blocking(move || {
+        Command::new(&python)
+            .args([script, &addr.to_string(), "6"])
+            .output()
+            .unwrap()
+    });
+    // 7 s of frames at about 30 Hz: the two lights fly lines from their pads, 0.6 m apart.
+    let cams = cfg.cameras().unwrap();
+    let mut sock = tokio::net::TcpStream::connect(d.listening.tcp().unwrap())
+        .await
+        .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for k in 0..210u64 {
+        let t = 1_000_000 + k * 33_333;
+        let s = 0.002 * k as f64;
+        let lights = [
+            Vector3::new(-0.5 + s, 0.3, 1.0),
+            Vector3::new(0.5 - s, -0.3, 1.0),
+        ];
+        for (i, cam) in cams.iter().enumerate() {
+            let f = common::daemon::frame_of_lights(cam, &lights, k, t, &mut rng);
+            fisheye_mocap::source::stream::write_grey_frame(&mut sock, i as u32, &f)
+                .await
+                .unwrap();
+        }
+        sock.flush().await.unwrap();
+        for _ in 0..cams.len() {
+            let (mut rd, _) = sock.split();
+            tokio::time::timeout(
+                Duration::from_secs(5),
+                fisheye_mocap::source::stream::read_ack(&mut rd),
+            )
+            .await
+            .unwrap()
+            .unwrap();
+        }
+        tokio::time::sleep(Duration::from_millis(28)).await;
+    }
+    let out = reader.await.unwrap();
+    d.stop().await;
+    assert!(
+        out.status.success(),
+        "client failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let ours = [
+        estimates(&dir.join("estimates-cf1.csv")),
+        estimates(&dir.join("estimates-cf2.csv")),
+    ];
+    let mut seen = [0usize; 2];
+    for line in out.stdout.lines() {
+        let p: serde_json::Value = serde_json::from_str(&line.unwrap()).unwrap();
+        let Some(pos) = p.get("pos") else { continue };
+        let got: Vec<f64> = pos
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let i = match p["name"].as_str() {
+            Some("cf1") => 0,
+            Some("cf2") => 1,
+            other => panic!("a tracker we do not have: {other:?}"),
+        };
+        let nearest = |o: &Vec<[f64; 3]>| {
+            o.iter()
+                .map(|e| (0..3).map(|k| (e[k] - got[k]).abs()).fold(0.0, f64::max))
+                .fold(f64::INFINITY, f64::min)
+        };
+        assert!(
+            nearest(&ours[i]) < 1e-6,
+            "{}: {got:?} is {} m from its every estimate ({} from the other's)",
+            p["name"],
+            nearest(&ours[i]),
+            nearest(&ours[1 - i])
+        );
+        seen[i] += 1;
+    }
+    eprintln!(
+        "libmotioncapture: cf1 {} poses, cf2 {} poses, each its own",
+        seen[0], seen[1]
+    );
+    assert!(seen.iter().all(|&n| n > 30), "{seen:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_peer_that_is_not_vrpn_or_stops_reading_does_not_disturb_the_others() {
     let cfg = vrpn_config();
     let d = Daemon::start(&cfg, &DaemonOptions::default())

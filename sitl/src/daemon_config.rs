@@ -67,6 +67,7 @@ pub fn daemon_config(
             },
             None => VehicleConfig::one_light(sc.vehicle.light_offset_frd_m, LeverArm::Daemon),
         },
+        vehicles: Vec::new(),
         stream: StreamConfig {
             listen: "127.0.0.1:0".into(),
             ack: true,

@@ -72,24 +72,15 @@ impl Config {
                 Err(e) => s.push_str(&format!("cameras: {e}\n")),
             }
         }
-        match &self.vehicle.lights_frd_m {
-            Some(lights) => s.push_str(&format!(
-                "vehicle: {} LEDs tracked as a rigid body (position of the centre of gravity and attitude)\n",
-                lights.len()
-            )),
-            None => {
-                let o = self.vehicle.lever_offset_frd_m();
-                s.push_str(&format!(
-                    "vehicle: light at ({:.3}, {:.3}, {:.3}) m FRD from the centre of gravity, lever arm removed by the {}\n",
-                    o[0],
-                    o[1],
-                    o[2],
-                    match self.vehicle.lever_arm {
-                        LeverArm::Daemon => "daemon",
-                        LeverArm::Autopilot => "autopilot",
-                    }
-                ));
-            }
+        let entries = self.vehicle_entries();
+        if self.is_fleet() {
+            s.push_str(&format!(
+                "vehicles: {}, one light each, each light's blobs shared out frame by frame by the predicted positions (none swapped silently)\n",
+                entries.len()
+            ));
+        }
+        for e in &entries {
+            s.push_str(&describe_vehicle(e));
         }
         s.push_str(&format!(
             "frame stream: listening on {}{}\n",
@@ -100,19 +91,26 @@ impl Config {
                 ""
             }
         ));
-        let l = &self.link;
-        s.push_str(&format!(
-            "link: {} as system {} component {}, target system {}, {} Hz, {}{}, timestamps from {:?}, {}\n",
-            l.address,
-            l.system_id.unwrap_or(l.target_system),
-            l.component_id,
-            l.target_system,
-            l.rate_hz,
-            if l.send_vision_position_estimate { "VISION_POSITION_ESTIMATE" } else { "" },
-            if l.send_odometry { " + ODOMETRY" } else { "" },
-            l.timestamps,
-            if l.signing_key.is_some() { "signed" } else { "unsigned" }
-        ));
+        for e in &entries {
+            let l = &e.link;
+            let who = if self.is_fleet() {
+                format!("{} ", e.vehicle.name())
+            } else {
+                String::new()
+            };
+            s.push_str(&format!(
+                "{who}link: {} as system {} component {}, target system {}, {} Hz, {}{}, timestamps from {:?}, {}\n",
+                l.address,
+                l.system_id.unwrap_or(l.target_system),
+                l.component_id,
+                l.target_system,
+                l.rate_hz,
+                if l.send_vision_position_estimate { "VISION_POSITION_ESTIMATE" } else { "" },
+                if l.send_odometry { " + ODOMETRY" } else { "" },
+                l.timestamps,
+                if l.signing_key.is_some() { "signed" } else { "unsigned" }
+            ));
+        }
         if let Some(z) = &self.zenoh {
             let list = |v: &[String]| {
                 if v.is_empty() {
@@ -165,14 +163,21 @@ impl Config {
         }
         match &self.vrpn {
             Some(v) => s.push_str(&format!(
-                "VRPN server: {} (TCP and UDP), tracker \"{}\" (sensor 0){}\n",
+                "VRPN server: {} (TCP and UDP), {}\n",
                 v.listen,
-                self.vehicle.name(),
-                if self.vehicle.lights_frd_m.is_some() {
-                    ": the centre of gravity and the attitude, body FLU -> room"
-                } else {
-                    ": the light's position, identity quaternion (one light has no attitude)"
-                }
+                entries
+                    .iter()
+                    .map(|e| format!(
+                        "tracker \"{}\" (sensor 0){}",
+                        e.vehicle.name(),
+                        if e.vehicle.lights_frd_m.is_some() {
+                            ": the centre of gravity and the attitude, body FLU -> room"
+                        } else {
+                            ": the light's position, identity quaternion (one light has no attitude)"
+                        }
+                    ))
+                    .collect::<Vec<_>>()
+                    .join("; ")
             )),
             None => s.push_str("VRPN server: off (no [vrpn])\n"),
         }
@@ -197,33 +202,9 @@ impl Config {
                 ),
             },
         });
-        let l = &self.link;
-        let (kind, rest) = l.address.split_once(':').unwrap_or(("", &l.address));
-        let host = rest.rsplit_once(':').map(|(h, _)| h).unwrap_or(rest);
-        let loopback = host
-            .trim_matches(|c| c == '[' || c == ']')
-            .parse::<std::net::IpAddr>()
-            .is_ok_and(|ip| ip.is_loopback());
-        let signed = if l.signing_key.is_some() {
-            "signed"
-        } else {
-            "unsigned"
-        };
-        parts.push(match kind {
-            "serial" => format!("MAVLink on serial {rest} ({signed})"),
-            "udpin" | "tcpin" if loopback => {
-                format!("MAVLink listening on {rest} (loopback, {signed})")
-            }
-            "udpin" | "tcpin" => format!(
-                "MAVLink listening on {rest} beyond loopback ({signed}{})",
-                if l.signing_key.is_some() {
-                    ""
-                } else {
-                    ": whoever reaches it can talk to the link; set link.signing_key"
-                }
-            ),
-            _ => format!("MAVLink to {rest} ({signed})"),
-        });
+        for e in self.vehicle_entries() {
+            parts.push(link_security(&e.link));
+        }
         parts.push(match &self.ui {
             None => "live view off".into(),
             Some(u) => match &u.token {
@@ -267,6 +248,73 @@ impl Config {
         });
         format!("security: {}", parts.join("; "))
     }
+}
+
+/// One line on a link's exposure (`security_summary`).
+fn link_security(l: &super::LinkConfig) -> String {
+    let (kind, rest) = l.address.split_once(':').unwrap_or(("", &l.address));
+    let host = rest.rsplit_once(':').map(|(h, _)| h).unwrap_or(rest);
+    let loopback = host
+        .trim_matches(|c| c == '[' || c == ']')
+        .parse::<std::net::IpAddr>()
+        .is_ok_and(|ip| ip.is_loopback());
+    let signed = if l.signing_key.is_some() {
+        "signed"
+    } else {
+        "unsigned"
+    };
+    match kind {
+        "serial" => format!("MAVLink on serial {rest} ({signed})"),
+        "udpin" | "tcpin" if loopback => {
+            format!("MAVLink listening on {rest} (loopback, {signed})")
+        }
+        "udpin" | "tcpin" => format!(
+            "MAVLink listening on {rest} beyond loopback ({signed}{})",
+            if l.signing_key.is_some() {
+                ""
+            } else {
+                ": whoever reaches it can talk to the link; set link.signing_key"
+            }
+        ),
+        _ => format!("MAVLink to {rest} ({signed})"),
+    }
+}
+
+/// One vehicle's line of `describe`.
+fn describe_vehicle(e: &super::VehicleEntry) -> String {
+    let v = &e.vehicle;
+    let name = if e.start.is_some() {
+        format!("vehicle {}", v.name())
+    } else {
+        "vehicle".into()
+    };
+    let pad = match e.start {
+        Some((p, sigma)) => format!(
+            ", take-off pad ({:.3}, {:.3}, {:.3}) m +- {:.3} m",
+            p[0], p[1], p[2], sigma
+        ),
+        None => String::new(),
+    };
+    let what = match &v.lights_frd_m {
+        Some(lights) => format!(
+            "{} LEDs tracked as a rigid body (position of the centre of gravity and attitude)",
+            lights.len()
+        ),
+        None => {
+            let o = v.lever_offset_frd_m();
+            format!(
+                "light at ({:.3}, {:.3}, {:.3}) m FRD from the centre of gravity, lever arm removed by the {}",
+                o[0],
+                o[1],
+                o[2],
+                match v.lever_arm {
+                    LeverArm::Daemon => "daemon",
+                    LeverArm::Autopilot => "autopilot",
+                }
+            )
+        }
+    };
+    format!("{name}: {what}{pad}\n")
 }
 
 /// Horizontal x vertical (diagonal) field of view seen by the sensor, from the rays through the

@@ -80,15 +80,61 @@ pub enum CameraSetupError {
 }
 
 impl Config {
-    /// What the link needs of this file.
+    /// What the link needs of this file (its one vehicle's).
     pub fn link_setup(&self) -> LinkSetup {
+        self.link_setup_of(&self.vehicle, &self.link)
+    }
+
+    /// What the link of `vehicle` needs.
+    pub fn link_setup_of(&self, vehicle: &VehicleConfig, link: &LinkConfig) -> LinkSetup {
         LinkSetup {
-            link: self.link.clone(),
+            link: link.clone(),
             heading_deg: self.room.heading_deg,
             origin: self.room.origin,
-            lever_arm: self.vehicle.lever_arm,
-            light_offset_frd_m: self.vehicle.lever_offset_frd_m(),
+            lever_arm: vehicle.lever_arm,
+            light_offset_frd_m: vehicle.lever_offset_frd_m(),
         }
+    }
+
+    /// Whether the file has several vehicles (`[[vehicles]]`).
+    pub fn is_fleet(&self) -> bool {
+        !self.vehicles.is_empty()
+    }
+
+    /// Every vehicle with its link: `[vehicle]` + `[link]`, or each `[[vehicles]]` entry.
+    pub fn vehicle_entries(&self) -> Vec<VehicleEntry> {
+        if self.vehicles.is_empty() {
+            return vec![VehicleEntry {
+                vehicle: self.vehicle.clone(),
+                link: self.link.clone(),
+                start: None,
+                vehicle_field: "vehicle".into(),
+                link_field: "link".into(),
+            }];
+        }
+        self.vehicles
+            .iter()
+            .enumerate()
+            .map(|(i, v)| VehicleEntry {
+                vehicle: v.vehicle(),
+                link: v.link.clone(),
+                start: Some((v.start_position_m, v.start_sigma_m)),
+                vehicle_field: format!("vehicles[{i}]"),
+                link_field: format!("vehicles[{i}].link"),
+            })
+            .collect()
+    }
+
+    /// The vehicles as the fleet tracks them (`pipeline::Fleet`); empty without `[[vehicles]]`.
+    pub fn fleet_members(&self) -> Vec<crate::pipeline::FleetMember> {
+        self.vehicles
+            .iter()
+            .map(|v| crate::pipeline::FleetMember {
+                name: v.name.clone(),
+                start_m: Vector3::from(v.start_position_m),
+                start_sigma_m: v.start_sigma_m,
+            })
+            .collect()
     }
 
     /// Reads and validates a config file.
@@ -210,12 +256,20 @@ impl Config {
             cameras,
             pattern,
             fusion: self.fusion.clone(),
-            lost_timeout_us: self.link.lost_timeout_ms.saturating_mul(1000),
+            // With several vehicles, the longest of their links' (each link withholds its own).
+            lost_timeout_us: self
+                .vehicle_entries()
+                .iter()
+                .map(|e| e.link.lost_timeout_ms)
+                .max()
+                .unwrap_or(self.link.lost_timeout_ms)
+                .saturating_mul(1000),
             constellation: match &self.vehicle.lights_frd_m {
                 Some(l) => Some(Constellation::new(l).map_err(SetupError::Constellation)?),
                 None => None,
             },
-            every_blob: false,
+            // Several single-light vehicles: every blob, shared out by the fleet.
+            every_blob: self.is_fleet(),
         })
     }
 

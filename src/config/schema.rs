@@ -203,6 +203,21 @@ impl VehicleConfig {
         self.name.as_deref().unwrap_or("vehicle")
     }
 
+    /// No vehicle: what `[vehicle]` reads as when the file leaves it out (a file with
+    /// `[[vehicles]]`).
+    pub fn absent() -> Self {
+        Self {
+            name: None,
+            light_offset_frd_m: None,
+            lights_frd_m: None,
+            lever_arm: default_lever_arm(),
+        }
+    }
+
+    pub fn is_absent(&self) -> bool {
+        self.name.is_none() && self.light_offset_frd_m.is_none() && self.lights_frd_m.is_none()
+    }
+
     /// One light at `offset_frd_m`.
     pub fn one_light(offset_frd_m: [f64; 3], lever_arm: LeverArm) -> Self {
         Self {
@@ -225,6 +240,62 @@ impl VehicleConfig {
 
 fn default_lever_arm() -> LeverArm {
     LeverArm::Daemon
+}
+
+/// One of several vehicles (`[[vehicles]]`, issue 28): its name, its light, its take-off pad
+/// and its own link (VISION_POSITION_ESTIMATE names no target system: each autopilot needs a
+/// link of its own).
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FleetVehicleConfig {
+    /// Its name: its VRPN tracker's, and how the status line and the log name it.
+    pub name: String,
+    /// Its one light's offset from the centre of gravity, body frame FRD, metres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub light_offset_frd_m: Option<[f64; 3]>,
+    /// A constellation (refused in a fleet for now: the field is here to say so by name).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lights_frd_m: Option<Vec<[f64; 3]>>,
+    #[serde(default = "default_lever_arm")]
+    pub lever_arm: LeverArm,
+    /// Its take-off pad: where its light is looked for before its first fix, and after its
+    /// identity is lost (room frame, metres; the light's position, not the centre of gravity).
+    pub start_position_m: [f64; 3],
+    /// How far from the pad the light may be, metres (one sigma).
+    #[serde(default = "default_start_sigma")]
+    pub start_sigma_m: f64,
+    /// Its link: every field of `[link]`.
+    pub link: LinkConfig,
+}
+
+fn default_start_sigma() -> f64 {
+    0.1
+}
+
+impl FleetVehicleConfig {
+    /// As a `[vehicle]` section.
+    pub fn vehicle(&self) -> VehicleConfig {
+        VehicleConfig {
+            name: Some(self.name.clone()),
+            light_offset_frd_m: self.light_offset_frd_m,
+            lights_frd_m: self.lights_frd_m.clone(),
+            lever_arm: self.lever_arm,
+        }
+    }
+}
+
+/// One vehicle as the daemon runs it, from `[vehicle]` + `[link]` or from a `[[vehicles]]`
+/// entry ([`Config::vehicle_entries`]).
+#[derive(Debug, Clone)]
+pub struct VehicleEntry {
+    pub vehicle: VehicleConfig,
+    pub link: LinkConfig,
+    /// Its take-off pad and its doubt (a `[[vehicles]]` entry's), room frame, metres.
+    pub start: Option<([f64; 3], f64)>,
+    /// Where the config names its fields: "vehicle" / "link", or "vehicles[i]" /
+    /// "vehicles[i].link".
+    pub vehicle_field: String,
+    pub link_field: String,
 }
 
 /// The frame stream the cameras (or the SITL) send to.
@@ -289,7 +360,16 @@ impl Default for StreamConfig {
 pub struct Config {
     pub room: RoomConfig,
     pub cameras: Vec<CameraConfig>,
+    /// The one vehicle; absent when the file has `[[vehicles]]`.
+    #[serde(
+        default = "VehicleConfig::absent",
+        skip_serializing_if = "VehicleConfig::is_absent"
+    )]
     pub vehicle: VehicleConfig,
+    /// Several vehicles, each with its own link (`[[vehicles]]`, single lights for now);
+    /// instead of `[vehicle]` and `[link]`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub vehicles: Vec<FleetVehicleConfig>,
     #[serde(default)]
     pub stream: StreamConfig,
     #[serde(default)]
@@ -298,6 +378,11 @@ pub struct Config {
     pub tracker: TrackerParams,
     #[serde(default)]
     pub fusion: FusionConfig,
+    /// The one vehicle's link; absent when the file has `[[vehicles]]`.
+    #[serde(
+        default = "LinkConfig::absent",
+        skip_serializing_if = "LinkConfig::is_absent"
+    )]
     pub link: LinkConfig,
     /// The floor pattern, needed by cameras with `pose = "from pattern"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -14,6 +14,32 @@ fn bad(field: String, message: String) -> Invalid {
     (field, message)
 }
 
+/// What two links collide on: a serial device, or the kind and port of a socket (two that
+/// listen on one port, or two that send to one address and port; `localhost` and `127.0.0.1`
+/// alike).
+fn link_key(address: &str) -> String {
+    let (kind, rest) = address.split_once(':').unwrap_or(("", address));
+    match kind {
+        "serial" => {
+            let device = rest.rsplit_once(':').map_or(rest, |(d, _)| d);
+            format!("serial:{device}")
+        }
+        "udpin" | "tcpin" => {
+            let port = rest.rsplit_once(':').map_or(rest, |(_, p)| p);
+            format!("{kind}:{port}")
+        }
+        _ => {
+            let (host, port) = rest.rsplit_once(':').unwrap_or((rest, ""));
+            let host = if host == "localhost" {
+                "127.0.0.1"
+            } else {
+                host
+            };
+            format!("{kind}:{host}:{port}")
+        }
+    }
+}
+
 impl Config {
     pub(super) fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         // Section by section, in the order the file is read; the first bad field is named.
@@ -69,7 +95,7 @@ impl Config {
                 return Err(bad("vrpn.listen".into(), msg));
             }
         }
-        if let Some(n) = &self.vehicle.name {
+        if let (Some(n), false) = (&self.vehicle.name, self.is_fleet()) {
             // VRPN names travel NUL-terminated, and clients key on them: printable, no NUL.
             if n.is_empty() || n.len() > 100 || n.chars().any(|c| c.is_control()) {
                 return Err(bad(
@@ -298,16 +324,91 @@ impl Config {
         Ok(())
     }
 
-    /// `vehicle`: the vehicle.
+    /// `vehicle`, or each of `vehicles`: its light(s); with `[[vehicles]]`, also names unique,
+    /// take-off pads apart, and no `[vehicle]` or `[link]` beside them.
     fn validate_vehicle(&self) -> Result<(), Invalid> {
-        let v = &self.vehicle;
+        if self.is_fleet() {
+            if !self.vehicle.is_absent() {
+                return Err(bad(
+                    "vehicle".into(),
+                    "with [[vehicles]] each vehicle is an entry of its own: leave [vehicle] out"
+                        .into(),
+                ));
+            }
+            if !self.link.is_absent() {
+                return Err(bad(
+                    "link".into(),
+                    "with [[vehicles]] each vehicle has its own link ([vehicles.link]): leave [link] out".into(),
+                ));
+            }
+        }
+        for (i, v) in self.vehicles.iter().enumerate() {
+            let f = format!("vehicles[{i}]");
+            if v.lights_frd_m.is_some() {
+                return Err(bad(
+                    format!("{f}.lights_frd_m"),
+                    "several vehicles are tracked with one light each (light_offset_frd_m); a constellation in [[vehicles]] is not supported yet".into(),
+                ));
+            }
+            if v.name.is_empty() || v.name.len() > 100 || v.name.chars().any(|c| c.is_control()) {
+                return Err(bad(
+                    format!("{f}.name"),
+                    format!("{:?}: 1 to 100 printable characters", v.name),
+                ));
+            }
+            if let Some(j) = self.vehicles[..i].iter().position(|w| w.name == v.name) {
+                return Err(bad(
+                    format!("{f}.name"),
+                    format!("{:?} is vehicles[{j}]'s name too: names must be unique (each is a VRPN tracker)", v.name),
+                ));
+            }
+            if !v
+                .start_position_m
+                .iter()
+                .all(|x| x.is_finite() && x.abs() < 1000.0)
+            {
+                return Err(bad(
+                    format!("{f}.start_position_m"),
+                    "must be finite metres (the take-off pad, room frame)".into(),
+                ));
+            }
+            if !(v.start_sigma_m.is_finite() && v.start_sigma_m > 0.0 && v.start_sigma_m <= 10.0) {
+                return Err(bad(
+                    format!("{f}.start_sigma_m"),
+                    "must be in (0, 10] metres".into(),
+                ));
+            }
+            // Two pads within the lights' doubt of each other: which light took off from which
+            // pad could not be told.
+            for (j, w) in self.vehicles[..i].iter().enumerate() {
+                let d = (0..3)
+                    .map(|k| (v.start_position_m[k] - w.start_position_m[k]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                let need = 3.0 * v.start_sigma_m.max(w.start_sigma_m);
+                if d < need {
+                    return Err(bad(
+                        format!("{f}.start_position_m"),
+                        format!("{d:.3} m from vehicles[{j}] ({:?})'s pad: pads must be {need:.3} m apart (3 start_sigma_m) to tell the lights apart at take-off", w.name),
+                    ));
+                }
+            }
+        }
+        for e in self.vehicle_entries() {
+            Self::validate_one_vehicle(&e.vehicle, &e.vehicle_field)?;
+        }
+        Ok(())
+    }
+
+    /// One vehicle's light(s), its fields under `field`.
+    fn validate_one_vehicle(v: &super::VehicleConfig, field: &str) -> Result<(), Invalid> {
         match (&v.light_offset_frd_m, &v.lights_frd_m) {
             (Some(_), Some(_)) => Err(bad(
-                "vehicle.lights_frd_m".into(),
+                format!("{field}.lights_frd_m"),
                 "give either light_offset_frd_m (one light) or lights_frd_m (a constellation), not both".into(),
             )),
             (None, None) => Err(bad(
-                "vehicle.light_offset_frd_m".into(),
+                format!("{field}.light_offset_frd_m"),
                 "missing: the light's offset from the centre of gravity (or lights_frd_m for a constellation)".into(),
             )),
             (Some(o), None) => {
@@ -315,40 +416,70 @@ impl Config {
                     Ok(())
                 } else {
                     Err(bad(
-                        "vehicle.light_offset_frd_m".into(),
+                        format!("{field}.light_offset_frd_m"),
                         "must be finite metres".into(),
                     ))
                 }
             }
             (None, Some(lights)) => crate::fusion::Constellation::new(lights)
                 .map(|_| ())
-                .map_err(|e| bad("vehicle.lights_frd_m".into(), e.to_string())),
+                .map_err(|e| bad(format!("{field}.lights_frd_m"), e.to_string())),
         }
     }
 
-    /// `link`: the link.
+    /// `link`, or each vehicle's: its fields; with several vehicles, no two links that would
+    /// collide (the same address, or two listening on one port).
     fn validate_link(&self) -> Result<(), Invalid> {
-        let l = &self.link;
+        let entries = self.vehicle_entries();
+        for (i, e) in entries.iter().enumerate() {
+            Self::validate_one_link(&e.link, &e.link_field)?;
+            let key = link_key(&e.link.address);
+            for (j, other) in entries[..i].iter().enumerate() {
+                if link_key(&other.link.address) == key {
+                    return Err(bad(
+                        format!("{}.address", e.link_field),
+                        format!(
+                            "`{}` collides with vehicles[{j}]'s `{}`: each autopilot needs a link of its own (VISION_POSITION_ESTIMATE names no target system)",
+                            e.link.address, other.link.address
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// One link's fields, under `field`.
+    fn validate_one_link(l: &super::LinkConfig, field: &str) -> Result<(), Invalid> {
         if !(l.rate_hz.is_finite() && l.rate_hz > 0.0 && l.rate_hz <= 1000.0) {
-            return Err(bad("link.rate_hz".into(), "must be in (0, 1000] Hz".into()));
+            return Err(bad(
+                format!("{field}.rate_hz"),
+                "must be in (0, 1000] Hz".into(),
+            ));
         }
         if !(l.max_sigma_m.is_finite() && l.max_sigma_m > 0.0 && l.max_sigma_m <= 10.0) {
             return Err(bad(
-                "link.max_sigma_m".into(),
+                format!("{field}.max_sigma_m"),
                 "must be in (0, 10] metres".into(),
             ));
         }
         if !(l.attitude_rate_hz.is_finite() && l.attitude_rate_hz > 0.0) {
             return Err(bad(
-                "link.attitude_rate_hz".into(),
+                format!("{field}.attitude_rate_hz"),
                 "must be positive".into(),
             ));
         }
+        if l.is_absent() {
+            return Err(bad(
+                format!("{field}.address"),
+                "missing: where the autopilot is (e.g. \"udpout:127.0.0.1:14550\", \"serial:/dev/ttyACM0:921600\")".into(),
+            ));
+        }
         crate::link::address::validate(&l.address)
-            .map_err(|e| bad("link.address".into(), e.to_string()))?;
+            .map_err(|e| bad(format!("{field}.address"), e.to_string()))?;
         if !(1..=60_000).contains(&l.lost_timeout_ms) {
             return Err(bad(
-                "link.lost_timeout_ms".into(),
+                format!("{field}.lost_timeout_ms"),
                 format!("{} must be in 1..=60000 ms", l.lost_timeout_ms),
             ));
         }

@@ -5,10 +5,11 @@
 //!   through a bounded queue of two (a full queue drops the frame and counts it: a slow camera
 //!   never stalls the others);
 //! * one detection thread per camera ([`CameraStage`]): CPU work off the async reactor;
-//! * one fusion thread ([`Fuser`]) turns observations into estimates and replaces the newest in
-//!   a watch channel;
-//! * the link task ([`LinkTask`]) sends the newest estimate at its rate: a slow or absent link
-//!   never back-pressures the cameras;
+//! * one fusion thread ([`Fuser`], or with `[[vehicles]]` a [`Fleet`] sharing each camera's
+//!   blobs out among the vehicles) turns observations into estimates and replaces each
+//!   vehicle's newest in its watch channel;
+//! * a link task per vehicle ([`LinkTask`]) sends its newest estimate at its rate: a slow or
+//!   absent link never back-pressures the cameras or the other vehicles;
 //! * a status line every few seconds; clean shutdown on SIGINT/SIGTERM.
 //!
 //! As a camera node (`fisheye-mocap camera-node`, [`DaemonOptions::camera_node`]) it runs only
@@ -34,7 +35,9 @@ use crate::detect::Frame;
 use crate::fusion::Observation;
 use crate::fusion::OutgoingEstimate;
 use crate::link::{LinkStats, LinkTask};
-use crate::pipeline::{CameraStage, CameraStats, Fuser, FusionStats, PipelineSetup};
+use crate::pipeline::{
+    CameraStage, CameraStats, Fleet, FleetMember, Fuser, FusionStats, MemberStats, PipelineSetup,
+};
 use crate::ui::UiHub;
 
 mod devices;
@@ -47,7 +50,7 @@ pub use remote::{
 };
 
 use devices::spawn_device;
-use status::{node_status_line, status_line, StatusMemory};
+use status::{fleet_status_line, node_status_line, status_line, StatusMemory};
 pub use stream_in::Listening;
 use stream_in::{bind_unix, send_ack, serve_connection, Listener, StreamLimits};
 
@@ -122,6 +125,17 @@ pub struct DaemonStats {
     /// A camera node: detections published, and publications that failed.
     pub published: AtomicU64,
     pub publish_failed: AtomicU64,
+    /// With `[[vehicles]]`: each vehicle's tracking, for the status line.
+    pub vehicles: Mutex<Vec<VehicleStatus>>,
+}
+
+/// One vehicle of several: its tracking counters, and whether its identity is lost.
+#[derive(Debug, Clone, Default)]
+pub struct VehicleStatus {
+    pub name: String,
+    pub tracking: MemberStats,
+    pub fixes: u64,
+    pub identity_lost: bool,
 }
 
 impl DaemonStats {
@@ -168,6 +182,8 @@ pub enum DaemonError {
     NoSuchCamera { name: String, have: String },
     #[error("cameras on camera nodes, or a camera node, need a [zenoh] section")]
     NoZenoh,
+    #[error(transparent)]
+    Fleet(#[from] crate::pipeline::FleetError),
     #[error("{path}: cannot write the estimates: {source}")]
     Estimates {
         path: std::path::PathBuf,
@@ -179,7 +195,10 @@ pub enum DaemonError {
 /// A running daemon.
 pub struct Daemon {
     pub stats: Arc<DaemonStats>,
+    /// The (first) vehicle's link.
     pub link: Arc<LinkStats>,
+    /// Every vehicle's link, by its name (one entry without `[[vehicles]]`).
+    pub links: Vec<(String, Arc<LinkStats>)>,
     pub listening: Listening,
     /// Where the live view is served, when `[ui]` is set.
     pub ui_address: Option<std::net::SocketAddr>,
@@ -253,7 +272,23 @@ impl Daemon {
                 .collect();
         }
         let (shutdown, shutdown_rx) = watch::channel(false);
-        let (est_tx, est_rx) = watch::channel::<Option<OutgoingEstimate>>(None);
+        // A watch channel of estimates per vehicle: the fusion thread replaces the newest, its
+        // link and the VRPN server read it.
+        let entries = cfg.vehicle_entries();
+        let (est_txs, est_rxs): (Vec<_>, Vec<_>) = entries
+            .iter()
+            .map(|_| watch::channel::<Option<OutgoingEstimate>>(None))
+            .unzip();
+        let members = cfg.fleet_members();
+        if let Ok(mut v) = stats.vehicles.lock() {
+            *v = members
+                .iter()
+                .map(|m| VehicleStatus {
+                    name: m.name.clone(),
+                    ..VehicleStatus::default()
+                })
+                .collect();
+        }
         // The live view binds first, so that a busy port is an error before anything runs.
         let ui = match &cfg.ui {
             Some(settings) if node.is_none() => {
@@ -278,16 +313,47 @@ impl Daemon {
         let (obs_tx, obs_rx) = sync_channel::<Observation>(256);
         let mut threads = Vec::new();
         if node.is_none() {
-            let csv = match &opts.estimates_csv {
-                Some(path) => Some(EstimatesCsv::create(path, cfg)?),
-                None => None,
-            };
+            // One CSV per vehicle: `estimates.csv`, or with several `estimates-NAME.csv`.
+            let mut csvs = Vec::new();
+            if let Some(path) = &opts.estimates_csv {
+                for e in &entries {
+                    let p = if members.is_empty() {
+                        path.clone()
+                    } else {
+                        per_vehicle_path(path, e.vehicle.name())
+                    };
+                    csvs.push(EstimatesCsv::create(&p, cfg)?);
+                }
+            }
             let fuser_setup = setup.clone();
             let fstats = stats.clone();
+            // A fleet is built here, so that what it refuses is an error before anything runs.
+            let fleet = if members.is_empty() {
+                None
+            } else {
+                Some(Fleet::new(&setup, &members)?)
+            };
             stats.fusion_alive.store(true, Ordering::Relaxed);
             threads.push(std::thread::Builder::new().name("fusion".into()).spawn({
                 let hub = hub.clone();
-                move || fusion_worker(&fuser_setup, obs_rx, est_tx, fstats, hub, csv)
+                move || match fleet {
+                    Some(fleet) => fleet_worker(
+                        fleet,
+                        &fuser_setup,
+                        &members,
+                        obs_rx,
+                        est_txs,
+                        fstats,
+                        hub,
+                        csvs,
+                    ),
+                    None => {
+                        let (est_tx, csv) = (est_txs.into_iter().next(), csvs.into_iter().next());
+                        if let Some(est_tx) = est_tx {
+                            fusion_worker(&fuser_setup, obs_rx, est_tx, fstats, hub, csv);
+                        }
+                    }
+                }
             })?);
         } else {
             drop(obs_rx);
@@ -414,29 +480,40 @@ impl Daemon {
         tracing::info!(address = %listening, "frame stream listening");
 
         if let Some(server) = vrpn {
+            let trackers: Vec<crate::vrpn::Tracker> = entries
+                .iter()
+                .zip(&est_rxs)
+                .map(|(e, rx)| (e.vehicle.name().to_owned(), rx.clone()))
+                .collect();
             if let Some(a) = vrpn_address {
-                tracing::info!(address = %a, tracker = cfg.vehicle.name(), "VRPN server");
+                let names: Vec<&str> = trackers.iter().map(|t| t.0.as_str()).collect();
+                tracing::info!(address = %a, trackers = %names.join(", "), "VRPN server");
             }
-            tasks.push(tokio::spawn(server.run(
-                cfg.vehicle.name().to_owned(),
-                est_rx.clone(),
-                shutdown_rx.clone(),
-            )));
+            tasks.push(tokio::spawn(server.run(trackers, shutdown_rx.clone())));
         }
 
-        // Link (not on a camera node).
-        let link_stats = if node.is_none() {
-            let mut link = LinkTask::new(&cfg.link_setup(), opts.dry_run)?;
-            if let Some(tap) = &opts.sent_tap {
-                link = link.with_tap(tap.clone());
-            }
-            let link_stats = link.stats.clone();
-            tasks.push(tokio::spawn(link.run(est_rx, shutdown_rx.clone())));
-            link_stats
-        } else {
-            drop(est_rx);
-            Arc::new(LinkStats::default())
-        };
+        // A link per vehicle (not on a camera node); the SITL's tap on the first.
+        let mut links = Vec::new();
+        for (k, (e, est_rx)) in entries.iter().zip(est_rxs).enumerate() {
+            let link_stats = if node.is_none() {
+                let mut link =
+                    LinkTask::new(&cfg.link_setup_of(&e.vehicle, &e.link), opts.dry_run)?;
+                if let (Some(tap), 0) = (&opts.sent_tap, k) {
+                    link = link.with_tap(tap.clone());
+                }
+                let link_stats = link.stats.clone();
+                tasks.push(tokio::spawn(link.run(est_rx, shutdown_rx.clone())));
+                link_stats
+            } else {
+                drop(est_rx);
+                Arc::new(LinkStats::default())
+            };
+            links.push((e.vehicle.name().to_owned(), link_stats));
+        }
+        let link_stats = links
+            .first()
+            .map(|l| l.1.clone())
+            .unwrap_or_else(|| Arc::new(LinkStats::default()));
 
         // The live view.
         let mut ui_address = None;
@@ -449,6 +526,11 @@ impl Daemon {
 
         // Status line.
         let (st, ls) = (stats.clone(), link_stats.clone());
+        let fleet_links = if cfg.is_fleet() {
+            links.clone()
+        } else {
+            Vec::new()
+        };
         let every = opts.status_interval;
         let is_node = node.is_some();
         let mut sd = shutdown_rx;
@@ -465,6 +547,9 @@ impl Daemon {
                     node_status_line(&st, every.as_secs_f64(), &mut mem);
                 } else {
                     status_line(&st, &ls, every.as_secs_f64(), &mut mem);
+                    if !fleet_links.is_empty() {
+                        fleet_status_line(&st, &fleet_links, every.as_secs_f64(), &mut mem);
+                    }
                 }
             }
         }));
@@ -472,6 +557,7 @@ impl Daemon {
         Ok(Daemon {
             stats,
             link: link_stats,
+            links,
             listening,
             ui_address,
             vrpn_address,
@@ -574,6 +660,102 @@ fn fusion_worker(
                 // The new fuser's epochs continue after the old one's, so the autopilot sees a reset.
                 epoch_offset = epoch_offset.wrapping_add(fuser.epoch()).wrapping_add(1);
                 fuser = Fuser::new(setup);
+            }
+        }
+    }
+}
+
+/// `estimates.csv` -> `estimates-NAME.csv` (the vehicle's name, unsafe characters as `_`).
+fn per_vehicle_path(path: &std::path::Path, name: &str) -> std::path::PathBuf {
+    let safe: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "estimates".into());
+    let name = match path.extension() {
+        Some(ext) => format!("{stem}-{safe}.{}", ext.to_string_lossy()),
+        None => format!("{stem}-{safe}"),
+    };
+    path.with_file_name(name)
+}
+
+/// The fusion thread with several vehicles: observations in, each vehicle's newest estimate
+/// out to its own channel. The live view shows the first vehicle's. A panic (a bug, never
+/// expected) is logged and the fleet started afresh, every vehicle with a new filter epoch.
+#[allow(clippy::too_many_arguments)]
+fn fleet_worker(
+    mut fleet: Fleet,
+    setup: &PipelineSetup,
+    members: &[FleetMember],
+    obs_rx: Receiver<Observation>,
+    est_txs: Vec<watch::Sender<Option<OutgoingEstimate>>>,
+    stats: Arc<DaemonStats>,
+    hub: Option<Arc<UiHub>>,
+    mut csvs: Vec<EstimatesCsv>,
+) {
+    let _alive = AliveGuard(stats.clone());
+    let mut epoch_offset = 0u32;
+    while let Ok(o) = obs_rx.recv() {
+        let pushed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            fleet.push(o, clock::now_us())
+        }));
+        match pushed {
+            Ok(estimates) => {
+                for (i, e) in estimates {
+                    let mut est = e.estimate;
+                    est.reset_epoch = est.reset_epoch.wrapping_add(epoch_offset);
+                    if let Some(tx) = est_txs.get(i) {
+                        tx.send_replace(Some(est));
+                    }
+                    if let (Some(h), 0) = (&hub, i) {
+                        h.estimate(&est, clock::now_us());
+                    }
+                    if let Some(c) = csvs.get_mut(i) {
+                        c.write(&est, e.raw());
+                    }
+                }
+                if let Ok(mut v) = stats.vehicles.lock() {
+                    for (i, slot) in v.iter_mut().enumerate() {
+                        if let Some(t) = fleet.stats(i) {
+                            slot.tracking = t.clone();
+                        }
+                        slot.fixes = fleet.fuser(i).map_or(0, |f| f.stats.fixes);
+                        slot.identity_lost = fleet.identity_lost(i);
+                    }
+                }
+                if let (Ok(mut s), Some(f)) = (stats.fusion.lock(), fleet.fuser(0)) {
+                    *s = f.stats.clone();
+                }
+            }
+            Err(panic) => {
+                let what = panic
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| panic.downcast_ref::<String>().cloned())
+                    .unwrap_or_default();
+                stats.fusion_restarts.fetch_add(1, Ordering::Relaxed);
+                tracing::error!(panic = %what, "the fleet's fusion panicked; starting it afresh");
+                let most = (0..fleet.len())
+                    .filter_map(|i| fleet.fuser(i).map(|f| f.epoch()))
+                    .max()
+                    .unwrap_or(0);
+                epoch_offset = epoch_offset.wrapping_add(most).wrapping_add(1);
+                match Fleet::new(setup, members) {
+                    Ok(f) => fleet = f,
+                    Err(e) => {
+                        tracing::error!("cannot start the fleet again: {e}");
+                        return;
+                    }
+                }
             }
         }
     }

@@ -21,6 +21,8 @@ pub(super) struct StatusMemory {
     cameras: Vec<CameraStats>,
     fusion: FusionStats,
     sent: u64,
+    /// With several vehicles: each one's estimates sent at the previous line.
+    vehicles_sent: Vec<u64>,
 }
 
 /// Each camera's part of the line ("name: fps, detect time, state", and for a camera on a
@@ -201,4 +203,50 @@ pub(super) fn status_line(st: &DaemonStats, ls: &LinkStats, secs: f64, mem: &mut
     }
     mem.fusion = fusion;
     mem.sent = sent;
+}
+
+/// With several vehicles, a line on each: estimates sent, rays given and withheld (another
+/// vehicle's light as likely), and whether its identity is lost (looked for on its pad).
+pub(super) fn fleet_status_line(
+    st: &DaemonStats,
+    links: &[(String, std::sync::Arc<LinkStats>)],
+    secs: f64,
+    mem: &mut StatusMemory,
+) {
+    let vehicles = st.vehicles.lock().map(|v| v.clone()).unwrap_or_default();
+    mem.vehicles_sent.resize(links.len(), 0);
+    let parts: Vec<String> = links
+        .iter()
+        .enumerate()
+        .map(|(i, (name, ls))| {
+            let sent = ls.sent.load(Ordering::Relaxed);
+            let rate = sent.saturating_sub(mem.vehicles_sent[i]) as f64 / secs;
+            mem.vehicles_sent[i] = sent;
+            let v = vehicles.get(i);
+            let t = v.map(|v| v.tracking.clone()).unwrap_or_default();
+            format!(
+                "{name}: sent {rate:.1}/s, link {}, rays {} withheld {} unseen {}{}",
+                if ls.connected.load(Ordering::Relaxed) {
+                    "open"
+                } else {
+                    "closed"
+                },
+                t.rays,
+                t.withheld,
+                t.unseen,
+                if v.is_some_and(|v| v.identity_lost) {
+                    ", IDENTITY LOST: estimates withheld until its light is back on its pad"
+                        .to_string()
+                } else if t.identity_losses > 0 {
+                    format!(
+                        ", identity lost {} and given back {} times",
+                        t.identity_losses, t.reseated
+                    )
+                } else {
+                    String::new()
+                }
+            )
+        })
+        .collect();
+    tracing::info!("vehicles | {}", parts.join(" | "));
 }

@@ -78,6 +78,32 @@ pub struct LinkConfig {
     pub signing_key: Option<PathBuf>,
 }
 
+impl LinkConfig {
+    /// No link: what `[link]` reads as when the file leaves it out (a file with
+    /// `[[vehicles]]`, whose entries each carry their own); its empty address is refused where
+    /// a link is needed.
+    pub fn absent() -> Self {
+        Self {
+            address: String::new(),
+            system_id: None,
+            component_id: default_component(),
+            target_system: default_target(),
+            rate_hz: default_rate(),
+            send_vision_position_estimate: true,
+            send_odometry: false,
+            lost_timeout_ms: default_lost(),
+            timestamps: default_ts(),
+            max_sigma_m: default_max_sigma(),
+            attitude_rate_hz: default_attitude_rate(),
+            signing_key: None,
+        }
+    }
+
+    pub fn is_absent(&self) -> bool {
+        self.address.is_empty()
+    }
+}
+
 fn default_component() -> u8 {
     197
 }

@@ -18,7 +18,7 @@ mod fuser;
 pub use body::BodyStats;
 pub use camera_stage::{centroid_sigma, ray_sigma_rad, CameraStage, CameraStats, NoRay};
 pub use detections::{DetectedBlob, Detections, TrackStatus};
-pub use fleet::{Fleet, FleetError, FleetMember};
+pub use fleet::{Fleet, FleetError, FleetMember, MemberStats};
 pub use fuser::{FusedEstimate, Fuser, FusionStats, RawMeasurement};
 
 use crate::calib::LightPattern;

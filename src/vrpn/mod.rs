@@ -140,13 +140,10 @@ impl VrpnServer {
         self.tcp.local_addr().ok()
     }
 
-    /// Serves until `shutdown`: the tracker `name`, from the estimates as they change.
-    pub async fn run(
-        self,
-        name: String,
-        estimates: watch::Receiver<Option<OutgoingEstimate>>,
-        mut shutdown: watch::Receiver<bool>,
-    ) {
+    /// Serves until `shutdown`: a tracker per vehicle, each named and fed from its estimates as
+    /// they change (sender `i` of every client's connection is `trackers[i]`).
+    pub async fn run(self, trackers: Vec<Tracker>, mut shutdown: watch::Receiver<bool>) {
+        let trackers = Arc::new(trackers);
         let pending: Arc<Mutex<HashSet<SocketAddr>>> = Arc::default();
         let mut buf = [0u8; 256];
         loop {
@@ -155,7 +152,7 @@ impl VrpnServer {
                 accepted = self.tcp.accept() => {
                     if let Ok((stream, peer)) = accepted {
                         tracing::info!("vrpn: client {peer} connected over TCP");
-                        spawn_client(stream, peer, None, &name, &estimates, &shutdown, &self.stats, &pending);
+                        spawn_client(stream, peer, None, &trackers, &shutdown, &self.stats, &pending);
                     }
                 }
                 got = self.udp.recv_from(&mut buf) => {
@@ -170,13 +167,13 @@ impl VrpnServer {
                     if !new {
                         continue;
                     }
-                    let (name, estimates, shutdown, stats, pending) =
-                        (name.clone(), estimates.clone(), shutdown.clone(), self.stats.clone(), pending.clone());
+                    let (trackers, shutdown, stats, pending) =
+                        (trackers.clone(), shutdown.clone(), self.stats.clone(), pending.clone());
                     tokio::spawn(async move {
                         match tokio::time::timeout(HANDSHAKE_TIMEOUT, TcpStream::connect(back)).await {
                             Ok(Ok(stream)) => {
                                 tracing::info!("vrpn: called client {back} back");
-                                spawn_client(stream, back, Some(back), &name, &estimates, &shutdown, &stats, &pending);
+                                spawn_client(stream, back, Some(back), &trackers, &shutdown, &stats, &pending);
                             }
                             _ => {
                                 tracing::info!("vrpn: could not call client {back} back");
@@ -192,21 +189,21 @@ impl VrpnServer {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// One tracker: its name and its vehicle's estimates.
+pub type Tracker = (String, watch::Receiver<Option<OutgoingEstimate>>);
+
 fn spawn_client(
     stream: TcpStream,
     peer: SocketAddr,
     called_back: Option<SocketAddr>,
-    name: &str,
-    estimates: &watch::Receiver<Option<OutgoingEstimate>>,
+    trackers: &Arc<Vec<Tracker>>,
     shutdown: &watch::Receiver<bool>,
     stats: &Arc<VrpnStats>,
     pending: &Arc<Mutex<HashSet<SocketAddr>>>,
 ) {
     use std::sync::atomic::Ordering;
-    let (name, estimates, shutdown, stats, pending) = (
-        name.to_owned(),
-        estimates.clone(),
+    let (trackers, shutdown, stats, pending) = (
+        trackers.clone(),
         shutdown.clone(),
         stats.clone(),
         pending.clone(),
@@ -214,7 +211,7 @@ fn spawn_client(
     tokio::spawn(async move {
         stats.clients.fetch_add(1, Ordering::Relaxed);
         stats.connections.fetch_add(1, Ordering::Relaxed);
-        let why = serve(stream, &name, estimates, shutdown, &stats).await;
+        let why = serve(stream, &trackers, shutdown, &stats).await;
         stats.clients.fetch_sub(1, Ordering::Relaxed);
         tracing::info!("vrpn: client {peer} left: {why}");
         if let (Some(back), Ok(mut p)) = (called_back, pending.lock()) {
@@ -232,8 +229,7 @@ enum FromClient {
 /// One client, until it leaves or the daemon stops; returns why it ended.
 async fn serve(
     mut stream: TcpStream,
-    name: &str,
-    mut estimates: watch::Receiver<Option<OutgoingEstimate>>,
+    trackers: &[Tracker],
     mut shutdown: watch::Receiver<bool>,
     stats: &VrpnStats,
 ) -> String {
@@ -250,14 +246,16 @@ async fn serve(
     }
     let mut out = Vec::new();
     let now = crate::clock::realtime_us().max(0) as u64;
-    wire::message(
-        &mut out,
-        now,
-        0,
-        wire::SENDER_DESCRIPTION,
-        0,
-        &wire::description(name),
-    );
+    for (id, (name, _)) in trackers.iter().enumerate() {
+        wire::message(
+            &mut out,
+            now,
+            id as i32,
+            wire::SENDER_DESCRIPTION,
+            0,
+            &wire::description(name),
+        );
+    }
     for (id, t) in wire::TYPE_NAMES.iter().enumerate() {
         wire::message(
             &mut out,
@@ -274,37 +272,57 @@ async fn serve(
     let (mut rd, mut wr) = stream.into_split();
     let (tx, mut rx) = mpsc::channel::<FromClient>(16);
     let reader = tokio::spawn(async move { read_client(&mut rd, tx).await });
-    let mut seq = 0u32;
-    let mut last: Option<u64> = None;
-    // An estimate already there is sent at once.
-    estimates.mark_changed();
-    let why = loop {
-        out.clear();
-        tokio::select! {
-            _ = shutdown.changed() => break "the daemon stops".to_string(),
-            changed = estimates.changed() => {
-                if changed.is_err() {
-                    break "the estimates ended".into();
-                }
-                let Some(e) = *estimates.borrow_and_update() else { continue };
+    // Each tracker's estimates, as they change, into one queue: (sender, estimate); `None`
+    // when a tracker's estimates end.
+    let (est_tx, mut est_rx) = mpsc::channel::<Option<(usize, OutgoingEstimate)>>(16);
+    let mut forwarders = tokio::task::JoinSet::new();
+    for (id, (_, estimates)) in trackers.iter().enumerate() {
+        let (mut estimates, tx) = (estimates.clone(), est_tx.clone());
+        forwarders.spawn(async move {
+            // An estimate already there is sent at once.
+            estimates.mark_changed();
+            let mut last: Option<u64> = None;
+            while estimates.changed().await.is_ok() {
+                let Some(e) = *estimates.borrow_and_update() else {
+                    continue;
+                };
                 if last == Some(e.seq) {
                     continue;
                 }
                 last = Some(e.seq);
+                if tx.send(Some((id, e))).await.is_err() {
+                    return;
+                }
+            }
+            let _ = tx.send(None).await;
+        });
+    }
+    drop(est_tx);
+    let mut seq = 0u32;
+    let why = loop {
+        out.clear();
+        tokio::select! {
+            _ = shutdown.changed() => break "the daemon stops".to_string(),
+            got = est_rx.recv() => {
+                let Some(Some((id, e))) = got else {
+                    break "the estimates ended".into();
+                };
                 let Some((pos, quat, vel, dquat)) = report(&e) else { continue };
+                let sender = id as i32;
                 seq = seq.wrapping_add(1);
-                wire::message(&mut out, e.capture_us, 0, wire::TYPE_POS_QUAT, seq, &wire::pos_quat(0, pos, quat));
+                wire::message(&mut out, e.capture_us, sender, wire::TYPE_POS_QUAT, seq, &wire::pos_quat(0, pos, quat));
                 seq = seq.wrapping_add(1);
-                wire::message(&mut out, e.capture_us, 0, wire::TYPE_VELOCITY, seq, &wire::velocity(0, vel, dquat, VELOCITY_DT_S));
+                wire::message(&mut out, e.capture_us, sender, wire::TYPE_VELOCITY, seq, &wire::velocity(0, vel, dquat, VELOCITY_DT_S));
                 stats.reports.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             }
             msg = rx.recv() => {
                 match msg {
-                    Some(FromClient::Ping(object)) if object == name => {
-                        seq = seq.wrapping_add(1);
-                        wire::message(&mut out, crate::clock::realtime_us().max(0) as u64, 0, wire::TYPE_PONG, seq, &[]);
+                    Some(FromClient::Ping(object)) => {
+                        if let Some(id) = trackers.iter().position(|(n, _)| *n == object) {
+                            seq = seq.wrapping_add(1);
+                            wire::message(&mut out, crate::clock::realtime_us().max(0) as u64, id as i32, wire::TYPE_PONG, seq, &[]);
+                        }
                     }
-                    Some(FromClient::Ping(_)) => {}
                     None => break "it closed the connection".into(),
                 }
             }

@@ -124,6 +124,49 @@ pub fn frame_of<R: Rng>(cam: &Camera, p: &Vector3<f64>, seq: u64, t_us: u64, rng
     f
 }
 
+/// The frame a camera takes of lights at `ps` (room frame; one spot each, as bright as
+/// [`frame_of`]'s).
+pub fn frame_of_lights<R: Rng>(
+    cam: &Camera,
+    ps: &[Vector3<f64>],
+    seq: u64,
+    t_us: u64,
+    rng: &mut R,
+) -> Frame {
+    let spots: Vec<Spot> = ps
+        .iter()
+        .filter_map(|p| cam.project_room(&RoomPoint(*p)))
+        .map(|px| Spot {
+            u: px.u,
+            v: px.v,
+            sigma: 1.2,
+            peak: 200.0,
+        })
+        .collect();
+    let mut f = Frame::new();
+    render(&mut f, cam.width, cam.height, &spots, 5.0, 1.0, rng);
+    f.seq = seq;
+    f.timestamp_us = t_us;
+    f
+}
+
+/// Config text with `[[vehicles]]` instead of `[vehicle]` and `[link]`: [`config_text`]'s room,
+/// cameras and stream, and one entry per `(name, light z offset, pad, link address)`.
+pub fn fleet_config_text(listen: &str, vehicles: &[(&str, [f64; 3], &str)]) -> String {
+    let base = config_text(listen, "udpout:127.0.0.1:9", "");
+    let start = base.find("[vehicle]").unwrap();
+    let stream = base.find("[stream]").unwrap();
+    let link = base.find("[link]").unwrap();
+    let mut text = format!("{}{}", &base[..start], &base[stream..link]);
+    for (name, pad, address) in vehicles {
+        text.push_str(&format!(
+            "\n[[vehicles]]\nname = \"{name}\"\nlight_offset_frd_m = [0.0, 0.0, -0.03]\nstart_position_m = [{}, {}, {}]\n[vehicles.link]\naddress = \"{address}\"\ntimestamps = \"source\"\nrate_hz = 50.0\n",
+            pad[0], pad[1], pad[2]
+        ));
+    }
+    text
+}
+
 /// Streams frames `first..first + n` of a light moving near the room centre to a daemon, waiting for each
 /// frame's acknowledgement; returns the capture times and light positions.
 pub async fn feed(
