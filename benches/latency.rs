@@ -9,7 +9,9 @@
 //! from /proc. Figures go to BENCHMARKS.md.
 //!
 //! It runs the daemon several times in one go, so that costs are read as ratios within one
-//! run: without the view; tracking a vehicle with four LEDs (issue 14) instead of one light; with the view served (`[ui]`) and a WebSocket client
+//! run: without the view; tracking a vehicle with four LEDs (issue 14) instead of one light;
+//! four single-light vehicles (`[[vehicles]]`, issue 28), each on a link of its own to an
+//! autopilot of its own, with the VRPN server on and a client reading every report; with the view served (`[ui]`) and a WebSocket client
 //! reading every message (the daemon's own cost: a browser elsewhere); with headless Chromium
 //! drawing the page on this machine, at normal priority and at `nice -n 19` (skipped, saying
 //! so, without Chromium); with Chromium watching and without the view, the daemon at a
@@ -172,6 +174,75 @@ fn main() {
         }
     }
 
+    // Four single-light vehicles (issue 28): one light each at the corners of a 0.6 m
+    // square around the room centre, moving as above; a link and an autopilot each, and the
+    // VRPN server serving a tracker per vehicle to a client that reads every report.
+    let corners = [(-0.3, -0.3), (0.3, -0.3), (0.3, 0.3), (-0.3, 0.3)];
+    let fleet_aps: Vec<UdpSocket> = corners
+        .iter()
+        .map(|_| {
+            let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+            s.set_read_timeout(Some(Duration::from_millis(1))).unwrap();
+            s
+        })
+        .collect();
+    let mut fleet = cfg.clone();
+    fleet.vehicles = corners
+        .iter()
+        .zip(&fleet_aps)
+        .enumerate()
+        .map(|(i, (c, ap))| {
+            let mut link = cfg.link.clone();
+            link.address = format!("udpout:127.0.0.1:{}", ap.local_addr().unwrap().port());
+            fisheye_mocap::config::FleetVehicleConfig {
+                name: format!("v{i}"),
+                light_offset_frd_m: cfg.vehicle.light_offset_frd_m,
+                lights_frd_m: None,
+                lever_arm: cfg.vehicle.lever_arm,
+                start_position_m: [c.0, c.1 + 0.1, 1.0],
+                start_sigma_m: 0.1,
+                link,
+            }
+        })
+        .collect();
+    fleet.vehicle = fisheye_mocap::config::VehicleConfig::absent();
+    fleet.link = fisheye_mocap::config::LinkConfig::absent();
+    fleet.vrpn = Some(fisheye_mocap::vrpn::VrpnSettings {
+        listen: VRPN_ADDRESS.into(),
+        allow_remote: false,
+    });
+    let fleet_path = dir.path().join("four-vehicles.toml");
+    std::fs::write(&fleet_path, toml::to_string(&fleet).unwrap()).unwrap();
+    Config::load(&fleet_path).expect("the four-vehicle config loads");
+    let mut fleet_frames: Vec<Vec<Vec<u8>>> = vec![Vec::new(); cams.len()];
+    for k in 0..FRAMES_PER_CAMERA {
+        let x = -0.01 + 0.02 * k as f64 / (FRAMES_PER_CAMERA - 1) as f64;
+        for (i, cam) in cams.iter().enumerate() {
+            let spots_here: Vec<spots::Spot> = corners
+                .iter()
+                .filter_map(|c| cam.project_room(&RoomPoint(Vector3::new(c.0 + x, c.1 + 0.1, 1.0))))
+                .map(|px| spots::Spot {
+                    u: px.u,
+                    v: px.v,
+                    sigma: 1.2,
+                    peak: 200.0,
+                })
+                .collect();
+            let mut fr = Frame::new();
+            spots::render(
+                &mut fr,
+                cam.width,
+                cam.height,
+                &spots_here,
+                5.0,
+                1.0,
+                &mut rng,
+            );
+            fleet_frames[i].push(fr.packed());
+        }
+    }
+    let fleet_ap_refs: Vec<&UdpSocket> = fleet_aps.iter().collect();
+
     let chromium =
         std::env::var("FISHEYE_MOCAP_CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
     let have_browser = std::path::Path::new(&chromium).exists();
@@ -179,29 +250,37 @@ fn main() {
     let mut pooled: Option<(Vec<f64>, Vec<f64>)> = None;
     runs.push((
         "without the live view",
-        run(&cfg_path, &cams, &frames, &ap, None),
+        run(&cfg_path, &cams, &frames, &[&ap], None),
     ));
     runs.push((
         "a vehicle with four LEDs (pose and attitude), without the live view",
-        run(&body_path, &cams, &body_frames, &ap, None),
+        run(&body_path, &cams, &body_frames, &[&ap], None),
+    ));
+    runs.push((
+        "four single-light vehicles, a link each, VRPN served to a client (issue 28)",
+        run(&fleet_path, &cams, &fleet_frames, &fleet_ap_refs, None),
+    ));
+    runs.push((
+        "without the live view, after the four vehicles",
+        run(&cfg_path, &cams, &frames, &[&ap], None),
     ));
     // The daemon's own cost of the view: a client that reads every message and draws nothing
     // (a browser on another machine).
     runs.push((
         "live view, a WebSocket reader watching (the daemon's own cost)",
-        run(&ui_path, &cams, &frames, &ap, Some(READER)),
+        run(&ui_path, &cams, &frames, &[&ap], Some(READER)),
     ));
     if have_browser {
         runs.push((
             "live view, headless Chromium watching",
-            run(&ui_path, &cams, &frames, &ap, Some(&chromium)),
+            run(&ui_path, &cams, &frames, &[&ap], Some(&chromium)),
         ));
         // The same browser at the lowest CPU priority, as a viewer beside the daemon on a
         // small machine should run.
         let niced = format!("nice:{chromium}");
         runs.push((
             "live view, headless Chromium at nice 19 watching",
-            run(&ui_path, &cams, &frames, &ap, Some(&niced)),
+            run(&ui_path, &cams, &frames, &[&ap], Some(&niced)),
         ));
         // The daemon at a real-time priority (as config/fisheye-mocap.service runs it): the
         // browser, at its normal priority, no longer preempts the pipeline.
@@ -226,7 +305,7 @@ fn main() {
                         &mut unwatched,
                     )
                 };
-                let f = run_daemon(cfg, &cams, &frames, &ap, browser, true);
+                let f = run_daemon(cfg, &cams, &frames, &[&ap], browser, true);
                 pool.extend_from_slice(&f.steady);
                 runs.push((name, f));
             }
@@ -241,7 +320,7 @@ fn main() {
         }
         runs.push((
             "without the live view, again",
-            run(&cfg_path, &cams, &frames, &ap, None),
+            run(&cfg_path, &cams, &frames, &[&ap], None),
         ));
     } else {
         println!(
@@ -283,6 +362,31 @@ fn percentile(v: &[f64], p: f64) -> f64 {
 
 /// The live view's address in the run that serves it.
 const UI_ADDRESS: &str = "127.0.0.1:5712";
+/// The VRPN server's in the four-vehicle run.
+const VRPN_ADDRESS: &str = "127.0.0.1:5713";
+
+/// A VRPN client until `stop`: the cookie exchanged, then every byte the server sends read
+/// (and counted) as a tracking client would.
+fn read_vrpn(stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -> u64 {
+    use std::io::Read;
+    let mut s = loop {
+        match TcpStream::connect(VRPN_ADDRESS) {
+            Ok(s) => break s,
+            Err(_) => std::thread::sleep(Duration::from_millis(50)),
+        }
+    };
+    s.write_all(&fisheye_mocap::vrpn::wire::cookie()).unwrap();
+    s.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+    let (mut n, mut buf) = (0u64, vec![0u8; 65536]);
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        match s.read(&mut buf) {
+            Ok(0) => break,
+            Ok(k) => n += k as u64,
+            Err(_) => {}
+        }
+    }
+    n
+}
 /// `browser` for the run watched by [`read_feed`] instead of a browser.
 const READER: &str = "reader";
 
@@ -335,22 +439,24 @@ fn run(
     cfg_path: &std::path::Path,
     cams: &[fisheye_mocap::camera::Camera],
     frames: &[Vec<Vec<u8>>],
-    ap: &UdpSocket,
+    aps: &[&UdpSocket],
     browser: Option<&str>,
 ) -> Figures {
-    run_daemon(cfg_path, cams, frames, ap, browser, false)
+    run_daemon(cfg_path, cams, frames, aps, browser, false)
 }
 
-/// One daemon run; with `realtime` the daemon runs under SCHED_FIFO (`chrt -f`).
+/// One daemon run, an autopilot on each of `aps` (one per vehicle); with `realtime` the
+/// daemon runs under SCHED_FIFO (`chrt -f`). A config with `[vrpn]` gets a VRPN client.
 fn run_daemon(
     cfg_path: &std::path::Path,
     cams: &[fisheye_mocap::camera::Camera],
     frames: &[Vec<Vec<u8>>],
-    ap: &UdpSocket,
+    aps: &[&UdpSocket],
     browser: Option<&str>,
     realtime: bool,
 ) -> Figures {
-    let port = ap.local_addr().unwrap().port();
+    let ports: Vec<u16> = aps.iter().map(|a| a.local_addr().unwrap().port()).collect();
+    let vrpn = Config::load(cfg_path).is_ok_and(|c| c.vrpn.is_some());
     let mut child = realtime::command(env!("CARGO_BIN_EXE_fisheye-mocap"), realtime)
         .args(["run", "--status-every", "4", "--config"])
         .arg(cfg_path)
@@ -409,13 +515,22 @@ fn run_daemon(
     // The autopilot: a thread of its own that stamps each message as it arrives (so that
     // writing the next frames never delays a reception's stamp).
     let mut buf = [0u8; 2048];
-    while ap.recv_from(&mut buf).is_ok() {} // what an earlier run left
+    for ap in aps {
+        while ap.recv_from(&mut buf).is_ok() {} // what an earlier run left
+    }
     let stop_ap = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let autopilot = {
-        let ap = ap.try_clone().unwrap();
+    let autopilots: Vec<_> = aps
+        .iter()
+        .map(|ap| {
+            let ap = ap.try_clone().unwrap();
+            let stop = stop_ap.clone();
+            std::thread::spawn(move || receive(&ap, &stop, realtime))
+        })
+        .collect();
+    let vrpn_reader = vrpn.then(|| {
         let stop = stop_ap.clone();
-        std::thread::spawn(move || receive(&ap, &stop, realtime))
-    };
+        std::thread::spawn(move || read_vrpn(stop))
+    });
     // The cameras (this thread): at the daemon's priority in the real-time runs, as a camera's
     // driver would not wait for a browser either.
     if realtime {
@@ -460,10 +575,9 @@ fn run_daemon(
     std::thread::sleep(Duration::from_millis(300));
     stop_ap.store(true, std::sync::atomic::Ordering::Relaxed);
     let settle_us = 1_000_000 + (SETTLE_SECONDS * 1e6) as u64;
-    let got: Vec<(u64, f64)> = autopilot
-        .join()
-        .unwrap()
+    let got: Vec<(u64, f64)> = autopilots
         .into_iter()
+        .flat_map(|a| a.join().unwrap())
         .filter_map(|(usec, at)| {
             sent_at
                 .get(&usec)
@@ -489,6 +603,11 @@ fn run_daemon(
         .find(|l| l.starts_with("VmRSS"))
         .unwrap_or("VmRSS: ? kB")
         .to_string();
+    if let Some(r) = vrpn_reader {
+        let n = r.join().unwrap();
+        println!("(the VRPN client read {n} bytes)");
+        assert!(n > 10_000, "the VRPN client read only {n} bytes");
+    }
     if let Some(w) = watcher.as_mut() {
         let _ = w.kill();
         let _ = w.wait();
@@ -519,7 +638,7 @@ fn run_daemon(
     }
     assert!(
         !e2e.is_empty(),
-        "the bench's autopilot on UDP {port} received no VISION_POSITION_ESTIMATE: the setup does not hold"
+        "the bench's autopilots on UDP {ports:?} received no VISION_POSITION_ESTIMATE: the setup does not hold"
     );
     assert!(
         !status_lines.is_empty(),
