@@ -367,7 +367,17 @@ fn inside_a_namespace_the_page_works_with_its_token_on_a_lan_address() {
 /// Opens `url` in headless Chromium through ChromeDriver and checks the page: both cameras'
 /// thumbnails and the 3D view updating, the estimate shown, no console errors, a screenshot in
 /// `target/<screenshot>`.
+/// The one vehicle's estimate line of the page.
+fn one_light_line(est: &str) -> bool {
+    (est.starts_with("light: ") || est.starts_with("coasting: ")) && est.contains("light at (")
+}
+
 fn page_in_chromium(url: &str, screenshot: &str) {
+    page_in_chromium_with(url, screenshot, one_light_line)
+}
+
+/// [`page_in_chromium`], the estimate line judged by `estimate_ok`.
+fn page_in_chromium_with(url: &str, screenshot: &str, estimate_ok: fn(&str) -> bool) {
     let driver_port = free_port();
     let driver =
         std::env::var("FISHEYE_MOCAP_CHROMEDRIVER").unwrap_or_else(|_| "chromedriver".into());
@@ -457,10 +467,7 @@ fn page_in_chromium(url: &str, screenshot: &str) {
         "",
     );
     let est = json(&r)["value"].as_str().unwrap_or("").to_string();
-    assert!(
-        (est.starts_with("light: ") || est.starts_with("coasting: ")) && est.contains("light at ("),
-        "{est}"
-    );
+    assert!(estimate_ok(&est), "{est}");
     // No console errors.
     let (_, r) = http(
         driver_port,
@@ -712,4 +719,132 @@ fn the_view_has_a_slot_per_camera_local_or_remote_each_in_its_own() {
         other.blobs.is_empty() && other.last_frame_us == 0,
         "cam2's slot was written"
     );
+}
+
+/// Config text of two single-light vehicles with the live view on `127.0.0.1:port`.
+fn fleet_with_view(port: u16) -> fisheye_mocap::config::Config {
+    let text = common::daemon::fleet_config_text(
+        "127.0.0.1:0",
+        &[
+            ("red", [-0.5, 0.3, 1.0], "udpout:127.0.0.1:9"),
+            ("blue", [0.5, -0.3, 1.0], "udpout:127.0.0.1:10"),
+        ],
+    ) + &format!("\n[ui]\nlisten = \"127.0.0.1:{port}\"\n");
+    fisheye_mocap::config::Config::parse(&text, Path::new("test.toml")).unwrap()
+}
+
+/// Streams `n` frame groups of the two lights of [`fleet_with_view`] flying lines from their
+/// pads, in lockstep, about 30 Hz; returns the last positions.
+async fn fly_two(
+    d: &fisheye_mocap::daemon::Daemon,
+    cams: &[fisheye_mocap::camera::Camera],
+    n: u64,
+) -> [nalgebra::Vector3<f64>; 2] {
+    use rand::SeedableRng;
+    use tokio::io::AsyncWriteExt;
+    let mut sock = tokio::net::TcpStream::connect(d.listening.tcp().unwrap())
+        .await
+        .unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+    let mut lights = [nalgebra::Vector3::zeros(); 2];
+    for k in 0..n {
+        let t = 1_000_000 + k * 33_333;
+        let s = 0.002 * (k % 150) as f64;
+        lights = [
+            nalgebra::Vector3::new(-0.5 + s, 0.3, 1.0),
+            nalgebra::Vector3::new(0.5 - s, -0.3, 1.0),
+        ];
+        for (i, cam) in cams.iter().enumerate() {
+            let f = common::daemon::frame_of_lights(cam, &lights, k, t, &mut rng);
+            fisheye_mocap::source::stream::write_grey_frame(&mut sock, i as u32, &f)
+                .await
+                .unwrap();
+        }
+        sock.flush().await.unwrap();
+        for _ in 0..cams.len() {
+            let (mut rd, _) = sock.split();
+            tokio::time::timeout(
+                Duration::from_secs(5),
+                fisheye_mocap::source::stream::read_ack(&mut rd),
+            )
+            .await
+            .unwrap()
+            .unwrap();
+        }
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+    lights
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_several_vehicles_the_view_shows_each_one() {
+    let cfg = fleet_with_view(0);
+    let cams = cfg.cameras().unwrap();
+    let d = fisheye_mocap::daemon::Daemon::start(&cfg, &Default::default())
+        .await
+        .unwrap();
+    let view = d.ui_address.expect("the view's address");
+    let last = fly_two(&d, &cams, 30).await;
+    let seen = tokio::task::spawn_blocking(move || {
+        read_ws(view, |op, payload| {
+            if op != 1 {
+                return false;
+            }
+            let m: serde_json::Value = serde_json::from_slice(payload).unwrap();
+            let Some(vs) = m["vehicles"].as_array() else {
+                return false;
+            };
+            let names: Vec<&str> = vs.iter().filter_map(|v| v["name"].as_str()).collect();
+            let near = |v: &serde_json::Value, p: &nalgebra::Vector3<f64>| {
+                v["position"].as_array().is_some_and(|a| {
+                    let q: Vec<f64> = a.iter().filter_map(|x| x.as_f64()).collect();
+                    q.len() == 3 && (nalgebra::Vector3::new(q[0], q[1], q[2]) - p).norm() < 0.01
+                })
+            };
+            // Each camera sees the lights (every blob's rays: no one light is "tracked").
+            let cams_see = m["cameras"]
+                .as_array()
+                .is_some_and(|c| c.iter().all(|c| c["tracking"] == "tracked"));
+            names == ["red", "blue"] && near(&vs[0], &last[0]) && near(&vs[1], &last[1]) && cams_see
+        })
+    })
+    .await
+    .unwrap();
+    d.stop().await;
+    assert!(seen, "the view never showed both vehicles where they are");
+}
+
+#[test]
+#[ignore = "needs Chromium and ChromeDriver: apt-get install chromium chromium-driver && cargo test --test ui -- --ignored"]
+fn with_several_vehicles_the_page_names_each_one_in_headless_chromium() {
+    let port = free_port();
+    let cfg = fleet_with_view(port);
+    let cams = cfg.cameras().unwrap();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let d = rt
+        .block_on(fisheye_mocap::daemon::Daemon::start(
+            &cfg,
+            &Default::default(),
+        ))
+        .unwrap();
+    // The vehicles fly while the page loads and draws (about 12 s of frames).
+    let feeder = rt.spawn(async move {
+        fly_two(&d, &cams, 400).await;
+        d
+    });
+    page_in_chromium_with(
+        &format!("http://127.0.0.1:{port}/"),
+        "ui-fleet-screenshot.png",
+        |est| {
+            ["red ", "blue "].iter().all(|n| {
+                est.contains(&format!("{n}light: (")) || est.contains(&format!("{n}coasting: ("))
+            })
+        },
+    );
+    let d = rt.block_on(feeder).unwrap();
+    rt.block_on(d.stop());
 }

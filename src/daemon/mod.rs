@@ -519,6 +519,9 @@ impl Daemon {
         let mut ui_address = None;
         if let Some((bound, hub)) = ui {
             hub.set_link(link_stats.clone());
+            if cfg.is_fleet() {
+                hub.set_vehicles(&links);
+            }
             ui_address = Some(bound.address);
             tracing::info!(address = %format!("http://{}/", bound.address), "live view");
             threads.push(bound.spawn(shutdown_rx.clone())?);
@@ -689,7 +692,7 @@ fn per_vehicle_path(path: &std::path::Path, name: &str) -> std::path::PathBuf {
 }
 
 /// The fusion thread with several vehicles: observations in, each vehicle's newest estimate
-/// out to its own channel. The live view shows the first vehicle's. A panic (a bug, never
+/// out to its own channel and to the live view. A panic (a bug, never
 /// expected) is logged and the fleet started afresh, every vehicle with a new filter epoch.
 #[allow(clippy::too_many_arguments)]
 fn fleet_worker(
@@ -716,8 +719,8 @@ fn fleet_worker(
                     if let Some(tx) = est_txs.get(i) {
                         tx.send_replace(Some(est));
                     }
-                    if let (Some(h), 0) = (&hub, i) {
-                        h.estimate(&est, clock::now_us());
+                    if let Some(h) = &hub {
+                        h.vehicle_estimate(i, &est, clock::now_us());
                     }
                     if let Some(c) = csvs.get_mut(i) {
                         c.write(&est, e.raw());

@@ -81,12 +81,23 @@ pub struct TrackPoint {
     pub sigma_m: f64,
 }
 
+/// One vehicle of several, as the view shows it.
+#[derive(Debug, Clone)]
+pub struct VehicleView {
+    pub name: String,
+    pub estimate: Option<(OutgoingEstimate, u64)>,
+    pub link: Option<Arc<LinkStats>>,
+}
+
 /// The shared state.
 pub struct UiHub {
     pub cameras: Vec<Mutex<CameraView>>,
     pub estimate: Mutex<Option<(OutgoingEstimate, u64)>>,
     pub track: Mutex<VecDeque<TrackPoint>>,
     pub link: Mutex<Option<Arc<LinkStats>>>,
+    /// With several vehicles: each one's name, newest estimate (and when it was made, our
+    /// clock) and link; empty with one vehicle (`estimate` and `link` are its).
+    pub vehicles: Mutex<Vec<VehicleView>>,
     /// The pattern's lights, room frame.
     pub pattern: Vec<RoomPoint>,
     /// `fusion.triangulation.min_parallax_deg`, radians, for the covered volume.
@@ -151,6 +162,7 @@ impl UiHub {
             estimate: Mutex::new(None),
             track: Mutex::new(VecDeque::new()),
             link: Mutex::new(None),
+            vehicles: Mutex::new(Vec::new()),
             pattern,
             min_parallax_rad,
             heading_deg,
@@ -182,6 +194,9 @@ impl UiHub {
                 (Tracking::Tracked, Some(*position))
             }
             (true, Some(TrackOutcome::Coasting { .. })) => (Tracking::Coasting, None),
+            // Every blob of the frame (several vehicles): no one light is tracked, and the
+            // camera sees what it gave rays of.
+            (true, None) if !obs.lights.is_empty() => (Tracking::Tracked, None),
             (true, Some(TrackOutcome::Lost)) | (true, None) => (Tracking::Lost, None),
         };
         v.tracking = tracking;
@@ -308,6 +323,33 @@ impl UiHub {
         let keep_from = est.capture_us.saturating_sub((TRACK_SECONDS * 1e6) as u64);
         while t.front().is_some_and(|f| f.capture_us < keep_from) {
             t.pop_front();
+        }
+    }
+
+    /// Several vehicles: their names and links, in the config's order (the first's estimate
+    /// and link are also `estimate` and `link`).
+    pub fn set_vehicles(&self, vehicles: &[(String, Arc<LinkStats>)]) {
+        if let Ok(mut v) = self.vehicles.lock() {
+            *v = vehicles
+                .iter()
+                .map(|(name, link)| VehicleView {
+                    name: name.clone(),
+                    estimate: None,
+                    link: Some(link.clone()),
+                })
+                .collect();
+        }
+    }
+
+    /// Vehicle `i`'s new estimate, made at `now_us`; the first's is also the main one.
+    pub fn vehicle_estimate(&self, i: usize, est: &OutgoingEstimate, now_us: u64) {
+        if i == 0 {
+            self.estimate(est, now_us);
+        }
+        if let Ok(mut v) = self.vehicles.try_lock() {
+            if let Some(slot) = v.get_mut(i) {
+                slot.estimate = Some((*est, now_us));
+            }
         }
     }
 

@@ -76,6 +76,22 @@ pub struct EstimateState {
     pub mode: &'static str,
 }
 
+/// One vehicle of several: its newest estimate (none yet: `position` is `None`) and its link's
+/// counts.
+#[derive(Debug, Serialize)]
+pub struct VehicleState {
+    pub name: String,
+    pub position: Option<[f64; 3]>,
+    /// The largest one-sigma, metres.
+    pub sigma_m: Option<f64>,
+    pub age_ms: Option<f64>,
+    /// As [`EstimateState::mode`]; "waiting" before the first estimate.
+    pub mode: &'static str,
+    pub sent: u64,
+    pub withheld: u64,
+    pub autopilot_up: bool,
+}
+
 /// An estimate older than this, milliseconds, and the view says the vehicle is coasting.
 pub const COASTING_MS: f64 = 100.0;
 
@@ -113,6 +129,8 @@ pub struct State {
     /// x, y, z, largest sigma.
     pub track: Vec<[f64; 4]>,
     pub link: Option<LinkState>,
+    /// With several vehicles, each one (the first's is also `estimate` and `link`).
+    pub vehicles: Vec<VehicleState>,
 }
 
 fn v3(v: &nalgebra::Vector3<f64>) -> [f64; 3] {
@@ -274,6 +292,38 @@ pub fn state(hub: &UiHub, rates: &mut Rates) -> State {
         .ok()
         .and_then(|l| l.clone())
         .map(|l| link_state(&l, hub.heading_deg, now));
+    let vehicles = hub
+        .vehicles
+        .lock()
+        .map(|v| v.clone())
+        .unwrap_or_default()
+        .into_iter()
+        .map(|v| {
+            let age_ms = v
+                .estimate
+                .map(|(_, made)| now.saturating_sub(made) as f64 * 1e-3);
+            let link = v.link.as_ref();
+            let count = |c: &std::sync::atomic::AtomicU64| c.load(Ordering::Relaxed);
+            VehicleState {
+                mode: match (&v.estimate, age_ms) {
+                    (None, _) => "waiting",
+                    (Some(_), Some(a)) if a > COASTING_MS => "coasting",
+                    (Some((e, _)), _) => e.kind.name(),
+                },
+                position: v.estimate.map(|(e, _)| v3(&e.position.0)),
+                sigma_m: v
+                    .estimate
+                    .map(|(e, _)| e.covariance.diagonal().map(|x| x.max(0.0).sqrt()).max()),
+                age_ms,
+                sent: link.map_or(0, |l| count(&l.sent)),
+                withheld: link.map_or(0, |l| {
+                    count(&l.withheld) + count(&l.withheld_uncertain) + count(&l.withheld_future)
+                }),
+                autopilot_up: link.is_some_and(|l| l.autopilot_up.load(Ordering::Relaxed)),
+                name: v.name,
+            }
+        })
+        .collect();
     State {
         kind: "state",
         unix_ms: unix,
@@ -282,6 +332,7 @@ pub fn state(hub: &UiHub, rates: &mut Rates) -> State {
         rays,
         track,
         link,
+        vehicles,
     }
 }
 

@@ -156,6 +156,7 @@
       }
     }
   }
+  const VEHICLE_COLOURS = ["#6e6", "#f96", "#6cf", "#fd5", "#e7f", "#ccc"];
   function drawMoving(ctx, P) {
     if (state) {
       ctx.strokeStyle = "rgba(230,90,230,0.8)"; ctx.lineWidth = 1;
@@ -178,6 +179,14 @@
       }
       const ap = state.link && state.link.autopilot_position;
       if (ap) { ctx.strokeStyle = "#fff"; const p = P(ap); if (p) { ctx.strokeRect(p[0] - 4, p[1] - 4, 8, 8); } }
+      // Several vehicles: each one's newest estimate, a dot of its own colour with its name.
+      (state.vehicles || []).forEach((v, i) => {
+        if (!v.position) return;
+        ctx.fillStyle = VEHICLE_COLOURS[i % VEHICLE_COLOURS.length];
+        dot(ctx, P, v.position, 4);
+        const p = P(v.position);
+        if (p) ctx.fillText(v.name, p[0] + 6, p[1] + 12);
+      });
     }
   }
 
@@ -193,7 +202,12 @@
     }
     if (state && textDue) {
       const e = state.estimate;
-      $("estimate").textContent = e
+      const vs = state.vehicles || [];
+      $("estimate").textContent = vs.length
+        ? vs.map((v) => v.position
+          ? `${v.name} ${v.mode}: (${fmt(v.position[0], 3)}, ${fmt(v.position[1], 3)}, ${fmt(v.position[2], 3)}) m, sigma ${fmt(v.sigma_m * 1e3, 2)} mm, ${fmt(v.age_ms, 0)} ms old, sent ${v.sent}, withheld ${v.withheld}, autopilot ${v.autopilot_up ? "up" : "down"}`
+          : `${v.name}: no estimate yet`).join(" | ")
+        : e
         ? `${e.mode}: ${e.mode === "light" ? "light" : "centre of gravity"} at (${fmt(e.position[0], 3)}, ${fmt(e.position[1], 3)}, ${fmt(e.position[2], 3)}) m, sigma (${fmt(e.sigma[0] * 1e3, 2)}, ${fmt(e.sigma[1] * 1e3, 2)}, ${fmt(e.sigma[2] * 1e3, 2)}) mm, ${e.cameras} cameras, resets ${e.reset_epoch}, ${fmt(e.age_ms, 0)} ms old`
         : "no estimate yet";
       const l = state.link;
