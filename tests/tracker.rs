@@ -184,3 +184,45 @@ fn a_merged_centroid_says_how_far_off_it_may_be() {
     assert!((0.7..=2.0).contains(&rms), "RMS {rms}");
     assert!(max < 4.0, "max {max}");
 }
+
+#[test]
+fn every_blob_is_found_in_the_box_around_the_lights_and_a_new_one_within_the_full_search_period() {
+    // Several vehicles' search (`Tracker::gather_all`): the whole frame, then the box around
+    // its blobs; a light nearing the box's edge, or their number changing, searches the whole
+    // frame again; a light that comes into view far away is found within ALL_FULL_EVERY frames.
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut tracker = Tracker::new(TrackerParams::default(), DetectorParams::default(), vec![]);
+    let two = [light(300.0, 400.0), light(360.0, 420.0)];
+    assert_eq!(tracker.gather_all(&frame_at(&two, 0, &mut rng)), 2);
+    assert_eq!(
+        tracker.window(),
+        None,
+        "the first search is the whole frame's"
+    );
+    assert_eq!(tracker.gather_all(&frame_at(&two, 1, &mut rng)), 2);
+    let b = tracker.window().expect("then the box around the lights");
+    assert!(b.w < W / 2 && b.h < W / 2, "{b:?}");
+    assert!(b.contains(fisheye_mocap::geometry::Pixel::new(300.0, 400.0)));
+    // A light moving towards the box's edge: every frame finds both, box or whole frame.
+    for k in 2..40u64 {
+        let moved = [light(300.0 - 4.0 * k as f64, 400.0), light(360.0, 420.0)];
+        assert_eq!(
+            tracker.gather_all(&frame_at(&moved, k, &mut rng)),
+            2,
+            "frame {k}"
+        );
+    }
+    // A third light far from the box: found within the full-search period.
+    let three = [
+        light(150.0, 400.0),
+        light(360.0, 420.0),
+        light(700.0, 120.0),
+    ];
+    let found = (40..40 + u64::from(fisheye_mocap::detect::tracker::ALL_FULL_EVERY) + 1)
+        .position(|k| tracker.gather_all(&frame_at(&three, k, &mut rng)) == 3);
+    assert!(found.is_some(), "the new light was never found");
+    eprintln!(
+        "the new light found {} frames after it came",
+        found.unwrap()
+    );
+}

@@ -75,7 +75,15 @@ pub struct Tracker {
     statics_seen: usize,
     /// The tracking window searched in the last frame (`None`: none, or the whole image).
     window: Option<Roi>,
+    /// Every blob's search ([`Tracker::gather_all`]): the box around the blobs of the last
+    /// whole-frame search and how many there were, and the frames searched in it since.
+    all_box: Option<(Roi, usize)>,
+    frames_in_box: u32,
 }
+
+/// [`Tracker::gather_all`] searches the whole frame at least every this many frames (a light
+/// that comes into view outside the box is found within them).
+pub const ALL_FULL_EVERY: u32 = 8;
 
 impl Tracker {
     pub fn new(params: TrackerParams, detector: DetectorParams, statics: Vec<StaticLight>) -> Self {
@@ -87,6 +95,8 @@ impl Tracker {
             candidates: Vec::with_capacity(16),
             statics_seen: 0,
             window: None,
+            all_box: None,
+            frames_in_box: 0,
         }
     }
 
@@ -178,13 +188,55 @@ impl Tracker {
             .copied()
     }
 
-    /// Every blob of the whole frame that is not a static light, without a window or a
-    /// prediction (several vehicles: `pipeline::fleet` shares them out); how many there are.
+    /// Every blob of the frame that is not a static light, without a prediction (several
+    /// vehicles: `pipeline::fleet` shares them out); how many there are. The whole frame is
+    /// searched, then the box around its blobs (widened by half a tracking window each way)
+    /// until a blob comes within a quarter window of the box's edge, their number changes or
+    /// [`ALL_FULL_EVERY`] frames pass: the window of the one-light tracker, for every light
+    /// at once (a whole 1280x800 frame costs about three times a box's search).
     pub fn gather_all(&mut self, frame: &Frame) -> usize {
         let measured = self.detector.threshold_for(frame);
-        self.window = None;
         self.state = None;
+        let side = self.params.window_fraction * f64::from(frame.width().min(frame.height()));
+        if let Some((roi, count)) = self.all_box.filter(|_| self.frames_in_box < ALL_FULL_EVERY) {
+            self.gather(frame, Some(roi), measured);
+            let margin = side / 4.0;
+            let inside = |p: &Pixel| {
+                p.u - f64::from(roi.x) >= margin
+                    && p.v - f64::from(roi.y) >= margin
+                    && f64::from(roi.x + roi.w) - p.u >= margin
+                    && f64::from(roi.y + roi.h) - p.v >= margin
+            };
+            let whole = |r: &Roi| r.w >= frame.width() && r.h >= frame.height();
+            if self.candidates.len() == count
+                && (whole(&roi) || self.candidates.iter().all(|(p, _, _)| inside(p)))
+            {
+                self.frames_in_box += 1;
+                self.window = Some(roi);
+                return self.candidates.len();
+            }
+        }
+        self.window = None;
         self.gather(frame, None, measured);
+        self.frames_in_box = 0;
+        let pad = side / 2.0;
+        let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for (p, _, _) in &self.candidates {
+            (u0, v0, u1, v1) = (u0.min(p.u), v0.min(p.v), u1.max(p.u), v1.max(p.v));
+        }
+        self.all_box = (!self.candidates.is_empty())
+            .then(|| {
+                let (x0, y0) = ((u0 - pad).max(0.0), (v0 - pad).max(0.0));
+                Roi {
+                    x: x0 as u32,
+                    y: y0 as u32,
+                    w: (u1 + pad - x0).max(1.0) as u32,
+                    h: (v1 + pad - y0).max(1.0) as u32,
+                }
+                .clip(frame.width(), frame.height())
+            })
+            .flatten()
+            .map(|r| (r, self.candidates.len()));
         self.candidates.len()
     }
 
