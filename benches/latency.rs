@@ -149,28 +149,9 @@ fn main() {
         let flu_to_frd = nalgebra::Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
         let r =
             nalgebra::Rotation3::from_euler_angles(0.0, 0.0, 0.3 + 0.035 * f).matrix() * flu_to_frd;
+        let points: Vec<Vector3<f64>> = leds.iter().map(|b| p + r * Vector3::from(*b)).collect();
         for (i, cam) in cams.iter().enumerate() {
-            let spots_here: Vec<spots::Spot> = leds
-                .iter()
-                .filter_map(|b| cam.project_room(&RoomPoint(p + r * Vector3::from(*b))))
-                .map(|px| spots::Spot {
-                    u: px.u,
-                    v: px.v,
-                    sigma: 1.2,
-                    peak: 200.0,
-                })
-                .collect();
-            let mut fr = Frame::new();
-            spots::render(
-                &mut fr,
-                cam.width,
-                cam.height,
-                &spots_here,
-                5.0,
-                1.0,
-                &mut rng,
-            );
-            body_frames[i].push(fr.packed());
+            body_frames[i].push(render_points(cam, &points, &mut rng));
         }
     }
 
@@ -217,28 +198,12 @@ fn main() {
     let mut fleet_frames: Vec<Vec<Vec<u8>>> = vec![Vec::new(); cams.len()];
     for k in 0..FRAMES_PER_CAMERA {
         let x = -0.01 + 0.02 * k as f64 / (FRAMES_PER_CAMERA - 1) as f64;
+        let points: Vec<Vector3<f64>> = corners
+            .iter()
+            .map(|c| Vector3::new(c.0 + x, c.1 + 0.1, 1.0))
+            .collect();
         for (i, cam) in cams.iter().enumerate() {
-            let spots_here: Vec<spots::Spot> = corners
-                .iter()
-                .filter_map(|c| cam.project_room(&RoomPoint(Vector3::new(c.0 + x, c.1 + 0.1, 1.0))))
-                .map(|px| spots::Spot {
-                    u: px.u,
-                    v: px.v,
-                    sigma: 1.2,
-                    peak: 200.0,
-                })
-                .collect();
-            let mut fr = Frame::new();
-            spots::render(
-                &mut fr,
-                cam.width,
-                cam.height,
-                &spots_here,
-                5.0,
-                1.0,
-                &mut rng,
-            );
-            fleet_frames[i].push(fr.packed());
+            fleet_frames[i].push(render_points(cam, &points, &mut rng));
         }
     }
     let fleet_ap_refs: Vec<&UdpSocket> = fleet_aps.iter().collect();
@@ -353,6 +318,27 @@ fn main() {
             (a / b - 1.0) * 100.0
         );
     }
+}
+
+/// A camera's frame of lights at `points` (room frame), packed as streamed.
+fn render_points(
+    cam: &fisheye_mocap::camera::Camera,
+    points: &[Vector3<f64>],
+    rng: &mut ChaCha8Rng,
+) -> Vec<u8> {
+    let spots_here: Vec<spots::Spot> = points
+        .iter()
+        .filter_map(|p| cam.project_room(&RoomPoint(*p)))
+        .map(|px| spots::Spot {
+            u: px.u,
+            v: px.v,
+            sigma: 1.2,
+            peak: 200.0,
+        })
+        .collect();
+    let mut fr = Frame::new();
+    spots::render(&mut fr, cam.width, cam.height, &spots_here, 5.0, 1.0, rng);
+    fr.packed()
 }
 
 /// The `p` quantile (0..=1) of sorted, non-empty `v`.

@@ -8,7 +8,7 @@ mod common;
 use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
-use common::daemon::{autopilot_heartbeat, decode, fleet_config_text, frame_of_lights};
+use common::daemon::{autopilot_heartbeat, decode, fleet_config_text};
 use fisheye_mocap::config::Config;
 use fisheye_mocap::daemon::{Daemon, DaemonOptions};
 use mavlink::dialects::common::{MavAutopilot, MavMessage, VISION_POSITION_ESTIMATE_DATA};
@@ -164,26 +164,9 @@ async fn cross(bump: f64) -> Crossing {
     let mut truth = Vec::new();
     let (mut got_a, mut got_b) = (Vec::new(), Vec::new());
     for k in 0..n {
-        use tokio::io::AsyncWriteExt;
         let t = 1_000_000 + k * 33_333;
         let lights = at(k);
-        for (i, cam) in cams.iter().enumerate() {
-            let f = frame_of_lights(cam, &lights, k, t, &mut rng);
-            fisheye_mocap::source::stream::write_grey_frame(&mut sock, i as u32, &f)
-                .await
-                .unwrap();
-        }
-        sock.flush().await.unwrap();
-        for _ in 0..cams.len() {
-            let (mut rd, _) = sock.split();
-            tokio::time::timeout(
-                Duration::from_secs(5),
-                fisheye_mocap::source::stream::read_ack(&mut rd),
-            )
-            .await
-            .unwrap()
-            .unwrap();
-        }
+        common::daemon::send_lights_lockstep(&mut sock, &cams, &lights, k, t, &mut rng).await;
         truth.push((t, lights));
         drain(&ap_a, &mut got_a);
         drain(&ap_b, &mut got_b);

@@ -741,7 +741,6 @@ async fn fly_two(
     n: u64,
 ) -> [nalgebra::Vector3<f64>; 2] {
     use rand::SeedableRng;
-    use tokio::io::AsyncWriteExt;
     let mut sock = tokio::net::TcpStream::connect(d.listening.tcp().unwrap())
         .await
         .unwrap();
@@ -754,23 +753,7 @@ async fn fly_two(
             nalgebra::Vector3::new(-0.5 + s, 0.3, 1.0),
             nalgebra::Vector3::new(0.5 - s, -0.3, 1.0),
         ];
-        for (i, cam) in cams.iter().enumerate() {
-            let f = common::daemon::frame_of_lights(cam, &lights, k, t, &mut rng);
-            fisheye_mocap::source::stream::write_grey_frame(&mut sock, i as u32, &f)
-                .await
-                .unwrap();
-        }
-        sock.flush().await.unwrap();
-        for _ in 0..cams.len() {
-            let (mut rd, _) = sock.split();
-            tokio::time::timeout(
-                Duration::from_secs(5),
-                fisheye_mocap::source::stream::read_ack(&mut rd),
-            )
-            .await
-            .unwrap()
-            .unwrap();
-        }
+        common::daemon::send_lights_lockstep(&mut sock, cams, &lights, k, t, &mut rng).await;
         tokio::time::sleep(Duration::from_millis(25)).await;
     }
     lights

@@ -159,22 +159,31 @@ fn seconds_of(
     merged: bool,
     seconds: f64,
 ) -> (measure::body::BodyRunSummary, tempfile::TempDir) {
-    let path = format!("{}/scenarios/{name}.toml", env!("CARGO_MANIFEST_DIR"));
-    let mut sc = Scenario::load(std::path::Path::new(&path)).unwrap();
+    let mut sc = scenario(name);
     let mut fusion = sc.fusion.clone().unwrap_or_default();
     fusion.constellation.merged_blobs = merged;
     sc.fusion = Some(fusion);
+    run_for(&sc, seconds)
+}
+
+fn scenario(name: &str) -> Scenario {
+    let path = format!("{}/scenarios/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+    Scenario::load(std::path::Path::new(&path)).unwrap()
+}
+
+/// `seconds` of `sc` open loop with the true lenses.
+fn run_for(sc: &Scenario, seconds: f64) -> (measure::body::BodyRunSummary, tempfile::TempDir) {
     let dir = tempfile::tempdir().unwrap();
-    let lenses = measure::true_lenses(&sc);
+    let lenses = measure::true_lenses(sc);
     let s = body::run(
-        &sc,
+        sc,
         &RunOptions {
             duration: Some(seconds),
             out: dir.path().to_owned(),
             progress: false,
         },
         &lenses,
-        &measure::prepare(&sc, &lenses).unwrap(),
+        &measure::prepare(sc, &lenses).unwrap(),
         "Intrinsics: true (test).",
     )
     .unwrap();
@@ -254,28 +263,11 @@ fn a_constellation_too_small_to_label_sends_no_pose_it_cannot_vouch_for() {
     // prediction fit two labellings alike, no pose: before that test, 463 of 600 frames had one,
     // 69 / 16 / 40 deg RMS off with a mean NEES of 139 156 (issue 27). Measured with it (8 s,
     // true lenses): see the eprintln below.
-    let path = format!(
-        "{}/scenarios/crazyflie-6dof.toml",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let mut sc = Scenario::load(std::path::Path::new(&path)).unwrap();
+    let mut sc = scenario("crazyflie-6dof");
     for c in &mut sc.cameras {
         c.resolution = 1600;
     }
-    let dir = tempfile::tempdir().unwrap();
-    let lenses = measure::true_lenses(&sc);
-    let s = body::run(
-        &sc,
-        &RunOptions {
-            duration: Some(8.0),
-            out: dir.path().to_owned(),
-            progress: false,
-        },
-        &lenses,
-        &measure::prepare(&sc, &lenses).unwrap(),
-        "Intrinsics: true (test).",
-    )
-    .unwrap();
+    let (s, _dir) = run_for(&sc, 8.0);
     let sent = s
         .series
         .iter()

@@ -608,6 +608,15 @@ impl Daemon {
     }
 }
 
+/// What a caught panic said.
+fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
+    panic
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_default()
+}
+
 /// Clears `fusion_alive` however the fusion thread ends.
 struct AliveGuard(Arc<DaemonStats>);
 
@@ -653,11 +662,7 @@ fn fusion_worker(
                 }
             }
             Err(panic) => {
-                let what = panic
-                    .downcast_ref::<&str>()
-                    .map(|s| s.to_string())
-                    .or_else(|| panic.downcast_ref::<String>().cloned())
-                    .unwrap_or_default();
+                let what = panic_message(panic.as_ref());
                 stats.fusion_restarts.fetch_add(1, Ordering::Relaxed);
                 tracing::error!(panic = %what, "the fuser panicked; starting it afresh");
                 // The new fuser's epochs continue after the old one's, so the autopilot sees a reset.
@@ -740,11 +745,7 @@ fn fleet_worker(
                 }
             }
             Err(panic) => {
-                let what = panic
-                    .downcast_ref::<&str>()
-                    .map(|s| s.to_string())
-                    .or_else(|| panic.downcast_ref::<String>().cloned())
-                    .unwrap_or_default();
+                let what = panic_message(panic.as_ref());
                 stats.fusion_restarts.fetch_add(1, Ordering::Relaxed);
                 tracing::error!(panic = %what, "the fleet's fusion panicked; starting it afresh");
                 let most = (0..fleet.len())

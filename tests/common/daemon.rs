@@ -103,25 +103,7 @@ pub async fn send_group_lockstep<R: Rng>(
 
 /// The frame a camera takes of a light at `p` (room frame).
 pub fn frame_of<R: Rng>(cam: &Camera, p: &Vector3<f64>, seq: u64, t_us: u64, rng: &mut R) -> Frame {
-    let px = cam.project_room(&RoomPoint(*p)).unwrap();
-    let mut f = Frame::new();
-    render(
-        &mut f,
-        cam.width,
-        cam.height,
-        &[Spot {
-            u: px.u,
-            v: px.v,
-            sigma: 1.2,
-            peak: 200.0,
-        }],
-        5.0,
-        1.0,
-        rng,
-    );
-    f.seq = seq;
-    f.timestamp_us = t_us;
-    f
+    frame_of_lights(cam, std::slice::from_ref(p), seq, t_us, rng)
 }
 
 /// The frame a camera takes of lights at `ps` (room frame; one spot each, as bright as
@@ -148,6 +130,36 @@ pub fn frame_of_lights<R: Rng>(
     f.seq = seq;
     f.timestamp_us = t_us;
     f
+}
+
+/// Sends frame group `k` (capture time `t_us`) of lights at `ps` to every camera over the
+/// frame stream and waits for each camera's acknowledgement (lockstep, as the SITL runs).
+pub async fn send_lights_lockstep<R: Rng>(
+    sock: &mut tokio::net::TcpStream,
+    cams: &[Camera],
+    ps: &[Vector3<f64>],
+    k: u64,
+    t_us: u64,
+    rng: &mut R,
+) {
+    use tokio::io::AsyncWriteExt;
+    for (i, cam) in cams.iter().enumerate() {
+        let f = frame_of_lights(cam, ps, k, t_us, rng);
+        fisheye_mocap::source::stream::write_grey_frame(sock, i as u32, &f)
+            .await
+            .unwrap();
+    }
+    sock.flush().await.unwrap();
+    let (mut rd, _) = sock.split();
+    for _ in 0..cams.len() {
+        tokio::time::timeout(
+            std::time::Duration::from_secs(5),
+            fisheye_mocap::source::stream::read_ack(&mut rd),
+        )
+        .await
+        .unwrap()
+        .unwrap();
+    }
 }
 
 /// Config text with `[[vehicles]]` instead of `[vehicle]` and `[link]`: [`config_text`]'s room,
