@@ -648,6 +648,8 @@ fn every_no_fix_reason_of_the_status_line_is_in_troubleshooting() {
         out_of_order: 1,
         other_no_fix: 1,
         stale_groups: 1,
+        ambiguous_poses: 1,
+        no_pose: 1,
         ..FusionStats::default()
     };
     let fusion_why = fusion.why_no_estimate(&FusionStats::default());
@@ -665,7 +667,7 @@ fn every_no_fix_reason_of_the_status_line_is_in_troubleshooting() {
             .split(", ")
             .map(|r| r.trim_end_matches(" (1)").to_string()),
     );
-    assert!(reasons.len() >= 14, "{reasons:?}");
+    assert!(reasons.len() >= 16, "{reasons:?}");
     let missing: Vec<_> = reasons
         .iter()
         .filter(|r| !page.contains(&format!("`{r}`")))

@@ -38,6 +38,11 @@ pub struct FusionStats {
     /// centre of gravity from the rays and the predicted attitude).
     pub poses: u64,
     pub position_only: u64,
+    /// With a constellation, groups seen by two cameras or more without a pose: two poses fit
+    /// the rays alike (ambiguous labellings, cold or tracked), or none could be solved (too
+    /// few LEDs told apart, or the rays did not fit one).
+    pub ambiguous_poses: u64,
+    pub no_pose: u64,
 }
 
 impl FusionStats {
@@ -80,6 +85,14 @@ impl FusionStats {
             (
                 d(self.stale_groups, before.stale_groups),
                 "groups closed after link.lost_timeout_ms",
+            ),
+            (
+                d(self.ambiguous_poses, before.ambiguous_poses),
+                "two poses fit the LEDs' rays alike",
+            ),
+            (
+                d(self.no_pose, before.no_pose),
+                "no pose from the LEDs' rays",
             ),
         ];
         let groups = d(self.groups, before.groups);
@@ -222,10 +235,18 @@ impl Fuser {
     fn push_body(&mut self, g: &GroupResult, now_us: u64) -> Option<FusedEstimate> {
         let body = self.body.as_mut()?;
         let before = self.filter.epoch() + body.attitude.epoch();
+        let ambiguous_before = body.stats.ambiguous + body.stats.ambiguous_tracked;
         let (pose, position_only, u) = match body.fuse(g, &mut self.filter) {
             BodyOutcome::Nothing => {
                 self.stats.no_fix += 1;
-                self.stats.too_few_rays += 1;
+                let cameras = g.lights.iter().filter(|c| !c.rays.is_empty()).count();
+                if body.stats.ambiguous + body.stats.ambiguous_tracked > ambiguous_before {
+                    self.stats.ambiguous_poses += 1;
+                } else if cameras >= 2 {
+                    self.stats.no_pose += 1;
+                } else {
+                    self.stats.too_few_rays += 1;
+                }
                 return None;
             }
             BodyOutcome::Pose(p, u) => (Some(p), None, u),
