@@ -1,5 +1,6 @@
-//! A VRPN server (`[vrpn] listen = "127.0.0.1:3883"`): the vehicle as a VRPN tracker named
-//! after it (`[vehicle] name`, "vehicle" when absent; sensor 0), so that the tools labs
+//! A VRPN server (`[vrpn] listen = "127.0.0.1:3883"`): each vehicle as a VRPN tracker named
+//! after it (`[vehicle] name`, "vehicle" when absent, or each `[[vehicles]]` entry's; sensor 0;
+//! sender `i` of every connection is vehicle `i`), so that the tools labs
 //! already point at OptiTrack or Vicon (Crazyswarm2 and `libmotioncapture`, ROS 2
 //! `vrpn_mocap`, MATLAB, Unity) read our poses.
 //!
