@@ -187,8 +187,8 @@ async fn cross(bump: f64) -> Crossing {
 }
 
 /// Every estimate an autopilot got is its own vehicle's light (NED, the CoG 3 cm below it),
-/// within 5 mm; returns the worst, metres.
-fn each_its_own(c: &Crossing) -> [f64; 2] {
+/// within 5 mm; prints each one's count and worst.
+fn each_its_own(c: &Crossing) {
     let mut worst = [0.0f64; 2];
     for (mine, got) in c.got.iter().enumerate() {
         for v in got {
@@ -208,8 +208,14 @@ fn each_its_own(c: &Crossing) -> [f64; 2] {
             );
             worst[mine] = worst[mine].max(err);
         }
+        eprintln!(
+            "{}: {} estimates, worst {:.2} mm, {:?}",
+            c.vehicles[mine].name,
+            got.len(),
+            worst[mine] * 1e3,
+            c.vehicles[mine]
+        );
     }
-    worst
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -217,14 +223,8 @@ async fn two_vehicles_cross_and_each_autopilot_gets_its_own() {
     // 0.3 m apart where they cross (about 5 degrees from either camera): told apart in every
     // frame.
     let c = cross(0.15).await;
-    let worst = each_its_own(&c);
+    each_its_own(&c);
     for (i, name) in ["red", "blue"].iter().enumerate() {
-        eprintln!(
-            "{name}: {} estimates, worst {:.2} mm, {:?}",
-            c.got[i].len(),
-            worst[i] * 1e3,
-            c.vehicles[i]
-        );
         assert!(c.got[i].len() >= 75, "{name}: {} estimates", c.got[i].len());
         assert!(!c.vehicles[i].identity_lost, "{name}");
     }
@@ -235,14 +235,8 @@ async fn two_vehicles_too_close_to_tell_apart_are_withheld_never_swapped() {
     // 0.08 m apart where they cross: the two lights crowd in a camera, the guard withholds
     // them, their identities are lost; nothing sent is the other vehicle's.
     let c = cross(0.04).await;
-    let worst = each_its_own(&c);
+    each_its_own(&c);
     for (i, name) in ["red", "blue"].iter().enumerate() {
-        eprintln!(
-            "{name}: {} estimates, worst {:.2} mm, {:?}",
-            c.got[i].len(),
-            worst[i] * 1e3,
-            c.vehicles[i]
-        );
         assert!(!c.got[i].is_empty(), "{name}: nothing before the crossing");
     }
     let withheld: u64 = c.vehicles.iter().map(|v| v.tracking.withheld).sum();

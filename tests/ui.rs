@@ -779,7 +779,7 @@ async fn with_several_vehicles_the_view_shows_each_one() {
             };
             let names: Vec<&str> = vs.iter().filter_map(|v| v["name"].as_str()).collect();
             let near = |v: &serde_json::Value, p: &nalgebra::Vector3<f64>| {
-                v["position"].as_array().is_some_and(|a| {
+                v["estimate"]["position"].as_array().is_some_and(|a| {
                     let q: Vec<f64> = a.iter().filter_map(|x| x.as_f64()).collect();
                     q.len() == 3 && (nalgebra::Vector3::new(q[0], q[1], q[2]) - p).norm() < 0.01
                 })

@@ -14,6 +14,18 @@ fn bad(field: String, message: String) -> Invalid {
     (field, message)
 }
 
+/// A vehicle's name, `field`: VRPN names travel NUL-terminated and clients key on them, so 1
+/// to 100 printable characters.
+fn tracker_name(name: &str, field: &str) -> Result<(), Invalid> {
+    if name.is_empty() || name.len() > 100 || name.chars().any(|c| c.is_control()) {
+        return Err(bad(
+            field.into(),
+            format!("{name:?}: 1 to 100 printable characters"),
+        ));
+    }
+    Ok(())
+}
+
 /// What two links collide on: a serial device, or the kind and port of a socket (two that
 /// listen on one port, or two that send to one address and port; `localhost` and `127.0.0.1`
 /// alike).
@@ -95,16 +107,10 @@ impl Config {
                 return Err(bad("vrpn.listen".into(), msg));
             }
         }
-        if let (Some(n), false) = (&self.vehicle.name, self.is_fleet()) {
-            // VRPN names travel NUL-terminated, and clients key on them: printable, no NUL.
-            if n.is_empty() || n.len() > 100 || n.chars().any(|c| c.is_control()) {
-                return Err(bad(
-                    "vehicle.name".into(),
-                    format!("{n:?}: 1 to 100 printable characters"),
-                ));
-            }
+        match (&self.vehicle.name, self.is_fleet()) {
+            (Some(n), false) => tracker_name(n, "vehicle.name"),
+            _ => Ok(()),
         }
-        Ok(())
     }
 
     /// `zenoh`: camera nodes; needed when a camera's detections come from one, whose pose must
@@ -350,12 +356,7 @@ impl Config {
                     "several vehicles are tracked with one light each (light_offset_frd_m); a constellation in [[vehicles]] is not supported yet".into(),
                 ));
             }
-            if v.name.is_empty() || v.name.len() > 100 || v.name.chars().any(|c| c.is_control()) {
-                return Err(bad(
-                    format!("{f}.name"),
-                    format!("{:?}: 1 to 100 printable characters", v.name),
-                ));
-            }
+            tracker_name(&v.name, &format!("{f}.name"))?;
             if let Some(j) = self.vehicles[..i].iter().position(|w| w.name == v.name) {
                 return Err(bad(
                     format!("{f}.name"),

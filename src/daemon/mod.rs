@@ -36,7 +36,8 @@ use crate::fusion::Observation;
 use crate::fusion::OutgoingEstimate;
 use crate::link::{LinkStats, LinkTask};
 use crate::pipeline::{
-    CameraStage, CameraStats, Fleet, FleetMember, Fuser, FusionStats, MemberStats, PipelineSetup,
+    CameraStage, CameraStats, Fleet, FleetError, FleetMember, Fuser, FusionStats, MemberStats,
+    PipelineSetup,
 };
 use crate::ui::UiHub;
 
@@ -134,7 +135,6 @@ pub struct DaemonStats {
 pub struct VehicleStatus {
     pub name: String,
     pub tracking: MemberStats,
-    pub fixes: u64,
     pub identity_lost: bool,
 }
 
@@ -325,35 +325,13 @@ impl Daemon {
                     csvs.push(EstimatesCsv::create(&p, cfg)?);
                 }
             }
-            let fuser_setup = setup.clone();
+            // Built here, so that what a fleet refuses is an error before anything runs.
+            let fusion = Fusion::new(&setup, members)?;
             let fstats = stats.clone();
-            // A fleet is built here, so that what it refuses is an error before anything runs.
-            let fleet = if members.is_empty() {
-                None
-            } else {
-                Some(Fleet::new(&setup, &members)?)
-            };
             stats.fusion_alive.store(true, Ordering::Relaxed);
             threads.push(std::thread::Builder::new().name("fusion".into()).spawn({
                 let hub = hub.clone();
-                move || match fleet {
-                    Some(fleet) => fleet_worker(
-                        fleet,
-                        &fuser_setup,
-                        &members,
-                        obs_rx,
-                        est_txs,
-                        fstats,
-                        hub,
-                        csvs,
-                    ),
-                    None => {
-                        let (est_tx, csv) = (est_txs.into_iter().next(), csvs.into_iter().next());
-                        if let Some(est_tx) = est_tx {
-                            fusion_worker(&fuser_setup, obs_rx, est_tx, fstats, hub, csv);
-                        }
-                    }
-                }
+                move || fusion_worker(fusion, obs_rx, est_txs, fstats, hub, csvs)
             })?);
         } else {
             drop(obs_rx);
@@ -626,48 +604,132 @@ impl Drop for AliveGuard {
     }
 }
 
-/// The fusion thread: observations in, the newest estimate out. A panic in the fuser (a bug,
-/// never expected) is logged and the fuser started afresh, with a new filter epoch on the wire,
-/// rather than leave the daemon running with no output.
+/// What the fusion thread runs: one vehicle's [`Fuser`], or several vehicles' [`Fleet`], and
+/// what it is built from (to start it afresh).
+struct Fusion {
+    setup: PipelineSetup,
+    members: Vec<FleetMember>,
+    engine: Engine,
+}
+
+enum Engine {
+    One(Box<Fuser>),
+    Fleet(Fleet),
+}
+
+impl Fusion {
+    /// A fuser, or with `members` (`[[vehicles]]`) a fleet of them.
+    fn new(setup: &PipelineSetup, members: Vec<FleetMember>) -> Result<Self, FleetError> {
+        let engine = Self::engine(setup, &members)?;
+        Ok(Fusion {
+            setup: setup.clone(),
+            members,
+            engine,
+        })
+    }
+
+    fn engine(setup: &PipelineSetup, members: &[FleetMember]) -> Result<Engine, FleetError> {
+        Ok(if members.is_empty() {
+            Engine::One(Box::new(Fuser::new(setup)))
+        } else {
+            Engine::Fleet(Fleet::new(setup, members)?)
+        })
+    }
+
+    /// Started afresh after a panic.
+    fn restart(&mut self) -> Result<(), FleetError> {
+        self.engine = Self::engine(&self.setup, &self.members)?;
+        Ok(())
+    }
+
+    /// One observation; the estimates it completed, by vehicle index.
+    fn push(
+        &mut self,
+        o: Observation,
+        now_us: u64,
+    ) -> Vec<(usize, crate::pipeline::FusedEstimate)> {
+        match &mut self.engine {
+            Engine::One(f) => f.push(o, now_us).into_iter().map(|e| (0, e)).collect(),
+            Engine::Fleet(f) => f.push(o, now_us),
+        }
+    }
+
+    /// The highest filter epoch of any vehicle.
+    fn epoch(&self) -> u32 {
+        match &self.engine {
+            Engine::One(f) => f.epoch(),
+            Engine::Fleet(f) => (0..f.len())
+                .filter_map(|i| f.fuser(i).map(|x| x.epoch()))
+                .max()
+                .unwrap_or(0),
+        }
+    }
+
+    /// Its counters for the status line: the (first) vehicle's fuser's, and each vehicle's.
+    fn publish(&self, stats: &DaemonStats) {
+        let (first, fleet) = match &self.engine {
+            Engine::One(f) => (Some(&**f), None),
+            Engine::Fleet(f) => (f.fuser(0), Some(f)),
+        };
+        if let (Ok(mut s), Some(f)) = (stats.fusion.lock(), first) {
+            *s = f.stats.clone();
+        }
+        if let (Some(fleet), Ok(mut v)) = (fleet, stats.vehicles.lock()) {
+            for (i, slot) in v.iter_mut().enumerate() {
+                if let Some(t) = fleet.stats(i) {
+                    slot.tracking = t.clone();
+                }
+                slot.identity_lost = fleet.identity_lost(i);
+            }
+        }
+    }
+}
+
+/// The fusion thread: observations in, each vehicle's newest estimate out to its own channel
+/// (and the live view, and its CSV). A panic in the fusion (a bug, never expected) is logged
+/// and the fusion started afresh, with a new filter epoch on the wire, rather than leave the
+/// daemon running with no output.
 fn fusion_worker(
-    setup: &PipelineSetup,
+    mut fusion: Fusion,
     obs_rx: Receiver<Observation>,
-    est_tx: watch::Sender<Option<OutgoingEstimate>>,
+    est_txs: Vec<watch::Sender<Option<OutgoingEstimate>>>,
     stats: Arc<DaemonStats>,
     hub: Option<Arc<UiHub>>,
-    mut csv: Option<EstimatesCsv>,
+    mut csvs: Vec<EstimatesCsv>,
 ) {
     let _alive = AliveGuard(stats.clone());
-    let mut fuser = Fuser::new(setup);
     let mut epoch_offset = 0u32;
     while let Ok(o) = obs_rx.recv() {
         let pushed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            fuser.push(o, clock::now_us())
+            fusion.push(o, clock::now_us())
         }));
         match pushed {
             Ok(estimates) => {
-                for e in estimates {
+                for (i, e) in estimates {
                     let mut est = e.estimate;
                     est.reset_epoch = est.reset_epoch.wrapping_add(epoch_offset);
-                    est_tx.send_replace(Some(est));
-                    if let Some(h) = &hub {
-                        h.estimate(&est, clock::now_us());
+                    if let Some(tx) = est_txs.get(i) {
+                        tx.send_replace(Some(est));
                     }
-                    if let Some(c) = &mut csv {
+                    if let Some(h) = &hub {
+                        h.vehicle_estimate(i, &est, clock::now_us());
+                    }
+                    if let Some(c) = csvs.get_mut(i) {
                         c.write(&est, e.raw());
                     }
                 }
-                if let Ok(mut s) = stats.fusion.lock() {
-                    *s = fuser.stats.clone();
-                }
+                fusion.publish(&stats);
             }
             Err(panic) => {
                 let what = panic_message(panic.as_ref());
                 stats.fusion_restarts.fetch_add(1, Ordering::Relaxed);
-                tracing::error!(panic = %what, "the fuser panicked; starting it afresh");
-                // The new fuser's epochs continue after the old one's, so the autopilot sees a reset.
-                epoch_offset = epoch_offset.wrapping_add(fuser.epoch()).wrapping_add(1);
-                fuser = Fuser::new(setup);
+                tracing::error!(panic = %what, "the fusion panicked; starting it afresh");
+                // The new epochs continue after the old ones, so every autopilot sees a reset.
+                epoch_offset = epoch_offset.wrapping_add(fusion.epoch()).wrapping_add(1);
+                if let Err(e) = fusion.restart() {
+                    tracing::error!("cannot start the fusion again: {e}");
+                    return;
+                }
             }
         }
     }
@@ -694,75 +756,6 @@ fn per_vehicle_path(path: &std::path::Path, name: &str) -> std::path::PathBuf {
         None => format!("{stem}-{safe}"),
     };
     path.with_file_name(name)
-}
-
-/// The fusion thread with several vehicles: observations in, each vehicle's newest estimate
-/// out to its own channel and to the live view. A panic (a bug, never
-/// expected) is logged and the fleet started afresh, every vehicle with a new filter epoch.
-#[allow(clippy::too_many_arguments)]
-fn fleet_worker(
-    mut fleet: Fleet,
-    setup: &PipelineSetup,
-    members: &[FleetMember],
-    obs_rx: Receiver<Observation>,
-    est_txs: Vec<watch::Sender<Option<OutgoingEstimate>>>,
-    stats: Arc<DaemonStats>,
-    hub: Option<Arc<UiHub>>,
-    mut csvs: Vec<EstimatesCsv>,
-) {
-    let _alive = AliveGuard(stats.clone());
-    let mut epoch_offset = 0u32;
-    while let Ok(o) = obs_rx.recv() {
-        let pushed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            fleet.push(o, clock::now_us())
-        }));
-        match pushed {
-            Ok(estimates) => {
-                for (i, e) in estimates {
-                    let mut est = e.estimate;
-                    est.reset_epoch = est.reset_epoch.wrapping_add(epoch_offset);
-                    if let Some(tx) = est_txs.get(i) {
-                        tx.send_replace(Some(est));
-                    }
-                    if let Some(h) = &hub {
-                        h.vehicle_estimate(i, &est, clock::now_us());
-                    }
-                    if let Some(c) = csvs.get_mut(i) {
-                        c.write(&est, e.raw());
-                    }
-                }
-                if let Ok(mut v) = stats.vehicles.lock() {
-                    for (i, slot) in v.iter_mut().enumerate() {
-                        if let Some(t) = fleet.stats(i) {
-                            slot.tracking = t.clone();
-                        }
-                        slot.fixes = fleet.fuser(i).map_or(0, |f| f.stats.fixes);
-                        slot.identity_lost = fleet.identity_lost(i);
-                    }
-                }
-                if let (Ok(mut s), Some(f)) = (stats.fusion.lock(), fleet.fuser(0)) {
-                    *s = f.stats.clone();
-                }
-            }
-            Err(panic) => {
-                let what = panic_message(panic.as_ref());
-                stats.fusion_restarts.fetch_add(1, Ordering::Relaxed);
-                tracing::error!(panic = %what, "the fleet's fusion panicked; starting it afresh");
-                let most = (0..fleet.len())
-                    .filter_map(|i| fleet.fuser(i).map(|f| f.epoch()))
-                    .max()
-                    .unwrap_or(0);
-                epoch_offset = epoch_offset.wrapping_add(most).wrapping_add(1);
-                match Fleet::new(setup, members) {
-                    Ok(f) => fleet = f,
-                    Err(e) => {
-                        tracing::error!("cannot start the fleet again: {e}");
-                        return;
-                    }
-                }
-            }
-        }
-    }
 }
 
 /// Where a camera thread's results go.

@@ -191,7 +191,8 @@ impl Tracker {
     /// Every blob of the frame that is not a static light, without a prediction (several
     /// vehicles: `pipeline::fleet` shares them out); how many there are. The whole frame is
     /// searched, then the box around its blobs (widened by half a tracking window each way)
-    /// until a blob comes within a quarter window of the box's edge, their number changes or
+    /// until a blob comes within a quarter window of an edge of the box that is not the
+    /// frame's, their number changes or
     /// [`ALL_FULL_EVERY`] frames pass: the window of the one-light tracker, for every light
     /// at once (a whole 1280x800 frame costs about three times a box's search).
     pub fn gather_all(&mut self, frame: &Frame) -> usize {
@@ -200,17 +201,17 @@ impl Tracker {
         let side = self.params.window_fraction * f64::from(frame.width().min(frame.height()));
         if let Some((roi, count)) = self.all_box.filter(|_| self.frames_in_box < ALL_FULL_EVERY) {
             self.gather(frame, Some(roi), measured);
+            // Near a side of the box that is not the frame's own, a light may be leaving it.
             let margin = side / 4.0;
+            let (x0, y0) = (f64::from(roi.x), f64::from(roi.y));
+            let (x1, y1) = (f64::from(roi.x + roi.w), f64::from(roi.y + roi.h));
             let inside = |p: &Pixel| {
-                p.u - f64::from(roi.x) >= margin
-                    && p.v - f64::from(roi.y) >= margin
-                    && f64::from(roi.x + roi.w) - p.u >= margin
-                    && f64::from(roi.y + roi.h) - p.v >= margin
+                (roi.x == 0 || p.u - x0 >= margin)
+                    && (roi.y == 0 || p.v - y0 >= margin)
+                    && (roi.x + roi.w >= frame.width() || x1 - p.u >= margin)
+                    && (roi.y + roi.h >= frame.height() || y1 - p.v >= margin)
             };
-            let whole = |r: &Roi| r.w >= frame.width() && r.h >= frame.height();
-            if self.candidates.len() == count
-                && (whole(&roi) || self.candidates.iter().all(|(p, _, _)| inside(p)))
-            {
+            if self.candidates.len() == count && self.candidates.iter().all(|(p, _, _)| inside(p)) {
                 self.frames_in_box += 1;
                 self.window = Some(roi);
                 return self.candidates.len();

@@ -3,8 +3,9 @@
 //! blobs included, nearest first and jointly against the prediction's doubt,
 //! `fusion::joint_labels`, the pose that explains the most rays and fits them and the
 //! prediction best taken, and none when another labelling fits them and the prediction as
-//! well (no cold start either then: the prediction has said the rays fit two poses); without one from the LEDs' distances between triangulated points, and
-//! when no three LEDs triangulate, from every ray there is by hypothesise and verify on
+//! well (no cold start either then: the prediction has said the rays fit two poses); without
+//! one from the LEDs' distances between triangulated points, and when no three LEDs
+//! triangulate, from every ray there is by hypothesise and verify on
 //! three-ray poses, `fusion::hypotheses`), the pose with its 6x6 covariance
 //! (`fusion::pose6`: Horn's registration, then Levenberg-Marquardt on the rays), then the
 //! position filter on the centre of gravity and the attitude filter
@@ -96,8 +97,8 @@ pub(super) enum BodyOutcome {
     Pose(Box<Pose6>, Update),
     /// No pose: the centre of gravity from the rays and the predicted attitude.
     PositionOnly(Box<PositionOnly>, Update),
-    /// No pose; counted.
-    Nothing,
+    /// No pose; counted. `ambiguous`: because two poses fit the rays alike (tracked or cold).
+    Nothing { ambiguous: bool },
 }
 
 /// A position-only fix: the centre of gravity (its covariance with the attitude's doubt), the
@@ -436,12 +437,14 @@ impl BodyFusion {
         // rays fit two poses, and the cold start, which knows less, would pick one of them.
         let ambiguous = matches!(tracked, Some(Err(PoseError::Ambiguous)));
         let tracked = tracked.and_then(Result::ok);
+        let cold_ambiguous_before = self.stats.ambiguous;
         let cold = || (!ambiguous).then(|| self.pose_cold(g)).flatten();
         let Some(pose) = tracked.or_else(cold) else {
+            let ambiguous = ambiguous || self.stats.ambiguous > cold_ambiguous_before;
             let Some(fix) =
                 predicted.and_then(|rp| self.position_only(g, rp, position.max_gap_us()))
             else {
-                return BodyOutcome::Nothing;
+                return BodyOutcome::Nothing { ambiguous };
             };
             self.stats.position_only += 1;
             let u = position.update(t, &fix.fix.position.0, &fix.fix.covariance);

@@ -235,12 +235,11 @@ impl Fuser {
     fn push_body(&mut self, g: &GroupResult, now_us: u64) -> Option<FusedEstimate> {
         let body = self.body.as_mut()?;
         let before = self.filter.epoch() + body.attitude.epoch();
-        let ambiguous_before = body.stats.ambiguous + body.stats.ambiguous_tracked;
         let (pose, position_only, u) = match body.fuse(g, &mut self.filter) {
-            BodyOutcome::Nothing => {
+            BodyOutcome::Nothing { ambiguous } => {
                 self.stats.no_fix += 1;
                 let cameras = g.lights.iter().filter(|c| !c.rays.is_empty()).count();
-                if body.stats.ambiguous + body.stats.ambiguous_tracked > ambiguous_before {
+                if ambiguous {
                     self.stats.ambiguous_poses += 1;
                 } else if cameras >= 2 {
                     self.stats.no_pose += 1;

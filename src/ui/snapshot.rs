@@ -76,20 +76,12 @@ pub struct EstimateState {
     pub mode: &'static str,
 }
 
-/// One vehicle of several: its newest estimate (none yet: `position` is `None`) and its link's
-/// counts.
+/// One vehicle of several: its newest estimate (`None` before the first) and its own link.
 #[derive(Debug, Serialize)]
 pub struct VehicleState {
     pub name: String,
-    pub position: Option<[f64; 3]>,
-    /// The largest one-sigma, metres.
-    pub sigma_m: Option<f64>,
-    pub age_ms: Option<f64>,
-    /// As [`EstimateState::mode`]; "waiting" before the first estimate.
-    pub mode: &'static str,
-    pub sent: u64,
-    pub withheld: u64,
-    pub autopilot_up: bool,
+    pub estimate: Option<EstimateState>,
+    pub link: Option<LinkState>,
 }
 
 /// An estimate older than this, milliseconds, and the view says the vehicle is coasting.
@@ -256,27 +248,7 @@ pub fn state(hub: &UiHub, rates: &mut Rates) -> State {
                 .then(|| unix - now.saturating_sub(v.last_frame_us) as f64 * 1e-3),
         });
     }
-    let estimate = est.map(|(e, made)| {
-        let eig = SymmetricEigen::new(e.covariance);
-        let axis = |k: usize| {
-            let s = eig.eigenvalues[k].max(0.0).sqrt();
-            v3(&(eig.eigenvectors.column(k) * s))
-        };
-        let age_ms = now.saturating_sub(made) as f64 * 1e-3;
-        EstimateState {
-            position: v3(&e.position.0),
-            sigma: v3(&e.covariance.diagonal().map(|v| v.max(0.0).sqrt())),
-            axes: [axis(0), axis(1), axis(2)],
-            cameras: e.cameras,
-            reset_epoch: e.reset_epoch,
-            age_ms,
-            mode: if age_ms > COASTING_MS {
-                "coasting"
-            } else {
-                e.kind.name()
-            },
-        }
-    });
+    let estimate = est.map(|(e, made)| estimate_state(&e, made, now));
     let track = hub
         .track
         .lock()
@@ -298,30 +270,10 @@ pub fn state(hub: &UiHub, rates: &mut Rates) -> State {
         .map(|v| v.clone())
         .unwrap_or_default()
         .into_iter()
-        .map(|v| {
-            let age_ms = v
-                .estimate
-                .map(|(_, made)| now.saturating_sub(made) as f64 * 1e-3);
-            let link = v.link.as_ref();
-            let count = |c: &std::sync::atomic::AtomicU64| c.load(Ordering::Relaxed);
-            VehicleState {
-                mode: match (&v.estimate, age_ms) {
-                    (None, _) => "waiting",
-                    (Some(_), Some(a)) if a > COASTING_MS => "coasting",
-                    (Some((e, _)), _) => e.kind.name(),
-                },
-                position: v.estimate.map(|(e, _)| v3(&e.position.0)),
-                sigma_m: v
-                    .estimate
-                    .map(|(e, _)| e.covariance.diagonal().map(|x| x.max(0.0).sqrt()).max()),
-                age_ms,
-                sent: link.map_or(0, |l| count(&l.sent)),
-                withheld: link.map_or(0, |l| {
-                    count(&l.withheld) + count(&l.withheld_uncertain) + count(&l.withheld_future)
-                }),
-                autopilot_up: link.is_some_and(|l| l.autopilot_up.load(Ordering::Relaxed)),
-                name: v.name,
-            }
+        .map(|v| VehicleState {
+            estimate: v.estimate.map(|(e, made)| estimate_state(&e, made, now)),
+            link: v.link.map(|l| link_state(&l, hub.heading_deg, now)),
+            name: v.name,
         })
         .collect();
     State {
@@ -333,6 +285,29 @@ pub fn state(hub: &UiHub, rates: &mut Rates) -> State {
         track,
         link,
         vehicles,
+    }
+}
+
+/// An estimate made at `made` (our clock) as the view shows it at `now`.
+fn estimate_state(e: &crate::fusion::OutgoingEstimate, made: u64, now: u64) -> EstimateState {
+    let eig = SymmetricEigen::new(e.covariance);
+    let axis = |k: usize| {
+        let s = eig.eigenvalues[k].max(0.0).sqrt();
+        v3(&(eig.eigenvectors.column(k) * s))
+    };
+    let age_ms = now.saturating_sub(made) as f64 * 1e-3;
+    EstimateState {
+        position: v3(&e.position.0),
+        sigma: v3(&e.covariance.diagonal().map(|v| v.max(0.0).sqrt())),
+        axes: [axis(0), axis(1), axis(2)],
+        cameras: e.cameras,
+        reset_epoch: e.reset_epoch,
+        age_ms,
+        mode: if age_ms > COASTING_MS {
+            "coasting"
+        } else {
+            e.kind.name()
+        },
     }
 }
 

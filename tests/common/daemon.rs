@@ -80,25 +80,7 @@ pub async fn send_group_lockstep<R: Rng>(
     t_us: u64,
     rng: &mut R,
 ) {
-    use tokio::io::AsyncWriteExt;
-    for (i, cam) in cams.iter().enumerate() {
-        let f = frame_of(cam, p, k, t_us, rng);
-        fisheye_mocap::source::stream::write_grey_frame(sock, i as u32, &f)
-            .await
-            .unwrap();
-    }
-    sock.flush().await.unwrap();
-    let (mut rd, _) = sock.split();
-    for _ in 0..cams.len() {
-        let (_, s) = tokio::time::timeout(
-            std::time::Duration::from_secs(5),
-            fisheye_mocap::source::stream::read_ack(&mut rd),
-        )
-        .await
-        .unwrap()
-        .unwrap();
-        assert_eq!(s, k);
-    }
+    send_lights_lockstep(sock, cams, std::slice::from_ref(p), k, t_us, rng).await;
 }
 
 /// The frame a camera takes of a light at `p` (room frame).
@@ -133,15 +115,19 @@ pub fn frame_of_lights<R: Rng>(
 }
 
 /// Sends frame group `k` (capture time `t_us`) of lights at `ps` to every camera over the
-/// frame stream and waits for each camera's acknowledgement (lockstep, as the SITL runs).
-pub async fn send_lights_lockstep<R: Rng>(
-    sock: &mut tokio::net::TcpStream,
+/// frame stream (TCP, a Unix socket) and waits for each camera's acknowledgement of it
+/// (lockstep, as the SITL runs).
+pub async fn send_lights_lockstep<S, R>(
+    sock: &mut S,
     cams: &[Camera],
     ps: &[Vector3<f64>],
     k: u64,
     t_us: u64,
     rng: &mut R,
-) {
+) where
+    S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
+    R: Rng,
+{
     use tokio::io::AsyncWriteExt;
     for (i, cam) in cams.iter().enumerate() {
         let f = frame_of_lights(cam, ps, k, t_us, rng);
@@ -150,15 +136,15 @@ pub async fn send_lights_lockstep<R: Rng>(
             .unwrap();
     }
     sock.flush().await.unwrap();
-    let (mut rd, _) = sock.split();
     for _ in 0..cams.len() {
-        tokio::time::timeout(
+        let (_, s) = tokio::time::timeout(
             std::time::Duration::from_secs(5),
-            fisheye_mocap::source::stream::read_ack(&mut rd),
+            fisheye_mocap::source::stream::read_ack(sock),
         )
         .await
         .unwrap()
         .unwrap();
+        assert_eq!(s, k);
     }
 }
 
@@ -204,25 +190,13 @@ pub async fn feed_stream<S>(
 where
     S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
 {
-    use fisheye_mocap::source::stream;
     use rand::SeedableRng;
-    use tokio::io::AsyncWriteExt;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut sent = Vec::new();
     for k in first..first + n {
         let t = 1_000_000 + k * 33_333;
         let p = Vector3::new(0.2 + 0.01 * k as f64, -0.3, 1.1);
-        for (i, cam) in cams.iter().enumerate() {
-            let f = frame_of(cam, &p, k, t, &mut rng);
-            stream::write_grey_frame(sock, i as u32, &f).await.unwrap();
-        }
-        sock.flush().await.unwrap();
-        for _ in 0..cams.len() {
-            tokio::time::timeout(std::time::Duration::from_secs(5), stream::read_ack(sock))
-                .await
-                .unwrap()
-                .unwrap();
-        }
+        send_lights_lockstep(sock, cams, std::slice::from_ref(&p), k, t, &mut rng).await;
         sent.push((t, p));
     }
     sent

@@ -181,10 +181,10 @@
       if (ap) { ctx.strokeStyle = "#fff"; const p = P(ap); if (p) { ctx.strokeRect(p[0] - 4, p[1] - 4, 8, 8); } }
       // Several vehicles: each one's newest estimate, a dot of its own colour with its name.
       (state.vehicles || []).forEach((v, i) => {
-        if (!v.position) return;
+        if (!v.estimate) return;
         ctx.fillStyle = VEHICLE_COLOURS[i % VEHICLE_COLOURS.length];
-        dot(ctx, P, v.position, 4);
-        const p = P(v.position);
+        dot(ctx, P, v.estimate.position, 4);
+        const p = P(v.estimate.position);
         if (p) ctx.fillText(v.name, p[0] + 6, p[1] + 12);
       });
     }
@@ -204,9 +204,13 @@
       const e = state.estimate;
       const vs = state.vehicles || [];
       $("estimate").textContent = vs.length
-        ? vs.map((v) => v.position
-          ? `${v.name} ${v.mode}: (${fmt(v.position[0], 3)}, ${fmt(v.position[1], 3)}, ${fmt(v.position[2], 3)}) m, sigma ${fmt(v.sigma_m * 1e3, 2)} mm, ${fmt(v.age_ms, 0)} ms old, sent ${v.sent}, withheld ${v.withheld}, autopilot ${v.autopilot_up ? "up" : "down"}`
-          : `${v.name}: no estimate yet`).join(" | ")
+        ? vs.map((v) => {
+          const x = v.estimate, l = v.link;
+          const link = l ? `, sent ${l.sent}, withheld ${l.withheld + l.withheld_uncertain + l.withheld_future}, autopilot ${l.autopilot_up ? "up" : "down"}` : "";
+          return x
+            ? `${v.name} ${x.mode}: (${fmt(x.position[0], 3)}, ${fmt(x.position[1], 3)}, ${fmt(x.position[2], 3)}) m, sigma (${fmt(x.sigma[0] * 1e3, 2)}, ${fmt(x.sigma[1] * 1e3, 2)}, ${fmt(x.sigma[2] * 1e3, 2)}) mm, ${fmt(x.age_ms, 0)} ms old${link}`
+            : `${v.name}: no estimate yet${link}`;
+        }).join(" | ")
         : e
         ? `${e.mode}: ${e.mode === "light" ? "light" : "centre of gravity"} at (${fmt(e.position[0], 3)}, ${fmt(e.position[1], 3)}, ${fmt(e.position[2], 3)}) m, sigma (${fmt(e.sigma[0] * 1e3, 2)}, ${fmt(e.sigma[1] * 1e3, 2)}, ${fmt(e.sigma[2] * 1e3, 2)}) mm, ${e.cameras} cameras, resets ${e.reset_epoch}, ${fmt(e.age_ms, 0)} ms old`
         : "no estimate yet";
