@@ -178,6 +178,85 @@ fn two_leds_in_two_cameras_give_a_position_only_fix_with_the_attitudes_doubt() {
     assert_eq!(b.position_only as usize, only.len(), "{b:?}");
 }
 
+/// A frame's fix in the hidden second: frame, kind, the raw fix's error (m), its NEES.
+type HiddenFix = (u64, fisheye_mocap::fusion::FixKind, Option<f64>, f64);
+
+/// One second of LEDs 0 (camera 0) and 2 (camera 1) only, after one with every LED, with the
+/// autopilot's attitude fed at 50 Hz, `yaw_error_deg` off the truth: the fixes of that second
+/// and the fuser's counters.
+fn hidden_second_with_autopilot_attitude(
+    yaw_error_deg: f64,
+) -> (Vec<HiddenFix>, fisheye_mocap::pipeline::BodyStats) {
+    use fisheye_mocap::fusion::external_attitude::{AttitudeFeed, AttitudeSample};
+    let (mut fuser, cams) = fuser_and_cameras(false);
+    let feed = std::sync::Arc::new(AttitudeFeed::new());
+    fuser.use_autopilot_attitude(feed.clone());
+    let off = Rotation3::from_euler_angles(0.0, 0.0, yaw_error_deg.to_radians());
+    let mut out = Vec::new();
+    for k in 0..240u64 {
+        let t_us = k * 8_333;
+        let t = t_us as f64 * 1e-6;
+        let (r, p) = (attitude(t), position(t));
+        // ATTITUDE at 50 Hz, the newest up to this frame's time.
+        let ap_us = t_us / 20_000 * 20_000;
+        let ap = ap_us as f64 * 1e-6;
+        feed.push(AttitudeSample {
+            t_us: ap_us,
+            body_to_room: off * attitude(ap),
+            rate_body: attitude(ap).inverse() * Vector3::z(),
+        });
+        let hidden = k >= 120;
+        for (c, o) in cams.iter().enumerate() {
+            let seen = LEDS
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !hidden || *i == 2 * c)
+                .map(|(_, b)| p + r * Vector3::from(*b));
+            for e in fuser.push(observation(c, o, seen, t_us), t_us) {
+                if !hidden {
+                    continue;
+                }
+                let (error, nees) = e.fix.as_ref().map_or((None, f64::NAN), |fix| {
+                    let d = fix.position.0 - p;
+                    (
+                        Some(d.norm()),
+                        d.dot(&(fix.covariance.try_inverse().unwrap() * d)),
+                    )
+                });
+                out.push((k, e.estimate.kind, error, nees));
+            }
+        }
+    }
+    (out, fuser.body_stats().unwrap().clone())
+}
+
+#[test]
+fn the_autopilots_attitude_gives_position_only_fixes_for_as_long_as_no_pose_can_be_solved() {
+    use fisheye_mocap::fusion::FixKind;
+    // The autopilot's attitude within its configured doubt (1 degree): a fix in every one of
+    // the 120 frames with two rays and no pose, each within 5 mm, its covariance covering it.
+    let (fixes, stats) = hidden_second_with_autopilot_attitude(0.5);
+    assert_eq!(fixes.len(), 120, "{stats:?}");
+    for (k, kind, error, nees) in &fixes {
+        assert_eq!(*kind, FixKind::PositionOnly, "frame {k}");
+        let error = error.expect("the fix behind it");
+        assert!(error < 5e-3, "frame {k}: {error} m off");
+        assert!(*nees < 16.0, "frame {k}: NEES {nees}");
+    }
+    assert_eq!(stats.position_only_autopilot, 120, "{stats:?}");
+    assert_eq!(stats.autopilot_disagreed, 0, "{stats:?}");
+}
+
+#[test]
+fn an_autopilot_attitude_that_disagrees_with_our_poses_is_not_used() {
+    // 10 degrees of yaw off (a heading not yet aligned): our poses disagree with it, and the
+    // hidden second gets no fix from it (our own prediction's position-only fixes are off).
+    let (fixes, stats) = hidden_second_with_autopilot_attitude(10.0);
+    assert!(fixes.is_empty(), "{fixes:?}");
+    assert!(stats.autopilot_disagreed > 100, "{stats:?}");
+    assert_eq!(stats.position_only, 0, "{stats:?}");
+}
+
 #[test]
 fn a_config_with_a_symmetric_constellation_is_refused_naming_the_field() {
     let mut cfg = common::daemon::config("127.0.0.1:0", "udpout:127.0.0.1:14550", "");

@@ -50,6 +50,8 @@ const ESTIMATE_TIMEOUT: Duration = Duration::from_millis(60);
 const UNALIGNED_HEADING_DEG: f64 = 10.0;
 /// The AHRS's heading gain on our yaw, 1/s.
 const VISION_HEADING_GAIN: f64 = 3.0;
+/// The low-pass time constant on the acceleration that aids the AHRS, seconds.
+const AIDING_TAU_S: f64 = 0.1;
 /// Heading sensor noise, radians.
 const HEADING_NOISE: f64 = 0.005;
 
@@ -123,7 +125,13 @@ pub struct ClosedLoopSummary {
     /// first second).
     pub heading: HeadingSource,
     pub autopilot_yaw_deg: fisheye_mocap::report::metrics::Moments,
+    /// The autopilot's tilt error (the angle between its and the true body up axis: roll and
+    /// pitch together), degrees, after the first second.
+    pub autopilot_tilt_deg: fisheye_mocap::report::metrics::Moments,
     pub failsafe_s: f64,
+    /// With a constellation: the daemon's fixes that were poses and position-only ones.
+    pub poses: u64,
+    pub position_only: u64,
     pub wall_s: f64,
     pub real_time_factor: f64,
     /// Every frame time's outcome (not in summary.json).
@@ -345,6 +353,7 @@ pub fn run(
         std::collections::VecDeque::with_capacity(PHYSICS_HZ as usize);
     let mut heading_offset = 0.0;
     let mut yaw_err = Vec::new();
+    let mut tilt_err = Vec::new();
     let imu = ImuParams::default();
     // Without a compass nothing aligns the heading at start: the AHRS starts
     // `UNALIGNED_HEADING_DEG` off and our yaw must bring it in.
@@ -361,6 +370,7 @@ pub fn run(
         .with_heading_gain(VISION_HEADING_GAIN),
     };
     let mut est = Estimator::new(start.pos, 0);
+    let (mut v_prev, mut accel_room) = (est.velocity(), Vector3::zeros());
     let mut ctl = Controller::default();
     let mut frame = Frame::new();
     let mut wire = Vec::new();
@@ -368,7 +378,7 @@ pub fn run(
 
     // What the autopilot received: capture time, the estimate, the truth at capture time, and the
     // wall-clock latency from the capture's last frame written to the socket to the message read.
-    let mut vision_csv = String::from("capture_us,x_m,y_m,z_m,cxx,cxy,cxz,cyy,cyz,czz,reset_counter,latency_us,true_x,true_y,true_z\n");
+    let mut vision_csv = String::from("capture_us,x_m,y_m,z_m,cxx,cxy,cxz,cyy,cyz,czz,reset_counter,latency_us,true_x,true_y,true_z,attitude_echoed\n");
     let mut sent: std::collections::VecDeque<(u64, Instant, Vector3<f64>)> =
         std::collections::VecDeque::with_capacity(64);
     let mut log_received =
@@ -380,7 +390,7 @@ pub fn run(
             let (p, c) = (v.pos_room, v.cov_room);
             let _ = writeln!(
                 vision_csv,
-                "{},{:.6},{:.6},{:.6},{},{},{:.1},{:.6},{:.6},{:.6}",
+                "{},{:.6},{:.6},{:.6},{},{},{:.1},{:.6},{:.6},{:.6},{}",
                 v.usec,
                 p.x,
                 p.y,
@@ -390,7 +400,8 @@ pub fn run(
                 at.elapsed().as_secs_f64() * 1e6,
                 truth.x,
                 truth.y,
-                truth.z
+                truth.z,
+                u8::from(v.yaw_var == f64::from(fisheye_mocap::link::messages::ECHOED_ANGLE_VAR))
             );
         };
     let mut csv = String::from("t_s,true_x,true_y,true_z,ref_x,ref_y,ref_z,est_x,est_y,est_z,vision_x,vision_y,vision_z,failsafe\n");
@@ -412,7 +423,13 @@ pub fn run(
             HeadingSource::Compass => true_yaw + HEADING_NOISE * noise,
             HeadingSource::Vision => ahrs_yaw + heading_offset,
         };
-        ahrs.update(&s.gyro, &s.accel, heading, dt);
+        // The vehicle's acceleration for the AHRS: the estimator's velocity differenced and
+        // low-passed (0.1 s), as a GPS-aided AHRS differences its GPS velocity.
+        let v_now = est.velocity();
+        let raw = (v_now - v_prev) / dt;
+        v_prev = v_now;
+        accel_room += (raw - accel_room) * (dt / (AIDING_TAU_S + dt));
+        ahrs.update(&s.gyro, &s.accel, &accel_room, heading, dt);
         if yaw_history.len() == PHYSICS_HZ as usize {
             yaw_history.pop_front();
         }
@@ -560,6 +577,8 @@ pub fn run(
             if t >= 1.0 {
                 let (_, _, ay) = ahrs.q.euler_angles();
                 yaw_err.push(wrap_angle(ay - quad.s.att.euler_angles().2).to_degrees());
+                let up = |q: &nalgebra::UnitQuaternion<f64>| q * Vector3::z();
+                tilt_err.push(up(&ahrs.q).angle(&up(&quad.s.att)).to_degrees());
                 track_err.push(p - reference.pos);
                 est_err.push(e - p);
                 if let Some(v) = &vision_now {
@@ -587,6 +606,12 @@ pub fn run(
         quad.step(&cmd, dt);
     }
     progress.finish();
+    let (poses, position_only) = daemon
+        .stats
+        .fusion
+        .lock()
+        .map(|f| (f.poses, f.position_only))
+        .unwrap_or_default();
     drop(socks);
     nodes.stop();
     rt.block_on(daemon.stop());
@@ -598,12 +623,15 @@ pub fn run(
         flight_s: duration,
         frames,
         estimates_received: received,
+        poses,
+        position_only,
         estimates_fused: est.fused,
         tracking: ErrorTable::of(&track_err),
         autopilot_estimate: ErrorTable::of(&est_err),
         daemon_estimate: ErrorTable::of(&vis_err),
         heading: opts.heading,
         autopilot_yaw_deg: fisheye_mocap::report::metrics::Moments::of(&yaw_err),
+        autopilot_tilt_deg: fisheye_mocap::report::metrics::Moments::of(&tilt_err),
         failsafe_s: failsafe_steps as f64 / PHYSICS_HZ as f64,
         wall_s,
         real_time_factor: duration / wall_s,
@@ -636,15 +664,23 @@ pub fn markdown(s: &ClosedLoopSummary) -> String {
     m.push_str(&row("true path vs reference (tracking)", &s.tracking));
     m.push_str(&row("autopilot estimate vs truth", &s.autopilot_estimate));
     m.push_str(&row("daemon estimate vs truth", &s.daemon_estimate));
+    if s.poses + s.position_only > 0 {
+        let _ = writeln!(
+            m,
+            "\nThe daemon's fixes: {} poses, {} position only (the autopilot's attitude and our rays, when no pose could be solved).",
+            s.poses, s.position_only
+        );
+    }
     let _ = writeln!(
         m,
-        "\nAutopilot heading from {}: its yaw against the truth, mean {:.4} deg, RMS {:.4} deg.",
+        "\nAutopilot heading from {}: its yaw against the truth, mean {:.4} deg, RMS {:.4} deg; its tilt (roll and pitch) against the truth, RMS {:.4} deg.",
         match s.heading {
             HeadingSource::Compass => "a compass (truth with 0.005 rad of noise)",
             HeadingSource::Vision => "our VISION_POSITION_ESTIMATE (no compass)",
         },
         s.autopilot_yaw_deg.mean,
-        s.autopilot_yaw_deg.rms
+        s.autopilot_yaw_deg.rms,
+        s.autopilot_tilt_deg.rms
     );
     m
 }

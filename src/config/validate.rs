@@ -686,6 +686,13 @@ impl Config {
             1000.0,
             " m (and beyond min_range_m)",
         )?;
+        range(
+            "fusion.constellation.autopilot_attitude_sigma_deg",
+            c.autopilot_attitude_sigma_deg,
+            1e-3,
+            30.0,
+            " degrees",
+        )?;
         Ok(())
     }
 }

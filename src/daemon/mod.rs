@@ -311,6 +311,7 @@ impl Daemon {
 
         // Fusion thread (not on a camera node).
         let (obs_tx, obs_rx) = sync_channel::<Observation>(256);
+        let mut attitude_feed = None;
         let mut threads = Vec::new();
         if node.is_none() {
             // One CSV per vehicle: `estimates.csv`, or with several `estimates-NAME.csv`.
@@ -326,7 +327,14 @@ impl Daemon {
                 }
             }
             // Built here, so that what a fleet refuses is an error before anything runs.
-            let fusion = Fusion::new(&setup, members)?;
+            let mut fusion = Fusion::new(&setup, members)?;
+            // One vehicle with a constellation: the autopilot's ATTITUDE from its link, for
+            // position-only fixes when no pose can be solved.
+            if setup.constellation.is_some() && !cfg.is_fleet() {
+                let feed = Arc::new(crate::fusion::external_attitude::AttitudeFeed::new());
+                fusion.use_autopilot_attitude(feed.clone());
+                attitude_feed = Some(feed);
+            }
             let fstats = stats.clone();
             stats.fusion_alive.store(true, Ordering::Relaxed);
             threads.push(std::thread::Builder::new().name("fusion".into()).spawn({
@@ -479,6 +487,9 @@ impl Daemon {
                 if let (Some(tap), 0) = (&opts.sent_tap, k) {
                     link = link.with_tap(tap.clone());
                 }
+                if let (Some(feed), 0) = (&attitude_feed, k) {
+                    link = link.with_attitude_feed(feed.clone());
+                }
                 let link_stats = link.stats.clone();
                 tasks.push(tokio::spawn(link.run(est_rx, shutdown_rx.clone())));
                 link_stats
@@ -610,6 +621,8 @@ struct Fusion {
     setup: PipelineSetup,
     members: Vec<FleetMember>,
     engine: Engine,
+    /// The autopilot's attitude for one vehicle's constellation (kept across a restart).
+    attitude_feed: Option<Arc<crate::fusion::external_attitude::AttitudeFeed>>,
 }
 
 enum Engine {
@@ -625,7 +638,19 @@ impl Fusion {
             setup: setup.clone(),
             members,
             engine,
+            attitude_feed: None,
         })
+    }
+
+    /// Position-only fixes from the autopilot's attitude in `feed` (one vehicle).
+    fn use_autopilot_attitude(
+        &mut self,
+        feed: Arc<crate::fusion::external_attitude::AttitudeFeed>,
+    ) {
+        if let Engine::One(f) = &mut self.engine {
+            f.use_autopilot_attitude(feed.clone());
+        }
+        self.attitude_feed = Some(feed);
     }
 
     fn engine(setup: &PipelineSetup, members: &[FleetMember]) -> Result<Engine, FleetError> {
@@ -639,6 +664,9 @@ impl Fusion {
     /// Started afresh after a panic.
     fn restart(&mut self) -> Result<(), FleetError> {
         self.engine = Self::engine(&self.setup, &self.members)?;
+        if let Some(feed) = self.attitude_feed.clone() {
+            self.use_autopilot_attitude(feed);
+        }
         Ok(())
     }
 

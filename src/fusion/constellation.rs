@@ -85,6 +85,14 @@ pub struct AssociationParams {
     /// attitude is often wrong already (`small-6dof`: 5 fixes 25 mm RMS off with a NEES of 11,
     /// and the track after them degrees worse; it never fires on `paper-6dof` or `far-6dof`).
     pub position_only: bool,
+    /// When no pose can be solved, a position-only fix from the autopilot's own attitude (its
+    /// ATTITUDE, [`super::external_attitude`]) when the link has one at the capture time: the
+    /// gyros hold it for seconds where ours holds it for tens of milliseconds. On by default;
+    /// without ATTITUDE (a dry run, a replay) it never fires.
+    pub autopilot_attitude: bool,
+    /// The autopilot attitude's one-sigma error per axis, degrees (roll, pitch and yaw alike;
+    /// the interpolation's doubt is added to it).
+    pub autopilot_attitude_sigma_deg: f64,
 }
 
 impl Default for AssociationParams {
@@ -98,6 +106,8 @@ impl Default for AssociationParams {
             min_range_m: 0.2,
             max_range_m: 30.0,
             position_only: false,
+            autopilot_attitude: true,
+            autopilot_attitude_sigma_deg: 1.0,
         }
     }
 }

@@ -10,6 +10,8 @@
 //!   that tries them against every ray there is;
 //! * [`assign`]: sharing each camera's blobs out among several single-light vehicles, never
 //!   swapping two silently;
+//! * [`external_attitude`]: the autopilot's ATTITUDE on the capture clock, for a
+//!   constellation's position-only fixes when no pose can be solved;
 //! * [`estimate`]: what fusion hands to the link ([`OutgoingEstimate`]);
 //! * [`settings`]: `[fusion]` of the config ([`FusionConfig`]).
 
@@ -18,6 +20,7 @@ pub mod associate;
 pub mod attitude_filter;
 pub mod constellation;
 pub mod estimate;
+pub mod external_attitude;
 pub mod filter;
 pub mod gp3p;
 pub mod hypotheses;

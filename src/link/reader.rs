@@ -11,8 +11,11 @@ use mavlink::dialects::common::MavMessage;
 use mavlink::{AsyncMavConnection, MavHeader};
 
 use super::messages::{self, Attitude};
+use super::settings::TimestampSource;
 use super::task::{header, LinkStats, ORIGIN_SETTLE_US};
 use crate::clock;
+use crate::fusion::external_attitude::{AttitudeFeed, AttitudeSample};
+use crate::geometry::RoomToNed;
 
 /// Heartbeat silence after which the autopilot counts as gone, microseconds.
 pub(super) const AUTOPILOT_GONE_US: u64 = 3_000_000;
@@ -22,6 +25,61 @@ pub(super) const AUTOPILOT_GONE_US: u64 = 3_000_000;
 pub struct ReaderState {
     /// This connection's last heartbeat: the first one on a connection counts as (re)appearing.
     last_heartbeat: Option<u64>,
+    /// Where each ATTITUDE goes for the fuser (a constellation's position-only fixes), with
+    /// the clock its capture times are on and the room's heading.
+    pub feed: Option<AttitudeFeedTarget>,
+}
+
+/// The fuser's [`AttitudeFeed`] and how to put an ATTITUDE on the capture clock.
+#[derive(Debug, Clone)]
+pub struct AttitudeFeedTarget {
+    pub feed: Arc<AttitudeFeed>,
+    pub timestamps: TimestampSource,
+    pub room: RoomToNed,
+}
+
+impl ReaderState {
+    /// A reader that puts each ATTITUDE in `feed` too.
+    pub fn with_feed(feed: Option<AttitudeFeedTarget>) -> Self {
+        Self {
+            feed,
+            ..Self::default()
+        }
+    }
+}
+
+impl AttitudeFeedTarget {
+    /// `a` on the capture clock: with source stamps its own time (the source shares the
+    /// autopilot's clock), with timesync its time mapped through our TIMESYNC offset (none
+    /// before the offset is known).
+    fn push(
+        &self,
+        a: &mavlink::dialects::common::ATTITUDE_DATA,
+        att: &Attitude,
+        stats: &LinkStats,
+    ) {
+        let boot_us = u64::from(a.time_boot_ms) * 1000;
+        let t_us = match self.timestamps {
+            TimestampSource::Source => Some(boot_us),
+            TimestampSource::Timesync => stats
+                .timesync
+                .lock()
+                .ok()
+                .and_then(|ts| ts.from_autopilot_us(boot_us)),
+        };
+        let Some(t_us) = t_us else {
+            return;
+        };
+        self.feed.push(AttitudeSample {
+            t_us,
+            body_to_room: self.room.rotation().inverse() * att.body_to_ned(),
+            rate_body: nalgebra::Vector3::new(
+                f64::from(a.rollspeed),
+                f64::from(a.pitchspeed),
+                f64::from(a.yawspeed),
+            ),
+        });
+    }
 }
 
 /// Handles one message from the link at `now_us` / `now_ns` (our clock): heartbeats, ATTITUDE,
@@ -68,6 +126,9 @@ pub fn on_message(
                 if let Ok(mut s) = stats.attitude.lock() {
                     *s = Some((att, now_us));
                 }
+                if let Some(f) = &state.feed {
+                    f.push(a, &att, stats);
+                }
             }
             None
         }
@@ -105,8 +166,9 @@ pub(super) async fn read_loop<C: AsyncMavConnection<MavMessage> + Sync + Send>(
     target: u8,
     our_sys: u8,
     our_comp: u8,
+    feed: Option<AttitudeFeedTarget>,
 ) {
-    let mut state = ReaderState::default();
+    let mut state = ReaderState::with_feed(feed);
     loop {
         match conn.recv().await {
             Ok((hdr, msg)) => {

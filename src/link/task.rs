@@ -22,7 +22,7 @@ use super::dry_run::DryRun;
 use super::messages::{self, Attitude, ATTITUDE_ID};
 use super::output::{Decision, Output, OutputPolicy};
 use super::reader::read_loop;
-pub use super::reader::{on_message, ReaderState};
+pub use super::reader::{on_message, AttitudeFeedTarget, ReaderState};
 use super::settings::{LeverArm, LinkSetup, OriginConfig, TimestampSource};
 pub use super::signing::{read_signing_key, KeyError};
 use super::timesync::TimeSync;
@@ -95,6 +95,8 @@ pub struct LinkTask {
     dry_run: bool,
     pub stats: Arc<LinkStats>,
     tap: Option<std::sync::mpsc::Sender<SentVision>>,
+    /// The fuser's feed of the autopilot's ATTITUDE (a constellation's position-only fixes).
+    attitude_feed: Option<Arc<crate::fusion::external_attitude::AttitudeFeed>>,
 }
 
 /// A vision message as written to the link, for recorders.
@@ -138,12 +140,22 @@ impl LinkTask {
             dry_run,
             stats: Arc::new(LinkStats::default()),
             tap: None,
+            attitude_feed: None,
         })
     }
 
     /// Hands every vision message written to `tap` as well (never blocking the link).
     pub fn with_tap(mut self, tap: std::sync::mpsc::Sender<SentVision>) -> Self {
         self.tap = Some(tap);
+        self
+    }
+
+    /// Puts every ATTITUDE in `feed` too, on the capture clock (for the fuser).
+    pub fn with_attitude_feed(
+        mut self,
+        feed: Arc<crate::fusion::external_attitude::AttitudeFeed>,
+    ) -> Self {
+        self.attitude_feed = Some(feed);
         self
     }
 
@@ -182,6 +194,11 @@ impl LinkTask {
                         self.target_system,
                         self.system_id,
                         self.component_id,
+                        self.attitude_feed.clone().map(|feed| AttitudeFeedTarget {
+                            feed,
+                            timestamps: self.timestamps,
+                            room: self.room,
+                        }),
                     ));
                     // The reader ends when the link reaches its end (a TCP peer or a serial
                     // device gone): then the writer stops too, and the link is opened again.
@@ -537,6 +554,72 @@ mod tests {
             .prepare(Some(estimate(2, capture, 0.001)), &mut out)
             .0
             .is_empty());
+    }
+
+    #[test]
+    fn attitude_goes_to_the_fuser_on_the_capture_clock_in_the_room_frame() {
+        use crate::fusion::external_attitude::AttitudeFeed;
+        use mavlink::dialects::common::ATTITUDE_DATA;
+        let hdr = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        };
+        let att = MavMessage::ATTITUDE(ATTITUDE_DATA {
+            time_boot_ms: 2_000,
+            roll: 0.1,
+            pitch: -0.05,
+            yaw: 1.0,
+            yawspeed: 0.5,
+            ..Default::default()
+        });
+        let room = RoomToNed::new(30.0);
+        let expected = room.rotation().inverse()
+            * Attitude {
+                roll: 0.1,
+                pitch: -0.05,
+                yaw: 1.0,
+            }
+            .body_to_ned();
+        let reader = |timestamps| {
+            let (att, hdr) = (att.clone(), hdr);
+            let feed = Arc::new(AttitudeFeed::new());
+            let mut state = ReaderState::with_feed(Some(AttitudeFeedTarget {
+                feed: feed.clone(),
+                timestamps,
+                room,
+            }));
+            (feed, move |stats: &LinkStats| {
+                on_message(&mut state, stats, 1, 1, 197, &hdr, &att, 5_000_000, 0)
+            })
+        };
+        // Source stamps share the autopilot's clock: its 2 s is the capture clock's 2 s.
+        let stats = LinkStats::default();
+        let (feed, mut read) = reader(TimestampSource::Source);
+        read(&stats);
+        let a = feed.at(2_000_000).expect("the attitude at its own time");
+        assert!((a.body_to_room.inverse() * expected).angle() < 1e-6);
+        // Carried forward on its body rates: 0.5 rad/s about body z for 40 ms.
+        let ahead = feed.at(2_040_000).unwrap();
+        let turned = (a.body_to_room.inverse() * ahead.body_to_room).scaled_axis();
+        assert!(
+            (turned - Vector3::new(0.0, 0.0, 0.02)).norm() < 1e-6,
+            "{turned}"
+        );
+        // Timesync: nothing until the offset is known, then through it.
+        let (feed, mut read) = reader(TimestampSource::Timesync);
+        read(&stats);
+        assert!(feed.at(2_000_000).is_none());
+        if let Ok(mut ts) = stats.timesync.lock() {
+            // The autopilot's clock 1 s behind ours, answered at once.
+            for k in 0..20i64 {
+                let ours = 10_000_000_000 + k * 100_000_000;
+                ts.on_response(ours, ours - 1_000_000_000, ours);
+            }
+        }
+        read(&stats);
+        assert!(feed.at(2_000_000).is_none());
+        assert!(feed.at(3_000_000).is_some());
     }
 
     #[test]

@@ -98,6 +98,15 @@ impl TimeSync {
         (v.is_finite() && v >= 0.0).then_some(v as u64)
     }
 
+    /// The autopilot's time (microseconds) on our clock, if synced.
+    pub fn from_autopilot_us(&self, autopilot_us: u64) -> Option<u64> {
+        if !self.is_synced() {
+            return None;
+        }
+        let v = autopilot_us as f64 - self.offset_ns / 1e3;
+        (v.is_finite() && v >= 0.0).then_some(v as u64)
+    }
+
     pub fn offset_ns(&self) -> f64 {
         self.offset_ns
     }

@@ -13,12 +13,17 @@
 //! cameras, a position-only fix: the rays labelled from the predicted pose, each moved by its
 //! LED's lever arm under the predicted attitude (`p + R b` on the ray is `p` on the ray moved
 //! by `-R b`), triangulated as one light, the attitude's doubt carried into the position's
-//! covariance through those lever arms.
+//! covariance through those lever arms. The attitude for it is the autopilot's own
+//! (`fusion::external_attitude`, its ATTITUDE at the capture time) when the link has one,
+//! else, with `position_only`, our filter's prediction.
 
 use nalgebra::{Matrix3, Matrix6, Rotation3, Vector3};
 
+use std::sync::Arc;
+
 use crate::fusion::associate::triangulate_rejecting;
 use crate::fusion::constellation::{associate_cold, associate_predicted, Labelled};
+use crate::fusion::external_attitude::AttitudeFeed;
 use crate::fusion::hypotheses::{self, pose_difference};
 use crate::fusion::joint_labels::{label_joint, PosePrior};
 use crate::fusion::pose6::{refine_rejecting, register};
@@ -89,6 +94,11 @@ pub struct BodyStats {
     /// Position-only fixes: no pose, the centre of gravity from the rays and the predicted
     /// attitude.
     pub position_only: u64,
+    /// Of them, made with the autopilot's attitude.
+    pub position_only_autopilot: u64,
+    /// Poses whose attitude the autopilot's disagreed with (beyond 3 sigma of both): until one
+    /// agrees again, the autopilot's attitude is not used.
+    pub autopilot_disagreed: u64,
 }
 
 /// What the body path made of one group.
@@ -116,6 +126,14 @@ pub(super) struct BodyFusion {
     triangulation: TriangulationParams,
     pub(super) attitude: AttitudeFilter,
     pub(super) stats: BodyStats,
+    /// The autopilot's attitude, when the link hands it on.
+    autopilot: Option<Arc<AttitudeFeed>>,
+    /// Whether the autopilot's attitude agreed with our last pose's (within 3 sigma of both):
+    /// a heading not yet aligned, an estimator still converging, a reboot are not used.
+    autopilot_agrees: bool,
+    /// The angular acceleration noise (rad/s^2): how far the autopilot's attitude moves
+    /// between its samples.
+    angular_accel: f64,
 }
 
 impl BodyFusion {
@@ -124,6 +142,7 @@ impl BodyFusion {
         association: AssociationParams,
         triangulation: TriangulationParams,
         attitude: AttitudeFilter,
+        angular_accel: f64,
     ) -> Self {
         Self {
             constellation,
@@ -131,7 +150,34 @@ impl BodyFusion {
             triangulation,
             attitude,
             stats: BodyStats::default(),
+            autopilot: None,
+            autopilot_agrees: false,
+            angular_accel,
         }
+    }
+
+    /// Position-only fixes from the autopilot's attitude in `feed` (with
+    /// `autopilot_attitude`).
+    pub(super) fn set_autopilot_attitude(&mut self, feed: Arc<AttitudeFeed>) {
+        self.autopilot = Some(feed);
+    }
+
+    /// The autopilot's attitude at `t_us` as a [`BodyAttitude`] (the rates our filter's),
+    /// with its configured doubt and the interpolation's; `None` without one or when
+    /// `autopilot_attitude` is off.
+    fn autopilot_attitude(&self, t_us: u64) -> Option<BodyAttitude> {
+        if !(self.association.autopilot_attitude && self.autopilot_agrees) {
+            return None;
+        }
+        let e = self.autopilot.as_ref()?.at(t_us)?;
+        let sigma = self.association.autopilot_attitude_sigma_deg.to_radians();
+        let var = sigma * sigma + e.gap_sigma(self.angular_accel).powi(2);
+        let ours = self.attitude.state_at(t_us);
+        Some(BodyAttitude {
+            body_to_room: e.body_to_room,
+            covariance: Matrix3::identity() * var,
+            ..ours
+        })
     }
 
     /// The pose from labelled rays, started from the LEDs' triangulated positions.
@@ -337,33 +383,58 @@ impl BodyFusion {
         Ok(pose)
     }
 
-    /// The centre of gravity from the rays labelled by the predicted pose `(r, p)`, each ray
-    /// moved by its LED's lever arm under `r`; `None` without two cameras, with an attitude
-    /// older than the filters bridge or in more doubt than
-    /// [`POSITION_ONLY_MAX_ATTITUDE_SIGMA_DEG`].
+    /// Compares our pose's attitude with the autopilot's at its time: the autopilot's is used
+    /// only while the last such comparison agreed within 3 sigma of both doubts.
+    fn check_autopilot(&mut self, t_us: u64, pose: &Pose6) {
+        let Some(e) = self.autopilot.as_ref().and_then(|f| f.at(t_us)) else {
+            return;
+        };
+        let sigma = self.association.autopilot_attitude_sigma_deg.to_radians();
+        let ours = crate::link::messages::largest_sigma(&pose.attitude_covariance());
+        let bound =
+            3.0 * (sigma * sigma + e.gap_sigma(self.angular_accel).powi(2) + ours * ours).sqrt();
+        let angle = (pose.body_to_room * e.body_to_room.inverse()).angle();
+        let agrees = angle <= bound;
+        if !agrees {
+            self.stats.autopilot_disagreed += 1;
+        }
+        self.autopilot_agrees = agrees;
+    }
+
+    /// The centre of gravity from the rays labelled by the predicted position `p` and an
+    /// attitude, each ray moved by its LED's lever arm under it: the autopilot's attitude at
+    /// the capture time when there is one, else (with `position_only`) the predicted `r`;
+    /// `None` without two cameras, with our attitude older than the filters bridge or in more
+    /// doubt than [`POSITION_ONLY_MAX_ATTITUDE_SIGMA_DEG`].
     fn position_only(
         &self,
         g: &GroupResult,
-        (r, p): (Rotation3<f64>, Vector3<f64>),
+        (r, p): (Option<Rotation3<f64>>, Vector3<f64>),
         max_gap_us: u64,
     ) -> Option<PositionOnly> {
         let t = g.capture_us;
-        if !self.association.position_only {
-            return None;
-        }
-        let fresh = self
-            .attitude
-            .state_time_us()
-            .is_some_and(|t0| t >= t0 && t - t0 <= max_gap_us);
-        if !fresh {
-            return None;
-        }
-        let attitude = self.attitude.state_at(t);
+        let attitude = match self.autopilot_attitude(t) {
+            Some(a) => a,
+            None => {
+                let r = r.filter(|_| self.association.position_only)?;
+                let fresh = self
+                    .attitude
+                    .state_time_us()
+                    .is_some_and(|t0| t >= t0 && t - t0 <= max_gap_us);
+                if !fresh {
+                    return None;
+                }
+                let mut a = self.attitude.state_at(t);
+                a.body_to_room = r;
+                a
+            }
+        };
         let doubt = crate::link::messages::largest_sigma(&attitude.covariance);
         // A NaN doubt (a covariance not finite) is no doubt measured: refused as well.
         if doubt.is_nan() || doubt > POSITION_ONLY_MAX_ATTITUDE_SIGMA_DEG.to_radians() {
             return None;
         }
+        let r = attitude.body_to_room;
         let labelled =
             associate_predicted(&g.lights, &self.constellation, &r, &p, &self.association);
         let moved = |rot: &Rotation3<f64>, keep: &[usize]| -> Vec<(usize, Ray)> {
@@ -417,7 +488,18 @@ impl BodyFusion {
         let t = g.capture_us;
         let prior = (position.is_initialised() && self.attitude.is_initialised()).then(|| {
             let (x, p) = position.predicted(t);
-            let a = self.attitude.state_at(t);
+            // Our attitude predicted, or the autopilot's where it is in less doubt (after
+            // frames without a pose ours widens by the frame; the autopilot's gyros hold it).
+            let ours = self.attitude.state_at(t);
+            let a = match self.autopilot_attitude(t) {
+                Some(ap)
+                    if crate::link::messages::largest_sigma(&ap.covariance)
+                        < crate::link::messages::largest_sigma(&ours.covariance) =>
+                {
+                    ap
+                }
+                _ => ours,
+            };
             let mut covariance = Matrix6::zeros();
             covariance
                 .fixed_view_mut::<3, 3>(0, 0)
@@ -441,16 +523,25 @@ impl BodyFusion {
         let cold = || (!ambiguous).then(|| self.pose_cold(g)).flatten();
         let Some(pose) = tracked.or_else(cold) else {
             let ambiguous = ambiguous || self.stats.ambiguous > cold_ambiguous_before;
-            let Some(fix) =
-                predicted.and_then(|rp| self.position_only(g, rp, position.max_gap_us()))
+            // The position predicted even when our attitude is not (the autopilot's may be).
+            let p = position.is_initialised().then(|| {
+                let (x, _) = position.predicted(t);
+                Vector3::new(x[0], x[1], x[2])
+            });
+            let r = predicted.map(|(r, _)| r);
+            let Some(fix) = p.and_then(|p| self.position_only(g, (r, p), position.max_gap_us()))
             else {
                 return BodyOutcome::Nothing { ambiguous };
             };
             self.stats.position_only += 1;
+            if self.autopilot_attitude(t).is_some() {
+                self.stats.position_only_autopilot += 1;
+            }
             let u = position.update(t, &fix.fix.position.0, &fix.fix.covariance);
             return BodyOutcome::PositionOnly(Box::new(fix), u);
         };
         self.stats.poses += 1;
+        self.check_autopilot(t, &pose);
         let epoch = position.epoch();
         let u = position.update(t, &pose.position.0, &pose.position_covariance());
         match u {

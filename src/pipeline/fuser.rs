@@ -180,10 +180,23 @@ impl Fuser {
                     f.constellation,
                     f.triangulation,
                     AttitudeFilter::new(f.angular_accel_noise, f.gate_sigma, setup.lost_timeout_us),
+                    f.angular_accel_noise,
                 )
             }),
             lone_rays: false,
             stats: FusionStats::default(),
+        }
+    }
+
+    /// With a constellation, position-only fixes from the autopilot's attitude in `feed`
+    /// (the link fills it from ATTITUDE) when no pose can be solved
+    /// (`fusion.constellation.autopilot_attitude`).
+    pub fn use_autopilot_attitude(
+        &mut self,
+        feed: std::sync::Arc<crate::fusion::external_attitude::AttitudeFeed>,
+    ) {
+        if let Some(b) = self.body.as_mut() {
+            b.set_autopilot_attitude(feed);
         }
     }
 

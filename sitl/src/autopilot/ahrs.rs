@@ -1,7 +1,15 @@
 //! Mahony complementary filter: the gyro integrated, its drift corrected toward the measured
-//! gravity direction and a heading measurement, with a gyro-bias integral.
+//! specific force and a heading measurement, with a gyro-bias integral. The specific force is
+//! compared with what the vehicle's acceleration (from the position estimator's velocity)
+//! plus gravity predicts in the body frame, not with gravity alone, as a velocity-aided AHRS
+//! does (ArduPilot's DCM with GPS: Premerlani and Bizard, "Direction Cosine Matrix IMU:
+//! Theory", 2009, centrifugal correction): unaided, a banked turn's specific force reads as
+//! "up" and the tilt follows it (small-6dof's 7 degree banks: 4.4 deg tilt RMS).
 
 use nalgebra::{UnitQuaternion, Vector3};
+
+/// m/s^2.
+const GRAVITY: f64 = 9.80665;
 
 #[derive(Debug, Clone)]
 pub struct Ahrs {
@@ -29,14 +37,23 @@ impl Ahrs {
         self
     }
 
-    /// One step with body-frame (FLU) gyro and accelerometer and a heading measurement
+    /// One step with body-frame (FLU) gyro and accelerometer, the vehicle's acceleration in
+    /// the room frame (m/s^2, Z up; zeros for an unaided filter) and a heading measurement
     /// (radians, from room +X toward +Y).
-    pub fn update(&mut self, gyro: &Vector3<f64>, accel: &Vector3<f64>, heading: f64, dt: f64) {
+    pub fn update(
+        &mut self,
+        gyro: &Vector3<f64>,
+        accel: &Vector3<f64>,
+        accel_room: &Vector3<f64>,
+        heading: f64,
+        dt: f64,
+    ) {
         let mut e = Vector3::zeros();
-        if let Some(a) = accel.try_normalize(1e-6) {
-            // Predicted "up" in the body frame versus the measured specific-force direction.
-            let up = self.q.inverse_transform_vector(&Vector3::z());
-            e += a.cross(&up);
+        let expected = accel_room + Vector3::new(0.0, 0.0, GRAVITY);
+        if let (Some(a), Some(f)) = (accel.try_normalize(1e-6), expected.try_normalize(1e-6)) {
+            // Predicted specific-force direction in the body frame versus the measured one.
+            let predicted = self.q.inverse_transform_vector(&f);
+            e += a.cross(&predicted);
         }
         let (_, _, yaw) = self.q.euler_angles();
         let dy = fisheye_mocap::geometry::math::wrap_angle(heading - yaw);
