@@ -45,15 +45,15 @@ use fisheye_mocap::report::metrics::ErrorTable;
 /// Physics rate, Hz.
 pub const PHYSICS_HZ: u64 = 600;
 /// How long to wait for the daemon's estimate of a frame, wall-clock.
-const ESTIMATE_TIMEOUT: Duration = Duration::from_millis(60);
+pub(crate) const ESTIMATE_TIMEOUT: Duration = Duration::from_millis(60);
 /// The AHRS's heading error at start when no compass aligns it, degrees.
 const UNALIGNED_HEADING_DEG: f64 = 10.0;
 /// The AHRS's heading gain on our yaw, 1/s.
 const VISION_HEADING_GAIN: f64 = 3.0;
 /// The low-pass time constant on the acceleration that aids the AHRS, seconds.
-const AIDING_TAU_S: f64 = 0.1;
+pub(crate) const AIDING_TAU_S: f64 = 0.1;
 /// Heading sensor noise, radians.
-const HEADING_NOISE: f64 = 0.005;
+pub(crate) const HEADING_NOISE: f64 = 0.005;
 
 #[derive(Debug, Clone)]
 pub struct ClosedLoopOptions {
@@ -159,7 +159,7 @@ pub(crate) fn read_ack(sock: &mut TcpStream) -> std::io::Result<(u32, u64)> {
 }
 
 /// A TCP frame stream to `address`, with the lockstep's settings.
-fn connect_stream(address: std::net::SocketAddr) -> anyhow::Result<TcpStream> {
+pub(crate) fn connect_stream(address: std::net::SocketAddr) -> anyhow::Result<TcpStream> {
     let sock = TcpStream::connect(address).context("daemon frame stream")?;
     sock.set_nodelay(true)?;
     sock.set_read_timeout(Some(Duration::from_secs(5)))?;
@@ -320,6 +320,9 @@ pub fn run(
         &DaemonOptions {
             dry_run: false,
             status_interval: Duration::from_secs(3600),
+            // What the daemon made of each frame (pose or position only, its rays, the raw
+            // fix), beside what the autopilot received (vision.csv).
+            estimates_csv: Some(opts.out.join("estimates.csv")),
             ..DaemonOptions::default()
         },
     ))?;

@@ -6,6 +6,7 @@
 
 pub mod autopilot;
 pub mod closed_loop;
+pub mod closed_loop_fleet;
 pub mod daemon_config;
 pub mod external;
 pub mod faults;

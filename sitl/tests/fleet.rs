@@ -1,7 +1,8 @@
 //! Several single-light vehicles in one room (issue 28), open loop on rendered frames: the
 //! pads scenario's three vehicles crossing, and the same with two of them on paths five times
 //! closer, where two cameras cannot tell the lights apart. The whole flights' figures are in
-//! BENCHMARKS.md (`fisheye-mocap-sitl run sitl/scenarios/pads.toml --open-loop-only`).
+//! BENCHMARKS.md (`fisheye-mocap-sitl run sitl/scenarios/pads.toml --open-loop-only`). And
+//! the same three in closed loop, each on its own built-in autopilot and link.
 
 use fisheye_mocap_sitl::measure::{self, fleet, RunOptions};
 use fisheye_mocap_sitl::scenario::{Scenario, TrajectorySpec};
@@ -109,4 +110,54 @@ fn lights_two_cameras_cannot_tell_apart_are_withheld_not_swapped() {
     }
     let lost: u64 = s.vehicles.iter().map(|v| v.identity_losses).sum();
     assert!(lost >= 2, "identities lost {lost} times");
+}
+
+#[test]
+fn three_vehicles_fly_together_each_on_its_own_autopilot_and_link() {
+    // Eight seconds of the pads scenario in closed loop: each vehicle takes off from its pad
+    // on the daemon's estimates alone and crosses the others (measured over 40 s: 1053 to 1087
+    // of 1170 frames with an estimate, 0.66 to 0.69 mm RMS, no swap; red alone 0.69 mm).
+    let sc = pads();
+    let dir = tempfile::tempdir().unwrap();
+    let lenses = measure::true_lenses(&sc);
+    let setup = measure::prepare(&sc, &lenses).unwrap();
+    let s = fisheye_mocap_sitl::closed_loop_fleet::run(
+        &sc,
+        Some(8.0),
+        dir.path(),
+        false,
+        &lenses,
+        &setup,
+    )
+    .unwrap();
+    assert_eq!(s.vehicles.len(), 3);
+    for v in &s.vehicles {
+        assert_eq!(v.identity_swaps, 0, "{}: swapped", v.name);
+        assert!(
+            v.frames_with_estimate * 100 >= s.judged_frames * 80,
+            "{}: an estimate in {} of {} frames",
+            v.name,
+            v.frames_with_estimate,
+            s.judged_frames
+        );
+        assert!(
+            v.daemon_estimate.total.rms < 2e-3,
+            "{}: {} m",
+            v.name,
+            v.daemon_estimate.total.rms
+        );
+        assert!(
+            v.tracking.total.rms < 0.05,
+            "{}: tracking {} m",
+            v.name,
+            v.tracking.total.rms
+        );
+        assert!(
+            v.failsafe_s < 0.5,
+            "{}: failsafe {} s",
+            v.name,
+            v.failsafe_s
+        );
+        assert!(dir.path().join(format!("vision-{}.csv", v.name)).is_file());
+    }
 }

@@ -60,11 +60,6 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         );
     }
     let sc = Scenario::load(&scenario)?;
-    anyhow::ensure!(
-        sc.more_vehicles.is_empty() || open_loop_only,
-        "scenario {}: several vehicles are measured open loop only for now (the built-in closed loop flies one): add --open-loop-only",
-        scenario.display()
-    );
     let out = out.unwrap_or_else(|| {
         let stamp = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -114,7 +109,24 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         // Several single-light vehicles: the fleet's open-loop measurement.
         let summary = measure::fleet::run(&sc, &opts, &lenses, &setup, &note)
             .with_context(|| format!("scenario {}", scenario.display()))?;
-        let md = measure::fleet::markdown(&summary);
+        let mut md = measure::fleet::markdown(&summary);
+        if !open_loop_only {
+            // Every vehicle on its own built-in autopilot, together.
+            let cl = fisheye_mocap_sitl::closed_loop_fleet::run(
+                &sc,
+                duration,
+                &out.join("closed-loop"),
+                !quiet,
+                &lenses,
+                &setup,
+            )
+            .with_context(|| format!("scenario {}: closed loop", scenario.display()))?;
+            md.push_str(&fisheye_mocap_sitl::closed_loop_fleet::markdown(&cl));
+            write_summary(
+                serde_json::json!({ "open_loop": summary, "closed_loop": cl }),
+                &md,
+            )?;
+        }
         print!("{md}");
         println!("\nRun written to {}", out.display());
         return Ok(ExitCode::SUCCESS);
