@@ -62,6 +62,18 @@ pub struct FleetVehicleSummary {
     /// Estimates nearer another vehicle's true centre of gravity than this one's.
     pub identity_swaps: usize,
     pub failsafe_s: f64,
+    /// Every interval of frames without its estimate (after the first second): start and end
+    /// (the first frame with one again), seconds, and the nearest other vehicle's light over
+    /// it, metres.
+    pub withheld: Vec<Withheld>,
+}
+
+/// Frames without a vehicle's estimate.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Withheld {
+    pub start_s: f64,
+    pub end_s: f64,
+    pub nearest_other_m: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -92,6 +104,9 @@ struct Flyer {
     est_err: Vec<Vector3<f64>>,
     vis_err: Vec<Vector3<f64>>,
     swaps: usize,
+    withheld: Vec<Withheld>,
+    /// The open interval without an estimate, if any.
+    gap: Option<Withheld>,
     csv: String,
 }
 
@@ -116,6 +131,8 @@ impl Flyer {
             est_err: Vec::new(),
             vis_err: Vec::new(),
             swaps: 0,
+            withheld: Vec::new(),
+            gap: None,
             csv: String::from("capture_us,x_m,y_m,z_m,cxx,cxy,cxz,cyy,cyz,czz,reset_counter,true_x,true_y,true_z,nearest_other_m\n"),
         })
     }
@@ -326,7 +343,11 @@ pub fn run(
                 f.poll(t_us, me, truths);
             }
         }
-        for (f, s) in flyers.iter_mut().zip(&imus) {
+        let lights_now: Vec<Vector3<f64>> = flyers
+            .iter()
+            .map(|f| f.quad.s.pos + f.quad.s.att * f.v.light_flu)
+            .collect();
+        for (me, (f, s)) in flyers.iter_mut().zip(&imus).enumerate() {
             if k % 12 == 0 {
                 f.endpoint
                     .send_attitude(&f.ahrs.q, &(s.gyro - f.ahrs.gyro_bias), t_us);
@@ -359,6 +380,29 @@ pub fn run(
                 if let Some(v) = &f.vision_now {
                     f.vis_err.push(v.pos_room - p);
                 }
+                let nearest = lights_now
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| *j != me)
+                    .map(|(_, l)| (l - lights_now[me]).norm())
+                    .fold(f64::INFINITY, f64::min);
+                match (f.vision_now.is_some(), f.gap.as_mut()) {
+                    (false, Some(g)) => g.nearest_other_m = g.nearest_other_m.min(nearest),
+                    (false, None) => {
+                        f.gap = Some(Withheld {
+                            start_s: t,
+                            end_s: t,
+                            nearest_other_m: nearest,
+                        })
+                    }
+                    (true, Some(_)) => {
+                        if let Some(mut g) = f.gap.take() {
+                            g.end_s = t;
+                            f.withheld.push(g);
+                        }
+                    }
+                    (true, None) => {}
+                }
             }
             f.quad.step(&cmd, dt);
         }
@@ -378,7 +422,11 @@ pub fn run(
     rt.block_on(daemon.stop());
     rt.shutdown_timeout(Duration::from_secs(1));
     let mut vehicles = Vec::new();
-    for f in &flyers {
+    for f in &mut flyers {
+        if let Some(mut g) = f.gap.take() {
+            g.end_s = flight_s;
+            f.withheld.push(g);
+        }
         std::fs::write(out.join(format!("vision-{}.csv", f.v.name)), &f.csv)
             .with_context(|| format!("vision-{}.csv", f.v.name))?;
         vehicles.push(FleetVehicleSummary {
@@ -391,6 +439,7 @@ pub fn run(
             daemon_estimate_max_m: f.vis_err.iter().map(|e| e.norm()).fold(0.0, f64::max),
             identity_swaps: f.swaps,
             failsafe_s: f.failsafe_steps as f64 / PHYSICS_HZ as f64,
+            withheld: f.withheld.clone(),
         });
     }
     let wall_s = wall.elapsed().as_secs_f64();
@@ -427,6 +476,30 @@ pub fn markdown(s: &FleetClosedLoopSummary) -> String {
             v.daemon_estimate_max_m * 1e3,
             v.identity_swaps,
             v.failsafe_s
+        );
+    }
+    let _ = writeln!(
+        m,
+        "\nFrames without a vehicle's estimate, each interval (start - end s, the nearest other light over it):\n"
+    );
+    for v in &s.vehicles {
+        let list: Vec<String> = v
+            .withheld
+            .iter()
+            .map(|w| {
+                format!(
+                    "{:.2}-{:.2} ({:.2} m)",
+                    w.start_s, w.end_s, w.nearest_other_m
+                )
+            })
+            .collect();
+        let _ = writeln!(
+            m,
+            "- {}: {} intervals{}{}",
+            v.name,
+            list.len(),
+            if list.is_empty() { "" } else { ": " },
+            list.join(", ")
         );
     }
     m
