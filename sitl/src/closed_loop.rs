@@ -263,6 +263,28 @@ impl Drop for CameraNodes {
     }
 }
 
+/// The daemon of `cfg` in this process, on a runtime of its own, writing its estimates to
+/// `estimates` (one file per vehicle with `[[vehicles]]`: `estimates-NAME.csv`).
+pub(crate) fn start_daemon(
+    cfg: &fisheye_mocap::config::Config,
+    estimates: &std::path::Path,
+) -> anyhow::Result<(tokio::runtime::Runtime, Daemon)> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let daemon = rt.block_on(Daemon::start(
+        cfg,
+        &DaemonOptions {
+            dry_run: false,
+            status_interval: Duration::from_secs(3600),
+            estimates_csv: Some(estimates.to_owned()),
+            ..DaemonOptions::default()
+        },
+    ))?;
+    Ok((rt, daemon))
+}
+
 /// Flies the scenario in closed loop.
 pub fn run(
     sc: &Scenario,
@@ -311,21 +333,9 @@ pub fn run(
         .as_deref()
         .map(fisheye_mocap::ui::UiSettings::loopback);
 
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
-    let daemon = rt.block_on(Daemon::start(
-        &cfg,
-        &DaemonOptions {
-            dry_run: false,
-            status_interval: Duration::from_secs(3600),
-            // What the daemon made of each frame (pose or position only, its rays, the raw
-            // fix), beside what the autopilot received (vision.csv).
-            estimates_csv: Some(opts.out.join("estimates.csv")),
-            ..DaemonOptions::default()
-        },
-    ))?;
+    // What the daemon made of each frame (pose or position only, its rays, the raw fix),
+    // beside what the autopilot received (vision.csv).
+    let (rt, daemon) = start_daemon(&cfg, &opts.out.join("estimates.csv"))?;
     // The frame streams: the daemon's, or one per camera node.
     let mut nodes = match &opts.distributed {
         Some(exe) => CameraNodes::start(exe, &opts.out, &cfg)?,

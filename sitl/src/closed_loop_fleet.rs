@@ -19,7 +19,6 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use fisheye_mocap::camera::Lens;
 use fisheye_mocap::config::{FleetVehicleConfig, LinkConfig, VehicleConfig};
-use fisheye_mocap::daemon::{Daemon, DaemonOptions};
 use fisheye_mocap::detect::Frame;
 use fisheye_mocap::geometry::RoomToNed;
 use fisheye_mocap::report::inputs::cov_upper_csv;
@@ -35,7 +34,8 @@ use crate::autopilot::control::Controller;
 use crate::autopilot::endpoint::{Endpoint, Vision};
 use crate::autopilot::estimator::Estimator;
 use crate::closed_loop::{
-    connect_stream, read_ack, send_frame, AIDING_TAU_S, ESTIMATE_TIMEOUT, HEADING_NOISE, PHYSICS_HZ,
+    connect_stream, read_ack, send_frame, start_daemon, AIDING_TAU_S, ESTIMATE_TIMEOUT,
+    HEADING_NOISE, PHYSICS_HZ,
 };
 use crate::daemon_config::daemon_config;
 use crate::measure::{flight_pattern_lights, scene_lights_of, seen_by, Setup};
@@ -242,18 +242,8 @@ pub fn run(
     );
     let cfg = fleet_config(sc, lenses, setup, &flyers)?;
     std::fs::write(out.join("daemon.toml"), toml::to_string(&cfg)?).context("daemon.toml")?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
-    let daemon = rt.block_on(Daemon::start(
-        &cfg,
-        &DaemonOptions {
-            dry_run: false,
-            status_interval: Duration::from_secs(3600),
-            ..DaemonOptions::default()
-        },
-    ))?;
+    // Each vehicle's estimates as the daemon made them: estimates-NAME.csv.
+    let (rt, daemon) = start_daemon(&cfg, &out.join("estimates.csv"))?;
     let address = daemon
         .listening
         .tcp()

@@ -158,6 +158,8 @@ fn three_vehicles_fly_together_each_on_its_own_autopilot_and_link() {
             v.name,
             v.failsafe_s
         );
-        assert!(dir.path().join(format!("vision-{}.csv", v.name)).is_file());
+        for file in ["vision", "estimates"] {
+            assert!(dir.path().join(format!("{file}-{}.csv", v.name)).is_file());
+        }
     }
 }

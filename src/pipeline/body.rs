@@ -3,7 +3,8 @@
 //! blobs included, nearest first and jointly against the prediction's doubt,
 //! `fusion::joint_labels`, the pose that explains the most rays and fits them and the
 //! prediction best taken, and none when another labelling fits them and the prediction as
-//! well (no cold start either then: the prediction has said the rays fit two poses); without
+//! well (no cold start either then: the prediction has said the rays fit two poses; nor while a
+//! pose was solved within the last 0.1 s: a frame whose tracking fails is coasted); without
 //! one from the LEDs' distances between triangulated points, and when no three LEDs
 //! triangulate, from every ray there is by hypothesise and verify on
 //! three-ray poses, `fusion::hypotheses`), the pose with its 6x6 covariance
@@ -66,6 +67,12 @@ fn same_labels(a: &Labelled, b: &Labelled) -> bool {
 /// A tracked pose farther from the prediction than this (Mahalanobis, squared; the 99.9 %
 /// point of chi-square with 6 degrees of freedom) is a wrong labelling's.
 const PRIOR_CHI2: f64 = 22.46;
+
+/// A track whose last pose is this recent is not started again cold, microseconds: a cold
+/// start, knowing nothing of the prediction, can label a crowded frame wrong with every ray
+/// fitting (`small-6dof` closed loop: a pose 88 mm off at a sigma of 0.7 mm, within the
+/// position filter's 5-sigma gate of a 20 mm prediction).
+const COLD_START_AFTER_US: u64 = 100_000;
 
 /// Counters of the rigid-body path.
 #[derive(Debug, Clone, Default)]
@@ -520,7 +527,13 @@ impl BodyFusion {
         let ambiguous = matches!(tracked, Some(Err(PoseError::Ambiguous)));
         let tracked = tracked.and_then(Result::ok);
         let cold_ambiguous_before = self.stats.ambiguous;
-        let cold = || (!ambiguous).then(|| self.pose_cold(g)).flatten();
+        // While a pose was solved lately (the track alive), no cold start: one frame whose
+        // tracking fails is coasted or bridged, not restarted from the rays alone.
+        let alive = self
+            .attitude
+            .state_time_us()
+            .is_some_and(|t0| t >= t0 && t - t0 <= COLD_START_AFTER_US);
+        let cold = || (!ambiguous && !alive).then(|| self.pose_cold(g)).flatten();
         let Some(pose) = tracked.or_else(cold) else {
             let ambiguous = ambiguous || self.stats.ambiguous > cold_ambiguous_before;
             // The position predicted even when our attitude is not (the autopilot's may be).
