@@ -327,7 +327,10 @@ fn a_camera_node_that_dies_and_comes_back_is_dropped_and_taken_back() {
     let mut other = node(&cfg, &cams[1], start, tmp.path().join("other.log"));
     // Killed 1.5 s into the flight (no goodbye), started again at 2.5 s: it joins where the
     // flight is.
-    let at = |s: f64| Duration::from_millis(start + (s * 1e3) as u64 - now_ms().min(start));
+    // How long until `s` seconds into the flight. (It was `start + s - min(now, start)`: once
+    // starting the nodes took longer than 1.5 s on a loaded machine, that waited `s` from
+    // *now*, the kill came late and the node's last frames fell into the window below.)
+    let at = |s: f64| Duration::from_millis((start + (s * 1e3) as u64).saturating_sub(now_ms()));
     std::thread::sleep(at(1.5));
     first.signal(libc::SIGKILL);
     let _ = first.wait(Duration::from_secs(5));
