@@ -50,8 +50,6 @@ pub(crate) const ESTIMATE_TIMEOUT: Duration = Duration::from_millis(60);
 const UNALIGNED_HEADING_DEG: f64 = 10.0;
 /// The AHRS's heading gain on our yaw, 1/s.
 const VISION_HEADING_GAIN: f64 = 3.0;
-/// The low-pass time constant on the acceleration that aids the AHRS, seconds.
-pub(crate) const AIDING_TAU_S: f64 = 0.1;
 /// Heading sensor noise, radians.
 pub(crate) const HEADING_NOISE: f64 = 0.005;
 
@@ -263,6 +261,21 @@ impl Drop for CameraNodes {
     }
 }
 
+/// A received message's first columns in `vision.csv`:
+/// `capture_us,x_m,y_m,z_m,cxx,cxy,cxz,cyy,cyz,czz,reset_counter` (room frame, metres).
+pub(crate) fn vision_columns(v: &crate::autopilot::endpoint::Vision) -> String {
+    let p = v.pos_room;
+    format!(
+        "{},{:.6},{:.6},{:.6},{},{}",
+        v.usec,
+        p.x,
+        p.y,
+        p.z,
+        cov_upper_csv(&v.cov_room),
+        v.reset_counter
+    )
+}
+
 /// The daemon of `cfg` in this process, on a runtime of its own, writing its estimates to
 /// `estimates` (one file per vehicle with `[[vehicles]]`: `estimates-NAME.csv`).
 pub(crate) fn start_daemon(
@@ -383,7 +396,6 @@ pub fn run(
         .with_heading_gain(VISION_HEADING_GAIN),
     };
     let mut est = Estimator::new(start.pos, 0);
-    let (mut v_prev, mut accel_room) = (est.velocity(), Vector3::zeros());
     let mut ctl = Controller::default();
     let mut frame = Frame::new();
     let mut wire = Vec::new();
@@ -400,16 +412,10 @@ pub fn run(
             let Some((_, at, truth)) = sent.iter().find(|(t, _, _)| *t == v.usec) else {
                 return;
             };
-            let (p, c) = (v.pos_room, v.cov_room);
             let _ = writeln!(
                 vision_csv,
-                "{},{:.6},{:.6},{:.6},{},{},{:.1},{:.6},{:.6},{:.6},{}",
-                v.usec,
-                p.x,
-                p.y,
-                p.z,
-                cov_upper_csv(&c),
-                v.reset_counter,
+                "{},{:.1},{:.6},{:.6},{:.6},{}",
+                vision_columns(v),
                 at.elapsed().as_secs_f64() * 1e6,
                 truth.x,
                 truth.y,
@@ -436,13 +442,7 @@ pub fn run(
             HeadingSource::Compass => true_yaw + HEADING_NOISE * noise,
             HeadingSource::Vision => ahrs_yaw + heading_offset,
         };
-        // The vehicle's acceleration for the AHRS: the estimator's velocity differenced and
-        // low-passed (0.1 s), as a GPS-aided AHRS differences its GPS velocity.
-        let v_now = est.velocity();
-        let raw = (v_now - v_prev) / dt;
-        v_prev = v_now;
-        accel_room += (raw - accel_room) * (dt / (AIDING_TAU_S + dt));
-        ahrs.update(&s.gyro, &s.accel, &accel_room, heading, dt);
+        ahrs.update(&s.gyro, &s.accel, &est.velocity(), heading, dt);
         if yaw_history.len() == PHYSICS_HZ as usize {
             yaw_history.pop_front();
         }

@@ -21,7 +21,6 @@ use fisheye_mocap::camera::Lens;
 use fisheye_mocap::config::{FleetVehicleConfig, LinkConfig, VehicleConfig};
 use fisheye_mocap::detect::Frame;
 use fisheye_mocap::geometry::RoomToNed;
-use fisheye_mocap::report::inputs::cov_upper_csv;
 use fisheye_mocap::report::metrics::ErrorTable;
 use nalgebra::Vector3;
 use rand::SeedableRng;
@@ -34,7 +33,7 @@ use crate::autopilot::control::Controller;
 use crate::autopilot::endpoint::{Endpoint, Vision};
 use crate::autopilot::estimator::Estimator;
 use crate::closed_loop::{
-    connect_stream, read_ack, send_frame, start_daemon, AIDING_TAU_S, ESTIMATE_TIMEOUT,
+    connect_stream, read_ack, send_frame, start_daemon, vision_columns, ESTIMATE_TIMEOUT,
     HEADING_NOISE, PHYSICS_HZ,
 };
 use crate::daemon_config::daemon_config;
@@ -95,8 +94,6 @@ struct Flyer {
     est: Estimator,
     ctl: Controller,
     endpoint: Endpoint,
-    v_prev: Vector3<f64>,
-    accel_room: Vector3<f64>,
     vision_now: Option<Vision>,
     received: u64,
     failsafe_steps: u64,
@@ -117,13 +114,11 @@ impl Flyer {
         let est = Estimator::new(start.pos, 0);
         Ok(Self {
             ahrs: Ahrs::new(quad.s.att),
-            v_prev: est.velocity(),
             est,
             quad,
             v,
             ctl: Controller::default(),
             endpoint: Endpoint::bind(room).context("autopilot UDP socket")?,
-            accel_room: Vector3::zeros(),
             vision_now: None,
             received: 0,
             failsafe_steps: 0,
@@ -156,16 +151,10 @@ impl Flyer {
                 if other < own {
                     self.swaps += 1;
                 }
-                let (p, c) = (v.pos_room, v.cov_room);
                 let _ = writeln!(
                     self.csv,
-                    "{},{:.6},{:.6},{:.6},{},{},{:.6},{:.6},{:.6},{:.6}",
-                    v.usec,
-                    p.x,
-                    p.y,
-                    p.z,
-                    cov_upper_csv(&c),
-                    v.reset_counter,
+                    "{},{:.6},{:.6},{:.6},{:.6}",
+                    vision_columns(&v),
                     at[me].x,
                     at[me].y,
                     at[me].z,
@@ -193,11 +182,10 @@ fn fleet_config(
     for f in flyers {
         let s = f.v.trajectory.state(0.0);
         let pad = s.pos + s.att * f.v.light_flu;
-        let flu = f.v.light_flu;
+        let frd = crate::trajectory::flu_to_frd(&f.v.light_flu);
         vehicles.push(FleetVehicleConfig {
             name: f.v.name.clone(),
-            // FLU -> FRD: y and z change sign.
-            light_offset_frd_m: Some([flu.x, -flu.y, -flu.z]),
+            light_offset_frd_m: Some([frd.x, frd.y, frd.z]),
             lights_frd_m: None,
             lever_arm: one.lever_arm,
             start_position_m: [pad.x, pad.y, pad.z],
@@ -272,14 +260,10 @@ pub fn run(
             let s = imu_sample(&f.quad, &imu, &mut rng);
             let (_, _, true_yaw) = f.quad.s.att.euler_angles();
             let noise: f64 = StandardNormal.sample(&mut rng);
-            let v_now = f.est.velocity();
-            let raw = (v_now - f.v_prev) / dt;
-            f.v_prev = v_now;
-            f.accel_room += (raw - f.accel_room) * (dt / (AIDING_TAU_S + dt));
             f.ahrs.update(
                 &s.gyro,
                 &s.accel,
-                &f.accel_room,
+                &f.est.velocity(),
                 true_yaw + HEADING_NOISE * noise,
                 dt,
             );

@@ -115,3 +115,24 @@ pub fn attitude_for(acc: &Vector3<f64>, yaw: f64) -> Rotation3<f64> {
 pub fn frd_to_flu(v: &Vector3<f64>) -> Vector3<f64> {
     Vector3::new(v.x, -v.y, -v.z)
 }
+
+/// FLU body vector -> FRD body vector (the same half-turn about x: its own inverse).
+pub fn flu_to_frd(v: &Vector3<f64>) -> Vector3<f64> {
+    frd_to_flu(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frd_and_flu_body_vectors_convert_both_ways() {
+        // A light 3 cm below the centre of gravity and 2 cm to the right: FRD (0, 0.02,
+        // 0.03), FLU (0, -0.02, -0.03) (left and up are negative).
+        let frd = Vector3::new(0.0, 0.02, 0.03);
+        assert_eq!(frd_to_flu(&frd), Vector3::new(0.0, -0.02, -0.03));
+        assert_eq!(flu_to_frd(&frd_to_flu(&frd)), frd);
+        let flu = Vector3::new(0.1, 0.2, -0.3);
+        assert_eq!(frd_to_flu(&flu_to_frd(&flu)), flu);
+    }
+}

@@ -24,7 +24,7 @@ use std::sync::Arc;
 
 use crate::fusion::associate::triangulate_rejecting;
 use crate::fusion::constellation::{associate_cold, associate_predicted, Labelled};
-use crate::fusion::external_attitude::AttitudeFeed;
+use crate::fusion::external_attitude::{AttitudeFeed, ExternalAttitude};
 use crate::fusion::hypotheses::{self, pose_difference};
 use crate::fusion::joint_labels::{label_joint, PosePrior};
 use crate::fusion::pose6::{refine_rejecting, register};
@@ -169,21 +169,25 @@ impl BodyFusion {
         self.autopilot = Some(feed);
     }
 
-    /// The autopilot's attitude at `t_us` as a [`BodyAttitude`] (the rates our filter's),
-    /// with its configured doubt and the interpolation's; `None` without one or when
-    /// `autopilot_attitude` is off.
-    fn autopilot_attitude(&self, t_us: u64) -> Option<BodyAttitude> {
+    /// The variance of the autopilot's attitude `e` per axis (rad^2): its configured doubt
+    /// and the interpolation's.
+    fn autopilot_variance(&self, e: &ExternalAttitude) -> f64 {
+        let sigma = self.association.autopilot_attitude_sigma_deg.to_radians();
+        sigma * sigma + e.gap_sigma(self.angular_accel).powi(2)
+    }
+
+    /// The autopilot's attitude `e` at `t_us` as a [`BodyAttitude`] (the rates our filter's)
+    /// with [`Self::autopilot_variance`]; `None` without one, when `autopilot_attitude` is off
+    /// or while it disagrees with our last pose.
+    fn autopilot_attitude(&self, e: Option<&ExternalAttitude>, t_us: u64) -> Option<BodyAttitude> {
         if !(self.association.autopilot_attitude && self.autopilot_agrees) {
             return None;
         }
-        let e = self.autopilot.as_ref()?.at(t_us)?;
-        let sigma = self.association.autopilot_attitude_sigma_deg.to_radians();
-        let var = sigma * sigma + e.gap_sigma(self.angular_accel).powi(2);
-        let ours = self.attitude.state_at(t_us);
+        let e = e?;
         Some(BodyAttitude {
             body_to_room: e.body_to_room,
-            covariance: Matrix3::identity() * var,
-            ..ours
+            covariance: Matrix3::identity() * self.autopilot_variance(e),
+            ..self.attitude.state_at(t_us)
         })
     }
 
@@ -390,16 +394,14 @@ impl BodyFusion {
         Ok(pose)
     }
 
-    /// Compares our pose's attitude with the autopilot's at its time: the autopilot's is used
-    /// only while the last such comparison agreed within 3 sigma of both doubts.
-    fn check_autopilot(&mut self, t_us: u64, pose: &Pose6) {
-        let Some(e) = self.autopilot.as_ref().and_then(|f| f.at(t_us)) else {
+    /// Compares our pose's attitude with the autopilot's `e` at its time: the autopilot's is
+    /// used only while the last such comparison agreed within 3 sigma of both doubts.
+    fn check_autopilot(&mut self, e: Option<&ExternalAttitude>, pose: &Pose6) {
+        let Some(e) = e else {
             return;
         };
-        let sigma = self.association.autopilot_attitude_sigma_deg.to_radians();
         let ours = crate::link::messages::largest_sigma(&pose.attitude_covariance());
-        let bound =
-            3.0 * (sigma * sigma + e.gap_sigma(self.angular_accel).powi(2) + ours * ours).sqrt();
+        let bound = 3.0 * (self.autopilot_variance(e) + ours * ours).sqrt();
         let angle = (pose.body_to_room * e.body_to_room.inverse()).angle();
         let agrees = angle <= bound;
         if !agrees {
@@ -409,18 +411,20 @@ impl BodyFusion {
     }
 
     /// The centre of gravity from the rays labelled by the predicted position `p` and an
-    /// attitude, each ray moved by its LED's lever arm under it: the autopilot's attitude at
-    /// the capture time when there is one, else (with `position_only`) the predicted `r`;
+    /// attitude, each ray moved by its LED's lever arm under it: the autopilot's at the
+    /// capture time (`autopilot`) when there is one, else (with `position_only`) the
+    /// predicted `r`;
     /// `None` without two cameras, with our attitude older than the filters bridge or in more
     /// doubt than [`POSITION_ONLY_MAX_ATTITUDE_SIGMA_DEG`].
     fn position_only(
         &self,
         g: &GroupResult,
         (r, p): (Option<Rotation3<f64>>, Vector3<f64>),
+        autopilot: Option<BodyAttitude>,
         max_gap_us: u64,
     ) -> Option<PositionOnly> {
         let t = g.capture_us;
-        let attitude = match self.autopilot_attitude(t) {
+        let attitude = match autopilot {
             Some(a) => a,
             None => {
                 let r = r.filter(|_| self.association.position_only)?;
@@ -493,12 +497,16 @@ impl BodyFusion {
     /// feeds the position filter.
     pub(super) fn fuse(&mut self, g: &GroupResult, position: &mut PositionFilter) -> BodyOutcome {
         let t = g.capture_us;
+        // The autopilot's attitude, read once: for the prediction, a position-only fix, and
+        // the comparison with our pose.
+        let external = self.autopilot.as_ref().and_then(|f| f.at(t));
+        let autopilot = self.autopilot_attitude(external.as_ref(), t);
         let prior = (position.is_initialised() && self.attitude.is_initialised()).then(|| {
             let (x, p) = position.predicted(t);
             // Our attitude predicted, or the autopilot's where it is in less doubt (after
             // frames without a pose ours widens by the frame; the autopilot's gyros hold it).
             let ours = self.attitude.state_at(t);
-            let a = match self.autopilot_attitude(t) {
+            let a = match autopilot {
                 Some(ap)
                     if crate::link::messages::largest_sigma(&ap.covariance)
                         < crate::link::messages::largest_sigma(&ours.covariance) =>
@@ -542,19 +550,21 @@ impl BodyFusion {
                 Vector3::new(x[0], x[1], x[2])
             });
             let r = predicted.map(|(r, _)| r);
-            let Some(fix) = p.and_then(|p| self.position_only(g, (r, p), position.max_gap_us()))
+            let Some(fix) =
+                p.and_then(|p| self.position_only(g, (r, p), autopilot, position.max_gap_us()))
             else {
                 return BodyOutcome::Nothing { ambiguous };
             };
             self.stats.position_only += 1;
-            if self.autopilot_attitude(t).is_some() {
+            // A fix is made with the autopilot's attitude whenever there is one.
+            if autopilot.is_some() {
                 self.stats.position_only_autopilot += 1;
             }
             let u = position.update(t, &fix.fix.position.0, &fix.fix.covariance);
             return BodyOutcome::PositionOnly(Box::new(fix), u);
         };
         self.stats.poses += 1;
-        self.check_autopilot(t, &pose);
+        self.check_autopilot(external.as_ref(), &pose);
         let epoch = position.epoch();
         let u = position.update(t, &pose.position.0, &pose.position_covariance());
         match u {

@@ -10,6 +10,8 @@ use nalgebra::{UnitQuaternion, Vector3};
 
 /// m/s^2.
 const GRAVITY: f64 = 9.80665;
+/// The low-pass time constant on the differenced velocity that aids the filter, seconds.
+const AIDING_TAU_S: f64 = 0.1;
 
 #[derive(Debug, Clone)]
 pub struct Ahrs {
@@ -18,6 +20,10 @@ pub struct Ahrs {
     kp: f64,
     ki: f64,
     k_yaw: f64,
+    /// The last velocity it was given (room frame, m/s), and the vehicle's acceleration from
+    /// it: differenced and low-passed, as a GPS-aided AHRS differences its GPS velocity.
+    velocity: Option<Vector3<f64>>,
+    accel_room: Vector3<f64>,
 }
 
 impl Ahrs {
@@ -28,6 +34,8 @@ impl Ahrs {
             kp: 1.0,
             ki: 0.05,
             k_yaw: 0.5,
+            velocity: None,
+            accel_room: Vector3::zeros(),
         }
     }
 
@@ -37,19 +45,25 @@ impl Ahrs {
         self
     }
 
-    /// One step with body-frame (FLU) gyro and accelerometer, the vehicle's acceleration in
-    /// the room frame (m/s^2, Z up; zeros for an unaided filter) and a heading measurement
-    /// (radians, from room +X toward +Y).
+    /// One step with body-frame (FLU) gyro and accelerometer, the vehicle's velocity in the
+    /// room frame (m/s, Z up: the position estimator's, whose changes give the acceleration
+    /// the specific force is compared with) and a heading measurement (radians, from room +X
+    /// toward +Y).
     pub fn update(
         &mut self,
         gyro: &Vector3<f64>,
         accel: &Vector3<f64>,
-        accel_room: &Vector3<f64>,
+        velocity_room: &Vector3<f64>,
         heading: f64,
         dt: f64,
     ) {
+        let raw = self
+            .velocity
+            .map_or_else(Vector3::zeros, |v| (velocity_room - v) / dt);
+        self.velocity = Some(*velocity_room);
+        self.accel_room += (raw - self.accel_room) * (dt / (AIDING_TAU_S + dt));
         let mut e = Vector3::zeros();
-        let expected = accel_room + Vector3::new(0.0, 0.0, GRAVITY);
+        let expected = self.accel_room + Vector3::new(0.0, 0.0, GRAVITY);
         if let (Some(a), Some(f)) = (accel.try_normalize(1e-6), expected.try_normalize(1e-6)) {
             // Predicted specific-force direction in the body frame versus the measured one.
             let predicted = self.q.inverse_transform_vector(&f);
