@@ -180,7 +180,7 @@ fn main() {
                 light_offset_frd_m: cfg.vehicle.light_offset_frd_m,
                 lights_frd_m: None,
                 lever_arm: cfg.vehicle.lever_arm,
-                start_position_m: [c.0, c.1 + 0.1, 1.0],
+                start_position_m: Some([c.0, c.1 + 0.1, 1.0]),
                 start_sigma_m: 0.1,
                 link,
             }

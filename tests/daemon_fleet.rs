@@ -85,6 +85,10 @@ fn vehicles_are_checked_at_load_each_error_naming_its_field() {
             "vehicle",
         ),
         (
+            good.replacen("start_position_m = [-0.5, 0, 0.5]\n", "", 1),
+            "vehicles[0].start_position_m",
+        ),
+        (
             good.replacen("rate_hz = 50.0", "rate_hz = 0.0", 1),
             "vehicles[0].link.rate_hz",
         ),
@@ -242,4 +246,168 @@ async fn two_vehicles_too_close_to_tell_apart_are_withheld_never_swapped() {
     let withheld: u64 = c.vehicles.iter().map(|v| v.tracking.withheld).sum();
     let lost: u64 = c.vehicles.iter().map(|v| v.tracking.identity_losses).sum();
     assert!(withheld > 0 || lost > 0, "{:?}", c.vehicles);
+}
+
+/// Amber's LEDs (paper-6dof's 450 mm constellation) and cyan's (its own, no triangle alike),
+/// body FRD.
+const AMBER: [[f64; 3]; 4] = [
+    [0.224, 0.0, -0.032],
+    [-0.112, 0.16, 0.096],
+    [-0.144, -0.16, -0.064],
+    [0.032, 0.048, -0.224],
+];
+const CYAN: [[f64; 3]; 4] = [
+    [0.165, 0.052, -0.025],
+    [-0.149, 0.205, 0.048],
+    [-0.1, -0.227, 0.004],
+    [0.042, -0.052, -0.197],
+];
+
+/// `text` with each vehicle's light replaced by its constellation.
+fn with_constellations(text: &str, lights: &[&[[f64; 3]; 4]]) -> String {
+    let mut out = text.to_string();
+    for l in lights {
+        let leds: Vec<String> = l
+            .iter()
+            .map(|p| format!("[{}, {}, {}]", p[0], p[1], p[2]))
+            .collect();
+        out = out.replacen(
+            "light_offset_frd_m = [0.0, 0.0, -0.03]",
+            &format!("lights_frd_m = [{}]", leds.join(", ")),
+            1,
+        );
+    }
+    out
+}
+
+#[test]
+fn constellations_in_vehicles_are_described_and_two_alike_refused_naming_both() {
+    let path = std::path::Path::new("lab.toml");
+    let good = with_constellations(
+        &fleet_config_text(
+            "127.0.0.1:0",
+            &[
+                ("amber", PAD_A, "udpout:127.0.0.1:14550"),
+                ("cyan", PAD_B, "udpout:127.0.0.1:14560"),
+            ],
+        ),
+        &[&AMBER, &CYAN],
+    );
+    let d = Config::parse(&good, path).unwrap().describe();
+    assert!(d.contains("vehicles: 2, an LED constellation each"), "{d}");
+    assert!(d.contains("vehicle cyan: 4 LEDs"), "{d}");
+    // Cyan given three of amber's LEDs (in another order) and one of its own: a cold
+    // start could take amber's LEDs for cyan's.
+    let alike = [AMBER[1], [-0.1, 0.0, -0.02], AMBER[3], AMBER[0]];
+    let bad = with_constellations(
+        &fleet_config_text(
+            "127.0.0.1:0",
+            &[
+                ("amber", PAD_A, "udpout:127.0.0.1:14550"),
+                ("cyan", PAD_B, "udpout:127.0.0.1:14560"),
+            ],
+        ),
+        &[&AMBER, &alike],
+    );
+    let e = Config::parse(&bad, path).unwrap_err().to_string();
+    for want in [
+        "vehicles[1].lights_frd_m",
+        "\"cyan\"",
+        "\"amber\"",
+        "cannot tell",
+    ] {
+        assert!(e.contains(want), "`{want}` not in: {e}");
+    }
+    assert!(!e.contains('\n'), "{e}");
+}
+
+/// Body FRD -> room for a level vehicle heading `yaw` (radians from room +X toward +Y).
+fn level(yaw: f64) -> nalgebra::Rotation3<f64> {
+    let flu_to_frd = nalgebra::Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
+    nalgebra::Rotation3::from_matrix_unchecked(
+        nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), yaw).matrix() * flu_to_frd,
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_constellations_cross_and_each_autopilot_gets_its_own_pose() {
+    // Amber from its pad to cyan's at 0.5 m, cyan the other way at 1.0 m, turning: 0.5 m over
+    // each other where they cross. Each autopilot gets its own vehicle's centre of gravity and
+    // heading, never the other's, from the first frames (both start cold, anywhere).
+    let (ap_a, ap_b) = (autopilot(), autopilot());
+    let addr = |ap: &UdpSocket| format!("udpout:127.0.0.1:{}", ap.local_addr().unwrap().port());
+    let (la, lb) = (addr(&ap_a), addr(&ap_b));
+    let text = with_constellations(
+        &fleet_config_text(
+            "127.0.0.1:0",
+            &[("amber", PAD_A, &la), ("cyan", PAD_B, &lb)],
+        ),
+        &[&AMBER, &CYAN],
+    );
+    let cfg = Config::parse(&text, std::path::Path::new("test.toml")).unwrap();
+    let cams = cfg.cameras().unwrap();
+    let d = Daemon::start(&cfg, &DaemonOptions::default())
+        .await
+        .unwrap();
+    let mut sock = tokio::net::TcpStream::connect(d.listening.tcp().unwrap())
+        .await
+        .unwrap();
+    sock.set_nodelay(true).unwrap();
+    let n = 90u64;
+    // (centre of gravity, heading) of each at frame k.
+    let at = |k: u64| -> [(Vector3<f64>, f64); 2] {
+        let s = k as f64 / (n - 1) as f64;
+        [
+            (Vector3::new(-0.5 + s, 0.0, 0.5), 0.0),
+            (Vector3::new(0.5 - s, 0.0, 1.0), 1.5 + 1.2 * s),
+        ]
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut truth = Vec::new();
+    let (mut got_a, mut got_b) = (Vec::new(), Vec::new());
+    for k in 0..n {
+        let t = 1_000_000 + k * 33_333;
+        let poses = at(k);
+        let mut leds = Vec::new();
+        for ((p, yaw), l) in poses.iter().zip([&AMBER, &CYAN]) {
+            leds.extend(l.iter().map(|b| p + level(*yaw) * Vector3::from(*b)));
+        }
+        common::daemon::send_lights_lockstep(&mut sock, &cams, &leds, k, t, &mut rng).await;
+        truth.push((t, poses));
+        drain(&ap_a, &mut got_a);
+        drain(&ap_b, &mut got_b);
+    }
+    let end = Instant::now() + Duration::from_millis(500);
+    while Instant::now() < end {
+        drain(&ap_a, &mut got_a);
+        drain(&ap_b, &mut got_b);
+    }
+    d.stop().await;
+    for (mine, got) in [got_a, got_b].iter().enumerate() {
+        let (mut worst, mut worst_yaw) = (0.0f64, 0.0f64);
+        for v in got {
+            let (_, poses) = truth.iter().find(|(t, _)| *t == v.usec).unwrap();
+            let ned = |p: &Vector3<f64>| Vector3::new(p.x, -p.y, -p.z);
+            let sent = Vector3::new(f64::from(v.x), f64::from(v.y), f64::from(v.z));
+            let err = (sent - ned(&poses[mine].0)).norm();
+            let other = (sent - ned(&poses[1 - mine].0)).norm();
+            // NED yaw is the room heading's negative; level.
+            let dyaw = fisheye_mocap::geometry::math::wrap_angle(f64::from(v.yaw) + poses[mine].1);
+            assert!(
+                err < 5e-3 && dyaw.abs() < 0.5f64.to_radians(),
+                "vehicle {mine} at {}: {err} m off its own centre ({other} m from the other's), yaw {dyaw} rad off",
+                v.usec
+            );
+            assert!(f64::from(v.roll).abs() < 0.01 && f64::from(v.pitch).abs() < 0.01);
+            worst = worst.max(err);
+            worst_yaw = worst_yaw.max(dyaw.abs());
+        }
+        eprintln!(
+            "vehicle {mine}: {} estimates, worst {:.2} mm, {:.3} deg",
+            got.len(),
+            worst * 1e3,
+            worst_yaw.to_degrees()
+        );
+        assert!(got.len() >= 80, "vehicle {mine}: {} estimates", got.len());
+    }
 }

@@ -1,4 +1,4 @@
-//! The closed loop with several single-light vehicles (issue 28): each vehicle of the
+//! The closed loop with several vehicles, single lights or LED constellations (issue 28): each vehicle of the
 //! scenario (`[vehicle]` and `[[more_vehicles]]`) flies its own trajectory on its own built-in
 //! autopilot, whose only position source is the daemon's VISION_POSITION_ESTIMATE on that
 //! autopilot's own MAVLink port; the daemon runs the scenario as `[[vehicles]]` (a link per
@@ -6,7 +6,7 @@
 //! first on its take-off pad.
 //!
 //! Lockstep as [`crate::closed_loop`]: physics at 600 Hz; at each camera frame every camera
-//! renders every vehicle's light, the harness streams the frames, waits for their
+//! renders every vehicle's lights, the harness streams the frames, waits for their
 //! acknowledgements and then for each vehicle's estimate of that capture time (or the timeout
 //! when one has none, e.g. while two lights are too close to tell apart and both are
 //! withheld). A heading from a compass (the true heading with noise), as with one light.
@@ -183,12 +183,13 @@ fn fleet_config(
         let s = f.v.trajectory.state(0.0);
         let pad = s.pos + s.att * f.v.light_flu;
         let frd = crate::trajectory::flu_to_frd(&f.v.light_flu);
+        let constellation = f.v.lights_frd_m.clone();
         vehicles.push(FleetVehicleConfig {
             name: f.v.name.clone(),
-            light_offset_frd_m: Some([frd.x, frd.y, frd.z]),
-            lights_frd_m: None,
+            light_offset_frd_m: constellation.is_none().then_some([frd.x, frd.y, frd.z]),
+            lights_frd_m: constellation,
             lever_arm: one.lever_arm,
-            start_position_m: [pad.x, pad.y, pad.z],
+            start_position_m: Some([pad.x, pad.y, pad.z]).filter(|_| f.v.lights_frd_m.is_none()),
             start_sigma_m: PAD_SIGMA_M,
             link: LinkConfig {
                 address: format!("udpout:127.0.0.1:{}", f.endpoint.port()?),
@@ -275,12 +276,13 @@ pub fn run(
         if k % steps_per_frame == 0 {
             let drone: Vec<(Vector3<f64>, Vector3<f64>)> = flyers
                 .iter()
-                .map(|f| {
-                    let b = &f.v.light_flu;
-                    let light = f.quad.s.pos + f.quad.s.att * b;
-                    let v = f.quad.s.vel + f.quad.s.att * f.quad.s.rates.cross(b);
-                    let half = v * (exposure / 2.0);
-                    (light - half, light + half)
+                .flat_map(|f| {
+                    f.v.leds_flu.iter().map(|b| {
+                        let light = f.quad.s.pos + f.quad.s.att * b;
+                        let v = f.quad.s.vel + f.quad.s.att * f.quad.s.rates.cross(b);
+                        let half = v * (exposure / 2.0);
+                        (light - half, light + half)
+                    })
                 })
                 .collect();
             let lights = scene_lights_of(sc, &pattern_lights, &drone);

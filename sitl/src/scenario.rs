@@ -127,34 +127,69 @@ pub enum TrajectorySpec {
         yaw_rate_deg_s: f64,
     },
     /// Back and forth between two points, at rest at each: `from_m + (to_m - from_m) (1 -
-    /// cos(2 pi t / period_s)) / 2`, at a fixed heading (a take-off from a pad at `from_m`).
+    /// cos(2 pi t / period_s)) / 2` (a take-off from a pad at `from_m`), at a fixed heading or
+    /// one turning at `yaw_rate_deg_s`.
     Shuttle {
         from_m: [f64; 3],
         to_m: [f64; 3],
         period_s: f64,
         duration_s: f64,
         yaw_deg: f64,
+        /// The heading turns at this rate (degrees per second, counter-clockwise from above);
+        /// 0: a fixed heading.
+        #[serde(default)]
+        yaw_rate_deg_s: f64,
     },
 }
 
-/// Another single-light vehicle of the same room (`[[more_vehicles]]`), rendered with the
-/// `[vehicle]`'s light radius and flux.
+/// Another vehicle of the same room (`[[more_vehicles]]`), its light or LEDs rendered with
+/// the `[vehicle]`'s light radius and flux.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MoreVehicle {
     pub name: String,
-    /// Its light's offset from its centre of gravity, body FRD, metres.
+    /// Its light's offset from its centre of gravity, body FRD, metres (not used with
+    /// `lights_frd_m`).
     #[serde(default)]
     pub light_offset_frd_m: [f64; 3],
+    /// An LED constellation instead of the one light, body FRD, metres.
+    #[serde(default)]
+    pub lights_frd_m: Option<Vec<[f64; 3]>>,
     pub trajectory: TrajectorySpec,
 }
 
-/// One vehicle of a scenario with several: its name, its light (body FLU) and its path.
+/// One vehicle of a scenario with several: its name, the point it is tracked by (its light,
+/// or with a constellation its centre of gravity; body FLU), every light it carries (body
+/// FLU), its constellation as the daemon's config gives it (body FRD) and its path.
 #[derive(Debug, Clone)]
 pub struct FlownVehicle {
     pub name: String,
     pub light_flu: Vector3<f64>,
+    pub leds_flu: Vec<Vector3<f64>>,
+    pub lights_frd_m: Option<Vec<[f64; 3]>>,
     pub trajectory: TrajectorySpec,
+}
+
+impl FlownVehicle {
+    fn of(
+        name: String,
+        light_offset_frd_m: [f64; 3],
+        lights_frd_m: &Option<Vec<[f64; 3]>>,
+        trajectory: TrajectorySpec,
+    ) -> Self {
+        let flu = |o: [f64; 3]| crate::trajectory::frd_to_flu(&Vector3::from(o));
+        let (light_flu, leds_flu) = match lights_frd_m {
+            Some(l) => (Vector3::zeros(), l.iter().map(|o| flu(*o)).collect()),
+            None => (flu(light_offset_frd_m), vec![flu(light_offset_frd_m)]),
+        };
+        Self {
+            name,
+            light_flu,
+            leds_flu,
+            lights_frd_m: lights_frd_m.clone(),
+            trajectory,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -403,12 +438,6 @@ impl Scenario {
             }
         }
         if !self.more_vehicles.is_empty() {
-            if self.vehicle.lights_frd_m.is_some() {
-                return Err(bad(
-                    "more_vehicles".into(),
-                    "several vehicles are flown with one light each: [vehicle] has lights_frd_m",
-                ));
-            }
             let mut names = vec![self
                 .vehicle
                 .name
@@ -429,20 +458,22 @@ impl Scenario {
 
     /// Every vehicle: `[vehicle]` on `[trajectory]` first, then `[[more_vehicles]]`.
     pub fn flown_vehicles(&self) -> Vec<FlownVehicle> {
-        let flu = |o: [f64; 3]| crate::trajectory::frd_to_flu(&Vector3::from(o));
-        std::iter::once(FlownVehicle {
-            name: self
-                .vehicle
+        std::iter::once(FlownVehicle::of(
+            self.vehicle
                 .name
                 .clone()
                 .unwrap_or_else(|| "vehicle".into()),
-            light_flu: flu(self.vehicle.light_offset_frd_m),
-            trajectory: self.trajectory.clone(),
-        })
-        .chain(self.more_vehicles.iter().map(|v| FlownVehicle {
-            name: v.name.clone(),
-            light_flu: flu(v.light_offset_frd_m),
-            trajectory: v.trajectory.clone(),
+            self.vehicle.light_offset_frd_m,
+            &self.vehicle.lights_frd_m,
+            self.trajectory.clone(),
+        ))
+        .chain(self.more_vehicles.iter().map(|v| {
+            FlownVehicle::of(
+                v.name.clone(),
+                v.light_offset_frd_m,
+                &v.lights_frd_m,
+                v.trajectory.clone(),
+            )
         }))
         .collect()
     }

@@ -45,7 +45,11 @@ impl TrajectorySpec {
                 yaw_rate_deg_s,
                 ..
             } => (yaw_deg + yaw_rate_deg_s * t).to_radians(),
-            TrajectorySpec::Shuttle { yaw_deg, .. } => yaw_deg.to_radians(),
+            TrajectorySpec::Shuttle {
+                yaw_deg,
+                yaw_rate_deg_s,
+                ..
+            } => (yaw_deg + yaw_rate_deg_s * t).to_radians(),
         }
     }
 

@@ -74,10 +74,17 @@ impl Config {
         }
         let entries = self.vehicle_entries();
         if self.is_fleet() {
-            s.push_str(&format!(
-                "vehicles: {}, one light each, each light's blobs shared out frame by frame by the predicted positions (none swapped silently)\n",
-                entries.len()
-            ));
+            let bodies = self
+                .vehicles
+                .iter()
+                .filter(|v| v.lights_frd_m.is_some())
+                .count();
+            let how = match (bodies, entries.len() - bodies) {
+                (0, _) => "one light each, each light's blobs shared out frame by frame by the predicted positions (none swapped silently)".to_string(),
+                (_, 0) => "an LED constellation each, each camera's blobs claimed by the vehicle whose predicted LEDs they are near (a blob two vehicles' LEDs want goes to neither)".to_string(),
+                (b, l) => format!("{b} with an LED constellation (claiming the blobs near their predicted LEDs), {l} with one light (sharing out the rest by the predicted positions); none swapped silently"),
+            };
+            s.push_str(&format!("vehicles: {}, {how}\n", entries.len()));
         }
         for e in &entries {
             s.push_str(&describe_vehicle(e));
@@ -283,7 +290,7 @@ fn link_security(l: &super::LinkConfig) -> String {
 /// One vehicle's line of `describe`.
 fn describe_vehicle(e: &super::VehicleEntry) -> String {
     let v = &e.vehicle;
-    let name = if e.start.is_some() {
+    let name = if e.vehicle_field.starts_with("vehicles[") {
         format!("vehicle {}", v.name())
     } else {
         "vehicle".into()

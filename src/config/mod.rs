@@ -58,8 +58,11 @@ pub enum SetupError {
     Camera(#[from] CameraSetupError),
     #[error("camera {camera}: pose \"from pattern\" needs a [pattern] section")]
     NoPattern { camera: String },
-    #[error("vehicle.lights_frd_m: {0}")]
-    Constellation(crate::fusion::ConstellationError),
+    #[error("{field}.lights_frd_m: {source}")]
+    Constellation {
+        field: String,
+        source: crate::fusion::ConstellationError,
+    },
 }
 
 /// Why a camera of a (valid) config could not be built.
@@ -118,21 +121,36 @@ impl Config {
             .map(|(i, v)| VehicleEntry {
                 vehicle: v.vehicle(),
                 link: v.link.clone(),
-                start: Some((v.start_position_m, v.start_sigma_m)),
+                start: v.start_position_m.map(|p| (p, v.start_sigma_m)),
                 vehicle_field: format!("vehicles[{i}]"),
                 link_field: format!("vehicles[{i}].link"),
             })
             .collect()
     }
 
-    /// The vehicles as the fleet tracks them (`pipeline::Fleet`); empty without `[[vehicles]]`.
-    pub fn fleet_members(&self) -> Vec<crate::pipeline::FleetMember> {
+    /// The vehicles as the fleet tracks them (`pipeline::Fleet`), each with its constellation
+    /// or light; empty without `[[vehicles]]`.
+    pub fn fleet_members(&self) -> Result<Vec<crate::pipeline::FleetMember>, SetupError> {
         self.vehicles
             .iter()
-            .map(|v| crate::pipeline::FleetMember {
-                name: v.name.clone(),
-                start_m: Vector3::from(v.start_position_m),
-                start_sigma_m: v.start_sigma_m,
+            .enumerate()
+            .map(|(i, v)| {
+                let constellation =
+                    match &v.lights_frd_m {
+                        Some(l) => Some(Constellation::new(l).map_err(|source| {
+                            SetupError::Constellation {
+                                field: format!("vehicles[{i}]"),
+                                source,
+                            }
+                        })?),
+                        None => None,
+                    };
+                Ok(crate::pipeline::FleetMember {
+                    name: v.name.clone(),
+                    start_m: Vector3::from(v.start_position_m.unwrap_or_default()),
+                    start_sigma_m: v.start_sigma_m,
+                    constellation,
+                })
             })
             .collect()
     }
@@ -265,7 +283,14 @@ impl Config {
                 .unwrap_or(self.link.lost_timeout_ms)
                 .saturating_mul(1000),
             constellation: match &self.vehicle.lights_frd_m {
-                Some(l) => Some(Constellation::new(l).map_err(SetupError::Constellation)?),
+                Some(l) => {
+                    Some(
+                        Constellation::new(l).map_err(|source| SetupError::Constellation {
+                            field: "vehicle".into(),
+                            source,
+                        })?,
+                    )
+                }
                 None => None,
             },
             // Several single-light vehicles: every blob, shared out by the fleet.

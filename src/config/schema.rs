@@ -260,7 +260,9 @@ pub struct FleetVehicleConfig {
     pub lever_arm: LeverArm,
     /// Its take-off pad: where its light is looked for before its first fix, and after its
     /// identity is lost (room frame, metres; the light's position, not the centre of gravity).
-    pub start_position_m: [f64; 3],
+    /// Needed for one light; a constellation is found anywhere by its geometry and needs none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_position_m: Option<[f64; 3]>,
     /// How far from the pad the light may be, metres (one sigma).
     #[serde(default = "default_start_sigma")]
     pub start_sigma_m: f64,

@@ -350,12 +350,6 @@ impl Config {
         }
         for (i, v) in self.vehicles.iter().enumerate() {
             let f = format!("vehicles[{i}]");
-            if v.lights_frd_m.is_some() {
-                return Err(bad(
-                    format!("{f}.lights_frd_m"),
-                    "several vehicles are tracked with one light each (light_offset_frd_m); a constellation in [[vehicles]] is not supported yet".into(),
-                ));
-            }
             tracker_name(&v.name, &format!("{f}.name"))?;
             if let Some(j) = self.vehicles[..i].iter().position(|w| w.name == v.name) {
                 return Err(bad(
@@ -363,15 +357,23 @@ impl Config {
                     format!("{:?} is vehicles[{j}]'s name too: names must be unique (each is a VRPN tracker)", v.name),
                 ));
             }
-            if !v
-                .start_position_m
-                .iter()
-                .all(|x| x.is_finite() && x.abs() < 1000.0)
-            {
-                return Err(bad(
-                    format!("{f}.start_position_m"),
-                    "must be finite metres (the take-off pad, room frame)".into(),
-                ));
+            let pad = match (v.start_position_m, &v.lights_frd_m) {
+                (Some(p), _) => Some(p),
+                (None, Some(_)) => None,
+                (None, None) => {
+                    return Err(bad(
+                        format!("{f}.start_position_m"),
+                        "missing: a single light's take-off pad (room frame, metres), where it is told from the other lights at take-off (a constellation needs none)".into(),
+                    ))
+                }
+            };
+            if let Some(p) = pad {
+                if !p.iter().all(|x| x.is_finite() && x.abs() < 1000.0) {
+                    return Err(bad(
+                        format!("{f}.start_position_m"),
+                        "must be finite metres (the take-off pad, room frame)".into(),
+                    ));
+                }
             }
             if !(v.start_sigma_m.is_finite() && v.start_sigma_m > 0.0 && v.start_sigma_m <= 10.0) {
                 return Err(bad(
@@ -379,13 +381,16 @@ impl Config {
                     "must be in (0, 10] metres".into(),
                 ));
             }
-            // Two pads within the lights' doubt of each other: which light took off from which
-            // pad could not be told.
+            // Two single lights' pads within their doubt of each other: which light took off
+            // from which pad could not be told (constellations tell themselves apart).
+            let single_pad = |w: &super::FleetVehicleConfig| {
+                w.start_position_m.filter(|_| w.lights_frd_m.is_none())
+            };
             for (j, w) in self.vehicles[..i].iter().enumerate() {
-                let d = (0..3)
-                    .map(|k| (v.start_position_m[k] - w.start_position_m[k]).powi(2))
-                    .sum::<f64>()
-                    .sqrt();
+                let (Some(a), Some(b)) = (single_pad(v), single_pad(w)) else {
+                    continue;
+                };
+                let d = (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt();
                 let need = 3.0 * v.start_sigma_m.max(w.start_sigma_m);
                 if d < need {
                     return Err(bad(
@@ -397,6 +402,39 @@ impl Config {
         }
         for e in self.vehicle_entries() {
             Self::validate_one_vehicle(&e.vehicle, &e.vehicle_field)?;
+        }
+        self.validate_constellations_apart()
+    }
+
+    /// Two vehicles' constellations whose LEDs distances alone cannot tell apart (a triangle
+    /// of one with the sides of a triangle of the other) are refused: a cold start could take
+    /// one vehicle's LEDs for the other's.
+    fn validate_constellations_apart(&self) -> Result<(), Invalid> {
+        let constellations: Vec<Option<crate::fusion::Constellation>> = self
+            .vehicles
+            .iter()
+            .map(|v| {
+                v.lights_frd_m
+                    .as_ref()
+                    .and_then(|l| crate::fusion::Constellation::new(l).ok())
+            })
+            .collect();
+        for (i, a) in constellations.iter().enumerate() {
+            for (j, b) in constellations[..i].iter().enumerate() {
+                if let (Some(a), Some(b)) = (a, b) {
+                    if let Some((mine, theirs)) = a.confusable_with(b) {
+                        return Err(bad(
+                            format!("vehicles[{i}].lights_frd_m"),
+                            format!(
+                                "LEDs {mine:?} of {:?} are as far apart as LEDs {theirs:?} of vehicles[{j}] ({:?}) (each distance within {} m): distances alone cannot tell the two vehicles apart; move one of those LEDs",
+                                self.vehicles[i].name,
+                                self.vehicles[j].name,
+                                crate::fusion::constellation::MIN_DISTANCE_GAP_M
+                            ),
+                        ));
+                    }
+                }
+            }
         }
         Ok(())
     }

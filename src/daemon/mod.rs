@@ -279,7 +279,7 @@ impl Daemon {
             .iter()
             .map(|_| watch::channel::<Option<OutgoingEstimate>>(None))
             .unzip();
-        let members = cfg.fleet_members();
+        let members = cfg.fleet_members()?;
         if let Ok(mut v) = stats.vehicles.lock() {
             *v = members
                 .iter()
@@ -311,7 +311,7 @@ impl Daemon {
 
         // Fusion thread (not on a camera node).
         let (obs_tx, obs_rx) = sync_channel::<Observation>(256);
-        let mut attitude_feed = None;
+        let mut attitude_feeds = vec![None; entries.len()];
         let mut threads = Vec::new();
         if node.is_none() {
             // One CSV per vehicle: `estimates.csv`, or with several `estimates-NAME.csv`.
@@ -328,12 +328,14 @@ impl Daemon {
             }
             // Built here, so that what a fleet refuses is an error before anything runs.
             let mut fusion = Fusion::new(&setup, members)?;
-            // One vehicle with a constellation: the autopilot's ATTITUDE from its link, for
-            // position-only fixes when no pose can be solved.
-            if setup.constellation.is_some() && !cfg.is_fleet() {
-                let feed = Arc::new(crate::fusion::external_attitude::AttitudeFeed::new());
-                fusion.use_autopilot_attitude(feed.clone());
-                attitude_feed = Some(feed);
+            // Each vehicle with a constellation: the autopilot's ATTITUDE from its own link,
+            // for position-only fixes when no pose can be solved.
+            for (k, e) in entries.iter().enumerate() {
+                if e.vehicle.lights_frd_m.is_some() {
+                    let feed = Arc::new(crate::fusion::external_attitude::AttitudeFeed::new());
+                    fusion.use_autopilot_attitude(k, feed.clone());
+                    attitude_feeds[k] = Some(feed);
+                }
             }
             let fstats = stats.clone();
             stats.fusion_alive.store(true, Ordering::Relaxed);
@@ -487,7 +489,7 @@ impl Daemon {
                 if let (Some(tap), 0) = (&opts.sent_tap, k) {
                     link = link.with_tap(tap.clone());
                 }
-                if let (Some(feed), 0) = (&attitude_feed, k) {
+                if let Some(Some(feed)) = attitude_feeds.get(k) {
                     link = link.with_attitude_feed(feed.clone());
                 }
                 let link_stats = link.stats.clone();
@@ -621,8 +623,8 @@ struct Fusion {
     setup: PipelineSetup,
     members: Vec<FleetMember>,
     engine: Engine,
-    /// The autopilot's attitude for one vehicle's constellation (kept across a restart).
-    attitude_feed: Option<Arc<crate::fusion::external_attitude::AttitudeFeed>>,
+    /// Each vehicle's autopilot attitude for its constellation (kept across a restart).
+    attitude_feeds: Vec<(usize, Arc<crate::fusion::external_attitude::AttitudeFeed>)>,
 }
 
 enum Engine {
@@ -638,19 +640,31 @@ impl Fusion {
             setup: setup.clone(),
             members,
             engine,
-            attitude_feed: None,
+            attitude_feeds: Vec::new(),
         })
     }
 
-    /// Position-only fixes from the autopilot's attitude in `feed` (one vehicle).
+    /// Position-only fixes for vehicle `k`'s constellation from its autopilot's attitude in
+    /// `feed`.
     fn use_autopilot_attitude(
         &mut self,
+        k: usize,
         feed: Arc<crate::fusion::external_attitude::AttitudeFeed>,
     ) {
-        if let Engine::One(f) = &mut self.engine {
-            f.use_autopilot_attitude(feed.clone());
+        self.engine_use_attitude(k, feed.clone());
+        self.attitude_feeds.push((k, feed));
+    }
+
+    fn engine_use_attitude(
+        &mut self,
+        k: usize,
+        feed: Arc<crate::fusion::external_attitude::AttitudeFeed>,
+    ) {
+        match &mut self.engine {
+            Engine::One(f) if k == 0 => f.use_autopilot_attitude(feed),
+            Engine::One(_) => {}
+            Engine::Fleet(f) => f.use_autopilot_attitude(k, feed),
         }
-        self.attitude_feed = Some(feed);
     }
 
     fn engine(setup: &PipelineSetup, members: &[FleetMember]) -> Result<Engine, FleetError> {
@@ -664,8 +678,8 @@ impl Fusion {
     /// Started afresh after a panic.
     fn restart(&mut self) -> Result<(), FleetError> {
         self.engine = Self::engine(&self.setup, &self.members)?;
-        if let Some(feed) = self.attitude_feed.clone() {
-            self.use_autopilot_attitude(feed);
+        for (k, feed) in self.attitude_feeds.clone() {
+            self.engine_use_attitude(k, feed);
         }
         Ok(())
     }

@@ -180,6 +180,52 @@ impl Constellation {
     fn distance(&self, a: usize, b: usize) -> f64 {
         (self.lights[a] - self.lights[b]).norm()
     }
+
+    /// Three LEDs of this constellation and three of `other` whose triangles have the same
+    /// sides (each within [`MIN_DISTANCE_GAP_M`]), in corresponding order: the distances that
+    /// label a cold start cannot tell those LEDs of the two vehicles apart (several vehicles,
+    /// issue 28). `None` when every triangle of one differs from every triangle of the other.
+    pub fn confusable_with(&self, other: &Constellation) -> Option<([usize; 3], [usize; 3])> {
+        let triangles = |n: usize| {
+            let mut t = Vec::new();
+            for a in 0..n {
+                for b in a + 1..n {
+                    for c in b + 1..n {
+                        t.push([a, b, c]);
+                    }
+                }
+            }
+            t
+        };
+        let orders = [
+            [0, 1, 2],
+            [0, 2, 1],
+            [1, 0, 2],
+            [1, 2, 0],
+            [2, 0, 1],
+            [2, 1, 0],
+        ];
+        let sides = |c: &Constellation, t: [usize; 3]| {
+            [
+                c.distance(t[0], t[1]),
+                c.distance(t[1], t[2]),
+                c.distance(t[2], t[0]),
+            ]
+        };
+        for t in triangles(self.len()) {
+            let mine = sides(self, t);
+            for u in triangles(other.len()) {
+                for o in &orders {
+                    let v = [u[o[0]], u[o[1]], u[o[2]]];
+                    let theirs = sides(other, v);
+                    if (0..3).all(|k| (mine[k] - theirs[k]).abs() < MIN_DISTANCE_GAP_M) {
+                        return Some((t, v));
+                    }
+                }
+            }
+        }
+        None
+    }
 }
 
 /// The rays of one camera in one frame (every blob that is not a static light).
@@ -523,6 +569,37 @@ mod tests {
             let x = p + rot * c.lights()[lr.light];
             angle_to(&lr.ray, &x) < 1e-9
         })
+    }
+
+    #[test]
+    fn two_constellations_sharing_a_triangle_are_confusable_and_others_not() {
+        let a = Constellation::new(&[
+            [0.224, 0.0, -0.032],
+            [-0.112, 0.16, 0.096],
+            [-0.144, -0.16, -0.064],
+            [0.032, 0.048, -0.224],
+        ])
+        .unwrap();
+        // The same LEDs turned and moved, one of them elsewhere: LEDs 0, 1, 3 of `a` are 2, 0, 1
+        // of `b` (in that order).
+        let r = Rotation3::from_euler_angles(0.3, -0.2, 1.1);
+        let l = a.lights();
+        let at = |v: &Vector3<f64>| {
+            let p = r * v + Vector3::new(0.01, 0.02, 0.0);
+            [p.x, p.y, p.z]
+        };
+        let b = Constellation::new(&[at(&l[1]), at(&l[3]), at(&l[0]), [0.0, -0.19, 0.05]]).unwrap();
+        assert_eq!(a.confusable_with(&b), Some(([0, 1, 3], [2, 0, 1])));
+        assert!(b.confusable_with(&a).is_some());
+        // The 250 mm constellation of small-6dof against this 450 mm one: nothing in common.
+        let small = Constellation::new(&[
+            [0.12, 0.0, -0.02],
+            [-0.064, 0.083, 0.038],
+            [-0.09, -0.084, -0.047],
+            [0.022, 0.012, -0.092],
+        ])
+        .unwrap();
+        assert_eq!(a.confusable_with(&small), None);
     }
 
     #[test]

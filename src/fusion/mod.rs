@@ -9,7 +9,7 @@
 //! * [`gp3p`], [`hypotheses`]: a pose from any three rays of any cameras, and the cold start
 //!   that tries them against every ray there is;
 //! * [`assign`]: sharing each camera's blobs out among several single-light vehicles, never
-//!   swapping two silently;
+//!   swapping two silently; [`claim`]: which blobs are which constellation's;
 //! * [`external_attitude`]: the autopilot's ATTITUDE on the capture clock, for a
 //!   constellation's position-only fixes when no pose can be solved;
 //! * [`estimate`]: what fusion hands to the link ([`OutgoingEstimate`]);
@@ -18,6 +18,7 @@
 pub mod assign;
 pub mod associate;
 pub mod attitude_filter;
+pub mod claim;
 pub mod constellation;
 pub mod estimate;
 pub mod external_attitude;

@@ -163,6 +163,11 @@ impl BodyFusion {
         }
     }
 
+    /// The constellation's LEDs, body FRD, metres.
+    pub(super) fn leds(&self) -> &[Vector3<f64>] {
+        self.constellation.lights()
+    }
+
     /// Position-only fixes from the autopilot's attitude in `feed` (with
     /// `autopilot_attitude`).
     pub(super) fn set_autopilot_attitude(&mut self, feed: Arc<AttitudeFeed>) {

@@ -11,12 +11,20 @@
 //! gate: vision cannot then say which light is which, so it is looked for on its own pad only
 //! and its estimates are withheld until a light is there (within `start_sigma_m`), as
 //! Crazyswarm re-seats single-marker Crazyflies.
+//!
+//! Vehicles with an LED constellation (`lights_frd_m`) are tracked by their geometry instead:
+//! each tracked one claims the blobs near its predicted LEDs (`fusion::claim`; a blob near two
+//! alike goes to neither), one not tracked (at start, after a loss) gets the blobs nobody
+//! claimed, and each runs its own rigid-body fuser (`pipeline::body`) on its blobs. The
+//! single-light vehicles share out the blobs no constellation claimed. A constellation's
+//! identity never needs its pad: the config refuses two that distances cannot tell apart.
 
 use nalgebra::{Matrix3, Vector3};
 
 use super::{FusedEstimate, Fuser, PipelineSetup};
-use crate::fusion::assign::{crowded, share_group, Predicted};
-use crate::fusion::{Observation, Ray, TriangulationParams};
+use crate::fusion::assign::{crowded, share_group, Predicted, Sharing};
+use crate::fusion::claim::{claim_blobs, Claim, PredictedBody};
+use crate::fusion::{Constellation, GroupResult, Observation, Ray, TriangulationParams};
 
 /// How long after its last fix a vehicle is still looked for where its filter predicts it,
 /// microseconds; after that, around its last position with a doubt growing at [`LOST_SPEED`].
@@ -28,6 +36,10 @@ const LOST_SPEED: f64 = 2.0;
 /// A lost vehicle's doubt stops growing here, metres (one sigma).
 const LOST_SIGMA_MAX: f64 = 3.0;
 
+/// A constellation whose prediction is in more doubt than this at its LEDs (one sigma,
+/// metres) claims no blobs: it is looked for as at a start, among the blobs nobody claimed.
+const MAX_CLAIM_SIGMA_M: f64 = 0.1;
+
 /// One vehicle of the fleet, as the config names it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FleetMember {
@@ -36,6 +48,8 @@ pub struct FleetMember {
     pub start_m: Vector3<f64>,
     /// How far from the pad the light may be, metres (one sigma).
     pub start_sigma_m: f64,
+    /// Its LEDs, when it carries a constellation (`lights_frd_m`) instead of one light.
+    pub constellation: Option<Constellation>,
 }
 
 /// Why a fleet could not be built.
@@ -43,8 +57,6 @@ pub struct FleetMember {
 pub enum FleetError {
     #[error("a fleet needs at least one vehicle")]
     Empty,
-    #[error("vehicle {0}: several vehicles are tracked with one light each; an LED constellation is not supported in a fleet yet")]
-    Constellation(String),
     #[error("vehicle {name}: start_sigma_m {sigma} must be positive and finite")]
     StartSigma { name: String, sigma: f64 },
 }
@@ -52,9 +64,10 @@ pub enum FleetError {
 /// One vehicle's counters.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct MemberStats {
-    /// Camera frames in which it was given a blob's ray.
+    /// Camera frames in which it was given a blob's ray (with a constellation: some blob).
     pub rays: u64,
-    /// Camera frames in which it was withheld (another vehicle's light as likely).
+    /// Camera frames in which it was withheld (another vehicle's light as likely; with a
+    /// constellation: a blob near another vehicle's LEDs as near its own, given to neither).
     pub withheld: u64,
     /// Camera frames with no blob inside its gate.
     pub unseen: u64,
@@ -68,6 +81,8 @@ pub struct MemberStats {
 struct Member {
     name: String,
     fuser: Fuser,
+    /// It carries a constellation.
+    body: bool,
     start_m: Vector3<f64>,
     start_sigma_m: f64,
     /// The last fix's capture time and position.
@@ -92,6 +107,8 @@ pub struct Fleet {
     members: Vec<Member>,
     assoc: crate::fusion::Associator,
     params: TriangulationParams,
+    /// The constellations' tracking gate, degrees (`fusion.constellation.predicted_gate_deg`).
+    gate_deg: f64,
     lost_timeout_us: u64,
     /// (capture time, vehicle, camera) of every withheld ray since the last
     /// [`Fleet::take_withheld`].
@@ -100,13 +117,10 @@ pub struct Fleet {
 
 impl Fleet {
     /// A fleet of `members`, each with a fuser built from `setup` (whose cameras report every
-    /// blob: `setup.every_blob`).
+    /// blob: `setup.every_blob`) with its own constellation or light.
     pub fn new(setup: &PipelineSetup, members: &[FleetMember]) -> Result<Self, FleetError> {
         if members.is_empty() {
             return Err(FleetError::Empty);
-        }
-        if setup.constellation.is_some() {
-            return Err(FleetError::Constellation(members[0].name.clone()));
         }
         let mut out = Vec::with_capacity(members.len());
         for m in members {
@@ -116,11 +130,16 @@ impl Fleet {
                     sigma: m.start_sigma_m,
                 });
             }
-            let mut fuser = Fuser::new(setup);
+            let own = PipelineSetup {
+                constellation: m.constellation.clone(),
+                ..setup.clone()
+            };
+            let mut fuser = Fuser::new(&own);
             fuser.fuse_lone_rays();
             out.push(Member {
                 name: m.name.clone(),
                 fuser,
+                body: m.constellation.is_some(),
                 start_m: m.start_m,
                 start_sigma_m: m.start_sigma_m,
                 last: None,
@@ -140,6 +159,7 @@ impl Fleet {
                 f.triangulation,
             ),
             params: f.triangulation,
+            gate_deg: f.constellation.predicted_gate_deg,
             lost_timeout_us: setup.lost_timeout_us,
             withheld_log: Vec::new(),
         })
@@ -163,6 +183,18 @@ impl Fleet {
 
     pub fn fuser(&self, i: usize) -> Option<&Fuser> {
         self.members.get(i).map(|m| &m.fuser)
+    }
+
+    /// Position-only fixes for vehicle `i`'s constellation from its autopilot's attitude in
+    /// `feed` (its link fills it from ATTITUDE); nothing for a single light.
+    pub fn use_autopilot_attitude(
+        &mut self,
+        i: usize,
+        feed: std::sync::Arc<crate::fusion::external_attitude::AttitudeFeed>,
+    ) {
+        if let Some(m) = self.members.get_mut(i) {
+            m.fuser.use_autopilot_attitude(feed);
+        }
     }
 
     /// The (capture time, vehicle, camera) of every ray withheld since the last call.
@@ -219,93 +251,240 @@ impl Fleet {
     pub fn push(&mut self, o: Observation, now_us: u64) -> Vec<(usize, FusedEstimate)> {
         let mut out = Vec::new();
         for g in self.assoc.push(o) {
-            let predicted = self.predicted(g.capture_us);
-            let rays: Vec<&[Ray]> = g.lights.iter().map(|c| c.rays.as_slice()).collect();
-            let flux: Vec<&[f64]> = (0..g.lights.len())
-                .map(|k| g.light_flux.get(k).map_or(&[][..], |f| f.as_slice()))
-                .collect();
-            let expected: Vec<Vec<Option<f64>>> = g
-                .lights
+            // The constellations first: each tracked one claims the blobs near its LEDs.
+            let bodies: Vec<Option<PredictedBody>> = self
+                .members
                 .iter()
-                .map(|c| {
-                    self.members
-                        .iter()
-                        .map(|m| m.flux.get(c.camera).copied().flatten())
-                        .collect()
+                .map(|m| {
+                    m.body
+                        .then(|| m.fuser.predicted_leds(g.capture_us))
+                        .flatten()
+                        .filter(|(_, sigma)| *sigma <= MAX_CLAIM_SIGMA_M)
+                        .map(|(leds, sigma_m)| PredictedBody { leds, sigma_m })
                 })
                 .collect();
-            let sharing = share_group(&rays, &flux, &predicted, &expected, &self.params);
-            let crowded = crowded(&predicted);
-            for (i, m) in self.members.iter_mut().enumerate() {
-                // A vehicle looked for on its pad is seated again only by a light two cameras
-                // put there: one camera's ray through the pad may be another light beyond it.
-                let seen_by = sharing.iter().filter(|s| s.blob[i].is_some()).count();
-                let seating_refused = m.identity_lost && seen_by < 2;
-                for &camera in &g.reported {
-                    let k = g.lights.iter().position(|c| c.camera == camera);
-                    let mut ray = None;
-                    match k.map(|k| (k, &sharing[k])) {
-                        Some((_, s)) if seating_refused && s.blob[i].is_some() => {
-                            m.stats.unseen += 1;
-                        }
-                        Some((_, s)) if s.withheld[i] => {
-                            m.stats.withheld += 1;
-                            self.withheld_log.push((g.capture_us, i, camera));
-                        }
-                        Some((k, s)) if s.blob[i].is_some() => {
-                            ray = s.blob[i].and_then(|j| g.lights[k].rays.get(j)).copied();
-                            let f = s.blob[i].and_then(|j| flux.get(k).and_then(|f| f.get(j)));
-                            if let (Some(f), Some(slot)) = (f, m.flux.get_mut(camera)) {
-                                *slot = Some(
-                                    slot.map_or(*f, |e| FLUX_MEMORY * e + (1.0 - FLUX_MEMORY) * f),
-                                );
-                            }
-                            m.stats.rays += 1;
-                        }
-                        _ => m.stats.unseen += 1,
-                    }
-                    let mine = Observation {
-                        camera,
-                        capture_us: g.capture_us,
-                        arrival_us: g.arrival_us,
-                        ray,
-                        lights: Vec::new(),
-                        light_flux: Vec::new(),
-                    };
-                    for e in m.fuser.push(mine, now_us) {
-                        m.last = Some((e.estimate.capture_us, e.estimate.position.0));
-                        let p = e.estimate.position.0;
-                        if m.identity_lost && (p - m.start_m).norm() <= m.start_sigma_m {
-                            // Back on its own pad: it is this vehicle again.
-                            m.identity_lost = false;
-                            m.stats.reseated += 1;
-                        }
-                        if m.identity_lost {
-                            m.stats.identity_withheld += 1;
-                        } else {
-                            out.push((i, e));
-                        }
-                    }
-                }
-                // Its identity: at risk while another prediction is within its gate and it
-                // is not updated; lost when it then goes unseen for `lost_timeout_ms`.
-                let updated = m.fuser.state_time_us() == Some(g.capture_us);
-                if updated {
-                    m.at_risk = false;
-                } else if crowded[i] {
-                    m.at_risk = true;
-                }
-                let silent = m
-                    .fuser
-                    .state_time_us()
-                    .is_none_or(|t| g.capture_us.saturating_sub(t) > self.lost_timeout_us);
-                if m.at_risk && silent && !m.identity_lost && m.fuser.state_time_us().is_some() {
-                    m.identity_lost = true;
-                    m.stats.identity_losses += 1;
+            let claims: Vec<Vec<Claim>> = g
+                .lights
+                .iter()
+                .map(|c| claim_blobs(&c.rays, &bodies, self.gate_deg))
+                .collect();
+            // The single lights share out what no constellation claimed.
+            let singles: Vec<usize> = (0..self.members.len())
+                .filter(|i| !self.members[*i].body)
+                .collect();
+            let free: Vec<Vec<usize>> = claims
+                .iter()
+                .map(|c| (0..c.len()).filter(|j| c[*j] == Claim::Free).collect())
+                .collect();
+            let (sharing, crowded) = self.share_singles(&g, &singles, &free);
+            for (i, predicted) in bodies.iter().enumerate() {
+                if self.members[i].body {
+                    self.push_body(i, &g, &claims, predicted.is_some(), now_us, &mut out);
+                } else if let Some(s) = singles.iter().position(|v| *v == i) {
+                    let crowded = crowded.get(s).copied().unwrap_or(false);
+                    self.push_single(i, s, &g, &sharing, &free, crowded, now_us, &mut out);
                 }
             }
         }
         out
+    }
+
+    /// The single-light vehicles' (`singles`) share of each camera's `free` blobs, and which of
+    /// them are crowded by another's prediction.
+    fn share_singles(
+        &self,
+        g: &GroupResult,
+        singles: &[usize],
+        free: &[Vec<usize>],
+    ) -> (Vec<Sharing>, Vec<bool>) {
+        if singles.is_empty() {
+            return (Vec::new(), Vec::new());
+        }
+        let all = self.predicted(g.capture_us);
+        let predicted: Vec<Predicted> = singles.iter().map(|i| all[*i]).collect();
+        let rays: Vec<Vec<Ray>> = g
+            .lights
+            .iter()
+            .zip(free)
+            .map(|(c, f)| f.iter().filter_map(|j| c.rays.get(*j).copied()).collect())
+            .collect();
+        let flux: Vec<Vec<f64>> = (0..g.lights.len())
+            .map(|k| {
+                let f = g.light_flux.get(k).map_or(&[][..], |f| f.as_slice());
+                if f.is_empty() {
+                    return Vec::new();
+                }
+                free[k].iter().filter_map(|j| f.get(*j).copied()).collect()
+            })
+            .collect();
+        let expected: Vec<Vec<Option<f64>>> = g
+            .lights
+            .iter()
+            .map(|c| {
+                singles
+                    .iter()
+                    .map(|i| self.members[*i].flux.get(c.camera).copied().flatten())
+                    .collect()
+            })
+            .collect();
+        let rays_ref: Vec<&[Ray]> = rays.iter().map(|r| r.as_slice()).collect();
+        let flux_ref: Vec<&[f64]> = flux.iter().map(|f| f.as_slice()).collect();
+        let sharing = share_group(&rays_ref, &flux_ref, &predicted, &expected, &self.params);
+        (sharing, crowded(&predicted))
+    }
+
+    /// Constellation `i`'s part of group `g`: in each camera the blobs it claimed, or, not
+    /// tracked (`tracked` false), the ones nobody claimed; to its rigid-body fuser.
+    fn push_body(
+        &mut self,
+        i: usize,
+        g: &GroupResult,
+        claims: &[Vec<Claim>],
+        tracked: bool,
+        now_us: u64,
+        out: &mut Vec<(usize, FusedEstimate)>,
+    ) {
+        let m = &mut self.members[i];
+        for &camera in &g.reported {
+            let (mut lights, mut light_flux) = (Vec::new(), Vec::new());
+            let mut contested = false;
+            if let Some(k) = g.lights.iter().position(|c| c.camera == camera) {
+                let flux = g.light_flux.get(k).map_or(&[][..], |f| f.as_slice());
+                for (j, claim) in claims[k].iter().enumerate() {
+                    let mine = match claim {
+                        Claim::Body(b) => *b == i,
+                        Claim::Free => !tracked,
+                        Claim::Contested(a, b) => {
+                            contested |= *a == i || *b == i;
+                            false
+                        }
+                    };
+                    if let (true, Some(r)) = (mine, g.lights[k].rays.get(j)) {
+                        lights.push(*r);
+                        if let Some(f) = flux.get(j) {
+                            light_flux.push(*f);
+                        }
+                    }
+                }
+            }
+            if contested {
+                m.stats.withheld += 1;
+                self.withheld_log.push((g.capture_us, i, camera));
+            }
+            if lights.is_empty() {
+                m.stats.unseen += 1;
+            } else {
+                m.stats.rays += 1;
+            }
+            if light_flux.len() != lights.len() {
+                light_flux.clear();
+            }
+            let mine = Observation {
+                camera,
+                capture_us: g.capture_us,
+                arrival_us: g.arrival_us,
+                ray: None,
+                lights,
+                light_flux,
+            };
+            for e in m.fuser.push(mine, now_us) {
+                m.last = Some((e.estimate.capture_us, e.estimate.position.0));
+                out.push((i, e));
+            }
+        }
+    }
+
+    /// Single-light vehicle `i`'s (the `s`-th single light) part of group `g`: the blob its
+    /// sharing out gave it in each camera (an index into that camera's `free` blobs).
+    #[allow(clippy::too_many_arguments)]
+    fn push_single(
+        &mut self,
+        i: usize,
+        s: usize,
+        g: &GroupResult,
+        sharing: &[Sharing],
+        free: &[Vec<usize>],
+        crowded: bool,
+        now_us: u64,
+        out: &mut Vec<(usize, FusedEstimate)>,
+    ) {
+        let m = &mut self.members[i];
+        // The blob (an index into the camera's rays) it was given in camera k.
+        let blob_of = |k: usize| -> Option<usize> {
+            sharing
+                .get(k)
+                .and_then(|sh| sh.blob.get(s).copied().flatten())
+                .and_then(|j| free.get(k).and_then(|f| f.get(j)).copied())
+        };
+        let withheld_in = |k: usize| sharing.get(k).is_some_and(|sh| sh.withheld[s]);
+        // A vehicle looked for on its pad is seated again only by a light two cameras put
+        // there: one camera's ray through the pad may be another light beyond it.
+        let seen_by = (0..g.lights.len())
+            .filter(|k| blob_of(*k).is_some())
+            .count();
+        let seating_refused = m.identity_lost && seen_by < 2;
+        for &camera in &g.reported {
+            let k = g.lights.iter().position(|c| c.camera == camera);
+            let mut ray = None;
+            match k {
+                Some(k) if seating_refused && blob_of(k).is_some() => {
+                    m.stats.unseen += 1;
+                }
+                Some(k) if withheld_in(k) => {
+                    m.stats.withheld += 1;
+                    self.withheld_log.push((g.capture_us, i, camera));
+                }
+                Some(k) if blob_of(k).is_some() => {
+                    let j = blob_of(k);
+                    ray = j.and_then(|j| g.lights[k].rays.get(j)).copied();
+                    let f = j.and_then(|j| g.light_flux.get(k).and_then(|f| f.get(j)));
+                    if let (Some(f), Some(slot)) = (f, m.flux.get_mut(camera)) {
+                        *slot =
+                            Some(slot.map_or(*f, |e| FLUX_MEMORY * e + (1.0 - FLUX_MEMORY) * f));
+                    }
+                    m.stats.rays += 1;
+                }
+                _ => m.stats.unseen += 1,
+            }
+            let mine = Observation {
+                camera,
+                capture_us: g.capture_us,
+                arrival_us: g.arrival_us,
+                ray,
+                lights: Vec::new(),
+                light_flux: Vec::new(),
+            };
+            for e in m.fuser.push(mine, now_us) {
+                m.last = Some((e.estimate.capture_us, e.estimate.position.0));
+                let p = e.estimate.position.0;
+                if m.identity_lost && (p - m.start_m).norm() <= m.start_sigma_m {
+                    // Back on its own pad: it is this vehicle again.
+                    m.identity_lost = false;
+                    m.stats.reseated += 1;
+                }
+                if m.identity_lost {
+                    m.stats.identity_withheld += 1;
+                } else {
+                    out.push((i, e));
+                }
+            }
+        }
+        // Its identity: at risk while another prediction is within its gate and it is not
+        // updated; lost when it then goes unseen for `lost_timeout_ms`.
+        let updated = m.fuser.state_time_us() == Some(g.capture_us);
+        if updated {
+            m.at_risk = false;
+        } else if crowded {
+            m.at_risk = true;
+        }
+        let silent = m
+            .fuser
+            .state_time_us()
+            .is_none_or(|t| g.capture_us.saturating_sub(t) > self.lost_timeout_us);
+        if m.at_risk && silent && !m.identity_lost && m.fuser.state_time_us().is_some() {
+            m.identity_lost = true;
+            m.stats.identity_losses += 1;
+        }
     }
 
     /// Whether vehicle `i`'s identity is lost: its light was lost while another vehicle's was

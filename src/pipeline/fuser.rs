@@ -319,6 +319,25 @@ impl Fuser {
         )
     }
 
+    /// With a constellation and a pose tracked: its LEDs predicted at `t_us` (room frame,
+    /// metres) and the prediction's doubt at them (one sigma, metres: the centre of gravity's
+    /// worst axis and the attitude's through the longest lever arm). `None` with one light,
+    /// before the first pose or once the attitude filter has restarted.
+    pub fn predicted_leds(&self, t_us: u64) -> Option<(Vec<nalgebra::Vector3<f64>>, f64)> {
+        let body = self.body.as_ref()?;
+        if !(body.attitude.is_initialised() && self.filter.is_initialised()) {
+            return None;
+        }
+        let (p, cov) = self.predicted_light(t_us);
+        let a = body.attitude.state_at(t_us);
+        let worst = |m: &nalgebra::Matrix3<f64>| m.symmetric_eigenvalues().max().max(0.0).sqrt();
+        let leds = body.leds();
+        let arm = leds.iter().map(|b| b.norm()).fold(0.0, f64::max);
+        let sigma = worst(&cov).hypot(worst(&a.covariance) * arm);
+        let points = leds.iter().map(|b| p + a.body_to_room * b).collect();
+        sigma.is_finite().then_some((points, sigma))
+    }
+
     /// The filter's epoch (its restarts so far).
     pub fn epoch(&self) -> u32 {
         self.filter.epoch()

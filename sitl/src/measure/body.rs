@@ -223,7 +223,7 @@ pub fn body_to_room(s: &State) -> Rotation3<f64> {
 }
 
 /// Roll, pitch, yaw (NED) of a body FRD -> room rotation, radians.
-fn euler_ned(ned: &RoomToNed, r: &Rotation3<f64>) -> Vector3<f64> {
+pub(crate) fn euler_ned(ned: &RoomToNed, r: &Rotation3<f64>) -> Vector3<f64> {
     let (roll, pitch, yaw) = (ned.rotation() * r).euler_angles();
     Vector3::new(roll, pitch, yaw)
 }

@@ -1,11 +1,13 @@
-//! The open-loop measurement of several single-light vehicles in one room (`[[more_vehicles]]`,
-//! `sitl/scenarios/pads.toml`; issue 28): every vehicle's light rendered in every camera, the
+//! The open-loop measurement of several vehicles in one room (`[[more_vehicles]]`: single
+//! lights in `sitl/scenarios/pads.toml`, LED constellations in `crossing.toml`; issue 28):
+//! every vehicle's light or LEDs rendered in every camera, the
 //! daemon's pipeline with every blob reported and shared out among the vehicles
 //! (`pipeline::Fleet`), and each vehicle's estimates against its own truth and the others':
-//! identity swaps (an estimate nearer another vehicle's light than its own), the frames each
-//! was withheld in a camera and how far the nearest other light was then in that camera's
-//! image, and each vehicle's accuracy against the same vehicle flown alone (only its light
-//! rendered, the one-light pipeline as it ships).
+//! identity swaps (an estimate nearer another vehicle's light, or centre of gravity, than its
+//! own), the frames each was withheld in a camera and how far the nearest other vehicle was
+//! then in that camera's image, with a constellation the attitude's error too, and each
+//! vehicle's accuracy against the same vehicle flown alone (only its lights rendered, the
+//! one-vehicle pipeline as it ships).
 
 use std::fmt::Write as _;
 use std::time::Instant;
@@ -13,7 +15,10 @@ use std::time::Instant;
 use anyhow::Context;
 use fisheye_mocap::camera::{Camera, Lens};
 use fisheye_mocap::detect::Frame;
+use fisheye_mocap::fusion::{Constellation, OutgoingEstimate};
+use fisheye_mocap::geometry::math::wrap_angle;
 use fisheye_mocap::geometry::RoomPoint;
+use fisheye_mocap::geometry::RoomToNed;
 use fisheye_mocap::pipeline::{CameraStage, Fleet, FleetMember, Fuser};
 use fisheye_mocap::report::metrics::ErrorTable;
 use nalgebra::Vector3;
@@ -54,9 +59,37 @@ pub struct VehicleResult {
     pub identity_losses: u64,
     pub reseated: u64,
     pub identity_withheld: u64,
-    /// The same vehicle flown alone, one-light pipeline.
+    /// The same vehicle flown alone, one-vehicle pipeline.
     pub alone: ErrorTable,
     pub alone_missing: usize,
+    /// With a constellation: the attitude's roll, pitch and yaw error RMS (NED), degrees,
+    /// together and alone.
+    pub attitude_rms_deg: Option<[f64; 3]>,
+    pub alone_attitude_rms_deg: Option<[f64; 3]>,
+}
+
+/// Roll, pitch and yaw errors (NED, radians) of the estimates' attitudes.
+#[derive(Default)]
+struct AttitudeErrors(Vec<Vector3<f64>>);
+
+impl AttitudeErrors {
+    fn add(&mut self, e: &OutgoingEstimate, v: &FlownVehicle, t: f64) {
+        let Some(a) = &e.attitude else { return };
+        let ned = RoomToNed::new(0.0);
+        let truth = super::body::body_to_room(&v.trajectory.state(t));
+        let d =
+            super::body::euler_ned(&ned, &a.body_to_room) - super::body::euler_ned(&ned, &truth);
+        self.0.push(d.map(wrap_angle));
+    }
+
+    fn rms_deg(&self) -> Option<[f64; 3]> {
+        if self.0.is_empty() {
+            return None;
+        }
+        let n = self.0.len() as f64;
+        let r = |k: usize| (self.0.iter().map(|e| e[k] * e[k]).sum::<f64>() / n).sqrt();
+        Some([r(0).to_degrees(), r(1).to_degrees(), r(2).to_degrees()])
+    }
 }
 
 /// Everything the run measured.
@@ -82,10 +115,25 @@ fn sendable(e: &fisheye_mocap::fusion::OutgoingEstimate, max_sigma: f64) -> bool
     sigma <= max_sigma
 }
 
-/// The light of vehicle `v` at `t`, room frame.
+/// The point vehicle `v` is tracked by at `t` (its light, or its centre of gravity), room
+/// frame.
 fn light_at(v: &FlownVehicle, t: f64) -> Vector3<f64> {
     let s: State = v.trajectory.state(t);
     s.pos + s.att * v.light_flu
+}
+
+/// Every light vehicle `v` carries at `t`, room frame.
+fn leds_at(v: &FlownVehicle, t: f64) -> Vec<Vector3<f64>> {
+    let s: State = v.trajectory.state(t);
+    v.leds_flu.iter().map(|b| s.pos + s.att * b).collect()
+}
+
+/// Vehicle `v`'s constellation, if it carries one.
+fn constellation_of(v: &FlownVehicle) -> anyhow::Result<Option<Constellation>> {
+    v.lights_frd_m
+        .as_ref()
+        .map(|l| Constellation::new(l).with_context(|| format!("vehicle {}: lights_frd_m", v.name)))
+        .transpose()
 }
 
 /// Renders every frame with the lights of `vehicles` (indices into `all`) and hands each camera
@@ -109,12 +157,11 @@ impl Flight<'_> {
             let t = k as f64 / self.rate;
             let drone: Vec<(Vector3<f64>, Vector3<f64>)> = vehicles
                 .iter()
-                .map(|&i| {
+                .flat_map(|&i| {
                     let v = &self.all[i];
-                    (
-                        light_at(v, t - self.exposure / 2.0),
-                        light_at(v, t + self.exposure / 2.0),
-                    )
+                    let a = leds_at(v, t - self.exposure / 2.0);
+                    let b = leds_at(v, t + self.exposure / 2.0);
+                    a.into_iter().zip(b)
                 })
                 .collect();
             let lights = scene_lights_of(self.sc, &fixed, &drone);
@@ -165,12 +212,15 @@ pub fn run(
     let n = all.len();
     let members: Vec<FleetMember> = all
         .iter()
-        .map(|v| FleetMember {
-            name: v.name.clone(),
-            start_m: light_at(v, 0.0),
-            start_sigma_m: PAD_SIGMA_M,
+        .map(|v| {
+            Ok(FleetMember {
+                name: v.name.clone(),
+                start_m: light_at(v, 0.0),
+                start_sigma_m: PAD_SIGMA_M,
+                constellation: constellation_of(v)?,
+            })
         })
-        .collect();
+        .collect::<anyhow::Result<_>>()?;
     let mut fleet = Fleet::new(&every, &members)?;
     let max_sigma = cfg.link.max_sigma_m;
     let mut stages = CameraStage::all(&every);
@@ -183,6 +233,7 @@ pub fn run(
     let mut withheld_frames = vec![0usize; n];
     let mut withheld_sep = vec![0.0f64; n];
     let mut closest = vec![f64::INFINITY; n];
+    let mut attitude: Vec<AttitudeErrors> = (0..n).map(|_| AttitudeErrors::default()).collect();
     let mut csv = String::from(
         "t_s,vehicle,x_m,y_m,z_m,true_x_m,true_y_m,true_z_m,error_m,nearest_other_m\n",
     );
@@ -233,6 +284,7 @@ pub fn run(
                 swaps[i] += 1;
             }
             errors[i].push(err);
+            attitude[i].add(&e.estimate, &all[i], t);
             let _ = writeln!(
                 csv,
                 "{t:.6},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
@@ -267,20 +319,27 @@ pub fn run(
         }
     });
     progress.finish();
-    // Each vehicle alone: only its light, the one-light pipeline.
+    // Each vehicle alone: only its lights, the one-vehicle pipeline.
     let mut vehicles = Vec::with_capacity(n);
     for i in 0..n {
-        let mut stages = CameraStage::all(&one);
-        let mut fuser = Fuser::new(&one);
+        let own = fisheye_mocap::pipeline::PipelineSetup {
+            constellation: constellation_of(&all[i])?,
+            ..one.clone()
+        };
+        let mut stages = CameraStage::all(&own);
+        let mut fuser = Fuser::new(&own);
         let mut alone = Vec::new();
+        let mut alone_attitude = AttitudeErrors::default();
         let mut alone_got = vec![false; flight.n_frames];
         flight.fly(&[i], sc.seed ^ (i as u64 + 1), |k, ci, frame| {
             let t_us = frame.timestamp_us;
             let o = stages[ci].process(frame, t_us);
             for e in fuser.push(o, t_us) {
                 if e.estimate.capture_us == t_us && sendable(&e.estimate, max_sigma) {
+                    let t = k as f64 / rate;
                     alone_got[k] = true;
-                    alone.push(e.estimate.position.0 - light_at(&all[i], k as f64 / rate));
+                    alone.push(e.estimate.position.0 - light_at(&all[i], t));
+                    alone_attitude.add(&e.estimate, &all[i], t);
                 }
             }
         });
@@ -299,13 +358,15 @@ pub fn run(
             identity_withheld: stats.identity_withheld,
             alone: ErrorTable::of(&alone),
             alone_missing: alone_got.iter().filter(|g| !**g).count(),
+            attitude_rms_deg: attitude[i].rms_deg(),
+            alone_attitude_rms_deg: alone_attitude.rms_deg(),
         });
     }
     let summary = FleetRunSummary {
         scenario: sc.name.clone(),
         notes: vec![
             intrinsics_note.to_string(),
-            format!("Open loop: every vehicle follows its reference trajectory exactly and its light is rendered in every camera; the daemon's pipeline reports every blob of each frame and shares them out among the vehicles (pipeline::Fleet, each found first within {PAD_SIGMA_M} m of its pad); \"alone\" renders one vehicle's light only and runs the one-light pipeline as it ships."),
+            format!("Open loop: every vehicle follows its reference trajectory exactly and its light is rendered in every camera; the daemon's pipeline reports every blob of each frame and shares them out among the vehicles (pipeline::Fleet, each found first within {PAD_SIGMA_M} m of its pad); \"alone\" renders one vehicle's light or LEDs only and runs the one-vehicle pipeline as it ships."),
         ],
         flight_s: duration,
         frames: flight.n_frames,
@@ -359,6 +420,23 @@ pub fn markdown(s: &FleetRunSummary) -> String {
             v.missing,
             v.alone_missing
         );
+    }
+    if s.vehicles.iter().any(|v| v.attitude_rms_deg.is_some()) {
+        let _ = writeln!(m, "\n| vehicle (constellation) | roll / pitch / yaw RMS together, deg | alone, deg |\n|---|---|---|");
+        let f = |a: Option<[f64; 3]>| {
+            a.map_or("-".to_string(), |a| {
+                format!("{:.3} / {:.3} / {:.3}", a[0], a[1], a[2])
+            })
+        };
+        for v in s.vehicles.iter().filter(|v| v.attitude_rms_deg.is_some()) {
+            let _ = writeln!(
+                m,
+                "| {} | {} | {} |",
+                v.name,
+                f(v.attitude_rms_deg),
+                f(v.alone_attitude_rms_deg)
+            );
+        }
     }
     let _ = writeln!(m, "\nWall clock {:.1} s.", s.wall_s);
     m
