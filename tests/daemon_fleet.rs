@@ -8,7 +8,7 @@ mod common;
 use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
-use common::daemon::{autopilot_heartbeat, decode, fleet_config_text};
+use common::daemon::{autopilot_heartbeat, decode, fleet_config_text, AMBER, CYAN};
 use fisheye_mocap::config::Config;
 use fisheye_mocap::daemon::{Daemon, DaemonOptions};
 use mavlink::dialects::common::{MavAutopilot, MavMessage, VISION_POSITION_ESTIMATE_DATA};
@@ -247,21 +247,6 @@ async fn two_vehicles_too_close_to_tell_apart_are_withheld_never_swapped() {
     let lost: u64 = c.vehicles.iter().map(|v| v.tracking.identity_losses).sum();
     assert!(withheld > 0 || lost > 0, "{:?}", c.vehicles);
 }
-
-/// Amber's LEDs (paper-6dof's 450 mm constellation) and cyan's (its own, no triangle alike),
-/// body FRD.
-const AMBER: [[f64; 3]; 4] = [
-    [0.224, 0.0, -0.032],
-    [-0.112, 0.16, 0.096],
-    [-0.144, -0.16, -0.064],
-    [0.032, 0.048, -0.224],
-];
-const CYAN: [[f64; 3]; 4] = [
-    [0.165, 0.052, -0.025],
-    [-0.149, 0.205, 0.048],
-    [-0.1, -0.227, 0.004],
-    [0.042, -0.052, -0.197],
-];
 
 /// `text` with each vehicle's light replaced by its constellation.
 fn with_constellations(text: &str, lights: &[&[[f64; 3]; 4]]) -> String {

@@ -284,6 +284,168 @@ async fn libmotioncapture_reads_every_vehicle_of_a_fleet_by_name() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// Each vehicle's estimates CSV: (position, body FRD -> room quaternion w, x, y, z).
+fn body_estimates(path: &std::path::Path) -> Vec<([f64; 3], [f64; 4])> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (x, qw) = (col("x_m"), col("qw"));
+    lines
+        .filter_map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            let f = |i: usize| c[i].parse::<f64>().ok();
+            Some((
+                [f(x)?, f(x + 1)?, f(x + 2)?],
+                [f(qw)?, f(qw + 1)?, f(qw + 2)?, f(qw + 3)?],
+            ))
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs motioncapture: pip install motioncapture numpy && FISHEYE_MOCAP_PYTHON=python cargo test --test vrpn -- --ignored"]
+async fn libmotioncapture_reads_each_constellation_pose_as_ours_rotation_too() {
+    // Two vehicles with LED constellations ([[vehicles]]), banked and turning: a client reads
+    // both trackers, and each pose is one of that vehicle's estimates, its position within
+    // 1e-6 m and its quaternion (body FLU -> room, REP 103) within 1e-6 rad of ours (the CSV's
+    // body FRD -> room turned by FLU -> FRD, 180 degrees about x).
+    let python = std::env::var("FISHEYE_MOCAP_PYTHON").unwrap_or_else(|_| "python3".into());
+    let leds = |l: &[[f64; 3]; 4]| {
+        l.iter()
+            .map(|p| format!("[{}, {}, {}]", p[0], p[1], p[2]))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let text = common::daemon::fleet_config_text(
+        "127.0.0.1:0",
+        &[
+            ("amber", [-0.5, 0.3, 1.0], "udpout:127.0.0.1:9"),
+            ("cyan", [0.5, -0.3, 1.0], "udpout:127.0.0.1:10"),
+        ],
+    )
+    .replacen(
+        "light_offset_frd_m = [0.0, 0.0, -0.03]",
+        &format!("lights_frd_m = [{}]", leds(&common::daemon::AMBER)),
+        1,
+    )
+    .replacen(
+        "light_offset_frd_m = [0.0, 0.0, -0.03]",
+        &format!("lights_frd_m = [{}]", leds(&common::daemon::CYAN)),
+        1,
+    ) + "\n[vrpn]\nlisten = \"127.0.0.1:0\"\n";
+    let cfg = Config::parse(&text, std::path::Path::new("test.toml")).unwrap();
+    let dir = std::env::temp_dir().join(format!("fm-vrpn-bodies-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let opts = DaemonOptions {
+        estimates_csv: Some(dir.join("estimates.csv")),
+        ..DaemonOptions::default()
+    };
+    let d = Daemon::start(&cfg, &opts).await.unwrap();
+    let addr = d.vrpn_address.unwrap();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/vrpn_read.py");
+    let reader = tokio::task::spawn_blocking(move || {
+        Command::new(&python)
+            .args([script, &addr.to_string(), "6"])
+            .output()
+            .unwrap()
+    });
+    let cams = cfg.cameras().unwrap();
+    let mut sock = tokio::net::TcpStream::connect(d.listening.tcp().unwrap())
+        .await
+        .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let flu_to_frd = nalgebra::Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
+    for k in 0..210u64 {
+        let t = 1_000_000 + k * 33_333;
+        let s = 0.002 * k as f64;
+        let mut lights = Vec::new();
+        for (i, (p, l)) in [
+            (Vector3::new(-0.5 + s, 0.3, 1.0), &common::daemon::AMBER),
+            (Vector3::new(0.5 - s, -0.3, 1.0), &common::daemon::CYAN),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            // Banked 8 degrees, turning at 20 and -30 degrees a second.
+            let yaw = (20.0 - 50.0 * i as f64) * s / 0.066;
+            let flu = nalgebra::Rotation3::from_euler_angles(0.14, -0.1, yaw.to_radians());
+            let frd = flu.matrix() * flu_to_frd;
+            lights.extend(l.iter().map(|b| p + frd * Vector3::from(*b)));
+        }
+        common::daemon::send_lights_lockstep(&mut sock, &cams, &lights, k, t, &mut rng).await;
+        tokio::time::sleep(Duration::from_millis(28)).await;
+    }
+    let out = reader.await.unwrap();
+    d.stop().await;
+    assert!(
+        out.status.success(),
+        "client failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let ours = [
+        body_estimates(&dir.join("estimates-amber.csv")),
+        body_estimates(&dir.join("estimates-cyan.csv")),
+    ];
+    assert!(
+        ours.iter().all(|o| o.len() > 150),
+        "{:?}",
+        ours.map(|o| o.len())
+    );
+    let (mut seen, mut worst) = ([0usize; 2], [0.0f64; 2]);
+    for line in out.stdout.lines() {
+        let p: serde_json::Value = serde_json::from_str(&line.unwrap()).unwrap();
+        let Some(pos) = p.get("pos") else { continue };
+        let num = |v: &serde_json::Value| -> Vec<f64> {
+            v.as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect()
+        };
+        let (got, q) = (num(pos), num(&p["quat"]));
+        let i = match p["name"].as_str() {
+            Some("amber") => 0,
+            Some("cyan") => 1,
+            other => panic!("a tracker we do not have: {other:?}"),
+        };
+        let off = |e: &[f64; 3]| (0..3).map(|k| (e[k] - got[k]).abs()).fold(0.0, f64::max);
+        let (e, q_frd) = ours[i]
+            .iter()
+            .min_by(|a, b| off(&a.0).total_cmp(&off(&b.0)))
+            .unwrap();
+        assert!(
+            off(e) < 1e-6,
+            "{}: {got:?} is {} m from its every estimate",
+            p["name"],
+            off(e)
+        );
+        let ours_flu = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            q_frd[0], q_frd[1], q_frd[2], q_frd[3],
+        )) * nalgebra::UnitQuaternion::from_axis_angle(
+            &Vector3::x_axis(),
+            std::f64::consts::PI,
+        );
+        let theirs = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            q[0], q[1], q[2], q[3],
+        ));
+        let angle = ours_flu.angle_to(&theirs);
+        assert!(
+            angle < 1e-6,
+            "{}: its quaternion {q:?} is {angle} rad from ours",
+            p["name"]
+        );
+        worst[i] = worst[i].max(angle);
+        seen[i] += 1;
+    }
+    eprintln!(
+        "libmotioncapture: amber {} poses (rotation within {:.1e} rad), cyan {} ({:.1e}), each its own",
+        seen[0], worst[0], seen[1], worst[1]
+    );
+    assert!(seen.iter().all(|&n| n > 30), "{seen:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_peer_that_is_not_vrpn_or_stops_reading_does_not_disturb_the_others() {
     let cfg = vrpn_config();

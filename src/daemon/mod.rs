@@ -323,7 +323,7 @@ impl Daemon {
                     } else {
                         per_vehicle_path(path, e.vehicle.name())
                     };
-                    csvs.push(EstimatesCsv::create(&p, cfg)?);
+                    csvs.push(EstimatesCsv::create(&p, cfg, &e.vehicle)?);
                 }
             }
             // Built here, so that what a fleet refuses is an error before anything runs.
@@ -858,14 +858,18 @@ struct EstimatesCsv {
 }
 
 impl EstimatesCsv {
-    fn create(path: &std::path::Path, cfg: &Config) -> Result<EstimatesCsv, DaemonError> {
+    fn create(
+        path: &std::path::Path,
+        cfg: &Config,
+        vehicle: &crate::config::VehicleConfig,
+    ) -> Result<EstimatesCsv, DaemonError> {
         use std::io::Write as _;
         let err = |source| DaemonError::Estimates {
             path: path.to_owned(),
             source,
         };
         let mut out = std::io::BufWriter::new(std::fs::File::create(path).map_err(err)?);
-        let columns = crate::report::inputs::EstimateCsv::new(cfg);
+        let columns = crate::report::inputs::EstimateCsv::of_vehicle(cfg, vehicle);
         writeln!(
             out,
             "{},rms_residual_deg,rays,raw_x_m,raw_y_m,raw_z_m",

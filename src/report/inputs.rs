@@ -299,9 +299,13 @@ pub struct EstimateCsv {
 
 impl EstimateCsv {
     pub fn new(cfg: &crate::config::Config) -> Self {
+        Self::of_vehicle(cfg, &cfg.vehicle)
+    }
+
+    /// For one vehicle of the config (`[vehicle]` or a `[[vehicles]]` entry).
+    pub fn of_vehicle(cfg: &crate::config::Config, vehicle: &crate::config::VehicleConfig) -> Self {
         Self {
-            body: cfg
-                .vehicle
+            body: vehicle
                 .lights_frd_m
                 .is_some()
                 .then(|| RoomToNed::new(cfg.room.heading_deg)),

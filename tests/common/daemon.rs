@@ -239,3 +239,18 @@ pub fn from_autopilot(msg: &mavlink::dialects::common::MavMessage, sequence: u8)
     mavlink::write_v2_msg(&mut v, h, msg).unwrap();
     v
 }
+
+/// Amber's LEDs (paper-6dof's 450 mm constellation) and cyan's (its own, no triangle alike),
+/// body FRD.
+pub const AMBER: [[f64; 3]; 4] = [
+    [0.224, 0.0, -0.032],
+    [-0.112, 0.16, 0.096],
+    [-0.144, -0.16, -0.064],
+    [0.032, 0.048, -0.224],
+];
+pub const CYAN: [[f64; 3]; 4] = [
+    [0.165, 0.052, -0.025],
+    [-0.149, 0.205, 0.048],
+    [-0.1, -0.227, 0.004],
+    [0.042, -0.052, -0.197],
+];
