@@ -24,7 +24,7 @@ fn every_shipped_scenario_loads() {
 }
 
 #[test]
-fn a_second_vehicle_of_the_same_name_or_with_a_constellation_is_refused() {
+fn a_second_vehicle_of_the_same_name_is_refused_and_constellations_fly_together() {
     let text = std::fs::read_to_string(dir().join("pads.toml")).unwrap();
     let tmp = tempfile::tempdir().unwrap();
     let write = |name: &str, t: &str| {
@@ -41,16 +41,14 @@ fn a_second_vehicle_of_the_same_name_or_with_a_constellation_is_refused() {
         e.contains("same.toml") && e.contains("more_vehicles[1].name"),
         "{e}"
     );
-    let leds = write(
-        "leds.toml",
-        &text.replace(
-            "light_radius_m = 0.005",
-            "lights_frd_m = [[0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.0, 0.1]]\nlight_radius_m = 0.005",
-        ),
+    // Constellations beside each other: each vehicle's LEDs, tracked by its centre of gravity.
+    let crossing = Scenario::load(&dir().join("crossing.toml")).unwrap();
+    let v = crossing.flown_vehicles();
+    assert_eq!(
+        v.iter().map(|v| v.name.as_str()).collect::<Vec<_>>(),
+        ["amber", "cyan"]
     );
-    let e = Scenario::load(&leds).unwrap_err().to_string();
-    assert!(
-        e.contains("more_vehicles") && e.contains("lights_frd_m"),
-        "{e}"
-    );
+    assert!(v
+        .iter()
+        .all(|v| v.leds_flu.len() == 4 && v.light_flu == nalgebra::Vector3::zeros()));
 }
