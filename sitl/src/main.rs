@@ -56,6 +56,11 @@ enum Command {
     /// its simulated vehicle (truth read over MAVLink), the daemon feeds that autopilot, our
     /// pilot flies it, and the run is recorded, reported and judged. See the README.
     External(cli::external::ExternalArgs),
+    /// Every vehicle of a scenario with several (`sitl/scenarios/crossing.toml`) beside an
+    /// ArduPilot SITL instance of its own (-I0, -I1, ...), each on its own crossing mission,
+    /// one daemon with [[vehicles]] feeding them all; each flight judged as `external` judges
+    /// one.
+    ExternalFleet(cli::external_fleet::ExternalFleetArgs),
     /// The fault suite: lockstep closed-loop flights with cameras going dark, moving
     /// reflections, a camera's clock jumping, frames reordered or duplicated and the link cut;
     /// then the daemon binary in real time with its frame stream attacked, its MAVLink link
@@ -204,6 +209,7 @@ fn real_main() -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::External(args) => cli::external::external(args),
+        Command::ExternalFleet(args) => cli::external_fleet::external_fleet(args),
         Command::Faults { case, out, daemon } => {
             use fisheye_mocap_sitl::faults::{self, binary};
             let flights = faults::cases();

@@ -21,8 +21,13 @@
 //! Then each autopilot once more with the LED constellation of `paper-6dof.toml` and no
 //! compass, on our yaw alone, flying the square with a full turn in place.
 //!
-//! A PX4 flight that fails after PX4 logged "time jump detected" (the simulator stalled: its
-//! clock fell behind ours) is flown once more, and the test says so; a second failure counts.
+//! And two vehicles at once (issue 28): `external-fleet` on `crossing.toml`, two ArduPilot
+//! instances from the same archive, each vehicle with its constellation and no compass,
+//! passing 0.5 m over each other; each vehicle within the same bounds.
+//!
+//! A PX4 flight that fails after PX4 logged "time jump detected" or "BARO #0 failed: TIMEOUT"
+//! (the simulator stalled: its clock fell behind ours, or its simulated barometer went silent)
+//! is flown once more, and the test says so; a second failure counts.
 //!
 //! Skips (with the reason) unless `FISHEYE_MOCAP_SITL_DIR` names the folder of the archives
 //! (a user's machine has none), when not root (no network namespaces), or in a debug build (the
@@ -99,6 +104,22 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
             .expect("the harness starts");
         (name, sim == "px4", dir, child)
     };
+    // Two ArduPilot instances with the crossing scenario (`external-fleet`).
+    let spawn_fleet = |name: &'static str| {
+        let dir = out.join(name);
+        let child = Command::new(env!("CARGO_BIN_EXE_fisheye-mocap-sitl"))
+            .arg("external-fleet")
+            .arg(root.join("sitl/scenarios/crossing.toml"))
+            .arg("--autopilot")
+            .arg(sitl_dir().unwrap_or_default().join(ARDUPILOT))
+            .arg("--out")
+            .arg(&dir)
+            .stdout(std::fs::File::create(out_file(&out, name, "stdout")).expect("stdout file"))
+            .stderr(std::fs::File::create(out_file(&out, name, "stderr")).expect("stderr file"))
+            .spawn()
+            .expect("the harness starts");
+        (name, false, dir, child)
+    };
     let mut failed = Vec::new();
     // A flight whose PX4 stalled (its own log: "time jump detected": its clock fell behind
     // ours and its TIMESYNC reset; once in the CI runs of 2026-12-20, its estimate then 0.5 m
@@ -115,7 +136,7 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
         let mut verdict = judge(spawn(run), &out);
         if let Some(broken) = &verdict {
             let why = if px4_clock_jumped(&out.join(name)) {
-                Some("PX4's clock jumped (its log: time jump detected)")
+                Some("PX4's simulator stalled (its log: time jump detected, or its barometer timed out)")
             } else if run.1 == "px4" && !broken.is_empty() && broken.iter().all(|b| px4_own(b)) {
                 Some("only PX4's own estimate missed its bounds, our messages met theirs")
             } else {
@@ -142,7 +163,11 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
     // sit 2 to 3 times clear of their spread and it fuses our samples at their capture time,
     // so the load costs it nothing measurable (BENCHMARKS.md, "CI on two cores"), while alone
     // it added three and a half minutes to CI.
-    let runs: Vec<_> = [
+    // Issue 28 flies beside them: the crossing scenario's two constellations, each on an
+    // ArduPilot instance of its own (-I0, -I1), passing 0.5 m over each other, one daemon with
+    // [[vehicles]] feeding both; each vehicle is judged as a flight of its own (66 s: it adds
+    // nothing to the batch's length).
+    let mut runs: Vec<_> = [
         ("ardupilot", "ardupilot", ARDUPILOT, "both", "square"),
         ("ardupilot-reboot", "ardupilot", ARDUPILOT, "ours", "reboot"),
         (
@@ -156,6 +181,7 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
     .into_iter()
     .map(spawn)
     .collect();
+    runs.push(spawn_fleet("ardupilot-fleet"));
     for run in runs {
         let name = run.0;
         if judge(run, &out).is_some() {
@@ -222,12 +248,16 @@ fn tlog_report(dir: &std::path::Path) -> Result<(), String> {
 const ARDUPILOT: &str = "ardupilot-copter-sitl.tar.gz";
 const PX4: &str = "px4-sih-sitl.tar.gz";
 
-/// Whether a PX4 of this flight logged that its clock jumped against ours (the simulator
-/// stalled).
+/// Whether a PX4 of this flight logged that its simulator stalled: its clock jumped against
+/// ours, or SIH's simulated barometer timed out (on 2026-12-24 its only failure in these runs:
+/// "BARO #0 failed: TIMEOUT!" the moment it armed, then "No valid data from Baro 0", a blind
+/// land and the take-off refused, while our 2411 messages stayed within 6.6 mm; flown again
+/// alone at once, it passed every bound).
 fn px4_clock_jumped(dir: &std::path::Path) -> bool {
     ["px4-ours", "px4-truth"].iter().any(|f| {
-        std::fs::read_to_string(dir.join(f).join("autopilot/autopilot.log"))
-            .is_ok_and(|log| log.contains("time jump detected"))
+        std::fs::read_to_string(dir.join(f).join("autopilot/autopilot.log")).is_ok_and(|log| {
+            log.contains("time jump detected") || log.contains("BARO #0 failed:  TIMEOUT")
+        })
     })
 }
 

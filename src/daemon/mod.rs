@@ -61,8 +61,9 @@ pub struct DaemonOptions {
     /// Print the messages instead of sending them.
     pub dry_run: bool,
     pub status_interval: Duration,
-    /// Every vision message the link writes, as written (the SITL harness records them).
-    pub sent_tap: Option<std::sync::mpsc::Sender<crate::link::SentVision>>,
+    /// Every vision message each vehicle's link writes, as written (the SITL harness records
+    /// them): tap `k` for vehicle `k`; vehicles beyond the taps are not tapped.
+    pub sent_taps: Vec<std::sync::mpsc::Sender<crate::link::SentVision>>,
     /// Run as a camera node for these cameras (names in the config): their sources and stages
     /// only, their detections published over Zenoh; no fusion, no link.
     pub camera_node: Option<Vec<String>>,
@@ -75,7 +76,7 @@ impl Default for DaemonOptions {
         Self {
             dry_run: false,
             status_interval: Duration::from_secs(5),
-            sent_tap: None,
+            sent_taps: Vec::new(),
             camera_node: None,
             estimates_csv: None,
         }
@@ -480,13 +481,13 @@ impl Daemon {
             tasks.push(tokio::spawn(server.run(trackers, shutdown_rx.clone())));
         }
 
-        // A link per vehicle (not on a camera node); the SITL's tap on the first.
+        // A link per vehicle (not on a camera node), each with the SITL's tap if it has one.
         let mut links = Vec::new();
         for (k, (e, est_rx)) in entries.iter().zip(est_rxs).enumerate() {
             let link_stats = if node.is_none() {
                 let mut link =
                     LinkTask::new(&cfg.link_setup_of(&e.vehicle, &e.link), opts.dry_run)?;
-                if let (Some(tap), 0) = (&opts.sent_tap, k) {
+                if let Some(tap) = opts.sent_taps.get(k) {
                     link = link.with_tap(tap.clone());
                 }
                 if let Some(Some(feed)) = attitude_feeds.get(k) {

@@ -2,6 +2,7 @@
 //! and what several commands share: argument parsers and the lenses given to the pipeline.
 
 pub mod external;
+pub mod external_fleet;
 pub mod run;
 
 use fisheye_mocap_sitl::measure;

@@ -226,6 +226,24 @@ fn find(dir: &Path, candidates: &[&str]) -> Option<PathBuf> {
 
 /// Starts the autopilot found in `dir` with its working files in `work` (emptied first).
 pub fn start(sim: Simulator, dir: &Path, work: &Path, yaw: bool) -> anyhow::Result<Autopilot> {
+    start_instance(sim, dir, work, yaw, 0, ARDUPILOT_HOME)
+}
+
+/// [`start`] as ArduPilot's instance `instance` (`-I`: every port 10 per instance higher,
+/// [`instance_addresses`]) with its home at `home` (`lat,lon,alt,heading`); PX4 runs one
+/// instance only.
+pub fn start_instance(
+    sim: Simulator,
+    dir: &Path,
+    work: &Path,
+    yaw: bool,
+    instance: u16,
+    home: &str,
+) -> anyhow::Result<Autopilot> {
+    anyhow::ensure!(
+        instance == 0 || sim == Simulator::ArduPilot,
+        "only ArduPilot's SITL runs several instances here"
+    );
     if work.exists() {
         std::fs::remove_dir_all(work)
             .with_context(|| format!("{}: cannot empty", work.display()))?;
@@ -252,8 +270,9 @@ pub fn start(sim: Simulator, dir: &Path, work: &Path, yaw: bool) -> anyhow::Resu
                 defaults = format!("{},{defaults}", parm.display());
             }
             let mut c = Command::new(&bin);
-            c.args(["--model", "+", "--speedup", "1", "-I0"])
-                .args(["--home", ARDUPILOT_HOME])
+            c.args(["--model", "+", "--speedup", "1"])
+                .arg(format!("-I{instance}"))
+                .args(["--home", home])
                 .arg("--defaults")
                 .arg(defaults)
                 .current_dir(work)
@@ -334,4 +353,11 @@ pub fn addresses(sim: Simulator) -> (&'static str, &'static str, &'static str) {
             "udpin:127.0.0.1:14030",
         ),
     }
+}
+
+/// ArduPilot instance `instance`'s connections (truth, daemon link, pilot): [`addresses`]' ports
+/// 10 per instance higher, as `-I` moves them.
+pub fn instance_addresses(instance: u16) -> (String, String, String) {
+    let port = |p: u16| format!("tcpout:127.0.0.1:{}", p + 10 * instance);
+    (port(5760), port(5762), port(5763))
 }

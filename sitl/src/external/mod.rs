@@ -17,9 +17,11 @@
 //! heading maps NED into the room frame as everywhere else (docs/conventions.md).
 
 pub mod analysis;
+pub mod fleet;
 pub mod flight;
 pub mod launch;
 pub mod pilot;
+pub mod truth;
 
 pub use flight::{run, ExternalOptions, Feed};
 

@@ -121,7 +121,7 @@ pub fn markdown(flights: &[(String, FlightSummary)], checks: &[(String, Vec<Chec
             f.nees_flight,
             f.nees_all,
             f.wall_s,
-            if f.truth_under_floor_m > crate::external::flight::FLOOR_SLACK_M {
+            if f.truth_under_floor_m > crate::external::truth::FLOOR_SLACK_M {
                 format!(
                     "; the simulator put the vehicle {:.3} m under the floor (the truth is held at it)",
                     f.truth_under_floor_m
