@@ -69,6 +69,9 @@ fn in_gates(ray: &Ray, body: &PredictedBody, gate_rad: f64) -> f64 {
 /// reflection, a stray light) but within some vehicle's gate goes to the nearest unless
 /// another is within [`CONTEST_RATIO`] of it.
 pub fn claim_blobs(rays: &[Ray], bodies: &[Option<PredictedBody>], gate_deg: f64) -> Vec<Claim> {
+    if bodies.iter().all(Option::is_none) {
+        return vec![Claim::Free; rays.len()];
+    }
     let gate = gate_deg.to_radians();
     // For each blob, the vehicles whose LEDs want it, with how near.
     let mut wanted: Vec<Vec<(f64, usize)>> = vec![Vec::new(); rays.len()];

@@ -19,6 +19,8 @@
 //! single-light vehicles share out the blobs no constellation claimed. A constellation's
 //! identity never needs its pad: the config refuses two that distances cannot tell apart.
 
+use std::borrow::Cow;
+
 use nalgebra::{Matrix3, Vector3};
 
 use super::{FusedEstimate, Fuser, PipelineSetup};
@@ -81,8 +83,6 @@ pub struct MemberStats {
 struct Member {
     name: String,
     fuser: Fuser,
-    /// It carries a constellation.
-    body: bool,
     start_m: Vector3<f64>,
     start_sigma_m: f64,
     /// The last fix's capture time and position.
@@ -95,6 +95,13 @@ struct Member {
     /// Lost while at risk: which light it follows is not known until it is back on its pad.
     identity_lost: bool,
     stats: MemberStats,
+}
+
+impl Member {
+    /// It carries a constellation (its fuser solves poses).
+    fn body(&self) -> bool {
+        self.fuser.body_stats().is_some()
+    }
 }
 
 /// The weight of a vehicle's flux history against each new blob's.
@@ -139,7 +146,6 @@ impl Fleet {
             out.push(Member {
                 name: m.name.clone(),
                 fuser,
-                body: m.constellation.is_some(),
                 start_m: m.start_m,
                 start_sigma_m: m.start_sigma_m,
                 last: None,
@@ -256,7 +262,7 @@ impl Fleet {
                 .members
                 .iter()
                 .map(|m| {
-                    m.body
+                    m.body()
                         .then(|| m.fuser.predicted_leds(g.capture_us))
                         .flatten()
                         .filter(|(_, sigma)| *sigma <= MAX_CLAIM_SIGMA_M)
@@ -270,7 +276,7 @@ impl Fleet {
                 .collect();
             // The single lights share out what no constellation claimed.
             let singles: Vec<usize> = (0..self.members.len())
-                .filter(|i| !self.members[*i].body)
+                .filter(|i| !self.members[*i].body())
                 .collect();
             let free: Vec<Vec<usize>> = claims
                 .iter()
@@ -278,7 +284,7 @@ impl Fleet {
                 .collect();
             let (sharing, crowded) = self.share_singles(&g, &singles, &free);
             for (i, predicted) in bodies.iter().enumerate() {
-                if self.members[i].body {
+                if self.members[i].body() {
                     self.push_body(i, &g, &claims, predicted.is_some(), now_us, &mut out);
                 } else if let Some(s) = singles.iter().position(|v| *v == i) {
                     let crowded = crowded.get(s).copied().unwrap_or(false);
@@ -302,19 +308,25 @@ impl Fleet {
         }
         let all = self.predicted(g.capture_us);
         let predicted: Vec<Predicted> = singles.iter().map(|i| all[*i]).collect();
-        let rays: Vec<Vec<Ray>> = g
+        // A camera whose blobs are all free (no constellation claimed one: always, with single
+        // lights only) lends its own; otherwise its free blobs are copied.
+        fn of_free<'a, T: Copy>(all: &'a [T], free: &[usize]) -> Cow<'a, [T]> {
+            if all.is_empty() || free.len() == all.len() {
+                Cow::Borrowed(all)
+            } else {
+                Cow::Owned(free.iter().filter_map(|j| all.get(*j).copied()).collect())
+            }
+        }
+        let rays: Vec<Cow<[Ray]>> = g
             .lights
             .iter()
             .zip(free)
-            .map(|(c, f)| f.iter().filter_map(|j| c.rays.get(*j).copied()).collect())
+            .map(|(c, f)| of_free(&c.rays, f))
             .collect();
-        let flux: Vec<Vec<f64>> = (0..g.lights.len())
+        let flux: Vec<Cow<[f64]>> = (0..g.lights.len())
             .map(|k| {
                 let f = g.light_flux.get(k).map_or(&[][..], |f| f.as_slice());
-                if f.is_empty() {
-                    return Vec::new();
-                }
-                free[k].iter().filter_map(|j| f.get(*j).copied()).collect()
+                of_free(f, &free[k])
             })
             .collect();
         let expected: Vec<Vec<Option<f64>>> = g
@@ -327,8 +339,8 @@ impl Fleet {
                     .collect()
             })
             .collect();
-        let rays_ref: Vec<&[Ray]> = rays.iter().map(|r| r.as_slice()).collect();
-        let flux_ref: Vec<&[f64]> = flux.iter().map(|f| f.as_slice()).collect();
+        let rays_ref: Vec<&[Ray]> = rays.iter().map(|r| r.as_ref()).collect();
+        let flux_ref: Vec<&[f64]> = flux.iter().map(|f| f.as_ref()).collect();
         let sharing = share_group(&rays_ref, &flux_ref, &predicted, &expected, &self.params);
         (sharing, crowded(&predicted))
     }
