@@ -108,6 +108,7 @@ fn main() -> ExitCode {
             link,
             ui,
             forever,
+            vrpn,
         } => match run::replay(
             config,
             data,
@@ -117,8 +118,10 @@ fn main() -> ExitCode {
                 link: link.clone(),
                 ui: None,
                 forever: *forever,
+                vrpn: None,
             },
             ui.clone(),
+            vrpn.clone(),
         ) {
             Ok(r) => r,
             Err(code) => return code,

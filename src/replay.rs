@@ -16,7 +16,10 @@
 //! [`crate::link::output`]: incremented when the filter restarts or the capture times of two
 //! estimates are further apart than the link's `lost_timeout_ms`, once something was sent) and
 //! `latency_us` (wall clock from the frame being in memory to its estimate, i.e. the pipeline's
-//! own cost on this machine; decoding the image file is not counted).
+//! own cost on this machine; decoding the image file is not counted) and `sent` (1 when the
+//! link's output policy would send it, 0 when it would hold it back as more uncertain than its
+//! `max_sigma_m`). With `[[vehicles]]`, a CSV per vehicle (`estimates-NAME.csv` beside `out`),
+//! each with its own link's policy; `--vrpn` serves them to VRPN clients as they are made.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -30,8 +33,8 @@ use crate::detect::Frame;
 use crate::fusion::OutgoingEstimate;
 use crate::link::output::{Decision, Output, OutputPolicy};
 use crate::link::settings::TimestampSource;
-use crate::pipeline::{CameraStage, Fuser};
-use crate::report::inputs::EstimateCsv;
+use crate::pipeline::{CameraStage, FusedEstimate, Vehicles};
+use crate::report::inputs::{per_vehicle_path, EstimateCsv};
 use crate::source::{load_frame, sequence};
 
 /// What a replay did.
@@ -44,6 +47,19 @@ pub struct ReplaySummary {
     /// Why cameras gave no ray and groups no estimate, when they mostly did not: one line per
     /// camera that lacked rays in most frames, then the fusion's reasons (empty when fine).
     pub why: Vec<String>,
+    /// Each vehicle's CSV (one, `out` itself, without `[[vehicles]]`).
+    pub written: Vec<Written>,
+}
+
+/// One vehicle's estimates CSV of a replay.
+#[derive(Debug, Clone)]
+pub struct Written {
+    pub path: std::path::PathBuf,
+    /// Its rows (the first lap's estimates).
+    pub rows: usize,
+    /// Of them, those its link would have held back (`sent` 0: more uncertain than the link's
+    /// `max_sigma_m`).
+    pub held_back: usize,
 }
 
 /// How to replay.
@@ -59,10 +75,12 @@ pub struct ReplayOptions {
     /// Play the recording again and again (capture times shifted by its length each lap), until
     /// stopped.
     pub forever: bool,
+    /// Serve VRPN (a tracker per vehicle, as the daemon's `[vrpn]`) while replaying at the
+    /// recorded pace: Crazyswarm2, ROS 2 or a script read a recorded flight as they read a live
+    /// one.
+    pub vrpn: Option<crate::vrpn::VrpnSettings>,
 }
 
-/// Replays `data` (a directory with `index.csv`) as fast as it goes and writes the estimates
-/// to `out`.
 /// Why a replay could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -94,10 +112,17 @@ pub enum ReplayError {
     NoZenoh,
     #[error("--camera {name}: the config has no such camera")]
     NoSuchCamera { name: String },
-    #[error("the config has [[vehicles]]: replaying several vehicles is not supported yet (replay one with a [vehicle] and [link] config)")]
-    Fleet,
+    #[error("--link: the config has [[vehicles]], each with its own link, and --link names one address; replay a fleet without --link (its estimates go to one CSV per vehicle, and to VRPN with --vrpn)")]
+    FleetLink,
+    #[error(transparent)]
+    FleetMembers(#[from] crate::pipeline::FleetError),
+    #[error(transparent)]
+    Vrpn(#[from] crate::vrpn::VrpnError),
 }
 
+/// Replays `data` (a directory with `index.csv`) as fast as it goes and writes the estimates
+/// to `out` (with `[[vehicles]]`, each vehicle's to `out` named after it: `estimates-NAME.csv`,
+/// [`crate::report::inputs::per_vehicle_path`]).
 pub fn replay(cfg: &Config, data: &Path, out: &Path) -> Result<ReplaySummary, ReplayError> {
     replay_with(cfg, data, out, &ReplayOptions::default())
 }
@@ -109,13 +134,14 @@ pub fn replay_with(
     out: &Path,
     opts: &ReplayOptions,
 ) -> Result<ReplaySummary, ReplayError> {
-    if cfg.is_fleet() {
-        return Err(ReplayError::Fleet);
+    if cfg.is_fleet() && opts.link.is_some() {
+        return Err(ReplayError::FleetLink);
     }
     let index = sequence::read_index(data)?;
-    // The link and the live view, on a runtime of their own; the link is fed the newest
-    // estimate as the daemon's is.
-    let rt = if opts.link.is_some() || opts.ui.is_some() {
+    let entries = cfg.vehicle_entries();
+    // The link, the live view and the VRPN server, on a runtime of their own; each is fed the
+    // newest estimate of its vehicle as the daemon's are.
+    let rt = if opts.link.is_some() || opts.ui.is_some() || opts.vrpn.is_some() {
         Some(
             tokio::runtime::Builder::new_multi_thread()
                 .worker_threads(1)
@@ -127,38 +153,61 @@ pub fn replay_with(
         None
     };
     let (stop_tx, stop_rx) = watch::channel(false);
-    let link = match (&opts.link, &rt) {
-        (Some(address), Some(rt)) => {
-            let mut c = cfg.clone();
-            c.link.address = address.clone();
-            crate::link::address::validate(address).map_err(|source| ReplayError::Link {
-                address: address.clone(),
-                source,
-            })?;
-            let task = crate::link::LinkTask::new(&c.link_setup(), false)?;
-            let stats = task.stats.clone();
-            let (est_tx, est_rx) = watch::channel::<Option<OutgoingEstimate>>(None);
-            let handle = rt.spawn(task.run(est_rx, stop_rx.clone()));
-            Some((est_tx, handle, stats))
+    let (est_txs, est_rxs): (Vec<_>, Vec<_>) = entries
+        .iter()
+        .map(|_| watch::channel::<Option<OutgoingEstimate>>(None))
+        .unzip();
+    let mut tasks = Vec::new();
+    let mut link_stats = None;
+    if let (Some(address), Some(rt), Some(est_rx)) = (&opts.link, &rt, est_rxs.first()) {
+        let mut c = cfg.clone();
+        c.link.address = address.clone();
+        crate::link::address::validate(address).map_err(|source| ReplayError::Link {
+            address: address.clone(),
+            source,
+        })?;
+        let task = crate::link::LinkTask::new(&c.link_setup(), false)?;
+        link_stats = Some(task.stats.clone());
+        tasks.push(rt.spawn(task.run(est_rx.clone(), stop_rx.clone())));
+    }
+    if let (Some(settings), Some(rt)) = (&opts.vrpn, &rt) {
+        let server = rt.block_on(crate::vrpn::VrpnServer::bind(settings))?;
+        if let Some(a) = server.local_addr() {
+            eprintln!("VRPN server: {a}");
         }
-        _ => None,
-    };
+        let trackers: Vec<crate::vrpn::Tracker> = entries
+            .iter()
+            .zip(&est_rxs)
+            .map(|(e, rx)| (e.vehicle.name().to_owned(), rx.clone()))
+            .collect();
+        tasks.push(rt.spawn(server.run(trackers, stop_rx.clone())));
+    }
     let setup = cfg.pipeline_setup()?;
     let mut stages = CameraStage::all(&setup);
-    let mut fuser = Fuser::new(&setup);
+    let mut fusion = Vehicles::new(&setup, cfg.fleet_members()?)?;
     let mut view = None;
     if let (Some(settings), Some(rt)) = (&opts.ui, &rt) {
         let hub = crate::ui::UiHub::new(&stages, &setup, cfg.room.heading_deg);
-        if let Some((_, _, stats)) = &link {
+        if let Some(stats) = &link_stats {
             hub.set_link(stats.clone());
+        }
+        if cfg.is_fleet() {
+            // No links in a fleet's replay: each vehicle's row shows its estimates alone.
+            let vehicles: Vec<_> = entries
+                .iter()
+                .map(|e| (e.vehicle.name().to_owned(), Default::default()))
+                .collect();
+            hub.set_vehicles(&vehicles);
         }
         let bound = rt.block_on(crate::ui::bind(settings, hub.clone()))?;
         let address = bound.address;
         eprintln!("live view: http://{address}/");
-        view = Some((hub, address, rt.spawn(bound.serve(stop_rx.clone()))));
+        tasks.push(rt.spawn(bound.serve(stop_rx.clone())));
+        view = Some((hub, address));
     }
-    let hub = view.as_ref().map(|(h, _, _)| h.clone());
-    let live = opts.realtime || link.is_some() || hub.is_some();
+    let hub = view.as_ref().map(|(h, _)| h.clone());
+    let paced = opts.realtime || hub.is_some() || opts.vrpn.is_some();
+    let live = paced || link_stats.is_some();
     let wall0 = Instant::now();
     let t0 = index.iter().map(|e| e.timestamp_us).min().unwrap_or(0);
     let t1 = index.iter().map(|e| e.timestamp_us).max().unwrap_or(0);
@@ -172,21 +221,10 @@ pub fn replay_with(
     let lap_us = t1 - t0 + interval;
     let mut frame = Frame::new();
     let mut s = ReplaySummary::default();
-    let columns = EstimateCsv::new(cfg);
-    let mut csv = format!(
-        "{},rms_residual_deg,reset_counter,latency_us\n",
-        columns.columns()
-    );
-    // The reset counter as the live link would send it: the same output policy, judged in
-    // capture time (an estimate is made at its capture time, and the silence between two
-    // estimates is what the link's ticks would see).
-    let policy = OutputPolicy {
-        lost_timeout_us: cfg.link.lost_timeout_ms.saturating_mul(1000),
-        max_sigma_m: cfg.link.max_sigma_m,
-        timestamps: TimestampSource::Source,
-    };
-    let mut output = Output::default();
-    let mut previous: Option<OutgoingEstimate> = None;
+    let mut csvs: Vec<VehicleCsv> = entries
+        .iter()
+        .map(|e| VehicleCsv::new(cfg, e, if cfg.is_fleet() { Some(out) } else { None }))
+        .collect();
     let mut lap = 0u64;
     loop {
         let shift = lap * lap_us;
@@ -198,7 +236,7 @@ pub fn replay_with(
             if !load_entry(e, shift, &mut frame, &mut s) {
                 continue;
             }
-            if opts.realtime || hub.is_some() {
+            if paced {
                 let due = wall0 + Duration::from_micros(frame.timestamp_us.saturating_sub(t0));
                 if let Some(wait) = due.checked_duration_since(Instant::now()) {
                     std::thread::sleep(wait);
@@ -212,41 +250,19 @@ pub fn replay_with(
             };
             let in_memory = Instant::now();
             let o = stage.process(&frame, now);
-            for f in fuser.push(o.clone(), now) {
-                if let Some((tx, _, _)) = &link {
+            for (i, f) in fusion.push(o.clone(), now) {
+                if let Some(tx) = est_txs.get(i) {
                     tx.send_replace(Some(f.estimate));
                 }
                 if let Some(h) = &hub {
-                    h.estimate(&f.estimate, now);
+                    h.vehicle_estimate(i, &f.estimate, now);
                 }
                 let latency_us = in_memory.elapsed().as_secs_f64() * 1e6;
-                let est = f.estimate;
-                let at_capture = OutgoingEstimate {
-                    made_us: est.capture_us,
-                    ..est
-                };
-                if let Some(p) = &previous {
-                    output.decide(&policy, Some(p), est.capture_us);
-                }
-                let reset = match output.decide(&policy, Some(&at_capture), est.capture_us) {
-                    Decision::Send { reset_counter, .. } => {
-                        output.sent();
-                        reset_counter
-                    }
-                    _ => output.reset_counter(),
-                };
-                previous = Some(at_capture);
                 s.estimates += 1;
-                if lap > 0 {
+                if let Some(c) = csvs.get_mut(i) {
                     // A looping replay writes its first lap only.
-                    continue;
+                    c.add(&f, latency_us, lap == 0);
                 }
-                let _ = writeln!(
-                    csv,
-                    "{},{:.5},{reset},{latency_us:.1}",
-                    columns.fields(&est),
-                    f.raw().map_or(f64::NAN, |r| r.rms_residual_deg)
-                );
             }
             // After the estimates and their latency: the view never adds to them.
             if let Some(h) = &hub {
@@ -264,37 +280,129 @@ pub fn replay_with(
             s.why.push(format!("camera {}: {why}", st.name));
         }
     }
-    if s.frames > 0 && s.estimates * 2 < s.frames / stages.len().max(1) {
-        s.why.push(format!(
-            "fusion: {}",
-            fuser.stats.why_no_estimate(&Default::default())
-        ));
+    for (i, c) in csvs.iter().enumerate() {
+        if s.frames > 0 && c.rows * 2 < s.frames / stages.len().max(1) {
+            if let Some(f) = fusion.fuser(i) {
+                let who = if cfg.is_fleet() {
+                    format!("fusion ({})", c.name)
+                } else {
+                    "fusion".into()
+                };
+                s.why.push(format!(
+                    "{who}: {}",
+                    f.stats.why_no_estimate(&Default::default())
+                ));
+            }
+        }
     }
-    if let Some((_, address, _)) = &view {
+    if let Some((_, address)) = &view {
         eprintln!("replay finished; the live view stays up at http://{address}/ until Ctrl-C");
         if let Some(rt) = &rt {
             let _ = rt.block_on(tokio::signal::ctrl_c());
         }
     }
     if let Some(rt) = rt {
-        // Let the last estimate go out, then stop the link and the view cleanly.
+        // Let the last estimate go out, then stop the link, the view and the server cleanly.
         std::thread::sleep(Duration::from_millis(100));
         let _ = stop_tx.send(true);
-        if let Some((_, handle, _)) = link {
-            let _ =
-                rt.block_on(async { tokio::time::timeout(Duration::from_secs(2), handle).await });
-        }
-        if let Some((_, _, handle)) = view {
+        for handle in tasks {
             let _ =
                 rt.block_on(async { tokio::time::timeout(Duration::from_secs(2), handle).await });
         }
         rt.shutdown_timeout(Duration::from_secs(1));
     }
-    std::fs::write(out, csv).map_err(|source| ReplayError::Write {
-        path: out.to_owned(),
-        source,
-    })?;
+    for c in csvs {
+        let path = c.path.unwrap_or_else(|| out.to_owned());
+        std::fs::write(&path, c.text).map_err(|source| ReplayError::Write {
+            path: path.clone(),
+            source,
+        })?;
+        s.written.push(Written {
+            path,
+            rows: c.rows,
+            held_back: c.held_back,
+        });
+    }
     Ok(s)
+}
+
+/// One vehicle's estimates CSV as the replay writes it, with the reset counter as its live
+/// link would send it: the same output policy, judged in capture time (an estimate is made at
+/// its capture time, and the silence between two estimates is what the link's ticks would
+/// see).
+struct VehicleCsv {
+    name: String,
+    /// Where it goes: `None` for the replay's `out` itself (one vehicle).
+    path: Option<std::path::PathBuf>,
+    columns: EstimateCsv,
+    policy: OutputPolicy,
+    output: Output,
+    previous: Option<OutgoingEstimate>,
+    text: String,
+    rows: usize,
+    /// Rows the link would not have sent (more uncertain than its `max_sigma_m`).
+    held_back: usize,
+}
+
+impl VehicleCsv {
+    fn new(cfg: &Config, e: &crate::config::VehicleEntry, fleet_out: Option<&Path>) -> Self {
+        let columns = EstimateCsv::of_vehicle(cfg, &e.vehicle);
+        let text = format!(
+            "{},rms_residual_deg,reset_counter,latency_us,sent\n",
+            columns.columns()
+        );
+        Self {
+            name: e.vehicle.name().to_owned(),
+            path: fleet_out.map(|out| per_vehicle_path(out, e.vehicle.name())),
+            columns,
+            policy: OutputPolicy {
+                lost_timeout_us: e.link.lost_timeout_ms.saturating_mul(1000),
+                max_sigma_m: e.link.max_sigma_m,
+                timestamps: TimestampSource::Source,
+            },
+            output: Output::default(),
+            previous: None,
+            text,
+            rows: 0,
+            held_back: 0,
+        }
+    }
+
+    /// An estimate: judged by the output policy always, written when `write`.
+    fn add(&mut self, f: &FusedEstimate, latency_us: f64, write: bool) {
+        let est = f.estimate;
+        let at_capture = OutgoingEstimate {
+            made_us: est.capture_us,
+            ..est
+        };
+        if let Some(p) = &self.previous {
+            self.output.decide(&self.policy, Some(p), est.capture_us);
+        }
+        let (reset, sent) =
+            match self
+                .output
+                .decide(&self.policy, Some(&at_capture), est.capture_us)
+            {
+                Decision::Send { reset_counter, .. } => {
+                    self.output.sent();
+                    (reset_counter, true)
+                }
+                _ => (self.output.reset_counter(), false),
+            };
+        self.previous = Some(at_capture);
+        if !write {
+            return;
+        }
+        self.rows += 1;
+        self.held_back += usize::from(!sent);
+        let _ = writeln!(
+            self.text,
+            "{},{:.5},{reset},{latency_us:.1},{}",
+            self.columns.fields(&est),
+            f.raw().map_or(f64::NAN, |r| r.rms_residual_deg),
+            u8::from(sent)
+        );
+    }
 }
 
 /// Loads index entry `e` into `frame`, its capture time shifted by `shift_us`, counting it in

@@ -656,6 +656,7 @@ fn with_camera_nodes_in_processes_of_their_own_the_flight_is_the_same() {
                 progress: false,
                 faults: Default::default(),
                 ui: None,
+                vrpn: None,
                 distributed,
             },
             &lenses,

@@ -392,9 +392,29 @@ async fn libmotioncapture_reads_each_constellation_pose_as_ours_rotation_too() {
         "{:?}",
         ours.map(|o| o.len())
     );
-    let (mut seen, mut worst) = ([0usize; 2], [0.0f64; 2]);
-    for line in out.stdout.lines() {
-        let p: serde_json::Value = serde_json::from_str(&line.unwrap()).unwrap();
+    let lines: Vec<String> = out.stdout.lines().map(|l| l.unwrap()).collect();
+    let (seen, worst) = check_body_poses(&lines, &["amber", "cyan"], &ours);
+    eprintln!(
+        "libmotioncapture: amber {} poses (rotation within {:.1e} rad), cyan {} ({:.1e}), each its own",
+        seen[0], worst[0], seen[1], worst[1]
+    );
+    assert!(seen.iter().all(|&n| n > 30), "{seen:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Every pose a client printed (`vrpn_read.py`'s JSON lines) against the vehicles' estimates
+/// (`ours[i]` for tracker `names[i]`): its position within 1e-6 m of one of that vehicle's
+/// estimates and its quaternion (body FLU -> room, REP 103) within 1e-6 rad of that estimate's
+/// (the CSV's body FRD -> room turned by FLU -> FRD, 180 degrees about x). How many poses each
+/// tracker gave and the worst rotation.
+fn check_body_poses(
+    lines: &[String],
+    names: &[&str],
+    ours: &[Vec<([f64; 3], [f64; 4])>],
+) -> (Vec<usize>, Vec<f64>) {
+    let (mut seen, mut worst) = (vec![0usize; names.len()], vec![0.0f64; names.len()]);
+    for line in lines {
+        let p: serde_json::Value = serde_json::from_str(line).unwrap();
         let Some(pos) = p.get("pos") else { continue };
         let num = |v: &serde_json::Value| -> Vec<f64> {
             v.as_array()
@@ -404,10 +424,8 @@ async fn libmotioncapture_reads_each_constellation_pose_as_ours_rotation_too() {
                 .collect()
         };
         let (got, q) = (num(pos), num(&p["quat"]));
-        let i = match p["name"].as_str() {
-            Some("amber") => 0,
-            Some("cyan") => 1,
-            other => panic!("a tracker we do not have: {other:?}"),
+        let Some(i) = names.iter().position(|n| p["name"].as_str() == Some(n)) else {
+            panic!("a tracker we do not have: {}", p["name"]);
         };
         let off = |e: &[f64; 3]| (0..3).map(|k| (e[k] - got[k]).abs()).fold(0.0, f64::max);
         let (e, q_frd) = ours[i]
@@ -438,12 +456,153 @@ async fn libmotioncapture_reads_each_constellation_pose_as_ours_rotation_too() {
         worst[i] = worst[i].max(angle);
         seen[i] += 1;
     }
-    eprintln!(
-        "libmotioncapture: amber {} poses (rotation within {:.1e} rad), cyan {} ({:.1e}), each its own",
-        seen[0], worst[0], seen[1], worst[1]
+    (seen, worst)
+}
+
+/// A loopback port free for TCP now (the VRPN server takes UDP on it too).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// `vrpn_read.py` against `addr` for `seconds`, in a process of its own: its JSON lines.
+fn read_client(addr: &str, seconds: &str) -> Vec<String> {
+    let python = std::env::var("FISHEYE_MOCAP_PYTHON").unwrap_or_else(|_| "python3".into());
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/vrpn_read.py");
+    let out = Command::new(&python)
+        .args([script, addr, seconds])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "client failed: {}",
+        String::from_utf8_lossy(&out.stderr)
     );
-    assert!(seen.iter().all(|&n| n > 30), "{seen:?}");
-    std::fs::remove_dir_all(&dir).ok();
+    let lines: Vec<String> = out.stdout.lines().map(|l| l.unwrap()).collect();
+    assert_eq!(lines.last().map(String::as_str), Some("{\"done\": true}"));
+    lines
+}
+
+/// The crossing scenario (two quadrotors with LED constellations, amber and cyan), its true
+/// lenses and its calibration, as the SITL harness prepares them.
+fn crossing() -> (
+    fisheye_mocap_sitl::scenario::Scenario,
+    Vec<fisheye_mocap::camera::Lens>,
+    fisheye_mocap_sitl::measure::Setup,
+) {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/sitl/scenarios/crossing.toml");
+    let sc = fisheye_mocap_sitl::scenario::Scenario::load(std::path::Path::new(path)).unwrap();
+    let lenses = fisheye_mocap_sitl::measure::true_lenses(&sc);
+    let setup = fisheye_mocap_sitl::measure::prepare(&sc, &lenses).unwrap();
+    (sc, lenses, setup)
+}
+
+#[test]
+#[ignore = "needs motioncapture: pip install motioncapture numpy && FISHEYE_MOCAP_PYTHON=python cargo test --test vrpn -- --ignored"]
+fn libmotioncapture_reads_each_vehicle_by_name_during_a_replay_of_a_recorded_fleet_flight() {
+    // `fisheye-mocap-sitl record` of the crossing (two constellations), then the daemon binary
+    // `replay --vrpn` at the recorded pace, as a lab would replay a flight into its tools:
+    // client A reads throughout, B leaves and comes back three times; every pose is one of that
+    // vehicle's replayed estimates (its own CSV), position and rotation.
+    let (sc, lenses, setup) = crossing();
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let r = fisheye_mocap_sitl::record::record(&sc, &data, Some(7.0), &lenses, &setup).unwrap();
+    assert_eq!(r.truths.len(), 2);
+    let addr = format!("127.0.0.1:{}", free_port());
+    let est = dir.path().join("estimates.csv");
+    let replay = Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
+        .arg("replay")
+        .arg("--config")
+        .arg(data.join("daemon.toml"))
+        .arg("--data")
+        .arg(&data)
+        .arg("--out")
+        .arg(&est)
+        .args(["--vrpn", &addr])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let a = {
+        let addr = addr.clone();
+        std::thread::spawn(move || vec![read_client(&addr, "6")])
+    };
+    let b = std::thread::spawn(move || (0..3).map(|_| read_client(&addr, "1.6")).collect());
+    let (ra, rb): (Vec<Vec<String>>, Vec<Vec<String>>) = (a.join().unwrap(), b.join().unwrap());
+    let out = replay.wait_with_output().unwrap();
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "replay failed: {said}");
+    assert!(said.contains("VRPN server: 127.0.0.1:"), "{said}");
+    let ours: Vec<_> = ["amber", "cyan"]
+        .iter()
+        .map(|n| body_estimates(&dir.path().join(format!("estimates-{n}.csv"))))
+        .collect();
+    assert!(
+        ours.iter().all(|o| o.len() > 190),
+        "{:?}",
+        ours.iter().map(Vec::len).collect::<Vec<_>>()
+    );
+    for (who, runs) in [("A", &ra), ("B", &rb)] {
+        for (k, lines) in runs.iter().enumerate() {
+            let (seen, worst) = check_body_poses(lines, &["amber", "cyan"], &ours);
+            eprintln!(
+                "replay, client {who} connection {k}: amber {} poses, cyan {} (rotation within {:.1e} rad), each its own",
+                seen[0], seen[1], worst[0].max(worst[1])
+            );
+            assert!(seen.iter().all(|&n| n > 20), "{who} {k}: {seen:?}");
+        }
+    }
+}
+
+#[test]
+#[ignore = "needs motioncapture: pip install motioncapture numpy && FISHEYE_MOCAP_PYTHON=python cargo test --test vrpn -- --ignored"]
+fn libmotioncapture_reads_each_vehicle_by_name_during_a_sitl_closed_loop_run() {
+    // The built-in closed loop of the crossing (each vehicle on its own autopilot) with the
+    // daemon serving VRPN (`fisheye-mocap-sitl run --vrpn`): A reads throughout, B twice; every
+    // pose is one of the daemon's estimates of that vehicle.
+    let (sc, lenses, setup) = crossing();
+    let dir = tempfile::tempdir().unwrap();
+    let addr = format!("127.0.0.1:{}", free_port());
+    let run = {
+        let (dir, addr) = (dir.path().to_owned(), addr.clone());
+        std::thread::spawn(move || {
+            fisheye_mocap_sitl::closed_loop_fleet::run(
+                &sc,
+                Some(8.0),
+                &dir,
+                false,
+                &lenses,
+                &setup,
+                Some(&addr),
+            )
+            .unwrap()
+        })
+    };
+    let a = {
+        let addr = addr.clone();
+        std::thread::spawn(move || vec![read_client(&addr, "4")])
+    };
+    let b = std::thread::spawn(move || (0..2).map(|_| read_client(&addr, "1.5")).collect());
+    let (ra, rb): (Vec<Vec<String>>, Vec<Vec<String>>) = (a.join().unwrap(), b.join().unwrap());
+    let s = run.join().unwrap();
+    assert!(s.vehicles.iter().all(|v| v.identity_swaps == 0));
+    let ours: Vec<_> = ["amber", "cyan"]
+        .iter()
+        .map(|n| body_estimates(&dir.path().join(format!("estimates-{n}.csv"))))
+        .collect();
+    for (who, runs) in [("A", &ra), ("B", &rb)] {
+        for (k, lines) in runs.iter().enumerate() {
+            let (seen, worst) = check_body_poses(lines, &["amber", "cyan"], &ours);
+            eprintln!(
+                "SITL run, client {who} connection {k}: amber {} poses, cyan {} (rotation within {:.1e} rad), each its own",
+                seen[0], seen[1], worst[0].max(worst[1])
+            );
+            assert!(seen.iter().all(|&n| n > 20), "{who} {k}: {seen:?}");
+        }
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

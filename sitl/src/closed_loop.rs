@@ -62,6 +62,8 @@ pub struct ClosedLoopOptions {
     pub faults: crate::faults::Injection,
     /// Serve the daemon's live view on this loopback address (`--ui`).
     pub ui: Option<String>,
+    /// Serve VRPN from the daemon on this loopback address (`--vrpn`).
+    pub vrpn: Option<String>,
     /// Where the autopilot's heading comes from.
     pub heading: HeadingSource,
     /// Run each camera in a camera-node process of its own (this `fisheye-mocap` binary),
@@ -345,6 +347,13 @@ pub fn run(
         .ui
         .as_deref()
         .map(fisheye_mocap::ui::UiSettings::loopback);
+    cfg.vrpn = opts
+        .vrpn
+        .as_ref()
+        .map(|listen| fisheye_mocap::vrpn::VrpnSettings {
+            listen: listen.clone(),
+            allow_remote: false,
+        });
 
     // What the daemon made of each frame (pose or position only, its rays, the raw fix),
     // beside what the autopilot received (vision.csv).

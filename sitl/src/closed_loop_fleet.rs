@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use fisheye_mocap::camera::Lens;
-use fisheye_mocap::config::{FleetVehicleConfig, LinkConfig, VehicleConfig};
+use fisheye_mocap::config::LinkConfig;
 use fisheye_mocap::detect::Frame;
 use fisheye_mocap::geometry::RoomToNed;
 use fisheye_mocap::report::metrics::ErrorTable;
@@ -36,15 +36,11 @@ use crate::closed_loop::{
     connect_stream, read_ack, send_frame, start_daemon, vision_columns, ESTIMATE_TIMEOUT,
     HEADING_NOISE, PHYSICS_HZ,
 };
-use crate::daemon_config::daemon_config;
+use crate::daemon_config::{daemon_config, fleet_of, light_on_trajectory};
 use crate::measure::{flight_pattern_lights, scene_lights_of, seen_by, Setup};
 use crate::render::Renderer;
 use crate::scenario::{FlownVehicle, Scenario};
 use crate::vehicle::{imu_sample, ImuParams, Quad, QuadParams};
-
-/// How far from its pad the daemon looks for each light before its first fix, metres (one
-/// sigma; the pads are 0.5 m apart).
-const PAD_SIGMA_M: f64 = 0.1;
 
 /// One vehicle's closed loop.
 #[derive(Debug, Clone, Serialize)]
@@ -175,35 +171,24 @@ fn fleet_config(
     flyers: &[Flyer],
 ) -> anyhow::Result<fisheye_mocap::config::Config> {
     let port0 = flyers[0].endpoint.port()?;
-    let mut cfg = daemon_config(sc, lenses, &setup.calibrated.ours, &setup.statics, port0);
-    let one = cfg.vehicle.clone();
+    let cfg = daemon_config(sc, lenses, &setup.calibrated.ours, &setup.statics, port0);
     let link = cfg.link.clone();
-    let mut vehicles = Vec::new();
-    for f in flyers {
-        let s = f.v.trajectory.state(0.0);
-        let pad = s.pos + s.att * f.v.light_flu;
-        let frd = crate::trajectory::flu_to_frd(&f.v.light_flu);
-        let constellation = f.v.lights_frd_m.clone();
-        vehicles.push(FleetVehicleConfig {
-            name: f.v.name.clone(),
-            light_offset_frd_m: constellation.is_none().then_some([frd.x, frd.y, frd.z]),
-            lights_frd_m: constellation,
-            lever_arm: one.lever_arm,
-            start_position_m: Some([pad.x, pad.y, pad.z]).filter(|_| f.v.lights_frd_m.is_none()),
-            start_sigma_m: PAD_SIGMA_M,
-            link: LinkConfig {
-                address: format!("udpout:127.0.0.1:{}", f.endpoint.port()?),
+    let vehicles: Vec<FlownVehicle> = flyers.iter().map(|f| f.v.clone()).collect();
+    fleet_of(cfg, &vehicles, |k, v| {
+        Ok((
+            Some(light_on_trajectory(v, 0.0)),
+            LinkConfig {
+                address: format!("udpout:127.0.0.1:{}", flyers[k].endpoint.port()?),
                 ..link.clone()
             },
-        });
-    }
-    cfg.vehicles = vehicles;
-    cfg.vehicle = VehicleConfig::absent();
-    cfg.link = LinkConfig::absent();
-    Ok(cfg)
+        ))
+    })
 }
 
-/// Flies every vehicle of the scenario in closed loop, together.
+/// Flies every vehicle of the scenario in closed loop, together; with `vrpn` (a loopback
+/// address) the daemon also serves VRPN there, a tracker per vehicle, for a lab's own tools to
+/// watch the simulated fleet.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     sc: &Scenario,
     duration: Option<f64>,
@@ -211,6 +196,7 @@ pub fn run(
     progress: bool,
     lenses: &[Lens],
     setup: &Setup,
+    vrpn: Option<&str>,
 ) -> anyhow::Result<FleetClosedLoopSummary> {
     let wall = Instant::now();
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
@@ -229,8 +215,12 @@ pub fn run(
         "scenario {}: fewer than two vehicles",
         sc.name
     );
-    let cfg = fleet_config(sc, lenses, setup, &flyers)?;
+    let mut cfg = fleet_config(sc, lenses, setup, &flyers)?;
     std::fs::write(out.join("daemon.toml"), toml::to_string(&cfg)?).context("daemon.toml")?;
+    cfg.vrpn = vrpn.map(|listen| fisheye_mocap::vrpn::VrpnSettings {
+        listen: listen.to_owned(),
+        allow_remote: false,
+    });
     // Each vehicle's estimates as the daemon made them: estimates-NAME.csv.
     let (rt, daemon) = start_daemon(&cfg, &out.join("estimates.csv"))?;
     let address = daemon

@@ -5,14 +5,18 @@
 
 use fisheye_mocap::camera::Lens;
 use fisheye_mocap::config::{
-    CameraConfig, Config, LeverArm, LinkConfig, PoseConfig, PoseSource, RoomConfig, StreamConfig,
-    TimestampSource, VehicleConfig,
+    CameraConfig, Config, FleetVehicleConfig, LeverArm, LinkConfig, PoseConfig, PoseSource,
+    RoomConfig, StreamConfig, TimestampSource, VehicleConfig,
 };
 use fisheye_mocap::detect::{DetectorParams, StaticLight, TrackerParams};
 use fisheye_mocap::geometry::CameraPose;
 use nalgebra::UnitQuaternion;
 
-use crate::scenario::Scenario;
+use crate::scenario::{FlownVehicle, Scenario};
+
+/// How far from its pad the daemon looks for a single light before its first fix, metres (one
+/// sigma; the pads scenario's are 0.5 m apart).
+pub const PAD_SIGMA_M: f64 = 0.1;
 
 /// The daemon config the calibration gives.
 pub fn daemon_config(
@@ -101,4 +105,43 @@ pub fn daemon_config(
         zenoh: None,
         vrpn: None,
     }
+}
+
+/// `cfg` (one vehicle, from [`daemon_config`]) made the config of every vehicle flown: a
+/// `[[vehicles]]` entry each, with its light or LEDs, the lever arm of `cfg`'s vehicle, and what
+/// `pad_and_link` gives for vehicle `k`: the room position of its light on its take-off pad
+/// (where a single light is looked for first, within [`PAD_SIGMA_M`]; a constellation needs
+/// none) and its own link.
+pub fn fleet_of(
+    mut cfg: Config,
+    vehicles: &[FlownVehicle],
+    mut pad_and_link: impl FnMut(usize, &FlownVehicle) -> anyhow::Result<(Option<[f64; 3]>, LinkConfig)>,
+) -> anyhow::Result<Config> {
+    let lever_arm = cfg.vehicle.lever_arm;
+    let mut entries = Vec::with_capacity(vehicles.len());
+    for (k, v) in vehicles.iter().enumerate() {
+        let (pad, link) = pad_and_link(k, v)?;
+        let frd = crate::trajectory::flu_to_frd(&v.light_flu);
+        let single = v.lights_frd_m.is_none();
+        entries.push(FleetVehicleConfig {
+            name: v.name.clone(),
+            light_offset_frd_m: single.then_some([frd.x, frd.y, frd.z]),
+            lights_frd_m: v.lights_frd_m.clone(),
+            lever_arm,
+            start_position_m: pad.filter(|_| single),
+            start_sigma_m: PAD_SIGMA_M,
+            link,
+        });
+    }
+    cfg.vehicles = entries;
+    cfg.vehicle = VehicleConfig::absent();
+    cfg.link = LinkConfig::absent();
+    Ok(cfg)
+}
+
+/// Where vehicle `v`'s light is at `t` on its reference trajectory (its pad at 0), room frame.
+pub fn light_on_trajectory(v: &FlownVehicle, t: f64) -> [f64; 3] {
+    let s = v.trajectory.state(t);
+    let p = s.pos + s.att * v.light_flu;
+    [p.x, p.y, p.z]
 }

@@ -284,6 +284,11 @@ fn real_main() -> anyhow::Result<ExitCode> {
             let setup = measure::prepare(&sc, &lenses)?;
             let r = fisheye_mocap_sitl::record::record(&sc, &out, duration, &lenses, &setup)?;
             println!("{} frames written to {}", r.frames, r.dir.display());
+            if r.truths.len() > 1 {
+                for (name, path) in &r.truths {
+                    println!("  {name}: truth in {}", path.display());
+                }
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Run(args) => cli::run::run(args),

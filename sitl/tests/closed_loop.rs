@@ -24,6 +24,7 @@ fn three_seconds_of_closed_loop_flight_meet_loose_bounds() {
             progress: false,
             faults: Default::default(),
             ui: None,
+            vrpn: None,
             distributed: None,
         },
         &fisheye_mocap_sitl::measure::true_lenses(&paper()),

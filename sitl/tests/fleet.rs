@@ -4,7 +4,7 @@
 //! BENCHMARKS.md (`fisheye-mocap-sitl run sitl/scenarios/pads.toml --open-loop-only`). And
 //! the same three in closed loop, each on its own built-in autopilot and link. Two vehicles
 //! with LED constellations (the crossing scenario), open loop passing in line with a camera,
-//! and in closed loop.
+//! and in closed loop. A recorded fleet flight replayed, each vehicle under its own name.
 
 use fisheye_mocap_sitl::measure::{self, fleet, RunOptions};
 use fisheye_mocap_sitl::scenario::{Scenario, TrajectorySpec};
@@ -132,6 +132,7 @@ fn three_vehicles_fly_together_each_on_its_own_autopilot_and_link() {
         false,
         &lenses,
         &setup,
+        None,
     )
     .unwrap();
     assert_eq!(s.vehicles.len(), 3);
@@ -239,6 +240,7 @@ fn two_constellations_fly_the_crossing_each_on_its_own_autopilot() {
         false,
         &lenses,
         &setup,
+        None,
     )
     .unwrap();
     assert_eq!(s.vehicles.len(), 2);
@@ -271,5 +273,121 @@ fn two_constellations_fly_the_crossing_each_on_its_own_autopilot() {
             v.name,
             v.failsafe_s
         );
+    }
+}
+
+/// A replayed estimates CSV: capture time, light position, and whether its link would send it.
+fn replayed(path: &std::path::Path) -> Vec<(u64, [f64; 3], bool)> {
+    columns(path, "capture_us", "light_x_m", Some("sent"))
+}
+
+/// Column `time`, the three columns from `x` on, and `flag` (1 or 0; true without one).
+fn columns(
+    path: &std::path::Path,
+    time: &str,
+    x: &str,
+    flag: Option<&str>,
+) -> Vec<(u64, [f64; 3], bool)> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (t, x, flag) = (col(time), col(x), flag.map(col));
+    lines
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            let f = |i: usize| c[i].parse::<f64>().unwrap();
+            (
+                c[t].parse().unwrap(),
+                [f(x), f(x + 1), f(x + 2)],
+                flag.is_none_or(|k| c[k] == "1"),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn a_recorded_fleet_flight_replays_each_vehicle_under_its_own_name() {
+    // record -> replay, as a lab would replay a three-vehicle flight: every vehicle in the
+    // frames, a truth CSV and an estimates CSV each under its name; each estimate the link would
+    // send lies on its own vehicle's light, none nearer another's. Measured on these 6 s: 161,
+    // 163 and 164 of 180 sent, 0.65 to 0.74 mm RMS, as the open loop's figures.
+    let sc = pads();
+    let lenses = measure::true_lenses(&sc);
+    let setup = measure::prepare(&sc, &lenses).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let r = fisheye_mocap_sitl::record::record(&sc, &data, Some(6.0), &lenses, &setup).unwrap();
+    let names: Vec<&str> = r.truths.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, ["red", "green", "blue"]);
+    let cfg = fisheye_mocap::config::Config::load(&data.join("daemon.toml")).unwrap();
+    assert_eq!(cfg.vehicles.len(), 3);
+    // One address for three autopilots is refused, naming what to do instead.
+    let err = fisheye_mocap::replay::replay_with(
+        &cfg,
+        &data,
+        &dir.path().join("x.csv"),
+        &fisheye_mocap::replay::ReplayOptions {
+            realtime: true,
+            link: Some("udpout:127.0.0.1:9".into()),
+            ..Default::default()
+        },
+    )
+    .unwrap_err();
+    assert!(
+        err.to_string()
+            .starts_with("--link: the config has [[vehicles]]"),
+        "{err}"
+    );
+    let s = fisheye_mocap::replay::replay(&cfg, &data, &dir.path().join("estimates.csv")).unwrap();
+    assert_eq!(s.written.len(), 3);
+    // Each vehicle's light by capture time, from its truth CSV (the same columns as replayed).
+    let truth: Vec<std::collections::HashMap<u64, [f64; 3]>> = r
+        .truths
+        .iter()
+        .map(|(_, path)| {
+            columns(path, "timestamp_us", "light_x_m", None)
+                .into_iter()
+                .map(|(t, p, _)| (t, p))
+                .collect()
+        })
+        .collect();
+    for (i, w) in s.written.iter().enumerate() {
+        assert!(
+            w.path.ends_with(format!("estimates-{}.csv", names[i])),
+            "{w:?}"
+        );
+        let rows = replayed(&w.path);
+        assert_eq!(rows.len(), w.rows);
+        let sent: Vec<_> = rows.iter().filter(|r| r.2).collect();
+        assert_eq!(rows.len() - sent.len(), w.held_back);
+        assert!(
+            sent.len() >= 150,
+            "{}: {} of {} sent",
+            names[i],
+            sent.len(),
+            rows.len()
+        );
+        let mut sq = 0.0;
+        for (t, p, _) in &sent {
+            let d = |j: usize| {
+                let q = truth[j][t];
+                ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+            };
+            let own = d(i);
+            for j in (0..3).filter(|j| *j != i) {
+                assert!(own < d(j), "{} at {t}: nearer {}", names[i], names[j]);
+            }
+            sq += own * own;
+        }
+        let rms = (sq / sent.len() as f64).sqrt();
+        eprintln!(
+            "{}: {} of {} sent, {:.3} mm RMS",
+            names[i],
+            sent.len(),
+            rows.len(),
+            rms * 1e3
+        );
+        assert!(rms < 1.5e-3, "{}: {rms} m RMS", names[i]);
     }
 }

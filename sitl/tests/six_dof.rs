@@ -121,6 +121,7 @@ fn the_built_in_autopilot_flies_on_our_yaw_as_well_as_on_a_compass() {
                 progress: false,
                 faults: Default::default(),
                 ui: None,
+                vrpn: None,
                 distributed: None,
             },
             &lenses,

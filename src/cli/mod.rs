@@ -257,7 +257,8 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Replay a recorded image sequence (a directory with index.csv) through the pipeline.
+    /// Replay a recorded image sequence (a directory with index.csv) through the pipeline;
+    /// with [[vehicles]], each vehicle's estimates to OUT named after it (estimates-NAME.csv).
     Replay {
         #[arg(long)]
         config: PathBuf,
@@ -281,6 +282,11 @@ pub enum Command {
         /// Play the recording again and again until Ctrl-C (the CSV holds the first lap).
         #[arg(long = "loop")]
         forever: bool,
+        /// Serve VRPN on this address (e.g. 127.0.0.1:3883), a tracker per vehicle, while
+        /// replaying at the recorded pace. Beyond loopback the config's `[vrpn] allow_remote`
+        /// must be true.
+        #[arg(long)]
+        vrpn: Option<String>,
     },
     /// Print every light the detector finds in each image.
     Detect {

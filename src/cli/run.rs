@@ -103,14 +103,16 @@ pub fn camera_node(
     Ok(until_signal(&cfg, &opts))
 }
 
-/// `replay`: a recorded sequence through the daemon's stages into a CSV (and, with `link`,
-/// into an autopilot); false when frames could not be read.
+/// `replay`: a recorded sequence through the daemon's stages into a CSV per vehicle (and, with
+/// `link`, into an autopilot; with `vrpn`, to VRPN clients); false when frames could not be
+/// read.
 pub fn replay(
     config: &Path,
     data: &Path,
     out: &Path,
     mut opts: fisheye_mocap::replay::ReplayOptions,
     ui: Option<String>,
+    vrpn: Option<String>,
 ) -> Result<anyhow::Result<bool>, ExitCode> {
     init_logging();
     let cfg = load_config(config)?;
@@ -119,13 +121,29 @@ pub fn replay(
         listen,
         token: cfg.ui.as_ref().and_then(|u| u.token.clone()),
     });
+    // `--vrpn ADDR` beyond loopback only where the config's `[vrpn]` allows it.
+    opts.vrpn = vrpn.map(|listen| fisheye_mocap::vrpn::VrpnSettings {
+        listen,
+        allow_remote: cfg.vrpn.as_ref().is_some_and(|v| v.allow_remote),
+    });
     Ok(fisheye_mocap::replay::replay_with(&cfg, data, out, &opts)
         .map(|s| {
+            let written: Vec<String> = s
+                .written
+                .iter()
+                .map(|w| {
+                    let held = if w.held_back > 0 {
+                        format!(" ({} the link would hold back: sent = 0)", w.held_back)
+                    } else {
+                        String::new()
+                    };
+                    format!("{}{held} to {}", w.rows, w.path.display())
+                })
+                .collect();
             eprintln!(
-                "{} frames, {} estimates written to {}{}{}",
+                "{} frames, estimates written: {}{}{}",
                 s.frames,
-                s.estimates,
-                out.display(),
+                written.join(", "),
                 if s.unreadable > 0 {
                     format!(", {} unreadable frames skipped", s.unreadable)
                 } else {

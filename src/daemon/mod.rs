@@ -5,8 +5,8 @@
 //!   through a bounded queue of two (a full queue drops the frame and counts it: a slow camera
 //!   never stalls the others);
 //! * one detection thread per camera ([`CameraStage`]): CPU work off the async reactor;
-//! * one fusion thread ([`Fuser`], or with `[[vehicles]]` a [`Fleet`] sharing each camera's
-//!   blobs out among the vehicles) turns observations into estimates and replaces each
+//! * one fusion thread ([`Vehicles`]: a `Fuser`, or with `[[vehicles]]` a `Fleet` sharing each
+//!   camera's blobs out among the vehicles) turns observations into estimates and replaces each
 //!   vehicle's newest in its watch channel;
 //! * a link task per vehicle ([`LinkTask`]) sends its newest estimate at its rate: a slow or
 //!   absent link never back-pressures the cameras or the other vehicles;
@@ -35,10 +35,7 @@ use crate::detect::Frame;
 use crate::fusion::Observation;
 use crate::fusion::OutgoingEstimate;
 use crate::link::{LinkStats, LinkTask};
-use crate::pipeline::{
-    CameraStage, CameraStats, Fleet, FleetError, FleetMember, Fuser, FusionStats, MemberStats,
-    PipelineSetup,
-};
+use crate::pipeline::{CameraStage, CameraStats, FusionStats, MemberStats, Vehicles};
 use crate::ui::UiHub;
 
 mod devices;
@@ -322,13 +319,13 @@ impl Daemon {
                     let p = if members.is_empty() {
                         path.clone()
                     } else {
-                        per_vehicle_path(path, e.vehicle.name())
+                        crate::report::inputs::per_vehicle_path(path, e.vehicle.name())
                     };
                     csvs.push(EstimatesCsv::create(&p, cfg, &e.vehicle)?);
                 }
             }
             // Built here, so that what a fleet refuses is an error before anything runs.
-            let mut fusion = Fusion::new(&setup, members)?;
+            let mut fusion = Vehicles::new(&setup, members)?;
             // Each vehicle with a constellation: the autopilot's ATTITUDE from its own link,
             // for position-only fixes when no pose can be solved.
             for (k, e) in entries.iter().enumerate() {
@@ -618,112 +615,18 @@ impl Drop for AliveGuard {
     }
 }
 
-/// What the fusion thread runs: one vehicle's [`Fuser`], or several vehicles' [`Fleet`], and
-/// what it is built from (to start it afresh).
-struct Fusion {
-    setup: PipelineSetup,
-    members: Vec<FleetMember>,
-    engine: Engine,
-    /// Each vehicle's autopilot attitude for its constellation (kept across a restart).
-    attitude_feeds: Vec<(usize, Arc<crate::fusion::external_attitude::AttitudeFeed>)>,
-}
-
-enum Engine {
-    One(Box<Fuser>),
-    Fleet(Fleet),
-}
-
-impl Fusion {
-    /// A fuser, or with `members` (`[[vehicles]]`) a fleet of them.
-    fn new(setup: &PipelineSetup, members: Vec<FleetMember>) -> Result<Self, FleetError> {
-        let engine = Self::engine(setup, &members)?;
-        Ok(Fusion {
-            setup: setup.clone(),
-            members,
-            engine,
-            attitude_feeds: Vec::new(),
-        })
+/// The fusion thread's counters for the status line: the (first) vehicle's fuser's, and each
+/// vehicle's.
+fn publish_fusion(fusion: &Vehicles, stats: &DaemonStats) {
+    if let (Ok(mut s), Some(f)) = (stats.fusion.lock(), fusion.first_stats()) {
+        *s = f.clone();
     }
-
-    /// Position-only fixes for vehicle `k`'s constellation from its autopilot's attitude in
-    /// `feed`.
-    fn use_autopilot_attitude(
-        &mut self,
-        k: usize,
-        feed: Arc<crate::fusion::external_attitude::AttitudeFeed>,
-    ) {
-        self.engine_use_attitude(k, feed.clone());
-        self.attitude_feeds.push((k, feed));
-    }
-
-    fn engine_use_attitude(
-        &mut self,
-        k: usize,
-        feed: Arc<crate::fusion::external_attitude::AttitudeFeed>,
-    ) {
-        match &mut self.engine {
-            Engine::One(f) if k == 0 => f.use_autopilot_attitude(feed),
-            Engine::One(_) => {}
-            Engine::Fleet(f) => f.use_autopilot_attitude(k, feed),
-        }
-    }
-
-    fn engine(setup: &PipelineSetup, members: &[FleetMember]) -> Result<Engine, FleetError> {
-        Ok(if members.is_empty() {
-            Engine::One(Box::new(Fuser::new(setup)))
-        } else {
-            Engine::Fleet(Fleet::new(setup, members)?)
-        })
-    }
-
-    /// Started afresh after a panic.
-    fn restart(&mut self) -> Result<(), FleetError> {
-        self.engine = Self::engine(&self.setup, &self.members)?;
-        for (k, feed) in self.attitude_feeds.clone() {
-            self.engine_use_attitude(k, feed);
-        }
-        Ok(())
-    }
-
-    /// One observation; the estimates it completed, by vehicle index.
-    fn push(
-        &mut self,
-        o: Observation,
-        now_us: u64,
-    ) -> Vec<(usize, crate::pipeline::FusedEstimate)> {
-        match &mut self.engine {
-            Engine::One(f) => f.push(o, now_us).into_iter().map(|e| (0, e)).collect(),
-            Engine::Fleet(f) => f.push(o, now_us),
-        }
-    }
-
-    /// The highest filter epoch of any vehicle.
-    fn epoch(&self) -> u32 {
-        match &self.engine {
-            Engine::One(f) => f.epoch(),
-            Engine::Fleet(f) => (0..f.len())
-                .filter_map(|i| f.fuser(i).map(|x| x.epoch()))
-                .max()
-                .unwrap_or(0),
-        }
-    }
-
-    /// Its counters for the status line: the (first) vehicle's fuser's, and each vehicle's.
-    fn publish(&self, stats: &DaemonStats) {
-        let (first, fleet) = match &self.engine {
-            Engine::One(f) => (Some(&**f), None),
-            Engine::Fleet(f) => (f.fuser(0), Some(f)),
-        };
-        if let (Ok(mut s), Some(f)) = (stats.fusion.lock(), first) {
-            *s = f.stats.clone();
-        }
-        if let (Some(fleet), Ok(mut v)) = (fleet, stats.vehicles.lock()) {
-            for (i, slot) in v.iter_mut().enumerate() {
-                if let Some(t) = fleet.stats(i) {
-                    slot.tracking = t.clone();
-                }
-                slot.identity_lost = fleet.identity_lost(i);
+    if let Ok(mut v) = stats.vehicles.lock() {
+        for (i, slot) in v.iter_mut().enumerate() {
+            if let Some(t) = fusion.member_stats(i) {
+                slot.tracking = t.clone();
             }
+            slot.identity_lost = fusion.identity_lost(i);
         }
     }
 }
@@ -733,7 +636,7 @@ impl Fusion {
 /// and the fusion started afresh, with a new filter epoch on the wire, rather than leave the
 /// daemon running with no output.
 fn fusion_worker(
-    mut fusion: Fusion,
+    mut fusion: Vehicles,
     obs_rx: Receiver<Observation>,
     est_txs: Vec<watch::Sender<Option<OutgoingEstimate>>>,
     stats: Arc<DaemonStats>,
@@ -761,7 +664,7 @@ fn fusion_worker(
                         c.write(&est, e.raw());
                     }
                 }
-                fusion.publish(&stats);
+                publish_fusion(&fusion, &stats);
             }
             Err(panic) => {
                 let what = panic_message(panic.as_ref());
@@ -776,29 +679,6 @@ fn fusion_worker(
             }
         }
     }
-}
-
-/// `estimates.csv` -> `estimates-NAME.csv` (the vehicle's name, unsafe characters as `_`).
-fn per_vehicle_path(path: &std::path::Path, name: &str) -> std::path::PathBuf {
-    let safe: String = name
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "estimates".into());
-    let name = match path.extension() {
-        Some(ext) => format!("{stem}-{safe}.{}", ext.to_string_lossy()),
-        None => format!("{stem}-{safe}"),
-    };
-    path.with_file_name(name)
 }
 
 /// Where a camera thread's results go.

@@ -6,7 +6,8 @@
 //! capture time, triangulated, filtered; its output is what the link sends. With a
 //! constellation (`body.rs`) the fuser solves the vehicle's pose instead and filters its
 //! attitude too. With several single-light vehicles ([`Fleet`], `fleet.rs`) every camera
-//! reports all its blobs and the fleet shares them out among the vehicles' fusers. All are built from
+//! reports all its blobs and the fleet shares them out among the vehicles' fusers; [`Vehicles`]
+//! (`vehicles.rs`) is either, what the daemon and `replay` run. All are built from
 //! a [`PipelineSetup`] that the config assembles.
 
 mod body;
@@ -14,12 +15,14 @@ mod camera_stage;
 pub mod detections;
 pub mod fleet;
 mod fuser;
+mod vehicles;
 
 pub use body::BodyStats;
 pub use camera_stage::{centroid_sigma, ray_sigma_rad, CameraStage, CameraStats, NoRay};
 pub use detections::{DetectedBlob, Detections, TrackStatus};
 pub use fleet::{Fleet, FleetError, FleetMember, MemberStats};
 pub use fuser::{FusedEstimate, Fuser, FusionStats, RawMeasurement};
+pub use vehicles::Vehicles;
 
 use crate::calib::LightPattern;
 use crate::camera::Camera;

@@ -290,6 +290,30 @@ pub const ESTIMATE_CSV_COLUMNS: &str =
 /// attitude then predicted, not measured; the report leaves it out).
 pub const BODY_ESTIMATE_CSV_COLUMNS: &str = "capture_us,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,cxx,cxy,cxz,cyy,cyz,czz,cameras,qw,qx,qy,qz,theta_cxx,theta_cxy,theta_cxz,theta_cyy,theta_cyz,theta_czz,roll_deg,pitch_deg,yaw_deg,fix";
 
+/// `estimates.csv` -> `estimates-NAME.csv` (the vehicle's name, unsafe characters as `_`): where
+/// the daemon and `replay` write each vehicle's estimates, and the SITL recorder its truth.
+pub fn per_vehicle_path(path: &std::path::Path, name: &str) -> std::path::PathBuf {
+    let safe: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "estimates".into());
+    let name = match path.extension() {
+        Some(ext) => format!("{stem}-{safe}.{}", ext.to_string_lossy()),
+        None => format!("{stem}-{safe}"),
+    };
+    path.with_file_name(name)
+}
+
 /// The estimates CSV's first columns, for a config: a light's, or a constellation's.
 #[derive(Debug, Clone)]
 pub struct EstimateCsv {

@@ -35,6 +35,11 @@ pub struct RunArgs {
     /// closed loop. Lockstep runs faster than real time, so the view moves fast.
     #[arg(long)]
     ui: Option<String>,
+    /// Serve VRPN from the closed loop's daemon on this loopback address (e.g.
+    /// 127.0.0.1:3883), a tracker per vehicle: Crazyswarm2, ROS 2 or a script watch the
+    /// simulated flight as they would a real one (at lockstep's pace).
+    #[arg(long)]
+    vrpn: Option<String>,
     /// Run each camera of the closed loop in a `fisheye-mocap camera-node` process of its own
     /// (the binary beside this one), publishing its detections over Zenoh on loopback to the
     /// daemon, the fusion node (issue 16).
@@ -51,6 +56,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         open_loop_only,
         true_intrinsics,
         ui,
+        vrpn,
         distributed,
     } = args;
     if let Some(d) = duration {
@@ -89,6 +95,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                 progress: !quiet,
                 faults: Default::default(),
                 ui: ui.clone(),
+                vrpn: vrpn.clone(),
                 distributed: distributed.then(fisheye_mocap_sitl::faults::binary::default_daemon),
             },
             &lenses,
@@ -119,6 +126,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                 !quiet,
                 &lenses,
                 &setup,
+                vrpn.as_deref(),
             )
             .with_context(|| format!("scenario {}: closed loop", scenario.display()))?;
             md.push_str(&fisheye_mocap_sitl::closed_loop_fleet::markdown(&cl));

@@ -19,9 +19,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use fisheye_mocap::camera::Lens;
 use fisheye_mocap::clock;
-use fisheye_mocap::config::{
-    FleetVehicleConfig, LinkConfig, OriginConfig, TimestampSource, VehicleConfig,
-};
+use fisheye_mocap::config::{LinkConfig, OriginConfig, TimestampSource};
 use fisheye_mocap::daemon::{Daemon, DaemonOptions};
 use fisheye_mocap::detect::Frame;
 use fisheye_mocap::geometry::RoomToNed;
@@ -36,7 +34,7 @@ use super::pilot::{Mission, MissionOutcome, Phase, PhaseCell, Pilot};
 use super::truth::{start_truth, SharedTruth};
 use super::{body_flu_to_room, launch, Simulator};
 use crate::closed_loop::{read_ack, send_frame};
-use crate::daemon_config::daemon_config;
+use crate::daemon_config::{daemon_config, fleet_of};
 use crate::measure::{flight_pattern_lights, scene_lights_of, seen_by, Setup};
 use crate::render::Renderer;
 use crate::scenario::{FlownVehicle, Scenario};
@@ -171,40 +169,28 @@ fn fly(
     }
     let origin = origin.context("no vehicle")?;
     // The daemon: a [[vehicles]] entry per vehicle, each linked to its own instance.
-    let mut cfg = daemon_config(sc, lenses, &setup.calibrated.ours, &setup.statics, 0);
+    let cfg = daemon_config(sc, lenses, &setup.calibrated.ours, &setup.statics, 0);
     let link = LinkConfig {
         timestamps: TimestampSource::Timesync,
         rate_hz: 30.0,
         ..cfg.link.clone()
     };
-    let lever_arm = cfg.vehicle.lever_arm;
-    cfg.vehicles = vehicles
-        .iter()
-        .enumerate()
-        .map(|(k, v)| {
-            let frd = flu_to_frd(&v.light_flu);
-            let pad = truths[k]
-                .lock()
-                .ok()
-                .and_then(|t| t.latest.map(|(_, ned, _)| room.vector_from_ned(&ned)));
-            FleetVehicleConfig {
-                name: v.name.clone(),
-                light_offset_frd_m: v.lights_frd_m.is_none().then_some([frd.x, frd.y, frd.z]),
-                lights_frd_m: v.lights_frd_m.clone(),
-                lever_arm,
-                start_position_m: pad
-                    .filter(|_| v.lights_frd_m.is_none())
-                    .map(|p| [p.x, p.y, p.z - frd.z]),
-                start_sigma_m: 0.1,
-                link: LinkConfig {
-                    address: launch::instance_addresses(k as u16).1,
-                    ..link.clone()
-                },
-            }
-        })
-        .collect();
-    cfg.vehicle = VehicleConfig::absent();
-    cfg.link = LinkConfig::absent();
+    let mut cfg = fleet_of(cfg, vehicles, |k, v| {
+        // The pad as the autopilot's own truth has it (the light above the vehicle's origin).
+        let frd = flu_to_frd(&v.light_flu);
+        let pad = truths[k]
+            .lock()
+            .ok()
+            .and_then(|t| t.latest.map(|(_, ned, _)| room.vector_from_ned(&ned)))
+            .map(|p| [p.x, p.y, p.z - frd.z]);
+        Ok((
+            pad,
+            LinkConfig {
+                address: launch::instance_addresses(k as u16).1,
+                ..link.clone()
+            },
+        ))
+    })?;
     cfg.room.origin = Some(OriginConfig {
         lat_deg: origin.0,
         lon_deg: origin.1,

@@ -410,6 +410,7 @@ pub fn run_case(case: &Case, scenarios: &Path, out: &Path) -> anyhow::Result<Ver
             progress: false,
             faults: case.injection.clone(),
             ui: None,
+            vrpn: None,
             distributed: None,
         },
         &lenses,

@@ -32,8 +32,7 @@ use crate::render::Renderer;
 use crate::scenario::{FlownVehicle, Scenario};
 use crate::trajectory::State;
 
-/// How far from its pad a vehicle's light is looked for before its first fix, metres.
-pub const PAD_SIGMA_M: f64 = 0.1;
+pub use crate::daemon_config::PAD_SIGMA_M;
 
 /// One vehicle's figures.
 #[derive(Debug, Clone, Serialize)]
