@@ -10,6 +10,8 @@
 //! 4 s). The tests take turns (one lock): each plays in real time, and a starved process would
 //! change what is measured.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::{Mutex, OnceLock};
@@ -43,14 +45,6 @@ fn flight() -> &'static Path {
         dir
     })
     .path()
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 /// The recording's daemon config with every camera on a camera node and `zenoh` (a TOML table's
@@ -255,7 +249,7 @@ fn cameras() -> Vec<String> {
 fn two_camera_nodes_and_a_fusion_node_give_the_single_process_estimates() {
     let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
-    let port = free_port();
+    let port = common::free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let cfg = config(
         tmp.path(),
@@ -313,7 +307,7 @@ fn two_camera_nodes_and_a_fusion_node_give_the_single_process_estimates() {
 fn a_camera_node_that_dies_and_comes_back_is_dropped_and_taken_back() {
     let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let endpoint = format!("tcp/127.0.0.1:{}", common::free_port());
     let cfg = config(
         tmp.path(),
         "rig.toml",
@@ -496,7 +490,7 @@ fn over_tls_a_node_without_a_certificate_of_the_rig_is_refused() {
     let pki = Pki { dir: tmp.path() };
     pki.ca("rogue-ca");
     pki.host("rogue", "rogue-ca");
-    let endpoint = format!("tls/127.0.0.1:{}", free_port());
+    let endpoint = format!("tls/127.0.0.1:{}", common::free_port());
     let zenoh = |host: &str| {
         format!(
             "rig = \"tls\"\nlisten = [\"{endpoint}\"]\nconnect = [\"{endpoint}\"]\ntime_base = \"source\"\n{}",
@@ -564,7 +558,7 @@ fn over_tls_a_host_publishes_only_the_cameras_it_is_allowed() {
         return;
     };
     let cams = cameras();
-    let endpoint = format!("tls/127.0.0.1:{}", free_port());
+    let endpoint = format!("tls/127.0.0.1:{}", common::free_port());
     let zenoh = |host: &str| {
         format!(
             "rig = \"acl\"\nlisten = [\"{endpoint}\"]\nconnect = [\"{endpoint}\"]\ntime_base = \"source\"\n{}\n[zenoh.tls.hosts]\nnode-a = [\"{}\"]\nnode-b = [\"{}\"]",

@@ -459,13 +459,23 @@ fn check_body_poses(
     (seen, worst)
 }
 
-/// A loopback port free for TCP now (the VRPN server takes UDP on it too).
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+/// Every connection of every client (`vrpn_read.py`'s lines per connection) read both
+/// crossing vehicles, more than 20 poses each, every one of them ours ([`check_body_poses`]).
+fn check_clients(
+    what: &str,
+    clients: &[(&str, &Vec<Vec<String>>)],
+    ours: &[Vec<([f64; 3], [f64; 4])>],
+) {
+    for (who, runs) in clients {
+        for (k, lines) in runs.iter().enumerate() {
+            let (seen, worst) = check_body_poses(lines, &["amber", "cyan"], ours);
+            eprintln!(
+                "{what}, client {who} connection {k}: amber {} poses, cyan {} (rotation within {:.1e} rad), each its own",
+                seen[0], seen[1], worst[0].max(worst[1])
+            );
+            assert!(seen.iter().all(|&n| n > 20), "{who} {k}: {seen:?}");
+        }
+    }
 }
 
 /// `vrpn_read.py` against `addr` for `seconds`, in a process of its own: its JSON lines.
@@ -512,7 +522,7 @@ fn libmotioncapture_reads_each_vehicle_by_name_during_a_replay_of_a_recorded_fle
     let data = dir.path().join("data");
     let r = fisheye_mocap_sitl::record::record(&sc, &data, Some(7.0), &lenses, &setup).unwrap();
     assert_eq!(r.truths.len(), 2);
-    let addr = format!("127.0.0.1:{}", free_port());
+    let addr = format!("127.0.0.1:{}", common::free_port());
     let est = dir.path().join("estimates.csv");
     let replay = Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
         .arg("replay")
@@ -545,16 +555,7 @@ fn libmotioncapture_reads_each_vehicle_by_name_during_a_replay_of_a_recorded_fle
         "{:?}",
         ours.iter().map(Vec::len).collect::<Vec<_>>()
     );
-    for (who, runs) in [("A", &ra), ("B", &rb)] {
-        for (k, lines) in runs.iter().enumerate() {
-            let (seen, worst) = check_body_poses(lines, &["amber", "cyan"], &ours);
-            eprintln!(
-                "replay, client {who} connection {k}: amber {} poses, cyan {} (rotation within {:.1e} rad), each its own",
-                seen[0], seen[1], worst[0].max(worst[1])
-            );
-            assert!(seen.iter().all(|&n| n > 20), "{who} {k}: {seen:?}");
-        }
-    }
+    check_clients("replay", &[("A", &ra), ("B", &rb)], &ours);
 }
 
 #[test]
@@ -565,7 +566,7 @@ fn libmotioncapture_reads_each_vehicle_by_name_during_a_sitl_closed_loop_run() {
     // pose is one of the daemon's estimates of that vehicle.
     let (sc, lenses, setup) = crossing();
     let dir = tempfile::tempdir().unwrap();
-    let addr = format!("127.0.0.1:{}", free_port());
+    let addr = format!("127.0.0.1:{}", common::free_port());
     let run = {
         let (dir, addr) = (dir.path().to_owned(), addr.clone());
         std::thread::spawn(move || {
@@ -593,16 +594,7 @@ fn libmotioncapture_reads_each_vehicle_by_name_during_a_sitl_closed_loop_run() {
         .iter()
         .map(|n| body_estimates(&dir.path().join(format!("estimates-{n}.csv"))))
         .collect();
-    for (who, runs) in [("A", &ra), ("B", &rb)] {
-        for (k, lines) in runs.iter().enumerate() {
-            let (seen, worst) = check_body_poses(lines, &["amber", "cyan"], &ours);
-            eprintln!(
-                "SITL run, client {who} connection {k}: amber {} poses, cyan {} (rotation within {:.1e} rad), each its own",
-                seen[0], seen[1], worst[0].max(worst[1])
-            );
-            assert!(seen.iter().all(|&n| n > 20), "{who} {k}: {seen:?}");
-        }
-    }
+    check_clients("SITL run", &[("A", &ra), ("B", &rb)], &ours);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -68,6 +68,15 @@ pub fn perturb_dir<R: Rng>(rng: &mut R, d: &CamDir, sigma: f64) -> CamDir {
     CamDir::new_normalize(perturb(rng, d.as_vector(), sigma)).unwrap()
 }
 
+/// A loopback port free for TCP now (a server about to bind it may take UDP on it too).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
 pub mod daemon;
 pub mod netns;
 pub mod spots;
