@@ -55,7 +55,14 @@ pub fn report(
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "estimates".into());
-        input.estimates.extend(inputs::read_estimates(e, &name)?);
+        let (rows, held_back) = inputs::read_sent_estimates(e, &name)?;
+        if held_back > 0 {
+            input.notes.push(format!(
+                "{name}: {held_back} of {} estimates left out, as its link would not have sent them (`sent` = 0: more uncertain than the link's `max_sigma_m`); what the autopilot got is what is scored.",
+                held_back + rows.len()
+            ));
+        }
+        input.estimates.extend(rows);
     }
     if let Some(c) = config {
         if run.is_none() {

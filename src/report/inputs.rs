@@ -389,9 +389,23 @@ impl EstimateCsv {
     }
 }
 
-/// Reads an estimates CSV; `default_method` names rows without a `method` column.
+/// Reads an estimates CSV; `default_method` names rows without a `method` column. Rows a
+/// replay marked as held back by the link (`sent` 0) are left out: see
+/// [`read_sent_estimates`].
 pub fn read_estimates(path: &Path, default_method: &str) -> Result<Vec<Estimate>, InputError> {
+    read_sent_estimates(path, default_method).map(|(e, _)| e)
+}
+
+/// [`read_estimates`], and how many rows were left out because the link would not have sent
+/// them (a `replay` CSV's `sent` column 0: more uncertain than the link's `max_sigma_m`): what
+/// the autopilot got is what is scored.
+pub fn read_sent_estimates(
+    path: &Path,
+    default_method: &str,
+) -> Result<(Vec<Estimate>, usize), InputError> {
     let csv = Csv::read(path)?;
+    let sent_col = csv.cols.get("sent").copied();
+    let mut held_back = 0;
     let (cols, point) = if csv.has("light_x_m") {
         (["light_x_m", "light_y_m", "light_z_m"], Point::Light)
     } else {
@@ -406,6 +420,13 @@ pub fn read_estimates(path: &Path, default_method: &str) -> Result<Vec<Estimate>
     }
     let mut out = Vec::with_capacity(csv.rows.len());
     for r in 0..csv.rows.len() {
+        if sent_col
+            .and_then(|i| csv.rows[r].get(i))
+            .is_some_and(|v| v.trim() == "0")
+        {
+            held_back += 1;
+            continue;
+        }
         let Some(pos) = csv.vec3(r, cols)? else {
             continue;
         };
@@ -462,7 +483,7 @@ pub fn read_estimates(path: &Path, default_method: &str) -> Result<Vec<Estimate>
             attitude_cov,
         });
     }
-    Ok(out)
+    Ok((out, held_back))
 }
 
 /// The truth at `t_us`, interpolated linearly; `None` outside the truth's span.
@@ -670,6 +691,17 @@ mod tests {
         std::fs::write(&e, "t_s,method,x_m,y_m,z_m\n0.1,a,abc,0,0\n").unwrap();
         let err = read_estimates(&e, "x").unwrap_err().to_string();
         assert!(err.contains("line 2") && err.contains("x_m"), "{err}");
+        // A replay's rows its link would have held back (`sent` 0) are not scored, and counted.
+        std::fs::write(
+            &e,
+            "capture_us,light_x_m,light_y_m,light_z_m,latency_us,sent\n10,0,0,1,5.0,1\n20,0,0,9,5.0,0\n30,0,0,1.1,5.0,1\n",
+        )
+        .unwrap();
+        let (kept, held_back) = read_sent_estimates(&e, "replay").unwrap();
+        assert_eq!(held_back, 1);
+        let t: Vec<u64> = kept.iter().map(|e| e.t_us).collect();
+        assert_eq!(t, [10, 30]);
+        assert_eq!(read_estimates(&e, "replay").unwrap().len(), 2);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
