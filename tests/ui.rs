@@ -831,3 +831,88 @@ fn with_several_vehicles_the_page_names_each_one_in_headless_chromium() {
     let d = rt.block_on(feeder).unwrap();
     rt.block_on(d.stop());
 }
+
+#[test]
+fn a_replayed_fleet_flight_shows_every_vehicle_in_the_view() {
+    // `fisheye-mocap-sitl record` of the pads scenario (three single lights), then the daemon
+    // binary's `replay --ui --loop`: the view's feed names all three, each estimate on its own
+    // vehicle's recorded path (within 1 cm of it, nearer it than the others').
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("sitl/scenarios/pads.toml");
+    let sc = fisheye_mocap_sitl::scenario::Scenario::load(&path).unwrap();
+    let lenses = fisheye_mocap_sitl::measure::true_lenses(&sc);
+    let setup = fisheye_mocap_sitl::measure::prepare(&sc, &lenses).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let r = fisheye_mocap_sitl::record::record(&sc, &data, Some(3.0), &lenses, &setup).unwrap();
+    // Each vehicle's recorded light positions.
+    let paths: Vec<Vec<nalgebra::Vector3<f64>>> = r
+        .truths
+        .iter()
+        .map(|(_, p)| {
+            fisheye_mocap::report::inputs::read_truth_columns(
+                p,
+                ["light_x_m", "light_y_m", "light_z_m"],
+            )
+            .unwrap()
+        })
+        .collect();
+    let port = free_port();
+    let _replay = Killed(
+        Command::new(env!("CARGO_BIN_EXE_fisheye-mocap"))
+            .arg("replay")
+            .arg("--config")
+            .arg(data.join("daemon.toml"))
+            .arg("--data")
+            .arg(&data)
+            .arg("--out")
+            .arg(dir.path().join("estimates.csv"))
+            .args(["--ui", &format!("127.0.0.1:{port}"), "--loop"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let t0 = Instant::now();
+    while TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the view never answered"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+    let mut last = String::new();
+    let seen = read_ws(addr, |op, payload| {
+        if op != 1 {
+            return false;
+        }
+        let m: serde_json::Value = serde_json::from_slice(payload).unwrap();
+        let Some(vs) = m["vehicles"].as_array() else {
+            return false;
+        };
+        let names: Vec<&str> = vs.iter().filter_map(|v| v["name"].as_str()).collect();
+        last = format!("{names:?}");
+        let on_own_path = |i: usize, v: &serde_json::Value| {
+            let Some(a) = v["estimate"]["position"].as_array() else {
+                return false;
+            };
+            let q: Vec<f64> = a.iter().filter_map(|x| x.as_f64()).collect();
+            if q.len() != 3 {
+                return false;
+            }
+            let p = nalgebra::Vector3::new(q[0], q[1], q[2]);
+            let d = |k: usize| {
+                paths[k]
+                    .iter()
+                    .map(|t| (t - p).norm())
+                    .fold(f64::INFINITY, f64::min)
+            };
+            d(i) < 0.01 && (0..3).filter(|k| *k != i).all(|k| d(i) < d(k))
+        };
+        names == ["red", "green", "blue"] && vs.iter().enumerate().all(|(i, v)| on_own_path(i, v))
+    });
+    assert!(
+        seen,
+        "the view never showed the three vehicles on their paths (last: {last})"
+    );
+}
