@@ -65,6 +65,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             "--duration must be a positive number of seconds, got {d}"
         );
     }
+    if let Some(a) = &vrpn {
+        // Checked before anything flies: the harness serves VRPN on loopback only.
+        let ok = a
+            .parse::<std::net::SocketAddr>()
+            .is_ok_and(|a| a.ip().is_loopback());
+        anyhow::ensure!(
+            ok,
+            "--vrpn {a}: give a loopback address and port (e.g. 127.0.0.1:3883); the harness serves VRPN on loopback only"
+        );
+    }
     let sc = Scenario::load(&scenario)?;
     let out = out.unwrap_or_else(|| {
         let stamp = std::time::SystemTime::now()
