@@ -22,3 +22,56 @@ pub mod report;
 pub mod source;
 pub mod ui;
 pub mod vrpn;
+
+/// An error and its causes as one line, each cause's text once: the library's errors name
+/// their cause in their own message (`"{path}: cannot read: {source}"`), so printing the whole
+/// chain after it would say the cause twice. What both binaries print after `error: `.
+pub fn error_line(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut line = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let text = c.to_string();
+        if !line.contains(&text) {
+            line.push_str(": ");
+            line.push_str(&text);
+        }
+        cause = c.source();
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    #[derive(Debug, thiserror::Error)]
+    #[error("{path}: cannot read: {source}")]
+    struct Named {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    }
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("the replay")]
+    struct Outer(#[source] Named);
+
+    #[test]
+    fn an_error_line_says_each_cause_once() {
+        let io = || std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let named = Named {
+            path: "d/index.csv".into(),
+            source: io(),
+        };
+        assert_eq!(
+            super::error_line(&named),
+            "d/index.csv: cannot read: no such file"
+        );
+        let outer = Outer(Named {
+            path: "d/index.csv".into(),
+            source: io(),
+        });
+        assert_eq!(
+            super::error_line(&outer),
+            "the replay: d/index.csv: cannot read: no such file"
+        );
+    }
+}

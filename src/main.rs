@@ -147,7 +147,7 @@ fn main() -> ExitCode {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::from(1),
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", fisheye_mocap::error_line(e.as_ref()));
             ExitCode::from(2)
         }
     }

@@ -102,7 +102,7 @@ fn main() -> ExitCode {
     match real_main() {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", fisheye_mocap::error_line(e.as_ref()));
             ExitCode::from(2)
         }
     }

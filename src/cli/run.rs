@@ -126,6 +126,22 @@ pub fn replay(
         listen,
         allow_remote: cfg.vrpn.as_ref().is_some_and(|v| v.allow_remote),
     });
+    if let Some(v) = &opts.vrpn {
+        match v.address() {
+            Err(fisheye_mocap::vrpn::VrpnError::Remote(a)) => {
+                return Ok(Err(anyhow::anyhow!(
+                    "--vrpn {a}: not a loopback address, and VRPN has no authentication: serve beyond loopback only with `allow_remote = true` in the config's [vrpn]"
+                )))
+            }
+            Err(_) => {
+                return Ok(Err(anyhow::anyhow!(
+                    "--vrpn {}: not an address and port (e.g. 127.0.0.1:3883)",
+                    v.listen
+                )))
+            }
+            Ok(_) => {}
+        }
+    }
     Ok(fisheye_mocap::replay::replay_with(&cfg, data, out, &opts)
         .map(|s| {
             let written: Vec<String> = s
