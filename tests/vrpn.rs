@@ -463,10 +463,11 @@ fn check_body_poses(
 /// crossing vehicles, more than 20 poses each, every one of them ours ([`check_body_poses`]).
 fn check_clients(
     what: &str,
-    clients: &[(&str, &Vec<Vec<String>>)],
+    a: &[Vec<String>],
+    b: &[Vec<String>],
     ours: &[Vec<([f64; 3], [f64; 4])>],
 ) {
-    for (who, runs) in clients {
+    for (who, runs) in [("A", a), ("B", b)] {
         for (k, lines) in runs.iter().enumerate() {
             let (seen, worst) = check_body_poses(lines, &["amber", "cyan"], ours);
             eprintln!(
@@ -476,6 +477,36 @@ fn check_clients(
             assert!(seen.iter().all(|&n| n > 20), "{who} {k}: {seen:?}");
         }
     }
+}
+
+/// Two clients of `addr` at once: A reads for `a_seconds`, B `b_turns` times in turn for
+/// `b_seconds` each (leaving and coming back, a process per connection); each connection's
+/// lines, once both are done.
+fn two_clients(
+    addr: &str,
+    a_seconds: &'static str,
+    b_turns: usize,
+    b_seconds: &'static str,
+) -> (Vec<Vec<String>>, Vec<Vec<String>>) {
+    let a = {
+        let addr = addr.to_owned();
+        std::thread::spawn(move || vec![read_client(&addr, a_seconds)])
+    };
+    let addr = addr.to_owned();
+    let b = std::thread::spawn(move || {
+        (0..b_turns)
+            .map(|_| read_client(&addr, b_seconds))
+            .collect()
+    });
+    (a.join().unwrap(), b.join().unwrap())
+}
+
+/// The crossing vehicles' estimates CSVs in `dir` (amber's, cyan's), as [`body_estimates`].
+fn crossing_estimates(dir: &std::path::Path) -> Vec<Vec<([f64; 3], [f64; 4])>> {
+    ["amber", "cyan"]
+        .iter()
+        .map(|n| body_estimates(&dir.join(format!("estimates-{n}.csv"))))
+        .collect()
 }
 
 /// `vrpn_read.py` against `addr` for `seconds`, in a process of its own: its JSON lines.
@@ -536,26 +567,18 @@ fn libmotioncapture_reads_each_vehicle_by_name_during_a_replay_of_a_recorded_fle
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let a = {
-        let addr = addr.clone();
-        std::thread::spawn(move || vec![read_client(&addr, "6")])
-    };
-    let b = std::thread::spawn(move || (0..3).map(|_| read_client(&addr, "1.6")).collect());
-    let (ra, rb): (Vec<Vec<String>>, Vec<Vec<String>>) = (a.join().unwrap(), b.join().unwrap());
+    let (ra, rb) = two_clients(&addr, "6", 3, "1.6");
     let out = replay.wait_with_output().unwrap();
     let said = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "replay failed: {said}");
     assert!(said.contains("VRPN server: 127.0.0.1:"), "{said}");
-    let ours: Vec<_> = ["amber", "cyan"]
-        .iter()
-        .map(|n| body_estimates(&dir.path().join(format!("estimates-{n}.csv"))))
-        .collect();
+    let ours = crossing_estimates(dir.path());
     assert!(
         ours.iter().all(|o| o.len() > 190),
         "{:?}",
         ours.iter().map(Vec::len).collect::<Vec<_>>()
     );
-    check_clients("replay", &[("A", &ra), ("B", &rb)], &ours);
+    check_clients("replay", &ra, &rb, &ours);
 }
 
 #[test]
@@ -582,19 +605,11 @@ fn libmotioncapture_reads_each_vehicle_by_name_during_a_sitl_closed_loop_run() {
             .unwrap()
         })
     };
-    let a = {
-        let addr = addr.clone();
-        std::thread::spawn(move || vec![read_client(&addr, "4")])
-    };
-    let b = std::thread::spawn(move || (0..2).map(|_| read_client(&addr, "1.5")).collect());
-    let (ra, rb): (Vec<Vec<String>>, Vec<Vec<String>>) = (a.join().unwrap(), b.join().unwrap());
+    let (ra, rb) = two_clients(&addr, "4", 2, "1.5");
     let s = run.join().unwrap();
     assert!(s.vehicles.iter().all(|v| v.identity_swaps == 0));
-    let ours: Vec<_> = ["amber", "cyan"]
-        .iter()
-        .map(|n| body_estimates(&dir.path().join(format!("estimates-{n}.csv"))))
-        .collect();
-    check_clients("SITL run", &[("A", &ra), ("B", &rb)], &ours);
+    let ours = crossing_estimates(dir.path());
+    check_clients("SITL run", &ra, &rb, &ours);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

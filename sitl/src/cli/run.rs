@@ -67,9 +67,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(a) = &vrpn {
         // Checked before anything flies: the harness serves VRPN on loopback only.
-        let ok = a
-            .parse::<std::net::SocketAddr>()
-            .is_ok_and(|a| a.ip().is_loopback());
+        let ok = fisheye_mocap::vrpn::VrpnSettings {
+            listen: a.clone(),
+            allow_remote: false,
+        }
+        .address()
+        .is_ok();
         anyhow::ensure!(
             ok,
             "--vrpn {a}: give a loopback address and port (e.g. 127.0.0.1:3883); the harness serves VRPN on loopback only"
