@@ -23,6 +23,12 @@ pub mod source;
 pub mod ui;
 pub mod vrpn;
 
+/// A future of the library's public API, boxed so that its body (the whole daemon's start or
+/// stop, a link's run) is compiled once, in this crate. Returned as `impl Future` (an
+/// `async fn`), it was compiled again in every crate that awaited it: each daemon test, the
+/// binary, the SITL (7 daemon tests took 27 to 51 s each to build, now 2 s).
+pub type BoxedFuture<'a, T> = std::pin::Pin<Box<dyn std::future::Future<Output = T> + Send + 'a>>;
+
 /// An error and its causes as one line, each cause's text once: the library's errors name
 /// their cause in their own message (`"{path}: cannot read: {source}"`), so printing the whole
 /// chain after it would say the cause twice. What both binaries print after `error: `.

@@ -37,6 +37,7 @@ use crate::fusion::OutgoingEstimate;
 use crate::link::{LinkStats, LinkTask};
 use crate::pipeline::{CameraStage, CameraStats, FusionStats, MemberStats, Vehicles};
 use crate::ui::UiHub;
+use crate::BoxedFuture;
 
 mod devices;
 mod remote;
@@ -204,6 +205,14 @@ pub struct Daemon {
     pub vrpn_address: Option<std::net::SocketAddr>,
     /// The VRPN server's counters, when `[vrpn]` is set.
     pub vrpn: Option<Arc<crate::vrpn::VrpnStats>>,
+    /// What [`Daemon::stop`] ends: a [`Running`], behind `Any` so that a crate dropping a
+    /// `Daemon` calls its drop through a vtable compiled here rather than compiling the drop of
+    /// every task, thread and Zenoh session itself.
+    running: Box<dyn std::any::Any + Send + Sync>,
+}
+
+/// The daemon's stages, as [`Daemon::stop`] ends them.
+struct Running {
     shutdown: watch::Sender<bool>,
     capture_stop: Arc<std::sync::atomic::AtomicBool>,
     zenoh: Option<zenoh::Session>,
@@ -213,7 +222,14 @@ pub struct Daemon {
 
 impl Daemon {
     /// Starts every stage on the current tokio runtime.
-    pub async fn start(cfg: &Config, opts: &DaemonOptions) -> Result<Daemon, DaemonError> {
+    pub fn start<'a>(
+        cfg: &'a Config,
+        opts: &'a DaemonOptions,
+    ) -> BoxedFuture<'a, Result<Daemon, DaemonError>> {
+        Box::pin(Self::start_here(cfg, opts))
+    }
+
+    async fn start_here(cfg: &Config, opts: &DaemonOptions) -> Result<Daemon, DaemonError> {
         let setup = cfg.pipeline_setup()?;
         let all = CameraStage::all(&setup);
         let node = opts.camera_node.as_ref();
@@ -554,17 +570,30 @@ impl Daemon {
             ui_address,
             vrpn_address,
             vrpn: vrpn_stats,
-            shutdown,
-            capture_stop,
-            zenoh: zenoh.map(|(s, _)| s),
-            tasks,
-            threads,
+            running: Box::new(Running {
+                shutdown,
+                capture_stop,
+                zenoh: zenoh.map(|(s, _)| s),
+                tasks,
+                threads,
+            }),
         })
     }
 
     /// Stops every stage and waits for them (up to 3 s for the threads; one that does not end
     /// is named in the log). Returns the number of threads still running (0 when clean).
-    pub async fn stop(self) -> usize {
+    pub fn stop(self) -> BoxedFuture<'static, usize> {
+        Box::pin(async move {
+            match self.running.downcast::<Running>() {
+                Ok(r) => r.stop().await,
+                Err(_) => 0,
+            }
+        })
+    }
+}
+
+impl Running {
+    async fn stop(self) -> usize {
         let _ = self.shutdown.send(true);
         self.capture_stop.store(true, Ordering::Relaxed);
         for t in self.tasks {
@@ -791,12 +820,17 @@ impl EstimatesCsv {
 }
 
 /// Runs until SIGINT or SIGTERM.
-pub async fn run_until_signal(cfg: &Config, opts: &DaemonOptions) -> Result<(), DaemonError> {
-    let d = Daemon::start(cfg, opts).await?;
-    wait_for_signal().await;
-    tracing::info!("shutting down");
-    d.stop().await;
-    Ok(())
+pub fn run_until_signal<'a>(
+    cfg: &'a Config,
+    opts: &'a DaemonOptions,
+) -> BoxedFuture<'a, Result<(), DaemonError>> {
+    Box::pin(async move {
+        let d = Daemon::start(cfg, opts).await?;
+        wait_for_signal().await;
+        tracing::info!("shutting down");
+        d.stop().await;
+        Ok(())
+    })
 }
 
 async fn wait_for_signal() {

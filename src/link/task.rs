@@ -164,7 +164,15 @@ impl LinkTask {
     }
 
     /// Runs until `shutdown` turns true.
-    pub async fn run(
+    pub fn run(
+        self,
+        estimates: watch::Receiver<Option<OutgoingEstimate>>,
+        shutdown: watch::Receiver<bool>,
+    ) -> crate::BoxedFuture<'static, ()> {
+        Box::pin(self.run_here(estimates, shutdown))
+    }
+
+    async fn run_here(
         self,
         mut estimates: watch::Receiver<Option<OutgoingEstimate>>,
         mut shutdown: watch::Receiver<bool>,
