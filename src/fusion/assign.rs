@@ -111,6 +111,18 @@ pub fn share(
     predicted: &[Predicted],
     expected: &[Option<f64>],
 ) -> Sharing {
+    share_pruned(rays, flux, predicted, expected, true)
+}
+
+/// [`share`]; with `prune` false every rival assignment is solved (what the pruning must
+/// equal: the tests compare the two).
+fn share_pruned(
+    rays: &[Ray],
+    flux: &[f64],
+    predicted: &[Predicted],
+    expected: &[Option<f64>],
+    prune: bool,
+) -> Sharing {
     let n = predicted.len();
     let b = rays.len();
     let mut out = Sharing {
@@ -148,8 +160,18 @@ pub fn share(
     }
     // For each vehicle given a blob: the best assignment without that pairing.
     let margin = (SWAP_MARGIN * COST_SCALE) as i64;
+    let eligible = |v: usize, j: usize| w[(v, j)] < FORBIDDEN;
     for v in 0..n {
         let Some(j) = out.blob[v] else { continue };
+        // The blob in no other vehicle's gate and the only one in this vehicle's: without
+        // the pairing this vehicle has no blob and nobody else gains one, the others' best
+        // unchanged, so the rival costs the assigned bonus more, far over the margin. Not
+        // solved (the common case of vehicles apart: one Kuhn-Munkres per camera, not five).
+        let alone =
+            (0..n).all(|u| u == v || !eligible(u, j)) && (0..b).all(|k| k == j || !eligible(v, k));
+        if prune && alone {
+            continue;
+        }
         let mut alt = w.clone();
         alt[(v, j)] = FORBIDDEN;
         let (cost, alt_cols) = kuhn_munkres_min(&alt);
@@ -250,6 +272,10 @@ pub fn share_group(
         for _ in 0..SHARING_ROUNDS {
             let next: Vec<Sharing> = (0..cameras.len())
                 .map(|c| {
+                    // A camera that gave every vehicle a blob alone keeps exactly that.
+                    if first[c].blob.iter().all(|b| b.is_some()) {
+                        return first[c].clone();
+                    }
                     let conditioned: Vec<Predicted> = predicted
                         .iter()
                         .enumerate()
@@ -420,6 +446,50 @@ mod tests {
         );
         assert_eq!(s.blob, vec![Some(0), None]);
         assert_eq!(s.withheld, vec![false, false]);
+    }
+
+    #[test]
+    fn leaving_out_the_rivals_that_cannot_win_changes_nothing() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(28);
+        let (mut pruned_some, mut withheld_some) = (false, false);
+        for _ in 0..2000 {
+            // 1 to 5 vehicles within 0.1 m, sharp or broad; their blobs where they are,
+            // some missing, some merged, some strays.
+            let n = rng.random_range(1..=5);
+            let predicted: Vec<Predicted> = (0..n)
+                .map(|_| {
+                    let p = Vector3::new(
+                        0.0,
+                        rng.random_range(-0.1..0.1),
+                        1.0 + rng.random_range(-0.1..0.1),
+                    );
+                    sharp(p, [0.002, 0.01, 0.05][rng.random_range(0..3)])
+                })
+                .collect();
+            let mut rays = Vec::new();
+            for p in &predicted {
+                if rng.random_bool(0.8) {
+                    let jitter = Vector3::new(
+                        0.0,
+                        rng.random_range(-0.01..0.01),
+                        rng.random_range(-0.01..0.01),
+                    );
+                    rays.push(ray_to(CAM, p.position + jitter, 1e-4));
+                }
+            }
+            for _ in 0..rng.random_range(0..3) {
+                let stray =
+                    Vector3::new(0.0, rng.random_range(-0.3..0.3), rng.random_range(0.7..1.3));
+                rays.push(ray_to(CAM, stray, 1e-4));
+            }
+            let a = share_pruned(&rays, &[], &predicted, &[], true);
+            let b = share_pruned(&rays, &[], &predicted, &[], false);
+            assert_eq!(a, b, "{predicted:?} {rays:?}");
+            withheld_some |= a.withheld.iter().any(|w| *w);
+            pruned_some |= a.blob.iter().any(|b| b.is_some());
+        }
+        assert!(pruned_some && withheld_some, "the cases did not cover both");
     }
 
     #[test]
