@@ -554,7 +554,7 @@ impl Daemon {
                 if is_node {
                     node_status_line(&st, every.as_secs_f64(), &mut mem);
                 } else {
-                    status_line(&st, &ls, every.as_secs_f64(), &mut mem);
+                    status_line(&st, &ls, &fleet_links, every.as_secs_f64(), &mut mem);
                     if !fleet_links.is_empty() {
                         fleet_status_line(&st, &fleet_links, every.as_secs_f64(), &mut mem);
                     }
@@ -675,22 +675,27 @@ fn fusion_worker(
     let _alive = AliveGuard(stats.clone());
     let mut epoch_offset = 0u32;
     while let Ok(o) = obs_rx.recv() {
+        // Each vehicle's estimate to its link as soon as it is made (the next vehicle is fused
+        // while the link writes), then to the view and its CSV.
+        let mut made = Vec::new();
         let pushed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            fusion.push(o, clock::now_us())
+            fusion.push_each(o, clock::now_us(), &mut |i, e| {
+                let mut est = e.estimate;
+                est.reset_epoch = est.reset_epoch.wrapping_add(epoch_offset);
+                if let Some(tx) = est_txs.get(i) {
+                    tx.send_replace(Some(est));
+                }
+                made.push((i, est, e.raw()));
+            })
         }));
         match pushed {
-            Ok(estimates) => {
-                for (i, e) in estimates {
-                    let mut est = e.estimate;
-                    est.reset_epoch = est.reset_epoch.wrapping_add(epoch_offset);
-                    if let Some(tx) = est_txs.get(i) {
-                        tx.send_replace(Some(est));
-                    }
+            Ok(()) => {
+                for (i, est, raw) in made {
                     if let Some(h) = &hub {
                         h.vehicle_estimate(i, &est, clock::now_us());
                     }
                     if let Some(c) = csvs.get_mut(i) {
-                        c.write(&est, e.raw());
+                        c.write(&est, raw);
                     }
                 }
                 publish_fusion(&fusion, &stats);

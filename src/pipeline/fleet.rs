@@ -256,6 +256,18 @@ impl Fleet {
     /// completed, by vehicle index.
     pub fn push(&mut self, o: Observation, now_us: u64) -> Vec<(usize, FusedEstimate)> {
         let mut out = Vec::new();
+        self.push_each(o, now_us, &mut |i, e| out.push((i, e)));
+        out
+    }
+
+    /// [`Fleet::push`], each estimate handed to `emit` as soon as its vehicle's fuser gives it
+    /// (the daemon's first vehicle goes to its link while the others are still fused).
+    pub fn push_each(
+        &mut self,
+        o: Observation,
+        now_us: u64,
+        emit: &mut dyn FnMut(usize, FusedEstimate),
+    ) {
         for g in self.assoc.push(o) {
             // The constellations first: each tracked one claims the blobs near its LEDs.
             let bodies: Vec<Option<PredictedBody>> = self
@@ -285,14 +297,13 @@ impl Fleet {
             let (sharing, crowded) = self.share_singles(&g, &singles, &free);
             for (i, predicted) in bodies.iter().enumerate() {
                 if self.members[i].body() {
-                    self.push_body(i, &g, &claims, predicted.is_some(), now_us, &mut out);
+                    self.push_body(i, &g, &claims, predicted.is_some(), now_us, emit);
                 } else if let Some(s) = singles.iter().position(|v| *v == i) {
                     let crowded = crowded.get(s).copied().unwrap_or(false);
-                    self.push_single(i, s, &g, &sharing, &free, crowded, now_us, &mut out);
+                    self.push_single(i, s, &g, &sharing, &free, crowded, now_us, emit);
                 }
             }
         }
-        out
     }
 
     /// The single-light vehicles' (`singles`) share of each camera's `free` blobs, and which of
@@ -354,7 +365,7 @@ impl Fleet {
         claims: &[Vec<Claim>],
         tracked: bool,
         now_us: u64,
-        out: &mut Vec<(usize, FusedEstimate)>,
+        emit: &mut dyn FnMut(usize, FusedEstimate),
     ) {
         let m = &mut self.members[i];
         for &camera in &g.reported {
@@ -401,7 +412,7 @@ impl Fleet {
             };
             for e in m.fuser.push(mine, now_us) {
                 m.last = Some((e.estimate.capture_us, e.estimate.position.0));
-                out.push((i, e));
+                emit(i, e);
             }
         }
     }
@@ -418,7 +429,7 @@ impl Fleet {
         free: &[Vec<usize>],
         crowded: bool,
         now_us: u64,
-        out: &mut Vec<(usize, FusedEstimate)>,
+        emit: &mut dyn FnMut(usize, FusedEstimate),
     ) {
         let m = &mut self.members[i];
         // The blob (an index into the camera's rays) it was given in camera k.
@@ -477,7 +488,7 @@ impl Fleet {
                 if m.identity_lost {
                     m.stats.identity_withheld += 1;
                 } else {
-                    out.push((i, e));
+                    emit(i, e);
                 }
             }
         }

@@ -86,9 +86,26 @@ impl Vehicles {
 
     /// One observation; the estimates it completed, by vehicle index.
     pub fn push(&mut self, o: Observation, now_us: u64) -> Vec<(usize, FusedEstimate)> {
+        let mut out = Vec::new();
+        self.push_each(o, now_us, &mut |i, e| out.push((i, e)));
+        out
+    }
+
+    /// [`Vehicles::push`], each estimate handed to `emit` as soon as it is made: with several
+    /// vehicles, one vehicle's goes out while the next is fused.
+    pub fn push_each(
+        &mut self,
+        o: Observation,
+        now_us: u64,
+        emit: &mut dyn FnMut(usize, FusedEstimate),
+    ) {
         match &mut self.engine {
-            Engine::One(f) => f.push(o, now_us).into_iter().map(|e| (0, e)).collect(),
-            Engine::Fleet(f) => f.push(o, now_us),
+            Engine::One(f) => {
+                for e in f.push(o, now_us) {
+                    emit(0, e);
+                }
+            }
+            Engine::Fleet(f) => f.push_each(o, now_us, emit),
         }
     }
 
