@@ -23,6 +23,9 @@ pub(super) struct StatusMemory {
     sent: u64,
     /// With several vehicles: each one's estimates sent at the previous line.
     vehicles_sent: Vec<u64>,
+    /// With several vehicles: each one's latency p99 over the interval (us), taken by the
+    /// daemon's line (which drains every link's) for the vehicles' line.
+    vehicles_latency: Vec<u64>,
 }
 
 /// Each camera's part of the line ("name: fps, detect time, state", and for a camera on a
@@ -128,7 +131,16 @@ pub(super) fn node_status_line(st: &DaemonStats, secs: f64, mem: &mut StatusMemo
     mem.sent = published;
 }
 
-pub(super) fn status_line(st: &DaemonStats, ls: &LinkStats, secs: f64, mem: &mut StatusMemory) {
+/// The daemon's line. `fleet`: every vehicle's link with `[[vehicles]]` (empty otherwise); the
+/// latency percentiles are then over every vehicle's messages, each link's drained here, and
+/// each vehicle's own follow on [`fleet_status_line`].
+pub(super) fn status_line(
+    st: &DaemonStats,
+    ls: &LinkStats,
+    fleet: &[(String, std::sync::Arc<LinkStats>)],
+    secs: f64,
+    mem: &mut StatusMemory,
+) {
     let (parts, why_cameras) = camera_parts(st, secs, mem);
     let fusion = st.fusion.lock().map(|f| f.clone()).unwrap_or_default();
     let fps = fusion.fixes.saturating_sub(mem.fusion.fixes) as f64 / secs;
@@ -146,11 +158,25 @@ pub(super) fn status_line(st: &DaemonStats, ls: &LinkStats, secs: f64, mem: &mut
     } else {
         String::new()
     };
-    let mut lat = ls
-        .latencies
-        .lock()
-        .map(|mut l| std::mem::take(&mut *l))
-        .unwrap_or_default();
+    let drain = |l: &LinkStats| {
+        l.latencies
+            .lock()
+            .map(|mut l| std::mem::take(&mut *l))
+            .unwrap_or_default()
+    };
+    mem.vehicles_latency.clear();
+    let mut lat = if fleet.is_empty() {
+        drain(ls)
+    } else {
+        let mut all = Vec::new();
+        for (_, l) in fleet {
+            let mut mine = drain(l);
+            all.extend_from_slice(&mine);
+            let p99 = percentile(&mut mine, 0.99);
+            mem.vehicles_latency.push(p99);
+        }
+        all
+    };
     let (p50, p99) = (percentile(&mut lat, 0.5), percentile(&mut lat, 0.99));
     let sent = ls.sent.load(Ordering::Relaxed);
     let timesync = ls
@@ -225,12 +251,13 @@ pub(super) fn fleet_status_line(
             let v = vehicles.get(i);
             let t = v.map(|v| v.tracking.clone()).unwrap_or_default();
             format!(
-                "{name}: sent {rate:.1}/s, link {}, rays {} withheld {} unseen {}{}",
+                "{name}: sent {rate:.1}/s, link {}, latency p99 {} us, rays {} withheld {} unseen {}{}",
                 if ls.connected.load(Ordering::Relaxed) {
                     "open"
                 } else {
                     "closed"
                 },
+                mem.vehicles_latency.get(i).copied().unwrap_or(0),
                 t.rays,
                 t.withheld,
                 t.unseen,
