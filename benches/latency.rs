@@ -11,7 +11,9 @@
 //! It runs the daemon several times in one go, so that costs are read as ratios within one
 //! run: without the view; tracking a vehicle with four LEDs (issue 14) instead of one light;
 //! four single-light vehicles (`[[vehicles]]`, issue 28), each on a link of its own to an
-//! autopilot of its own, with the VRPN server on and a client reading every report; with the view served (`[ui]`) and a WebSocket client
+//! autopilot of its own, with the VRPN server on and a client reading every report, three
+//! runs interleaved with three of one light, pooled for issue 28's target (the daemon's p99
+//! over every vehicle's messages within 0.2 ms of one light's); with the view served (`[ui]`) and a WebSocket client
 //! reading every message (the daemon's own cost: a browser elsewhere); with headless Chromium
 //! drawing the page on this machine, at normal priority and at `nice -n 19` (skipped, saying
 //! so, without Chromium); with Chromium watching and without the view, the daemon at a
@@ -47,6 +49,8 @@ use rand_chacha::ChaCha8Rng;
 const RATE_HZ: f64 = 120.0;
 const SECONDS: f64 = 12.0;
 const FRAMES_PER_CAMERA: usize = 24;
+/// Runs of the four vehicles and of one light, each, for issue 28's target.
+const FLEET_PAIRS: usize = 3;
 /// Runs with and without the view at the real-time priority, each.
 const PAIRS: usize = 3;
 /// The pooled figures leave out each run's first seconds (Chromium starting).
@@ -221,14 +225,24 @@ fn main() {
         "a vehicle with four LEDs (pose and attitude), without the live view",
         run(&body_path, &cams, &body_frames, &[&ap], None),
     ));
-    runs.push((
-        "four single-light vehicles, a link each, VRPN served to a client (issue 28)",
-        run(&fleet_path, &cams, &fleet_frames, &fleet_ap_refs, None),
-    ));
-    runs.push((
-        "without the live view, after the four vehicles",
-        run(&cfg_path, &cams, &frames, &[&ap], None),
-    ));
+    // Issue 28's target: FLEET_PAIRS runs of the four vehicles and FLEET_PAIRS of one light,
+    // interleaved ABBAAB so that a drift of the machine falls on both, each run's steady
+    // state pooled (the outside view), and the daemon's own p99 of each steady interval.
+    let (mut fleet_pool, mut single_pool) = (Pooled::default(), Pooled::default());
+    for i in 0..2 * FLEET_PAIRS {
+        if matches!(i % 4, 0 | 3) {
+            let f = run(&fleet_path, &cams, &fleet_frames, &fleet_ap_refs, None);
+            fleet_pool.add(&f);
+            runs.push((
+                "four single-light vehicles, a link each, VRPN served to a client (issue 28)",
+                f,
+            ));
+        } else {
+            let f = run(&cfg_path, &cams, &frames, &[&ap], None);
+            single_pool.add(&f);
+            runs.push(("without the live view, between the four-vehicle runs", f));
+        }
+    }
     // The daemon's own cost of the view: a client that reads every message and draws nothing
     // (a browser on another machine).
     runs.push((
@@ -298,11 +312,41 @@ fn main() {
         println!("\n{name} ({} groups sent in {:.2} s):", f.groups, f.elapsed);
         println!("  daemon status lines (frame arrival -> MAVLink write, per 4 s interval):");
         for l in &f.status_lines {
-            let i = l.find("south-west").unwrap_or(0);
+            let i = l.find("south-west").or(l.find("vehicles | ")).unwrap_or(0);
             println!("    {}", &l[i..]);
         }
         println!("  outside view, frame written -> VISION_POSITION_ESTIMATE received: {} messages, p50 {:.0} us, p99 {:.0} us, max {:.0} us", f.e2e.len(), pct(0.5), pct(0.99), pct(1.0));
         println!("  daemon memory after the run: {}, peak {}", f.rss, f.hwm);
+    }
+    {
+        let (f, o) = (&mut fleet_pool, &mut single_pool);
+        f.outside.sort_by(|a, b| a.total_cmp(b));
+        o.outside.sort_by(|a, b| a.total_cmp(b));
+        let (fo, oo) = (percentile(&f.outside, 0.99), percentile(&o.outside, 0.99));
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let median = |v: &[f64]| {
+            let mut v = v.to_vec();
+            v.sort_by(|a, b| a.total_cmp(b));
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        };
+        let (fd, od) = (mean(&f.daemon_p99), mean(&o.daemon_p99));
+        let (fm, om) = (median(&f.daemon_p99), median(&o.daemon_p99));
+        println!(
+            "\nissue 28's target, {FLEET_PAIRS} runs each interleaved, four vehicles x four cameras against one light:"
+        );
+        println!(
+            "  the daemon's own p99 (every vehicle's messages) of the steady 4 s intervals: mean {fd:.0} us against {od:.0} us, {:+.2} ms; median {fm:.0} against {om:.0} us, {:+.2} ms (target within +0.2 ms); by interval {:?} against {:?}",
+            (fd - od) / 1000.0,
+            (fm - om) / 1000.0,
+            f.daemon_p99,
+            o.daemon_p99
+        );
+        println!(
+            "  outside view after each run's first {SETTLE_SECONDS} s: {} messages p99 {fo:.0} us against {} messages p99 {oo:.0} us, {:+.2} ms",
+            f.outside.len(),
+            o.outside.len(),
+            (fo - oo) / 1000.0
+        );
     }
     if let Some((watched, unwatched)) = pooled {
         let (a, b) = (percentile(&watched, 0.99), percentile(&unwatched, 0.99));
@@ -339,6 +383,31 @@ fn render_points(
     let mut fr = Frame::new();
     spots::render(&mut fr, cam.width, cam.height, &spots_here, 5.0, 1.0, rng);
     fr.packed()
+}
+
+/// Runs of one kind pooled: the outside view's steady latencies (us) and the daemon's own
+/// p99 (us) of each status line after the first (which holds the start).
+#[derive(Default)]
+struct Pooled {
+    outside: Vec<f64>,
+    daemon_p99: Vec<f64>,
+}
+
+impl Pooled {
+    fn add(&mut self, f: &Figures) {
+        self.outside.extend_from_slice(&f.steady);
+        let daemon_lines = f.status_lines.iter().filter(|l| l.contains("latency p50"));
+        for l in daemon_lines.skip(1) {
+            let p99 = l
+                .split("latency p50 ")
+                .nth(1)
+                .and_then(|r| r.split(" p99 ").nth(1))
+                .and_then(|r| r.split(' ').next())
+                .and_then(|v| v.parse::<f64>().ok());
+            self.daemon_p99
+                .push(p99.expect("a status line without its latency p99"));
+        }
+    }
 }
 
 /// The `p` quantile (0..=1) of sorted, non-empty `v`.
@@ -613,7 +682,7 @@ fn run_daemon(
     let lines = log.join().unwrap();
     let status_lines: Vec<String> = lines
         .iter()
-        .filter(|l| l.contains("latency p50"))
+        .filter(|l| l.contains("latency p50") || l.contains("vehicles | "))
         .cloned()
         .collect();
     if browser.is_some() {
