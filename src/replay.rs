@@ -250,7 +250,9 @@ pub fn replay_with(
             };
             let in_memory = Instant::now();
             let o = stage.process(&frame, now);
-            for (i, f) in fusion.push(o.clone(), now) {
+            // Each vehicle's estimate out as soon as it is made, as the daemon's fusion thread
+            // hands them to the links.
+            fusion.push_each(o.clone(), now, &mut |i, f| {
                 if let Some(tx) = est_txs.get(i) {
                     tx.send_replace(Some(f.estimate));
                 }
@@ -263,7 +265,7 @@ pub fn replay_with(
                     // A looping replay writes its first lap only.
                     c.add(&f, latency_us, lap == 0);
                 }
-            }
+            });
             // After the estimates and their latency: the view never adds to them.
             if let Some(h) = &hub {
                 h.camera_frame(stage, &frame, &o, now);

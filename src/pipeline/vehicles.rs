@@ -84,15 +84,9 @@ impl Vehicles {
         Ok(())
     }
 
-    /// One observation; the estimates it completed, by vehicle index.
-    pub fn push(&mut self, o: Observation, now_us: u64) -> Vec<(usize, FusedEstimate)> {
-        let mut out = Vec::new();
-        self.push_each(o, now_us, &mut |i, e| out.push((i, e)));
-        out
-    }
-
-    /// [`Vehicles::push`], each estimate handed to `emit` as soon as it is made: with several
-    /// vehicles, one vehicle's goes out while the next is fused.
+    /// One observation; each estimate it completed handed to `emit` (with its vehicle's
+    /// index) as soon as it is made: with several vehicles, one vehicle's goes out while the
+    /// next is fused.
     pub fn push_each(
         &mut self,
         o: Observation,
