@@ -215,6 +215,13 @@ impl Frame {
             .then(|| self.data[y as usize * self.stride + x as usize])
     }
 
+    /// The pixels of a frame whose rows are packed (as [`Self::resize`] leaves them), to be
+    /// written in place: a grey frame read straight from a socket into its buffer.
+    pub fn packed_mut(&mut self) -> &mut [u8] {
+        let n = (self.stride * self.height as usize).min(self.data.len());
+        &mut self.data[..n]
+    }
+
     /// The whole buffer (rows `stride` apart).
     pub fn data(&self) -> &[u8] {
         &self.data

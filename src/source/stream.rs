@@ -300,13 +300,23 @@ async fn read_rest<R: AsyncRead + Unpin>(
             want_height,
         });
     }
-    scratch.resize(h.payload_len as usize, 0);
-    r.read_exact(scratch).await.map_err(truncated)?;
     let w = h.width as usize;
     match h.format {
-        PixelFormat::Grey8 => frame.set_grey(h.width, h.height, scratch, w)?,
-        PixelFormat::Rgb8 => frame.set_rgb8(h.width, h.height, scratch, 3 * w)?,
-        PixelFormat::Yuyv => frame.set_yuyv(h.width, h.height, scratch, 2 * w)?,
+        // Grey pixels go straight from the socket into the frame (a 1280x800 frame's copy
+        // was a fifth of the daemon's time at 4 x 120 Hz).
+        PixelFormat::Grey8 => {
+            frame.resize(h.width, h.height)?;
+            r.read_exact(frame.packed_mut()).await.map_err(truncated)?;
+        }
+        PixelFormat::Rgb8 | PixelFormat::Yuyv => {
+            scratch.resize(h.payload_len as usize, 0);
+            r.read_exact(scratch).await.map_err(truncated)?;
+            if h.format == PixelFormat::Rgb8 {
+                frame.set_rgb8(h.width, h.height, scratch, 3 * w)?;
+            } else {
+                frame.set_yuyv(h.width, h.height, scratch, 2 * w)?;
+            }
+        }
     }
     frame.camera = h.camera;
     frame.seq = h.seq;
