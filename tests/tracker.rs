@@ -226,3 +226,95 @@ fn every_blob_is_found_in_the_box_around_the_lights_and_a_new_one_within_the_ful
         found.unwrap()
     );
 }
+
+#[test]
+fn the_sweep_outside_the_box_finds_a_new_light_anywhere_and_no_steady_frame_searches_the_whole_frame(
+) {
+    // Several vehicles' search sweeps the frame outside the box around its lights in
+    // ALL_FULL_EVERY bands of rows, one a frame, instead of searching the whole frame every
+    // ALL_FULL_EVERY frames (that frame was the slowest). A light coming into view anywhere,
+    // on a band's boundary, at the frame's edge, or too large for the bands' overlap, is found
+    // within ALL_FULL_EVERY frames; a static light that a band cuts in two does not send the
+    // tracker back to the whole frame.
+    use fisheye_mocap::detect::tracker::{ALL_FULL_EVERY, SWEEP_OVERLAP};
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let band = W / ALL_FULL_EVERY;
+    // Static lights on the ends of band 1 (rows band - overlap .. 2 band + overlap) and on
+    // a boundary between bands.
+    let statics = [
+        light(600.0, f64::from(2 * band + SWEEP_OVERLAP) + 1.5),
+        light(100.0, f64::from(band - SWEEP_OVERLAP) - 2.5),
+        light(700.0, f64::from(5 * band)),
+    ];
+    let learn_frames: Vec<Frame> = (0..5).map(|i| frame_at(&statics, i, &mut rng)).collect();
+    let mut det = BlobDetector::new(DetectorParams::default());
+    let learned = static_lights::learn(&learn_frames, &mut det, None, 2.0);
+    assert_eq!(learned.len(), 3, "{learned:?}");
+    let two = [light(300.0, 400.0), light(360.0, 420.0)];
+    let with = |extra: &[Spot]| {
+        let mut v = statics.to_vec();
+        v.extend_from_slice(&two);
+        v.extend_from_slice(extra);
+        v
+    };
+    let mut tracker = Tracker::new(
+        TrackerParams::default(),
+        DetectorParams::default(),
+        learned.clone(),
+    );
+    for k in 0..4 * u64::from(ALL_FULL_EVERY) {
+        assert_eq!(
+            tracker.gather_all(&frame_at(&with(&[]), 10 + k, &mut rng)),
+            2
+        );
+        if k > 0 {
+            assert!(
+                tracker.window().is_some(),
+                "frame {k}: the whole frame was searched again"
+            );
+        }
+    }
+    let big = Spot {
+        u: 650.0,
+        v: f64::from(3 * band),
+        sigma: 8.0,
+        peak: 200.0,
+    };
+    let b = f64::from(band);
+    let news = [
+        light(50.0, b),
+        light(50.0, b + f64::from(SWEEP_OVERLAP)),
+        light(50.0, b - f64::from(SWEEP_OVERLAP)),
+        light(790.0, 2.0 * b - 0.5),
+        light(1.0, 1.0),
+        light(798.0, 798.0),
+        light(400.0, 7.5 * b),
+        big,
+    ];
+    let mut worst = 0;
+    for new in news {
+        for start in 0..u64::from(ALL_FULL_EVERY) {
+            let mut t = tracker.clone();
+            // Start the new light at each phase of the sweep.
+            for k in 0..start {
+                t.gather_all(&frame_at(&with(&[]), 100 + k, &mut rng));
+            }
+            let found = (0..=u64::from(ALL_FULL_EVERY))
+                .position(|k| t.gather_all(&frame_at(&with(&[new]), 200 + k, &mut rng)) == 3);
+            let Some(f) = found else {
+                panic!(
+                    "a light at ({}, {}) coming {start} frames into the sweep was never found",
+                    new.u, new.v
+                );
+            };
+            assert!(
+                f < ALL_FULL_EVERY as usize,
+                "a light at ({}, {}) found after {f} frames",
+                new.u,
+                new.v
+            );
+            worst = worst.max(f);
+        }
+    }
+    eprintln!("a new light found at most {worst} frames after it came");
+}

@@ -75,15 +75,20 @@ pub struct Tracker {
     statics_seen: usize,
     /// The tracking window searched in the last frame (`None`: none, or the whole image).
     window: Option<Roi>,
-    /// Every blob's search ([`Tracker::gather_all`]): the box around the blobs of the last
-    /// whole-frame search and how many there were, and the frames searched in it since.
+    /// Every blob's search ([`Tracker::gather_all`]): the box around the blobs and how many
+    /// there were, and the band of rows outside it that the next frame searches.
     all_box: Option<(Roi, usize)>,
-    frames_in_box: u32,
+    sweep: u32,
 }
 
-/// [`Tracker::gather_all`] searches the whole frame at least every this many frames (a light
-/// that comes into view outside the box is found within them).
+/// [`Tracker::gather_all`] sweeps the frame outside the box around its lights in this many
+/// bands of rows, one a frame: a light that comes into view outside the box is found within
+/// this many frames.
 pub const ALL_FULL_EVERY: u32 = 8;
+
+/// Rows each band of the sweep reaches into its neighbours: a blob shorter than this that one
+/// band cuts lies whole in the next.
+pub const SWEEP_OVERLAP: u32 = 16;
 
 impl Tracker {
     pub fn new(params: TrackerParams, detector: DetectorParams, statics: Vec<StaticLight>) -> Self {
@@ -96,7 +101,7 @@ impl Tracker {
             statics_seen: 0,
             window: None,
             all_box: None,
-            frames_in_box: 0,
+            sweep: 0,
         }
     }
 
@@ -190,16 +195,20 @@ impl Tracker {
 
     /// Every blob of the frame that is not a static light, without a prediction (several
     /// vehicles: `pipeline::fleet` shares them out); how many there are. The whole frame is
-    /// searched, then the box around its blobs (widened by half a tracking window each way)
-    /// until a blob comes within a quarter window of an edge of the box that is not the
-    /// frame's, their number changes or
-    /// [`ALL_FULL_EVERY`] frames pass: the window of the one-light tracker, for every light
-    /// at once (a whole 1280x800 frame costs about three times a box's search).
+    /// searched, then the box around its blobs (widened by half a tracking window each way),
+    /// and, each frame, one of [`ALL_FULL_EVERY`] bands of rows of the frame outside the box
+    /// (a light that comes into view elsewhere is found within that many frames); the whole
+    /// frame again when a blob comes within a quarter window of an edge of the box that is
+    /// not the frame's, their number in the box changes or the band finds one. The box is
+    /// drawn again around the lights at the end of each sweep. A whole 1280x800 frame costs
+    /// about three times a box's search: searched every [`ALL_FULL_EVERY`] frames, it was the
+    /// slowest eighth of the frames (and the daemon's p99); a band costs a fraction of it on
+    /// every frame.
     pub fn gather_all(&mut self, frame: &Frame) -> usize {
         let measured = self.detector.threshold_for(frame);
         self.state = None;
         let side = self.params.window_fraction * f64::from(frame.width().min(frame.height()));
-        if let Some((roi, count)) = self.all_box.filter(|_| self.frames_in_box < ALL_FULL_EVERY) {
+        if let Some((roi, count)) = self.all_box {
             self.gather(frame, Some(roi), measured);
             // Near a side of the box that is not the frame's own, a light may be leaving it.
             let margin = side / 4.0;
@@ -211,21 +220,35 @@ impl Tracker {
                     && (roi.x + roi.w >= frame.width() || x1 - p.u >= margin)
                     && (roi.y + roi.h >= frame.height() || y1 - p.v >= margin)
             };
-            if self.candidates.len() == count && self.candidates.iter().all(|(p, _, _)| inside(p)) {
-                self.frames_in_box += 1;
+            if self.candidates.len() == count
+                && self.candidates.iter().all(|(p, _, _)| inside(p))
+                && !self.band_finds_a_light(frame, roi, measured)
+            {
                 self.window = Some(roi);
+                self.sweep = (self.sweep + 1) % ALL_FULL_EVERY;
+                if self.sweep == 0 {
+                    // A sweep done: the box follows the lights.
+                    self.all_box = self.box_around_candidates(frame, side);
+                }
                 return self.candidates.len();
             }
         }
         self.window = None;
         self.gather(frame, None, measured);
-        self.frames_in_box = 0;
+        self.sweep = 0;
+        self.all_box = self.box_around_candidates(frame, side);
+        self.candidates.len()
+    }
+
+    /// The box around this frame's candidates, widened by half a tracking window each way,
+    /// with their number.
+    fn box_around_candidates(&self, frame: &Frame, side: f64) -> Option<(Roi, usize)> {
         let pad = side / 2.0;
         let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
         for (p, _, _) in &self.candidates {
             (u0, v0, u1, v1) = (u0.min(p.u), v0.min(p.v), u1.max(p.u), v1.max(p.v));
         }
-        self.all_box = (!self.candidates.is_empty())
+        (!self.candidates.is_empty())
             .then(|| {
                 let (x0, y0) = ((u0 - pad).max(0.0), (v0 - pad).max(0.0));
                 Roi {
@@ -237,8 +260,42 @@ impl Tracker {
                 .clip(frame.width(), frame.height())
             })
             .flatten()
-            .map(|r| (r, self.candidates.len()));
-        self.candidates.len()
+            .map(|r| (r, self.candidates.len()))
+    }
+
+    /// Whether this frame's band of the sweep (band [`Self::sweep`] of [`ALL_FULL_EVERY`],
+    /// [`SWEEP_OVERLAP`] rows more each way), outside `bx`, holds a blob that is not a static
+    /// light. A blob that the band cuts at one of its own ends and that is shorter than the
+    /// overlap is left to the neighbouring band, which holds it whole; one that touches the
+    /// box is new (the box's own lights keep a quarter window from its edges).
+    fn band_finds_a_light(&mut self, frame: &Frame, bx: Roi, measured: (u8, Background)) -> bool {
+        let (w, h) = (frame.width(), frame.height());
+        let top = (self.sweep * h / ALL_FULL_EVERY).saturating_sub(SWEEP_OVERLAP);
+        let bottom = ((self.sweep + 1) * h / ALL_FULL_EVERY + SWEEP_OVERLAP).min(h);
+        let band = Roi {
+            x: 0,
+            y: top,
+            w,
+            h: bottom.saturating_sub(top),
+        };
+        for part in band.minus(&bx).into_iter().flatten() {
+            let blobs = self.detector.detect_measured(frame, Some(part), measured);
+            for b in blobs {
+                let [_, y0, _, y1] = b.bbox;
+                let cut = (top > 0 && y0 == top) || (bottom < h && y1 + 1 == bottom);
+                if cut && y1 + 1 - y0 < SWEEP_OVERLAP {
+                    continue;
+                }
+                if !self
+                    .statics
+                    .iter()
+                    .any(|s| matches!(s.separate(b), Separation::IsStatic))
+                {
+                    return true;
+                }
+            }
+        }
+        false
     }
 
     /// Processes one frame.
