@@ -675,21 +675,26 @@ fn fusion_worker(
     let _alive = AliveGuard(stats.clone());
     let mut epoch_offset = 0u32;
     while let Ok(o) = obs_rx.recv() {
-        // Each vehicle's estimate to its link as soon as it is made (the next vehicle is fused
-        // while the link writes), then to the view and its CSV.
+        // Every vehicle fused first, then each estimate to its link, one right after the
+        // other, then to the view and the CSVs. Handed on as each was made, every hand-off woke
+        // the runtime (an eventfd write, 15 to 20 us on this 2-core machine, often with the
+        // fusion thread preempted by the link it woke) before the next vehicle was fused;
+        // back to back, the first wakes a worker that takes the others too.
         let mut made = Vec::new();
         let pushed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             fusion.push_each(o, clock::now_us(), &mut |i, e| {
                 let mut est = e.estimate;
                 est.reset_epoch = est.reset_epoch.wrapping_add(epoch_offset);
-                if let Some(tx) = est_txs.get(i) {
-                    tx.send_replace(Some(est));
-                }
                 made.push((i, est, e.raw()));
             })
         }));
         match pushed {
             Ok(()) => {
+                for (i, est, _) in &made {
+                    if let Some(tx) = est_txs.get(*i) {
+                        tx.send_replace(Some(*est));
+                    }
+                }
                 for (i, est, raw) in made {
                     if let Some(h) = &hub {
                         h.vehicle_estimate(i, &est, clock::now_us());

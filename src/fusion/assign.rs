@@ -152,6 +152,19 @@ fn share_pruned(
         }
         w[(v, b + v)] = 0;
     }
+    let eligible = |v: usize, j: usize| w[(v, j)] < FORBIDDEN;
+    // No blob in two vehicles' gates and no vehicle with two blobs in its gate (the common
+    // case of vehicles apart): the assignment is each vehicle's one blob, and every rival is
+    // one that leaves a vehicle without it (pruned below). Nothing to solve.
+    if prune
+        && (0..n).all(|v| (0..b).filter(|j| eligible(v, *j)).count() <= 1)
+        && (0..b).all(|j| (0..n).filter(|v| eligible(*v, j)).count() <= 1)
+    {
+        for v in 0..n {
+            out.blob[v] = (0..b).find(|j| eligible(v, *j));
+        }
+        return out;
+    }
     let (best, cols) = kuhn_munkres_min(&w);
     for (v, c) in cols.iter().enumerate() {
         if *c < b {
@@ -160,7 +173,6 @@ fn share_pruned(
     }
     // For each vehicle given a blob: the best assignment without that pairing.
     let margin = (SWAP_MARGIN * COST_SCALE) as i64;
-    let eligible = |v: usize, j: usize| w[(v, j)] < FORBIDDEN;
     for v in 0..n {
         let Some(j) = out.blob[v] else { continue };
         // The blob in no other vehicle's gate and the only one in this vehicle's: without

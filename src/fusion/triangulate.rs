@@ -228,21 +228,58 @@ pub(crate) fn variance_factor_inflation(factor: f64, dof: usize) -> f64 {
     }
 }
 
+/// The largest angle between two of `dirs` (unit vectors), radians. The pair is the one
+/// whose directions' dot product is least (the angle falls as it grows), its angle from one
+/// `atan2` of the cross and dot products (precise at small angles, where `acos` is not).
 fn max_pairwise_angle(dirs: impl Iterator<Item = Vector3<f64>>) -> f64 {
     let d: Vec<Vector3<f64>> = dirs.collect();
-    let mut best = 0.0f64;
+    let mut widest: Option<(f64, usize, usize)> = None;
     for i in 0..d.len() {
         for j in (i + 1)..d.len() {
-            let a = d[i].cross(&d[j]).norm().atan2(d[i].dot(&d[j]));
-            best = best.max(a);
+            let c = d[i].dot(&d[j]);
+            if widest.is_none_or(|(w, _, _)| c < w || w.is_nan()) {
+                widest = Some((c, i, j));
+            }
         }
     }
-    best
+    widest.map_or(0.0, |(c, i, j)| d[i].cross(&d[j]).norm().atan2(c).max(0.0))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_widest_pair_by_its_dot_product_has_the_largest_angle() {
+        // Against every pair's own atan2, on spread and on nearly parallel directions.
+        let mut seed = 12345u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for case in 0..2000 {
+            let spread = if case % 2 == 0 { 1.0 } else { 1e-5 };
+            let base = Vector3::new(0.3, -0.2, 1.0);
+            let dirs: Vec<Vector3<f64>> = (0..2 + case % 5)
+                .map(|_| (base + Vector3::new(next(), next(), next()) * spread).normalize())
+                .collect();
+            let mut want = 0.0f64;
+            for i in 0..dirs.len() {
+                for j in i + 1..dirs.len() {
+                    want = want.max(dirs[i].cross(&dirs[j]).norm().atan2(dirs[i].dot(&dirs[j])));
+                }
+            }
+            let got = max_pairwise_angle(dirs.iter().copied());
+            // Within 1e-10 rad (two pairs closer than that in angle may be taken one for the
+            // other where the cosine cannot tell them apart; the parallax gate is in degrees).
+            assert!(
+                (got - want).abs() <= 1e-10,
+                "case {case}: {got} against {want}"
+            );
+        }
+    }
 
     fn ray(origin: [f64; 3], target: [f64; 3], sigma: f64) -> Ray {
         let o = Vector3::from(origin);

@@ -1,0 +1,168 @@
+//! The fusion thread's own work per group: four single-light vehicles against one light.
+//!
+//! `cargo bench --bench fusion` builds the fusion of `config/four-camera.toml` twice, as the
+//! daemon does (`Vehicles` from the config's pipeline setup): with its one light, and with the
+//! four single-light vehicles of `benches/latency.rs` (`[[vehicles]]` at the corners of a
+//! 0.6 m square). Each group is four cameras' observations, the rays of the lights' pixels
+//! through each camera's lens with a 0.05 px blob sigma, lights moving 2 cm back and forth as
+//! in that bench. It times, in this one thread, what the daemon's fusion thread does between
+//! the group's last observation and each vehicle's estimate (issue 28's latency budget is
+//! spent there, `BENCHMARKS.md`), and the whole group's work, the two kinds interleaved in
+//! rounds so that a drift of the machine falls on both. No sockets, no other threads: the
+//! figure is the computation's, apart from the scheduling that `latency` measures.
+
+use std::time::Instant;
+
+use fisheye_mocap::config::Config;
+use fisheye_mocap::fusion::associate::Observation;
+use fisheye_mocap::geometry::RoomPoint;
+use fisheye_mocap::pipeline::{CameraStage, Vehicles};
+use nalgebra::Vector3;
+
+const RATE_HZ: f64 = 120.0;
+const GROUPS: usize = 3000;
+const ROUNDS: usize = 5;
+const WARM: usize = 200;
+
+fn main() {
+    let base = std::fs::read_to_string("config/four-camera.toml").expect("config/four-camera.toml");
+    let cfg = Config::parse(&base, std::path::Path::new("config/four-camera.toml"))
+        .expect("config/four-camera.toml must load");
+    let corners = [(-0.3, -0.3), (0.3, -0.3), (0.3, 0.3), (-0.3, 0.3)];
+    let mut fleet = cfg.clone();
+    fleet.vehicles = corners
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let mut link = cfg.link.clone();
+            link.address = format!("udpout:127.0.0.1:{}", 14600 + i);
+            fisheye_mocap::config::FleetVehicleConfig {
+                name: format!("v{i}"),
+                light_offset_frd_m: cfg.vehicle.light_offset_frd_m,
+                lights_frd_m: None,
+                lever_arm: cfg.vehicle.lever_arm,
+                start_position_m: Some([c.0, c.1 + 0.1, 1.0]),
+                start_sigma_m: 0.1,
+                link,
+            }
+        })
+        .collect();
+    fleet.vehicle = fisheye_mocap::config::VehicleConfig::absent();
+    fleet.link = fisheye_mocap::config::LinkConfig::absent();
+    let one = [(0.0, 0.0)];
+
+    let mut single = Vec::new();
+    let mut four = Vec::new();
+    for _ in 0..ROUNDS {
+        single.push(run(&cfg, &one, false));
+        four.push(run(&fleet, &corners, true));
+    }
+    let pool = |v: &[Figures]| Figures {
+        last: v.iter().flat_map(|f| f.last.clone()).collect(),
+        group: v.iter().flat_map(|f| f.group.clone()).collect(),
+        estimates: v.iter().map(|f| f.estimates).sum(),
+    };
+    let (s, f) = (pool(&single), pool(&four));
+    println!("\nfusion per group, {ROUNDS} rounds of {GROUPS} groups each, interleaved:");
+    for (name, x) in [("one light", &s), ("four single-light vehicles", &f)] {
+        println!(
+            "  {name}: last observation -> its last estimate p50 {:.1} us, p99 {:.1} us; whole group (4 observations) mean {:.1} us, p99 {:.1} us; {} estimates",
+            pct(&x.last, 0.5),
+            pct(&x.last, 0.99),
+            mean(&x.group),
+            pct(&x.group, 0.99),
+            x.estimates
+        );
+    }
+    println!(
+        "  four vehicles over one light: +{:.1} us p50, +{:.1} us p99 (last observation -> last estimate), {:.2}x the whole group's mean",
+        pct(&f.last, 0.5) - pct(&s.last, 0.5),
+        pct(&f.last, 0.99) - pct(&s.last, 0.99),
+        mean(&f.group) / mean(&s.group)
+    );
+}
+
+struct Figures {
+    /// Microseconds from pushing a group's last observation to its last estimate.
+    last: Vec<f64>,
+    /// Microseconds of the group's four pushes.
+    group: Vec<f64>,
+    estimates: usize,
+}
+
+fn pct(v: &[f64], p: f64) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(|a, b| a.total_cmp(b));
+    v.get(((v.len() as f64 - 1.0) * p).round() as usize)
+        .copied()
+        .unwrap_or(f64::NAN)
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+fn run(cfg: &Config, lights: &[(f64, f64)], fleet: bool) -> Figures {
+    let setup = cfg.pipeline_setup().expect("the pipeline setup");
+    let stages = CameraStage::all(&setup);
+    let members = if fleet {
+        cfg.fleet_members().expect("the fleet")
+    } else {
+        Vec::new()
+    };
+    let mut fusion = Vehicles::new(&setup, members).expect("the fusion");
+    let cams = cfg.cameras().expect("the cameras");
+    let (mut last, mut group, mut estimates) = (Vec::new(), Vec::new(), 0);
+    for k in 0..GROUPS + WARM {
+        // 2 cm back and forth in 0.2 s, as benches/latency.rs.
+        let phase = (k % 46) as f64 / 23.0;
+        let f = if phase <= 1.0 { phase } else { 2.0 - phase };
+        let t_us = 1_000_000 + (k as f64 * 1e6 / RATE_HZ) as u64;
+        let points: Vec<Vector3<f64>> = lights
+            .iter()
+            .map(|(x, y)| Vector3::new(x - 0.01 + 0.02 * f, y + 0.1, 1.0))
+            .collect();
+        let obs: Vec<Observation> = cams
+            .iter()
+            .zip(&stages)
+            .enumerate()
+            .map(|(c, (cam, stage))| {
+                let rays: Vec<_> = points
+                    .iter()
+                    .filter_map(|p| cam.project_room(&RoomPoint(*p)))
+                    .filter_map(|px| stage.ray(px, 0.05))
+                    .collect();
+                Observation {
+                    camera: c,
+                    capture_us: t_us,
+                    arrival_us: t_us,
+                    ray: (!fleet).then(|| rays.first().copied()).flatten(),
+                    light_flux: vec![1000.0; if fleet { rays.len() } else { 0 }],
+                    lights: if fleet { rays } else { Vec::new() },
+                }
+            })
+            .collect();
+        let n = obs.len();
+        let start = Instant::now();
+        let mut at_last = start;
+        let mut done = start;
+        for (i, o) in obs.into_iter().enumerate() {
+            if i + 1 == n {
+                at_last = Instant::now();
+            }
+            fusion.push_each(o, t_us + 200, &mut |_, _| {
+                estimates += 1;
+                done = Instant::now();
+            });
+        }
+        if k >= WARM {
+            last.push((done - at_last).as_secs_f64() * 1e6);
+            group.push(start.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    Figures {
+        last,
+        group,
+        estimates,
+    }
+}
