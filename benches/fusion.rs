@@ -11,6 +11,9 @@
 //! rounds so that a drift of the machine falls on both. No sockets, no other threads: the
 //! figure is the computation's, apart from the scheduling that `latency` measures.
 
+#[path = "common/fleet.rs"]
+mod bench_fleet;
+
 use std::time::Instant;
 
 use fisheye_mocap::config::Config;
@@ -28,34 +31,15 @@ fn main() {
     let base = std::fs::read_to_string("config/four-camera.toml").expect("config/four-camera.toml");
     let cfg = Config::parse(&base, std::path::Path::new("config/four-camera.toml"))
         .expect("config/four-camera.toml must load");
-    let corners = [(-0.3, -0.3), (0.3, -0.3), (0.3, 0.3), (-0.3, 0.3)];
-    let mut fleet = cfg.clone();
-    fleet.vehicles = corners
-        .iter()
-        .enumerate()
-        .map(|(i, c)| {
-            let mut link = cfg.link.clone();
-            link.address = format!("udpout:127.0.0.1:{}", 14600 + i);
-            fisheye_mocap::config::FleetVehicleConfig {
-                name: format!("v{i}"),
-                light_offset_frd_m: cfg.vehicle.light_offset_frd_m,
-                lights_frd_m: None,
-                lever_arm: cfg.vehicle.lever_arm,
-                start_position_m: Some([c.0, c.1 + 0.1, 1.0]),
-                start_sigma_m: 0.1,
-                link,
-            }
-        })
-        .collect();
-    fleet.vehicle = fisheye_mocap::config::VehicleConfig::absent();
-    fleet.link = fisheye_mocap::config::LinkConfig::absent();
+    // The latency bench's four vehicles (links unused here).
+    let fleet = bench_fleet::four_vehicles(&cfg, [14600, 14601, 14602, 14603]);
     let one = [(0.0, 0.0)];
 
     let mut single = Vec::new();
     let mut four = Vec::new();
     for _ in 0..ROUNDS {
         single.push(run(&cfg, &one, false));
-        four.push(run(&fleet, &corners, true));
+        four.push(run(&fleet, &bench_fleet::CORNERS, true));
     }
     let pool = |v: &[Figures]| Figures {
         last: v.iter().flat_map(|f| f.last.clone()).collect(),

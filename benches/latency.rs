@@ -24,6 +24,8 @@
 //! frame writer run at the daemon's priority too (a camera's driver and a flight controller do
 //! not wait for a browser either), so that what is measured is the daemon.
 
+#[path = "common/fleet.rs"]
+mod bench_fleet;
 #[path = "common/realtime.rs"]
 mod realtime;
 #[path = "../tests/common/spots.rs"]
@@ -162,8 +164,7 @@ fn main() {
     // Four single-light vehicles (issue 28): one light each at the corners of a 0.6 m
     // square around the room centre, moving as above; a link and an autopilot each, and the
     // VRPN server serving a tracker per vehicle to a client that reads every report.
-    let corners = [(-0.3, -0.3), (0.3, -0.3), (0.3, 0.3), (-0.3, 0.3)];
-    let fleet_aps: Vec<UdpSocket> = corners
+    let fleet_aps: Vec<UdpSocket> = bench_fleet::CORNERS
         .iter()
         .map(|_| {
             let s = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -171,27 +172,11 @@ fn main() {
             s
         })
         .collect();
-    let mut fleet = cfg.clone();
-    fleet.vehicles = corners
+    let ports: Vec<u16> = fleet_aps
         .iter()
-        .zip(&fleet_aps)
-        .enumerate()
-        .map(|(i, (c, ap))| {
-            let mut link = cfg.link.clone();
-            link.address = format!("udpout:127.0.0.1:{}", ap.local_addr().unwrap().port());
-            fisheye_mocap::config::FleetVehicleConfig {
-                name: format!("v{i}"),
-                light_offset_frd_m: cfg.vehicle.light_offset_frd_m,
-                lights_frd_m: None,
-                lever_arm: cfg.vehicle.lever_arm,
-                start_position_m: Some([c.0, c.1 + 0.1, 1.0]),
-                start_sigma_m: 0.1,
-                link,
-            }
-        })
+        .map(|ap| ap.local_addr().unwrap().port())
         .collect();
-    fleet.vehicle = fisheye_mocap::config::VehicleConfig::absent();
-    fleet.link = fisheye_mocap::config::LinkConfig::absent();
+    let mut fleet = bench_fleet::four_vehicles(&cfg, [ports[0], ports[1], ports[2], ports[3]]);
     fleet.vrpn = Some(fisheye_mocap::vrpn::VrpnSettings {
         listen: VRPN_ADDRESS.into(),
         allow_remote: false,
@@ -202,7 +187,7 @@ fn main() {
     let mut fleet_frames: Vec<Vec<Vec<u8>>> = vec![Vec::new(); cams.len()];
     for k in 0..FRAMES_PER_CAMERA {
         let x = -0.01 + 0.02 * k as f64 / (FRAMES_PER_CAMERA - 1) as f64;
-        let points: Vec<Vector3<f64>> = corners
+        let points: Vec<Vector3<f64>> = bench_fleet::CORNERS
             .iter()
             .map(|c| Vector3::new(c.0 + x, c.1 + 0.1, 1.0))
             .collect();
