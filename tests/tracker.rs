@@ -189,7 +189,7 @@ fn a_merged_centroid_says_how_far_off_it_may_be() {
 fn every_blob_is_found_in_the_box_around_the_lights_and_a_new_one_within_the_full_search_period() {
     // Several vehicles' search (`Tracker::gather_all`): the whole frame, then the box around
     // its blobs; a light nearing the box's edge, or their number changing, searches the whole
-    // frame again; a light that comes into view far away is found within ALL_FULL_EVERY frames.
+    // frame again; a light that comes into view far away is found within SWEEP_BANDS frames.
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let mut tracker = Tracker::new(TrackerParams::default(), DetectorParams::default(), vec![]);
     let two = [light(300.0, 400.0), light(360.0, 420.0)];
@@ -218,7 +218,7 @@ fn every_blob_is_found_in_the_box_around_the_lights_and_a_new_one_within_the_ful
         light(360.0, 420.0),
         light(700.0, 120.0),
     ];
-    let found = (40..40 + u64::from(fisheye_mocap::detect::tracker::ALL_FULL_EVERY) + 1)
+    let found = (40..40 + u64::from(fisheye_mocap::detect::tracker::SWEEP_BANDS) + 1)
         .position(|k| tracker.gather_all(&frame_at(&three, k, &mut rng)) == 3);
     assert!(found.is_some(), "the new light was never found");
     eprintln!(
@@ -231,14 +231,14 @@ fn every_blob_is_found_in_the_box_around_the_lights_and_a_new_one_within_the_ful
 fn the_sweep_outside_the_box_finds_a_new_light_anywhere_and_no_steady_frame_searches_the_whole_frame(
 ) {
     // Several vehicles' search sweeps the frame outside the box around its lights in
-    // ALL_FULL_EVERY bands of rows, one a frame, instead of searching the whole frame every
-    // ALL_FULL_EVERY frames (that frame was the slowest). A light coming into view anywhere,
+    // SWEEP_BANDS bands of rows, one a frame, instead of searching the whole frame every
+    // SWEEP_BANDS frames (that frame was the slowest). A light coming into view anywhere,
     // on a band's boundary, at the frame's edge, or too large for the bands' overlap, is found
-    // within ALL_FULL_EVERY frames; a static light that a band cuts in two does not send the
+    // within SWEEP_BANDS frames; a static light that a band cuts in two does not send the
     // tracker back to the whole frame.
-    use fisheye_mocap::detect::tracker::{ALL_FULL_EVERY, SWEEP_OVERLAP};
+    use fisheye_mocap::detect::tracker::{SWEEP_BANDS, SWEEP_OVERLAP};
     let mut rng = ChaCha8Rng::seed_from_u64(12);
-    let band = W / ALL_FULL_EVERY;
+    let band = W / SWEEP_BANDS;
     // Static lights on the ends of band 1 (rows band - overlap .. 2 band + overlap) and on
     // a boundary between bands.
     let statics = [
@@ -262,7 +262,7 @@ fn the_sweep_outside_the_box_finds_a_new_light_anywhere_and_no_steady_frame_sear
         DetectorParams::default(),
         learned.clone(),
     );
-    for k in 0..4 * u64::from(ALL_FULL_EVERY) {
+    for k in 0..4 * u64::from(SWEEP_BANDS) {
         assert_eq!(
             tracker.gather_all(&frame_at(&with(&[]), 10 + k, &mut rng)),
             2
@@ -293,13 +293,13 @@ fn the_sweep_outside_the_box_finds_a_new_light_anywhere_and_no_steady_frame_sear
     ];
     let mut worst = 0;
     for new in news {
-        for start in 0..u64::from(ALL_FULL_EVERY) {
+        for start in 0..u64::from(SWEEP_BANDS) {
             let mut t = tracker.clone();
             // Start the new light at each phase of the sweep.
             for k in 0..start {
                 t.gather_all(&frame_at(&with(&[]), 100 + k, &mut rng));
             }
-            let found = (0..=u64::from(ALL_FULL_EVERY))
+            let found = (0..=u64::from(SWEEP_BANDS))
                 .position(|k| t.gather_all(&frame_at(&with(&[new]), 200 + k, &mut rng)) == 3);
             let Some(f) = found else {
                 panic!(
@@ -308,7 +308,7 @@ fn the_sweep_outside_the_box_finds_a_new_light_anywhere_and_no_steady_frame_sear
                 );
             };
             assert!(
-                f < ALL_FULL_EVERY as usize,
+                f < SWEEP_BANDS as usize,
                 "a light at ({}, {}) found after {f} frames",
                 new.u,
                 new.v

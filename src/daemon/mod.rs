@@ -674,13 +674,14 @@ fn fusion_worker(
 ) {
     let _alive = AliveGuard(stats.clone());
     let mut epoch_offset = 0u32;
+    let mut made = Vec::new();
     while let Ok(o) = obs_rx.recv() {
         // Every vehicle fused first, then each estimate to its link, one right after the
         // other, then to the view and the CSVs. Handed on as each was made, every hand-off woke
         // the runtime (an eventfd write, 15 to 20 us on this 2-core machine, often with the
         // fusion thread preempted by the link it woke) before the next vehicle was fused;
         // back to back, the first wakes a worker that takes the others too.
-        let mut made = Vec::new();
+        made.clear();
         let pushed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             fusion.push_each(o, clock::now_us(), &mut |i, e| {
                 let mut est = e.estimate;
@@ -695,7 +696,7 @@ fn fusion_worker(
                         tx.send_replace(Some(*est));
                     }
                 }
-                for (i, est, raw) in made {
+                for (i, est, raw) in made.drain(..) {
                     if let Some(h) = &hub {
                         h.vehicle_estimate(i, &est, clock::now_us());
                     }

@@ -84,7 +84,7 @@ pub struct Tracker {
 /// [`Tracker::gather_all`] sweeps the frame outside the box around its lights in this many
 /// bands of rows, one a frame: a light that comes into view outside the box is found within
 /// this many frames.
-pub const ALL_FULL_EVERY: u32 = 8;
+pub const SWEEP_BANDS: u32 = 8;
 
 /// Rows each band of the sweep reaches into its neighbours: a blob shorter than this that one
 /// band cuts lies whole in the next.
@@ -196,14 +196,13 @@ impl Tracker {
     /// Every blob of the frame that is not a static light, without a prediction (several
     /// vehicles: `pipeline::fleet` shares them out); how many there are. The whole frame is
     /// searched, then the box around its blobs (widened by half a tracking window each way),
-    /// and, each frame, one of [`ALL_FULL_EVERY`] bands of rows of the frame outside the box
+    /// and, each frame, one of [`SWEEP_BANDS`] bands of rows of the frame outside the box
     /// (a light that comes into view elsewhere is found within that many frames); the whole
     /// frame again when a blob comes within a quarter window of an edge of the box that is
     /// not the frame's, their number in the box changes or the band finds one. The box is
     /// drawn again around the lights at the end of each sweep. A whole 1280x800 frame costs
-    /// about three times a box's search: searched every [`ALL_FULL_EVERY`] frames, it was the
-    /// slowest eighth of the frames (and the daemon's p99); a band costs a fraction of it on
-    /// every frame.
+    /// about three times a box's search: searched every eighth frame, it made that frame the
+    /// slowest; a band costs a fraction of it on every frame.
     pub fn gather_all(&mut self, frame: &Frame) -> usize {
         let measured = self.detector.threshold_for(frame);
         self.state = None;
@@ -225,7 +224,7 @@ impl Tracker {
                 && !self.band_finds_a_light(frame, roi, measured)
             {
                 self.window = Some(roi);
-                self.sweep = (self.sweep + 1) % ALL_FULL_EVERY;
+                self.sweep = (self.sweep + 1) % SWEEP_BANDS;
                 if self.sweep == 0 {
                     // A sweep done: the box follows the lights.
                     self.all_box = self.box_around_candidates(frame, side);
@@ -263,15 +262,15 @@ impl Tracker {
             .map(|r| (r, self.candidates.len()))
     }
 
-    /// Whether this frame's band of the sweep (band [`Self::sweep`] of [`ALL_FULL_EVERY`],
+    /// Whether this frame's band of the sweep (band [`Self::sweep`] of [`SWEEP_BANDS`],
     /// [`SWEEP_OVERLAP`] rows more each way), outside `bx`, holds a blob that is not a static
     /// light. A blob that the band cuts at one of its own ends and that is shorter than the
     /// overlap is left to the neighbouring band, which holds it whole; one that touches the
     /// box is new (the box's own lights keep a quarter window from its edges).
     fn band_finds_a_light(&mut self, frame: &Frame, bx: Roi, measured: (u8, Background)) -> bool {
         let (w, h) = (frame.width(), frame.height());
-        let top = (self.sweep * h / ALL_FULL_EVERY).saturating_sub(SWEEP_OVERLAP);
-        let bottom = ((self.sweep + 1) * h / ALL_FULL_EVERY + SWEEP_OVERLAP).min(h);
+        let top = (self.sweep * h / SWEEP_BANDS).saturating_sub(SWEEP_OVERLAP);
+        let bottom = ((self.sweep + 1) * h / SWEEP_BANDS + SWEEP_OVERLAP).min(h);
         let band = Roi {
             x: 0,
             y: top,
