@@ -201,10 +201,81 @@ fn the_default_mission_flies_on_ardupilot_and_px4() {
     // SYS_HAS_MAG 0), the square with a full turn in place after the hold; the autopilot's
     // yaw against the truth is judged too (RMS <= 0.5 deg).
     fly_judged(("px4-6dof", "px4", PX4, "ours", "square-turn"), &mut failed);
+    // PX4's yaw is judged from its own log (the harness's px4_log): the same figures from
+    // pyulog, PX4's own reader, when FISHEYE_MOCAP_PYTHON names an interpreter with it (CI).
+    if let Err(why) = px4_log_against_pyulog(&out.join("px4-6dof")) {
+        println!("---- px4-6dof: PX4's log against pyulog: {why}");
+        failed.push("px4-6dof (PX4's log against pyulog)");
+    }
     assert!(
         failed.is_empty(),
         "the real-autopilot verdict failed for {failed:?} (see above)"
     );
+}
+
+/// The harness's reading of PX4's log of our 6-DoF flight against `scripts/px4_log_yaw.py`'s
+/// (pyulog): the placement within 0.5 ms, each yaw RMS within 0.005 deg. Skipped, saying so,
+/// without FISHEYE_MOCAP_PYTHON.
+fn px4_log_against_pyulog(dir: &std::path::Path) -> Result<(), String> {
+    let Ok(python) = std::env::var("FISHEYE_MOCAP_PYTHON") else {
+        println!("SKIPPED PX4's log against pyulog: FISHEYE_MOCAP_PYTHON not set");
+        return Ok(());
+    };
+    let json = summary(dir)?;
+    let log = json["flights"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .find(|f| f["feed"] == "ours")
+        .map(|f| f["px4_log"].clone())
+        .filter(|l| l.is_object())
+        .ok_or("summary.json: no px4_log for our flight")?;
+    let path = log["path"].as_str().ok_or("px4_log without a path")?;
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../scripts/px4_log_yaw.py");
+    let run = Command::new(&python)
+        .arg(&script)
+        .arg(path)
+        .output()
+        .map_err(|e| format!("{python}: {e}"))?;
+    if !run.status.success() {
+        return Err(format!(
+            "{}: {}",
+            script.display(),
+            String::from_utf8_lossy(&run.stderr)
+        ));
+    }
+    let py: serde_json::Value =
+        serde_json::from_slice(&run.stdout).map_err(|e| format!("its output: {e}"))?;
+    let pairs = [
+        ("placement_ms", &log["placement_ms"], 0.5),
+        (
+            "ours_at_placement_rms_deg",
+            &log["ours_at_placement"]["rms_deg"],
+            0.005,
+        ),
+        ("px4_raw_rms_deg", &log["px4_raw"]["rms_deg"], 0.005),
+        (
+            "px4_at_placement_rms_deg",
+            &log["px4_at_placement"]["rms_deg"],
+            0.005,
+        ),
+    ];
+    let mut line = Vec::new();
+    for (name, ours, tol) in pairs {
+        let (a, b) = (ours.as_f64(), py[name].as_f64());
+        let (Some(a), Some(b)) = (a, b) else {
+            return Err(format!("{name}: harness {ours}, pyulog {}", py[name]));
+        };
+        line.push(format!("{name} {a:.3} / {b:.3}"));
+        if (a - b).abs() > tol {
+            return Err(format!("{name}: harness {a}, pyulog {b} (within {tol})"));
+        }
+    }
+    println!(
+        "---- px4-6dof: PX4's log, harness / pyulog: {}",
+        line.join(", ")
+    );
+    Ok(())
 }
 
 /// The report of a flight's `truth.tlog` with its `daemon.toml`'s origin and heading: every
@@ -267,6 +338,7 @@ fn px4_own(broken: &str) -> bool {
         "autopilot vs truth in flight",
         "within 1.5x of the truth-fed baseline",
         "autopilot yaw vs truth",
+        "PX4 placed our samples",
     ]
     .iter()
     .any(|b| broken.contains(b))

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 
 use super::{lenses_for, parse_origin, parse_simulator};
+use fisheye_mocap_sitl::external::{px4_log, Simulator};
 use fisheye_mocap_sitl::measure;
 use fisheye_mocap_sitl::scenario::Scenario;
 
@@ -15,7 +16,7 @@ pub struct ExternalArgs {
     scenario: PathBuf,
     /// px4 (truth from HIL_STATE_QUATERNION) or ardupilot (truth from SIM_STATE).
     #[arg(long, value_parser = parse_simulator)]
-    sim: fisheye_mocap_sitl::external::Simulator,
+    sim: Simulator,
     /// Start the SITL from this archive or unpacked folder (../shared/sitl/*.tar.gz), in a
     /// network namespace of its own when run as root, and stop it at the end.
     #[arg(long)]
@@ -96,7 +97,7 @@ pub fn external(args: ExternalArgs) -> anyhow::Result<ExitCode> {
         m => Some(Mission::parse(m).map_err(anyhow::Error::msg)?),
     };
     anyhow::ensure!(
-        sim == fisheye_mocap_sitl::external::Simulator::ArduPilot
+        sim == Simulator::ArduPilot
             || !mission.as_ref().is_some_and(|m| m.reboot_on_ground),
         "--mission {mission_name}: a reboot needs a SITL that starts itself again (ArduPilot); PX4's SITL exits on MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN"
     );
@@ -182,7 +183,17 @@ pub fn external(args: ExternalArgs) -> anyhow::Result<ExitCode> {
             a.stop();
         }
         let r = r.with_context(|| format!("{} flight", f.name()))?;
-        let s = analysis::summarize(&r);
+        let mut s = analysis::summarize(&r);
+        // PX4's own log, now that it has stopped and closed it.
+        if sim == Simulator::Px4 && dir.is_some() {
+            match px4_log::newest_log(&fdir.join("autopilot"))
+                .ok_or_else(|| px4_log::LogError::NoLog(fdir.join("autopilot")))
+                .and_then(|p| px4_log::read(&p))
+            {
+                Ok(l) => s.px4_log = Some(l),
+                Err(e) => s.px4_log_error = Some(e.to_string()),
+            }
+        }
         std::fs::write(fdir.join("summary.json"), serde_json::to_string_pretty(&s)?)?;
         flights.push((format!("{sim:?}, feed {}", f.name()), s));
         records.push(r);

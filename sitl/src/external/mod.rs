@@ -21,6 +21,7 @@ pub mod fleet;
 pub mod flight;
 pub mod launch;
 pub mod pilot;
+pub mod px4_log;
 pub mod truth;
 
 pub use flight::{run, ExternalOptions, Feed};

@@ -211,6 +211,11 @@ pub struct FlightSummary {
     /// Our messages' yaw against the truth at their capture time, in flight (with a
     /// constellation).
     pub daemon_yaw: YawStats,
+    /// PX4's own log of the flight, when the harness ran the SITL (set after the flight, when
+    /// PX4 has closed it): its yaw on its own clock, and where it placed our samples.
+    pub px4_log: Option<crate::external::px4_log::LogYaw>,
+    /// Why that log could not be read.
+    pub px4_log_error: Option<String>,
 }
 
 fn by_phase(rows: &[(Phase, Vector3<f64>)]) -> Vec<(String, ErrorStats)> {
@@ -348,6 +353,8 @@ pub fn summarize(r: &FlightRecord) -> FlightSummary {
         yaw_from_vision: r.yaw_from_vision,
         autopilot_yaw: YawStats::of(&ap_yaw),
         daemon_yaw: YawStats::of(&our_yaw),
+        px4_log: None,
+        px4_log_error: None,
         simulator: r.simulator,
         feed: r.feed,
         mission_completed: r.outcome.as_ref().is_some_and(|o| o.completed),
@@ -396,6 +403,10 @@ pub mod bounds {
     pub const NEES: (f64, f64) = (1.0, 5.0);
     /// The autopilot's yaw against the truth in flight, RMS, degrees (on our yaw alone).
     pub const YAW_RMS_DEG: f64 = 0.5;
+    /// How far in time PX4 may place our samples from their capture (its own log), for its
+    /// yaw to be judged at that placement, milliseconds: PX4's timesync resets itself
+    /// beyond 100 ms.
+    pub const PX4_PLACEMENT_MS: f64 = 100.0;
 }
 
 /// One checked bound.
@@ -521,17 +532,56 @@ pub fn verdict(ours: &FlightSummary, baseline: Option<&FlightSummary>) -> Vec<Ch
     }
     if ours.yaw_from_vision {
         let y = ours.autopilot_yaw;
-        add(
-            format!(
-                "autopilot yaw vs truth in flight RMS <= {} deg (no compass, our yaw)",
-                bounds::YAW_RMS_DEG
-            ),
-            format!(
-                "{:.3} deg RMS, mean {:.3}, max {:.2} ({} samples); ours as sent {:.3} deg RMS",
-                y.rms_deg, y.mean_deg, y.max_deg, y.n, ours.daemon_yaw.rms_deg
-            ),
-            y.n > 0 && y.rms_deg <= bounds::YAW_RMS_DEG,
+        let what = format!(
+            "autopilot yaw vs truth in flight RMS <= {} deg (no compass, our yaw)",
+            bounds::YAW_RMS_DEG
         );
+        match (&ours.px4_log, &ours.px4_log_error) {
+            // PX4, its log read: judged on its one clock, at the instant it placed our
+            // samples (the SIH clock's wander in its timesync is the simulator's, not ours
+            // nor a flight controller's: px4_log's module doc).
+            (Some(l), _) => {
+                let a = l.px4_at_placement;
+                add(
+                    format!("{what}, PX4's log, our samples where PX4 placed them"),
+                    format!(
+                        "{:.3} deg RMS, mean {:.3}, max {:.2} ({} samples); PX4 placed ours {:+.1} ms from their capture; at its own instant {:.3}, as ATTITUDE arrived {:.3}; ours as sent {:.3}, as PX4 took them in {:.3}",
+                        a.rms_deg,
+                        a.mean_deg,
+                        a.max_deg,
+                        a.n,
+                        l.placement_ms,
+                        l.px4_raw.rms_deg,
+                        y.rms_deg,
+                        ours.daemon_yaw.rms_deg,
+                        l.ours_at_placement.rms_deg
+                    ),
+                    a.n > 0 && a.rms_deg <= bounds::YAW_RMS_DEG,
+                );
+                add(
+                    format!(
+                        "PX4 placed our samples within {} ms of their capture (its log)",
+                        bounds::PX4_PLACEMENT_MS
+                    ),
+                    format!("{:+.1} ms", l.placement_ms),
+                    l.placement_ms.abs() <= bounds::PX4_PLACEMENT_MS,
+                );
+            }
+            (None, Some(why)) => add(
+                format!("{what}, PX4's log"),
+                format!("its log could not be read: {why}"),
+                false,
+            ),
+            // ArduPilot, or a SITL the harness did not start: the yaw as ATTITUDE arrived.
+            (None, None) => add(
+                what,
+                format!(
+                    "{:.3} deg RMS, mean {:.3}, max {:.2} ({} samples); ours as sent {:.3} deg RMS",
+                    y.rms_deg, y.mean_deg, y.max_deg, y.n, ours.daemon_yaw.rms_deg
+                ),
+                y.n > 0 && y.rms_deg <= bounds::YAW_RMS_DEG,
+            ),
+        }
     }
     // Once at the start and once per boot of the autopilot: it forgets the origin.
     add(
@@ -606,6 +656,8 @@ mod tests {
             yaw_from_vision: false,
             autopilot_yaw: YawStats::default(),
             daemon_yaw: YawStats::default(),
+            px4_log: None,
+            px4_log_error: None,
         };
         let base = flight(0.008);
         assert!(verdict(&flight(0.010), Some(&base)).iter().all(|c| c.pass));
@@ -650,6 +702,27 @@ mod tests {
         turn.autopilot_yaw = YawStats::of(&[0.004, -0.006]);
         assert!(yaw_ok(&turn));
         turn.autopilot_yaw = YawStats::of(&[0.02, -0.006]);
+        assert!(!yaw_ok(&turn));
+        // PX4 with its log: judged there, at the instant it placed our samples, however far
+        // off the arrival-stamped figure is; the placement itself is bounded.
+        let log = |at: f64, placement_ms: f64| crate::external::px4_log::LogYaw {
+            path: "x.ulg".into(),
+            placement_ms,
+            ours_at_placement: YawStats::of(&[0.001]),
+            px4_raw: YawStats::of(&[0.012]),
+            px4_at_placement: YawStats::of(&[at, -at]),
+        };
+        let all_ok = |f: &FlightSummary| verdict(f, None).iter().all(|c| c.pass);
+        turn.autopilot_yaw = YawStats::of(&[0.02, -0.006]);
+        turn.px4_log = Some(log(0.004, 40.0));
+        assert!(all_ok(&turn));
+        turn.px4_log = Some(log(0.0088, 40.0));
+        assert!(!yaw_ok(&turn));
+        turn.px4_log = Some(log(0.004, -101.0));
+        assert!(yaw_ok(&turn) && !all_ok(&turn));
+        turn.px4_log = None;
+        turn.px4_log_error = Some("x.ulg: no vehicle_attitude in flight".into());
+        turn.autopilot_yaw = YawStats::of(&[0.004, -0.006]);
         assert!(!yaw_ok(&turn));
     }
 

@@ -195,6 +195,22 @@ pub fn markdown(flights: &[(String, FlightSummary)], checks: &[(String, Vec<Chec
                 }
             );
         }
+        if let Some(l) = &f.px4_log {
+            let _ = writeln!(
+                s,
+                "PX4's own log ({}), yaw in flight on its clock (degrees, mean / RMS / max): its estimate against its truth {:.3} / {:.3} / {:.2}; PX4 placed our samples {:+.1} ms from their capture (our samples there against its truth: RMS {:.3}); its estimate against the truth at that placement {:.3} / {:.3} / {:.2} ({} samples)\n",
+                l.path.display(),
+                l.px4_raw.mean_deg,
+                l.px4_raw.rms_deg,
+                l.px4_raw.max_deg,
+                l.placement_ms,
+                l.ours_at_placement.rms_deg,
+                l.px4_at_placement.mean_deg,
+                l.px4_at_placement.rms_deg,
+                l.px4_at_placement.max_deg,
+                l.px4_at_placement.n,
+            );
+        }
     }
     s.push_str("## Verdict\n\n| flight | bound | measured | pass |\n|---|---|---|---|\n");
     for (name, cs) in checks {
