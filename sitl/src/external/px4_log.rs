@@ -16,6 +16,8 @@
 
 use std::path::{Path, PathBuf};
 
+use fisheye_mocap::geometry::math::wrap_angle as wrap;
+
 use super::analysis::YawStats;
 use serde::Serialize;
 
@@ -146,15 +148,9 @@ pub fn read(path: &Path) -> Result<LogYaw, LogError> {
             break;
         };
         match m {
-            LoggedMessages::Estimate(a) => {
-                est.extend(yaw_of(&a.q).map(|y| (a.timestamp, y)))
-            }
-            LoggedMessages::Truth(a) => {
-                truth.extend(yaw_of(&a.q).map(|y| (a.timestamp, y)))
-            }
-            LoggedMessages::Ours(a) => {
-                ours.extend(yaw_of(&a.q).map(|y| (a.timestamp_sample, y)))
-            }
+            LoggedMessages::Estimate(a) => est.extend(yaw_of(&a.q).map(|y| (a.timestamp, y))),
+            LoggedMessages::Truth(a) => truth.extend(yaw_of(&a.q).map(|y| (a.timestamp, y))),
+            LoggedMessages::Ours(a) => ours.extend(yaw_of(&a.q).map(|y| (a.timestamp_sample, y))),
             LoggedMessages::Land(l) => landed.push((l.timestamp, l.landed)),
         }
     }
@@ -169,7 +165,7 @@ pub fn read(path: &Path) -> Result<LogYaw, LogError> {
     est.retain(|(t, _)| airborne(*t));
     ours.retain(|(t, _)| airborne(*t));
     truth.sort_by_key(|s| s.0);
-    let truth = unwrap(&truth);
+    let truth = unwrapped(&truth);
     if est.is_empty() {
         return Err(missing("vehicle_attitude"));
     }
@@ -190,7 +186,7 @@ pub fn read(path: &Path) -> Result<LogYaw, LogError> {
 }
 
 /// The series with its 2 pi jumps taken out, so that it interpolates across them.
-fn unwrap(s: &[(u64, f64)]) -> Vec<(u64, f64)> {
+fn unwrapped(s: &[(u64, f64)]) -> Vec<(u64, f64)> {
     let mut out: Vec<(u64, f64)> = Vec::with_capacity(s.len());
     for &(t, y) in s {
         let y = match out.last() {
@@ -200,11 +196,6 @@ fn unwrap(s: &[(u64, f64)]) -> Vec<(u64, f64)> {
         out.push((t, y));
     }
     out
-}
-
-fn wrap(a: f64) -> f64 {
-    let two_pi = std::f64::consts::TAU;
-    a - two_pi * ((a + std::f64::consts::PI) / two_pi).floor()
 }
 
 /// The (unwrapped) truth at `t_us`, linearly between its samples; `None` outside them or
@@ -287,7 +278,7 @@ mod tests {
 
     #[test]
     fn the_shift_that_lines_the_samples_up_is_found() {
-        let truth = unwrap(&turning(0.0, 0, 20_000_000, 10_000));
+        let truth = unwrapped(&turning(0.0, 0, 20_000_000, 10_000));
         for lag in [-42_000.0, -2_000.0, 0.0, 29_300.0, 97_000.0] {
             let ours = turning(lag, 1_000_000, 19_000_000, 33_333);
             let s = best_shift_us(&ours, &truth);
@@ -308,7 +299,7 @@ mod tests {
         assert!((yaw_of(&q).unwrap() - 170f64.to_radians()).abs() < 1e-6);
         assert!(yaw_of(&[1.0, 0.0]).is_none());
         assert!(yaw_of(&[f32::NAN, 0.0, 0.0, 0.0]).is_none());
-        let u = unwrap(&[(0, 3.1), (1, -3.1), (2, -3.0)]);
+        let u = unwrapped(&[(0, 3.1), (1, -3.1), (2, -3.0)]);
         assert!((u[1].1 - (std::f64::consts::TAU - 3.1)).abs() < 1e-12);
         assert!(truth_at(&u, 0.5).unwrap() > 3.1);
     }
