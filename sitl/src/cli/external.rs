@@ -184,8 +184,9 @@ pub fn external(args: ExternalArgs) -> anyhow::Result<ExitCode> {
         }
         let r = r.with_context(|| format!("{} flight", f.name()))?;
         let mut s = analysis::summarize(&r);
-        // PX4's own log, now that it has stopped and closed it.
-        if sim == Simulator::Px4 && dir.is_some() {
+        // PX4's own log, now that it has stopped and closed it: with an LED constellation,
+        // where our samples carry a yaw to line up with its truth.
+        if sim == Simulator::Px4 && dir.is_some() && s.yaw_from_vision {
             match px4_log::newest_log(&fdir.join("autopilot"))
                 .ok_or_else(|| px4_log::LogError::NoLog(fdir.join("autopilot")))
                 .and_then(|p| px4_log::read(&p))
