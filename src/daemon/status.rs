@@ -185,9 +185,12 @@ pub(super) fn status_line(
         .map(|t| {
             if t.is_synced() {
                 format!(
-                    "timesync offset {:.3} s rtt {:.1} ms",
+                    "timesync offset {:.3} s rtt {:.1} ms{}",
                     t.offset_ns() * 1e-9,
-                    t.last_rtt_ns() as f64 * 1e-6
+                    t.last_rtt_ns() as f64 * 1e-6,
+                    t.drift_ppm()
+                        .map(|d| format!(" drift {d:+.0} ppm"))
+                        .unwrap_or_default()
                 )
             } else {
                 format!("timesync not synced ({} answers)", t.answers)

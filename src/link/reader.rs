@@ -153,6 +153,14 @@ pub fn on_message(
                         .origin_due_us
                         .store(now_us.saturating_add(ORIGIN_SETTLE_US), Ordering::Relaxed);
                 }
+                if let Some(ppm) = ts.drift_warning() {
+                    tracing::warn!(
+                        drift_ppm = ppm.round(),
+                        "the autopilot's clock runs {:.1} ms/s {} than ours (TIMESYNC), no crystal does: a simulator behind real time? The autopilot maps our capture times through a filter that lags such a drift: PX4's SIH placed our samples up to 50 ms off (docs/acceptance.md)",
+                        ppm.abs() * 1e-3,
+                        if ppm < 0.0 { "slower" } else { "faster" }
+                    );
+                }
             }
             None
         }
