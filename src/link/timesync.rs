@@ -52,9 +52,11 @@ pub struct TimeSync {
     /// the offset it measured), nanoseconds.
     recent: std::collections::VecDeque<(i64, f64)>,
     /// Whether the drift has been warned about since the last restart.
-    pub drift_warned: bool,
+    drift_warned: bool,
     /// Our time the offset estimate holds at (the last used answer's midpoint), nanoseconds.
     offset_mid_ns: i64,
+    /// The slope of the recent answers' line (0 with fewer than two), fitted once per answer.
+    slope: f64,
 }
 
 impl TimeSync {
@@ -77,6 +79,7 @@ impl TimeSync {
             self.samples = 0;
             self.min_rtt_ns = None;
             self.recent.clear();
+            self.slope = 0.0;
             self.drift_warned = false;
         }
         let min_rtt = self.min_rtt_ns.map_or(rtt, |m| m.min(rtt));
@@ -87,10 +90,8 @@ impl TimeSync {
         self.last_rtt_ns = rtt;
         let sample = tc1 as f64 - (ts1 as f64 + now_ns as f64) / 2.0;
         let mid = ts1.saturating_add(rtt / 2);
-        // What the estimate says at this answer: the trend of the recent answers carried on.
-        let predicted = self.fit().map_or(self.offset_ns, |(o, slope, t)| {
-            o + slope * mid.saturating_sub(t) as f64
-        });
+        // What the estimate says at this answer: the recent answers' line carried on.
+        let predicted = self.offset_ns + self.slope * mid.saturating_sub(self.offset_mid_ns) as f64;
         // A jump beyond the round trip's own doubt (and at least 10 ms) restarts the estimate
         // (jitter while the autopilot starts, a clock step). Against the trend a simulator's
         // slow clock is no jump (a plain smoothing lagged 28 ms behind PX4's SIH at -15 000
@@ -110,10 +111,11 @@ impl TimeSync {
             self.recent.pop_front();
         }
         // The estimate: the recent answers' least-squares line at this one.
-        (self.offset_ns, self.offset_mid_ns) = match self.fit() {
-            Some((o, slope, t)) => (o + slope * mid.saturating_sub(t) as f64, mid),
-            None => (sample, mid),
+        (self.offset_ns, self.slope) = match self.fit() {
+            Some((o, slope, t)) => (o + slope * mid.saturating_sub(t) as f64, slope),
+            None => (sample, 0.0),
         };
+        self.offset_mid_ns = mid;
         restarted
     }
 
@@ -153,10 +155,7 @@ impl TimeSync {
     /// once the samples span [`DRIFT_MIN_SPAN_NS`].
     pub fn drift_ppm(&self) -> Option<f64> {
         let (first, last) = (self.recent.front()?, self.recent.back()?);
-        if last.0.saturating_sub(first.0) < DRIFT_MIN_SPAN_NS {
-            return None;
-        }
-        self.fit().map(|(_, slope, _)| slope * 1e6)
+        (last.0.saturating_sub(first.0) >= DRIFT_MIN_SPAN_NS).then_some(self.slope * 1e6)
     }
 
     /// The warning to give once, when the drift is beyond [`DRIFT_WARN_PPM`].
