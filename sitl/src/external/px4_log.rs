@@ -241,19 +241,24 @@ const SEARCH_US: f64 = 150_000.0;
 fn best_shift_us(ours: &[(u64, f64)], truth: &[(u64, f64)]) -> f64 {
     let step = 500.0;
     let n = (SEARCH_US / step) as i64;
-    let cost = |s: f64| mean_square(&errors(ours, truth, s));
-    let (mut best_k, mut best_c) = (0i64, f64::INFINITY);
-    for k in -n..=n {
-        let c = cost(k as f64 * step);
+    let costs: Vec<f64> = (-n..=n)
+        .map(|k| mean_square(&errors(ours, truth, k as f64 * step)))
+        .collect();
+    // The first of the smallest from the most negative shift; no shift at all when no
+    // sample meets the truth anywhere.
+    let (mut i, mut best_c) = (n as usize, f64::INFINITY);
+    for (j, &c) in costs.iter().enumerate() {
         if c < best_c {
-            (best_k, best_c) = (k, c);
+            (i, best_c) = (j, c);
         }
     }
-    let s0 = best_k as f64 * step;
-    if best_k.abs() == n {
+    let s0 = (i as i64 - n) as f64 * step;
+    let (Some(&cm), Some(&cp)) = (
+        i.checked_sub(1).and_then(|j| costs.get(j)),
+        costs.get(i + 1),
+    ) else {
         return s0;
-    }
-    let (cm, cp) = (cost(s0 - step), cost(s0 + step));
+    };
     let curv = cm - 2.0 * best_c + cp;
     if curv > 0.0 {
         s0 + 0.5 * step * (cm - cp) / curv
