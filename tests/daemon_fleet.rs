@@ -225,12 +225,19 @@ fn each_its_own(c: &Crossing) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_vehicles_cross_and_each_autopilot_gets_its_own() {
     // 0.3 m apart where they cross (about 5 degrees from either camera): told apart in every
-    // frame.
-    let c = cross(0.15).await;
-    each_its_own(&c);
-    for (i, name) in ["red", "blue"].iter().enumerate() {
-        assert!(c.got[i].len() >= 75, "{name}: {} estimates", c.got[i].len());
-        assert!(!c.vehicles[i].identity_lost, "{name}");
+    // frame. And 0.08 m apart, where the two lights' blobs join above the threshold: the
+    // detector splits the blob into its two lights (`detect::split`), told apart as well.
+    for bump in [0.15, 0.04] {
+        let c = cross(bump).await;
+        each_its_own(&c);
+        for (i, name) in ["red", "blue"].iter().enumerate() {
+            assert!(
+                c.got[i].len() >= 75,
+                "{name} ({bump}): {} estimates",
+                c.got[i].len()
+            );
+            assert!(!c.vehicles[i].identity_lost, "{name} ({bump})");
+        }
     }
 }
 
@@ -238,7 +245,7 @@ async fn two_vehicles_cross_and_each_autopilot_gets_its_own() {
 async fn two_vehicles_too_close_to_tell_apart_are_withheld_never_swapped() {
     // 0.08 m apart where they cross: the two lights crowd in a camera, the guard withholds
     // them, their identities are lost; nothing sent is the other vehicle's.
-    let c = cross(0.04).await;
+    let c = cross(0.01).await;
     each_its_own(&c);
     for (i, name) in ["red", "blue"].iter().enumerate() {
         assert!(!c.got[i].is_empty(), "{name}: nothing before the crossing");

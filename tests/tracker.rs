@@ -135,7 +135,7 @@ fn reports_ambiguity_coasts_and_reacquires() {
 }
 
 /// The drone's light crossing a static light at several offsets and brightnesses: the
-/// separated centroid of every merged frame is off by about what its sigma says (the blob's own
+/// separated centroid of every merged (or split) frame is off by about what its sigma says (the blob's own
 /// sigma understated it about 9 times, and a ray that sure of itself pulled a pose by mm).
 #[test]
 fn a_merged_centroid_says_how_far_off_it_may_be() {
@@ -144,8 +144,9 @@ fn a_merged_centroid_says_how_far_off_it_may_be() {
     let learn_frames: Vec<Frame> = (0..5).map(|i| frame_at(&statics, i, &mut rng)).collect();
     let mut det = BlobDetector::new(DetectorParams::default());
     let learned = static_lights::learn(&learn_frames, &mut det, None, 2.0);
-    // Normalised errors (error / sigma, 2-D) of the merged frames.
+    // Normalised errors (error / sigma, 2-D) of the merged frames, and of those split.
     let mut z = Vec::new();
+    let mut merged = 0u32;
     for off in [-3.0, -2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 3.0] {
         for peak in [100.0, 200.0, 400.0] {
             let mut tracker = Tracker::new(
@@ -164,10 +165,16 @@ fn a_merged_centroid_says_how_far_off_it_may_be() {
                 if let TrackOutcome::Tracked {
                     position,
                     blob,
-                    merged_with_static: true,
+                    merged_with_static,
                     ..
                 } = tracker.update(&f)
                 {
+                    // Merged (the static light's learned flux taken out) or split from it
+                    // (`detect::split`, the two fitted together): either way near it.
+                    if !(merged_with_static || blob.fitted && (truth.0 - 400.0).abs() < 8.0) {
+                        continue;
+                    }
+                    merged += u32::from(merged_with_static);
                     let err =
                         ((position.u - truth.0).powi(2) + (position.v - truth.1).powi(2)).sqrt();
                     z.push(err / blob.sigma_px);
@@ -178,8 +185,13 @@ fn a_merged_centroid_says_how_far_off_it_may_be() {
     let n = z.len();
     let rms = (z.iter().map(|x| x * x).sum::<f64>() / n as f64).sqrt();
     let max = z.iter().cloned().fold(0.0, f64::max);
-    println!("{n} merged frames: error / sigma RMS {rms:.2}, max {max:.2}");
-    assert!(n >= 100, "only {n} merged frames");
+    println!(
+        "{n} frames merged or split ({merged} merged): error / sigma RMS {rms:.2}, max {max:.2}"
+    );
+    assert!(
+        n >= 100 && merged >= 50,
+        "only {n} merged or split frames, {merged} merged"
+    );
     // Two axes: an honest sigma gives an RMS of about sqrt(2).
     assert!((0.7..=2.0).contains(&rms), "RMS {rms}");
     assert!(max < 4.0, "max {max}");

@@ -77,8 +77,10 @@ fn three_crossing_lights_keep_their_names_and_their_accuracy() {
 
 #[test]
 fn lights_two_cameras_cannot_tell_apart_are_withheld_not_swapped() {
-    // Red and green 0.1 m apart, blue between them: in both cameras the three lights merge
-    // for a second at each crossing, and nothing can say which light is which afterwards.
+    // Red and green 0.04 m apart, blue between them: in both cameras the three lights merge
+    // into one round blob for a second at each crossing, and nothing can say which light is
+    // which afterwards. (0.1 m apart, their blob's peaks are split into one light each,
+    // `detect::split`, and no identity is lost.)
     let mut sc = pads();
     let narrow = |t: &TrajectorySpec, y: f64| match t.clone() {
         TrajectorySpec::Shuttle {
@@ -102,8 +104,8 @@ fn lights_two_cameras_cannot_tell_apart_are_withheld_not_swapped() {
         }
         other => other,
     };
-    sc.trajectory = narrow(&sc.trajectory, 0.05);
-    sc.more_vehicles[0].trajectory = narrow(&sc.more_vehicles[0].trajectory, -0.05);
+    sc.trajectory = narrow(&sc.trajectory, 0.02);
+    sc.more_vehicles[0].trajectory = narrow(&sc.more_vehicles[0].trajectory, -0.02);
     let s = fly(&sc, 4.0);
     for v in &s.vehicles {
         assert_eq!(

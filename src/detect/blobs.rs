@@ -33,6 +33,7 @@ pub use super::background::{auto_threshold, background, Background};
 use super::frame::Frame;
 use super::gaussian_fit::gaussian_fit;
 pub use super::roi::Roi;
+use super::split::{split, PixelNoise, Spot, MAX_SPOTS, MIN_SPLIT_AREA};
 use crate::geometry::Pixel;
 
 /// Dark pixels are skipped this many at a time.
@@ -72,6 +73,10 @@ pub struct DetectorParams {
     pub max_elongation: f64,
     /// Refine centroids with a 2D Gaussian fit.
     pub gaussian_fit: bool,
+    /// Split a blob that holds two to four lights (peaks each standing above the pixels
+    /// between it and a brighter one by 5 times its noise) into one centre per light, fitted
+    /// together ([`super::split`]): LEDs of a small constellation a few pixels apart.
+    pub split_merged: bool,
     /// The sensor's conversion gain, electrons per DN, for the lights' photon shot noise in the
     /// centroid's sigma (from the sensor's datasheet at the gain it runs at; a lower value is
     /// the cautious side).
@@ -86,6 +91,7 @@ impl Default for DetectorParams {
             max_area: 5000,
             max_elongation: 4.0,
             gaussian_fit: false,
+            split_merged: true,
             gain_e_per_dn: 4.0,
         }
     }
@@ -430,13 +436,41 @@ impl BlobDetector {
             };
             // Single-row or single-column blobs have no second axis; judge them by extent.
             let elongation = if a.area <= 3 { 1.0 } else { elongation };
-            if elongation > p.max_elongation {
-                continue;
-            }
             let at_edge = a.x0 == roi.x
                 || a.y0 == roi.y
                 || a.x1 + 1 == roi.x + roi.w
                 || a.y1 + 1 == roi.y + roi.h;
+            let bbox = [a.x0, a.y0, a.x1, a.y1];
+            // Lights merged into one blob: one blob each (round, however long the whole was).
+            if p.split_merged && a.area >= MIN_SPLIT_AREA {
+                let noise = PixelNoise {
+                    median: f64::from(self.background.median),
+                    noise_dn: self.background.noise_dn,
+                    gain_e_per_dn: p.gain_e_per_dn,
+                };
+                let mut spots = [Spot::default(); MAX_SPOTS];
+                if let Some(k) = split(frame, bbox, t, &noise, l2.sqrt(), &mut spots) {
+                    for s in &spots[..k] {
+                        self.blobs.push(Blob {
+                            centroid: s.centre,
+                            weighted_centroid: s.centre,
+                            fitted: true,
+                            area: s.area,
+                            bbox: s.bbox,
+                            peak: s.peak,
+                            saturated: s.saturated,
+                            flux: a.sw * s.share,
+                            elongation: 1.0,
+                            sigma_px: s.sigma_px,
+                            at_edge,
+                        });
+                    }
+                    continue;
+                }
+            }
+            if elongation > p.max_elongation {
+                continue;
+            }
             let weighted = Pixel::new(cx, cy);
             // The centroid's noise (module doc): sums of (x - u)^2 unweighted and weighted.
             let n = f64::from(a.area);
@@ -454,7 +488,7 @@ impl BlobDetector {
                 weighted_centroid: weighted,
                 fitted: false,
                 area: a.area,
-                bbox: [a.x0, a.y0, a.x1, a.y1],
+                bbox,
                 peak: a.peak,
                 saturated: a.sat,
                 flux: a.sw,

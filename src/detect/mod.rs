@@ -4,7 +4,8 @@
 //! * [`blobs`]: threshold, run-length connected components with union-find (8-connectivity),
 //!   intensity-weighted sub-pixel centroids with their noise; `background.rs` (median and
 //!   robust sigma, the automatic threshold), `gaussian_fit.rs` (the optional 2D Gaussian
-//!   refinement) and `roi.rs` (the tracking window's rectangle) beside it;
+//!   refinement), `split.rs` (a blob of two to four merged lights fitted as one centre each)
+//!   and `roi.rs` (the tracking window's rectangle) beside it;
 //! * [`tracker`]: the seed method's tracking window around a constant-pixel-velocity
 //!   prediction, with static lights handled by position;
 //! * [`static_lights`]: learning static lights (pattern, reflections) from frames with the
@@ -15,6 +16,7 @@ pub mod blobs;
 pub mod frame;
 mod gaussian_fit;
 mod roi;
+mod split;
 pub mod static_lights;
 pub mod tracker;
 

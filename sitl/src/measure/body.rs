@@ -87,11 +87,12 @@ pub struct BodyRunSummary {
 }
 
 /// LEDs whose projections in one camera lie closer than this merge into one blob, pixels: the
-/// detector splits two of the renderer's 1 px PSF spots from about 5 px apart (blobs per
-/// camera frame over 10 s, the truth at 5 px against the detector: small-6dof 3.02 / 2.85,
-/// far-6dof 3.80 / 3.81, crazyflie-6dof 1.12 / 1.00; at 3 px the truth counted 3.75 on
-/// small-6dof and 2.08 on crazyflie-6dof).
-pub const MERGE_PX: f64 = 5.0;
+/// detector splits a blob of two of the renderer's 1 px PSF spots into one centre each from
+/// about 3.3 px apart (half of them at 3.3 px, 93 to 96 % at 3.5, all from 4:
+/// `detect::split`'s tests, with the small-6dof scenario's LED flux at 5 m). Blobs per camera
+/// frame over 40 s, the truth at 3 px against the detector: small-6dof 3.75 / 3.79 (at 5 px
+/// the truth counts 2.98; before the split the detector found 2.77).
+pub const MERGE_PX: f64 = 3.0;
 
 /// What the truth says one frame offered: the cameras that see any LED of the vehicle (on the
 /// sensor, not blacked out), the blobs they see in all (LEDs within [`MERGE_PX`] of each other
