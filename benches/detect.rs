@@ -188,4 +188,47 @@ fn main() {
     for (name, shrink, full) in shrinks {
         println!("| {name} | {:.4} ({:.2}x) |", ms(shrink), shrink / full);
     }
+    merged_leds(&mut rng_for_merged());
+}
+
+fn rng_for_merged() -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(27)
+}
+
+/// A 250 mm constellation's four LEDs crowding in one camera (a dark 800x800 frame, sigma
+/// 1 px, two pairs 3.5 and 4.5 px apart and two lone LEDs): the tracking window's detection
+/// with the split of merged blobs (`detect::split`, the default) and without.
+fn merged_leds(rng: &mut ChaCha8Rng) {
+    let spot = |u: f64, v: f64| Spot {
+        u,
+        v,
+        sigma: 1.0,
+        peak: 90.0,
+    };
+    let leds = [
+        spot(400.2, 400.7),
+        spot(403.7, 400.9),
+        spot(410.1, 405.3),
+        spot(412.9, 408.0),
+    ];
+    let mut f = Frame::new();
+    render(&mut f, 800, 800, &leds, 5.0, 1.5, rng);
+    let roi = Roi::centred(Pixel::new(405.0, 404.0), 267, 800, 800).unwrap();
+    println!("\n| 4 LEDs, two pairs merged (window 1/3) | blobs | median ms |\n|---|---|---|");
+    for split in [true, false] {
+        let mut det = BlobDetector::new(DetectorParams {
+            split_merged: split,
+            ..DetectorParams::default()
+        });
+        let n = det.detect(&f, Some(roi)).len();
+        let t = median_secs(0.01, 25, || {
+            black_box(det.detect(black_box(&f), Some(roi)).len());
+        });
+        let name = if split {
+            "split (default)"
+        } else {
+            "not split"
+        };
+        println!("| {name} | {n} | {:.4} |", t * 1e3);
+    }
 }

@@ -43,7 +43,7 @@ fn detection_and_tracking_allocate_nothing_in_steady_state() {
     let frames: Vec<Frame> = (0..10)
         .map(|k| {
             let mut f = Frame::new();
-            let spots: Vec<Spot> = (0..6)
+            let mut spots: Vec<Spot> = (0..6)
                 .map(|i| Spot {
                     u: 100.0 + 100.0 * i as f64 + 2.0 * k as f64,
                     v: 400.0 + 30.0 * i as f64,
@@ -51,6 +51,15 @@ fn detection_and_tracking_allocate_nothing_in_steady_state() {
                     peak: 180.0,
                 })
                 .collect();
+            // And two lights 4.5 px apart, one blob above the threshold: split into two.
+            for du in [0.0, 4.5] {
+                spots.push(Spot {
+                    u: 300.0 + du + 2.0 * k as f64,
+                    v: 200.0,
+                    sigma: 1.0,
+                    peak: 120.0,
+                });
+            }
             render(&mut f, 800, 800, &spots, 10.0, 2.0, &mut rng);
             f.timestamp_us = k * 10_000;
             f
@@ -73,7 +82,7 @@ fn detection_and_tracking_allocate_nothing_in_steady_state() {
         let _ = tracker.update(f);
     }
     let after = allocs();
-    assert_eq!(seen, 6 * 7);
+    assert_eq!(seen, 8 * 7, "the six lights and the merged pair split");
     assert_eq!(
         after - before,
         0,

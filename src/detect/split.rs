@@ -39,6 +39,9 @@ const PEAK_SEPARATION_PX: f64 = 2.0;
 const MAX_CANDIDATES: usize = 24;
 /// Levenberg-Marquardt iterations at most.
 const MAX_ITER: usize = 30;
+/// The fit has converged when no centre moves by more than this in a step, pixels (a
+/// hundredth of the centres' own noise here).
+const CONVERGED_PX: f64 = 3e-4;
 /// Parameters at most: background, width, then amplitude and centre per light.
 const NP: usize = 2 + 3 * MAX_SPOTS;
 
@@ -236,8 +239,23 @@ fn cost(
             c += wgt * r * r;
             used += 1;
             if let Some((jtj, jtr)) = normal.as_mut() {
-                jtj.ger(wgt, &grad, &grad, 1.0);
-                jtr.axpy(wgt * r, &grad, 1.0);
+                // The lower triangle of the parameters in use (mirrored once at the end).
+                let np = 2 + 3 * k;
+                for i in 0..np {
+                    let gi = wgt * grad[i];
+                    jtr[i] += gi * r;
+                    for j in 0..=i {
+                        jtj[(i, j)] += gi * grad[j];
+                    }
+                }
+            }
+        }
+    }
+    if let Some((jtj, _)) = normal.as_mut() {
+        let np = 2 + 3 * k;
+        for i in 0..np {
+            for j in 0..i {
+                jtj[(j, i)] = jtj[(i, j)];
             }
         }
     }
@@ -276,6 +294,7 @@ pub(super) fn split(
     if used <= np + 2 {
         return None;
     }
+    let (mut jtj_next, mut jtr_next) = (Normal::zeros(), Params::zeros());
     let mut lambda = 1e-3;
     for _ in 0..MAX_ITER {
         let mut damped = jtj;
@@ -289,8 +308,16 @@ pub(super) fn split(
         let step = damped.cholesky()?.solve(&(-jtr));
         let next = q + step;
         let valid = next[1] > 0.3 && (0..k).all(|i| next[2 + 3 * i] > 0.0);
+        // The step's cost and, in the same pass, its normal equations (kept if it is taken).
         let (c1, _) = if valid {
-            cost(frame, win, noise, &next, k, None)
+            cost(
+                frame,
+                win,
+                noise,
+                &next,
+                k,
+                Some((&mut jtj_next, &mut jtr_next)),
+            )
         } else {
             (f64::INFINITY, 0)
         };
@@ -300,9 +327,10 @@ pub(super) fn split(
                 .fold(0.0, f64::max);
             q = next;
             c0 = c1;
-            cost(frame, win, noise, &q, k, Some((&mut jtj, &mut jtr)));
+            std::mem::swap(&mut jtj, &mut jtj_next);
+            std::mem::swap(&mut jtr, &mut jtr_next);
             lambda = (lambda * 0.3).max(1e-7);
-            if moved < 1e-5 {
+            if moved < CONVERGED_PX {
                 break;
             }
         } else {
