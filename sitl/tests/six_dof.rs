@@ -249,33 +249,57 @@ fn a_small_quadrotor_starts_within_three_frames_from_whatever_rays_there_are() {
         .and_then(|t| t.parse::<f64>().ok())
         .expect("a pose");
     assert!(first < 3.0 / 30.0, "first pose at {first} s");
-    let per_frame = s
+    // Its LEDs 3 to 10 px apart: before merged blobs were split (`detect::split`), frames
+    // whose rays and prediction fit two labellings alike sent no pose (17 of these 180, 196 of
+    // the 40 s flight's 1200) and the rest were 0.47 / 0.64 / 0.74 deg off; with the split,
+    // measured over the 40 s: a pose in every frame, 0.111 / 0.089 / 0.128 deg, 0.46 mm as
+    // sent. The issue's targets for a 250 mm class body: a pose in 99 % of the frames, each
+    // angle within 0.2 deg RMS, the position within 1 mm.
+    let sent = s
         .series
         .iter()
-        .find(|c| c.name == "pose per frame")
+        .find(|c| c.name == "as sent (filtered)")
         .unwrap();
-    // Frames whose rays and prediction fit two labellings alike send no pose (measured: 17
-    // of these 180, 196 of the 40 s flight's 1200; 22 of the 1200 before that test, when the
-    // poses sent were 0.49 / 1.93 / 1.48 deg RMS off with a mean NEES of 52).
+    let e = &sent.flight;
+    eprintln!(
+        "small-6dof: {} of {} frames without a pose, {:.3} mm, {:.3} / {:.3} / {:.3} deg, mean NEES {:.2}",
+        sent.missing,
+        s.frames,
+        e.position.total.rms * 1e3,
+        e.roll_deg.rms,
+        e.pitch_deg.rms,
+        e.yaw_deg.rms,
+        e.mean_nees
+    );
     assert!(
-        per_frame.missing * 100 <= s.frames * 13,
+        sent.missing * 100 <= s.frames,
         "{} of {} frames without a pose",
-        per_frame.missing,
+        sent.missing,
         s.frames
     );
+    assert!(
+        e.position.total.rms < 1e-3,
+        "position {} m",
+        e.position.total.rms
+    );
+    for (axis, m) in [
+        ("roll", &e.roll_deg),
+        ("pitch", &e.pitch_deg),
+        ("yaw", &e.yaw_deg),
+    ] {
+        assert!(m.rms < 0.2, "{axis} RMS {} deg", m.rms);
+    }
 }
 
 #[test]
 fn a_constellation_too_small_to_label_sends_no_pose_it_cannot_vouch_for() {
-    // crazyflie-6dof's LEDs (0.05 to 0.10 m apart) tracked at 1600 px: 2 to 18 px apart, a
-    // few frames with all four resolved, most with two or three merged. Where the rays and the
-    // prediction fit two labellings alike, no pose: before that test, 463 of 600 frames had one,
-    // 69 / 16 / 40 deg RMS off with a mean NEES of 139 156 (issue 27). Measured with it (8 s,
-    // true lenses): see the eprintln below.
-    let mut sc = scenario("crazyflie-6dof");
-    for c in &mut sc.cameras {
-        c.resolution = 1600;
-    }
+    // crazyflie-6dof's LEDs (0.05 to 0.10 m apart) at the lab's 800 px: 1 to 9 px apart, one
+    // to three blobs per camera. Where the rays and the prediction fit two labellings alike,
+    // no pose: before that test, at 1600 px, 463 of 600 frames had one, 69 / 16 / 40 deg RMS
+    // off with a mean NEES of 139 156 (issue 27). (At 1600 px merged blobs are split now and
+    // 239 of 240 frames get a pose, 0.21 / 0.15 / 0.19 deg.) Measured (8 s, true lenses): see
+    // the eprintln below.
+    let sc = scenario("crazyflie-6dof");
     let (s, _dir) = run_for(&sc, 8.0);
     let sent = s
         .series
@@ -284,7 +308,7 @@ fn a_constellation_too_small_to_label_sends_no_pose_it_cannot_vouch_for() {
         .unwrap();
     let e = &sent.flight;
     eprintln!(
-        "crazyflie at 1600 px: {} of {} frames with a pose, roll / pitch / yaw RMS {:.3} / {:.3} / {:.3} deg, yaw max {:.2}, mean NEES {:.2}, {} tracked frames refused as ambiguous",
+        "crazyflie at 800 px: {} of {} frames with a pose, roll / pitch / yaw RMS {:.3} / {:.3} / {:.3} deg, yaw max {:.2}, mean NEES {:.2}, {} tracked frames refused as ambiguous",
         s.frames - sent.missing,
         s.frames,
         e.roll_deg.rms,
