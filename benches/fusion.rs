@@ -1,14 +1,16 @@
-//! The fusion thread's own work per group: four single-light vehicles against one light.
+//! The fusion thread's own work per group: four single-light vehicles, and one vehicle with four
+//! LEDs, against one light.
 //!
-//! `cargo bench --bench fusion` builds the fusion of `config/four-camera.toml` twice, as the
-//! daemon does (`Vehicles` from the config's pipeline setup): with its one light, and with the
+//! `cargo bench --bench fusion` builds the fusion of `config/four-camera.toml` three times, as
+//! the daemon does (`Vehicles` from the config's pipeline setup): with its one light, with the
 //! four single-light vehicles of `benches/latency.rs` (`[[vehicles]]` at the corners of a
-//! 0.6 m square). Each group is four cameras' observations, the rays of the lights' pixels
+//! 0.6 m square), and with that bench's vehicle of four LEDs (paper-6dof's constellation,
+//! issue 27's 1.2x latency target). Each group is four cameras' observations, the rays of the lights' pixels
 //! through each camera's lens with a 0.05 px blob sigma, lights moving 2 cm back and forth as
 //! in that bench. It times, in this one thread, what the daemon's fusion thread does between
 //! the group's last observation and each vehicle's estimate (issue 28's latency budget is
 //! spent there, `BENCHMARKS.md`), and the whole group's work, the two kinds interleaved in
-//! rounds so that a drift of the machine falls on both. No sockets, no other threads: the
+//! rounds so that a drift of the machine falls on all. No sockets, no other threads: the
 //! figure is the computation's, apart from the scheduling that `latency` measures.
 
 #[path = "common/fleet.rs"]
@@ -35,20 +37,32 @@ fn main() {
     let fleet = bench_fleet::four_vehicles(&cfg, [14600, 14601, 14602, 14603]);
     let one = [(0.0, 0.0)];
 
+    // The latency bench's vehicle with four LEDs (paper-6dof's constellation, level, heading
+    // 0.3 rad): every blob's ray, the labelling, the pose and the attitude filter.
+    let mut body = cfg.clone();
+    body.vehicle.light_offset_frd_m = None;
+    body.vehicle.lights_frd_m = Some(LEDS.to_vec());
+
     let mut single = Vec::new();
     let mut four = Vec::new();
+    let mut leds = Vec::new();
     for _ in 0..ROUNDS {
-        single.push(run(&cfg, &one, false));
-        four.push(run(&fleet, &bench_fleet::CORNERS, true));
+        single.push(run(&cfg, &one, Kind::OneLight));
+        four.push(run(&fleet, &bench_fleet::CORNERS, Kind::Fleet));
+        leds.push(run(&body, &one, Kind::Leds));
     }
     let pool = |v: &[Figures]| Figures {
         last: v.iter().flat_map(|f| f.last.clone()).collect(),
         group: v.iter().flat_map(|f| f.group.clone()).collect(),
         estimates: v.iter().map(|f| f.estimates).sum(),
     };
-    let (s, f) = (pool(&single), pool(&four));
+    let (s, f, l) = (pool(&single), pool(&four), pool(&leds));
     println!("\nfusion per group, {ROUNDS} rounds of {GROUPS} groups each, interleaved:");
-    for (name, x) in [("one light", &s), ("four single-light vehicles", &f)] {
+    for (name, x) in [
+        ("one light", &s),
+        ("four single-light vehicles", &f),
+        ("one vehicle with four LEDs", &l),
+    ] {
         println!(
             "  {name}: last observation -> its last estimate p50 {:.1} us, p99 {:.1} us; whole group (4 observations) mean {:.1} us, p99 {:.1} us; {} estimates",
             pct(&x.last, 0.5),
@@ -64,6 +78,26 @@ fn main() {
         pct(&f.last, 0.99) - pct(&s.last, 0.99),
         mean(&f.group) / mean(&s.group)
     );
+    println!(
+        "  four LEDs over one light: +{:.1} us p50, +{:.1} us p99 (last observation -> estimate), {:.2}x the whole group's mean",
+        pct(&l.last, 0.5) - pct(&s.last, 0.5),
+        pct(&l.last, 0.99) - pct(&s.last, 0.99),
+        mean(&l.group) / mean(&s.group)
+    );
+}
+
+const LEDS: [[f64; 3]; 4] = [
+    [0.224, 0.0, -0.032],
+    [-0.112, 0.16, 0.096],
+    [-0.144, -0.16, -0.064],
+    [0.032, 0.048, -0.224],
+];
+
+#[derive(Clone, Copy, PartialEq)]
+enum Kind {
+    OneLight,
+    Fleet,
+    Leds,
 }
 
 struct Figures {
@@ -86,7 +120,10 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
-fn run(cfg: &Config, lights: &[(f64, f64)], fleet: bool) -> Figures {
+fn run(cfg: &Config, lights: &[(f64, f64)], kind: Kind) -> Figures {
+    let fleet = kind == Kind::Fleet;
+    // Every blob's rays, as the camera stage hands a constellation's or a fleet's.
+    let many = kind != Kind::OneLight;
     let setup = cfg.pipeline_setup().expect("the pipeline setup");
     let stages = CameraStage::all(&setup);
     let members = if fleet {
@@ -102,10 +139,17 @@ fn run(cfg: &Config, lights: &[(f64, f64)], fleet: bool) -> Figures {
         let phase = (k % 46) as f64 / 23.0;
         let f = if phase <= 1.0 { phase } else { 2.0 - phase };
         let t_us = 1_000_000 + (k as f64 * 1e6 / RATE_HZ) as u64;
-        let points: Vec<Vector3<f64>> = lights
+        let mut points: Vec<Vector3<f64>> = lights
             .iter()
             .map(|(x, y)| Vector3::new(x - 0.01 + 0.02 * f, y + 0.1, 1.0))
             .collect();
+        if kind == Kind::Leds {
+            let flu_to_frd = nalgebra::Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
+            let r = nalgebra::Rotation3::from_euler_angles(0.0, 0.0, 0.3 + 0.035 * f).matrix()
+                * flu_to_frd;
+            let p = points[0];
+            points = LEDS.iter().map(|b| p + r * Vector3::from(*b)).collect();
+        }
         let obs: Vec<Observation> = cams
             .iter()
             .zip(&stages)
@@ -120,9 +164,9 @@ fn run(cfg: &Config, lights: &[(f64, f64)], fleet: bool) -> Figures {
                     camera: c,
                     capture_us: t_us,
                     arrival_us: t_us,
-                    ray: (!fleet).then(|| rays.first().copied()).flatten(),
-                    light_flux: vec![1000.0; if fleet { rays.len() } else { 0 }],
-                    lights: if fleet { rays } else { Vec::new() },
+                    ray: (!many).then(|| rays.first().copied()).flatten(),
+                    light_flux: vec![1000.0; if many { rays.len() } else { 0 }],
+                    lights: if many { rays } else { Vec::new() },
                 }
             })
             .collect();
