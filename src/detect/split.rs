@@ -218,6 +218,7 @@ fn cost(
     k: usize,
     normal: Option<(&mut Normal, &mut Params)>,
 ) -> (f64, usize) {
+    let np = 2 + 3 * k;
     let mut grad = Params::zeros();
     let mut c = 0.0;
     let mut used = 0;
@@ -240,7 +241,6 @@ fn cost(
             used += 1;
             if let Some((jtj, jtr)) = normal.as_mut() {
                 // The lower triangle of the parameters in use (mirrored once at the end).
-                let np = 2 + 3 * k;
                 for i in 0..np {
                     let gi = wgt * grad[i];
                     jtr[i] += gi * r;
@@ -252,7 +252,6 @@ fn cost(
         }
     }
     if let Some((jtj, _)) = normal.as_mut() {
-        let np = 2 + 3 * k;
         for i in 0..np {
             for j in 0..i {
                 jtj[(j, i)] = jtj[(i, j)];
@@ -340,6 +339,9 @@ pub(super) fn split(
             }
         }
     }
+    if !(q[1].is_finite() && (0.3..=5.0).contains(&q[1])) {
+        return None;
+    }
     // The covariance at the solution (undamped), scaled by the reduced chi-square when the
     // model fits worse than the noise.
     let mut info = jtj;
@@ -355,9 +357,6 @@ pub(super) fn split(
             && p.v >= f64::from(wy0)
             && p.v <= f64::from(wy1)
     };
-    if !(q[1].is_finite() && (0.3..=5.0).contains(&q[1])) {
-        return None;
-    }
     let total: f64 = (0..k).map(|i| q[2 + 3 * i]).sum();
     for i in 0..k {
         let a = q[2 + 3 * i];
